@@ -1,0 +1,374 @@
+"""The ``melange`` command line: one thin command per pipeline step.
+
+Heavy imports happen inside the commands so that ``melange --help``, ``thickness`` and ``force``
+start instantly.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+
+import click
+
+from . import __version__
+from .errors import MelangeError
+from .options import (
+    density_opts,
+    json_opt,
+    output_opt,
+    overwrite_opt,
+    phi0_opts,
+    ranged,
+    z0_error_opt,
+)
+
+log = logging.getLogger("melange_cli")
+
+
+class MelangeGroup(click.Group):
+    """Turns MelangeError (and unexpected errors) into one-line messages with exit code 1."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except MelangeError as exc:
+            raise click.ClickException(str(exc)) from None
+        except (click.ClickException, click.exceptions.Exit, click.exceptions.Abort):
+            raise
+        except KeyboardInterrupt:
+            raise click.ClickException("interrupted; no output was written") from None
+        except Exception as exc:
+            if ctx.obj and ctx.obj.get("verbose", 0) > 0:
+                raise
+            msg = str(exc).splitlines()[0] if str(exc) else ""
+            raise click.ClickException(
+                f"unexpected error ({type(exc).__name__}: {msg}); run with -v for details"
+            ) from None
+
+
+def _emit(record: dict, as_json: bool, keys: tuple[str, ...] | None = None) -> None:
+    from .io.records import dumps
+
+    if as_json:
+        click.echo(dumps({k: record[k] for k in keys} if keys else record))
+
+
+@click.group(cls=MelangeGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="melange")
+@click.option("-v", "--verbose", count=True, help="More log output (repeatable); -v shows tracebacks.")
+@click.option("-q", "--quiet", count=True, help="Less log output.")
+@click.pass_context
+def cli(ctx, verbose, quiet):
+    """Ice melange freeboard, thickness and buttressing force from DEM strips.
+
+    \b
+    The pipeline (coordinates EPSG:3413 m, heights m, forces per width N/m, times UTC):
+      register   strip vs mosaic on bedrock segments + geoid + tide -> REG.json
+      profile    distance x elevation density, mode profile Z(x), Z0 -> PROFILE.nc
+      thickness  H0 = Z0 / (1 - rho_i/rho_w) with bounds             -> THICK.json
+      force      F/W = 1/2 rho_i (1 - rho_i/rho_w) g phi0 H0^2       -> FORCE.json
+    plus `synth` (sample scenes with ground truth) and `report` (records -> one CSV row).
+
+    \b
+    Example (the bundled sample scene, see `make demo`):
+      melange register STRIP.tif --mosaic MOSAIC.tif --rock rock.geojson \\
+          --fjord fjord.geojson --geoid geoid.tif --tide tide.csv -o reg.json
+      melange profile STRIP.tif --registration reg.json --terminus terminus.geojson \\
+          --fjord fjord.geojson --seaward 312000,-2579000 -o profile.nc --plot profile.png
+      melange thickness profile.nc -o thick.json
+      melange force thick.json --json
+    """
+    ctx.ensure_object(dict)
+    ctx.obj["verbose"] = verbose
+    level = logging.WARNING - 10 * verbose + 10 * quiet
+    logging.basicConfig(level=max(level, logging.DEBUG), format="%(levelname)s %(message)s")
+
+
+# --------------------------------------------------------------------------- register
+@cli.command()
+@click.argument("strip", type=click.Path(dir_okay=False))
+@click.option("--mosaic", required=True, type=click.Path(dir_okay=False),
+              help="Reference mosaic DEM (ellipsoidal heights, m), e.g. an ArcticDEM mosaic tile.")
+@click.option("--rock", required=True, type=click.Path(dir_okay=False),
+              help="Line segments on stable bedrock (GeoJSON/GeoPackage/shapefile, any CRS).")
+@click.option("--fjord", required=True, type=click.Path(dir_okay=False),
+              help="Fjord polygon (vector file, any CRS).")
+@click.option("--geoid", type=click.Path(dir_okay=False),
+              help="Geoid grid N (m; GeoTIFF or netCDF, any CRS, sampled bilinearly).")
+@click.option("--geoid-height", type=float, metavar="M", help="Constant geoid height N (m).")
+@click.option("--tide", type=click.Path(dir_okay=False),
+              help="Tide CSV with columns time (UTC ISO 8601), tide_m (m); interpolated linearly.")
+@click.option("--tide-height", type=float, metavar="M", help="Constant tide (m).")
+@click.option("--time", "time_", metavar="ISO8601",
+              help="Acquisition time (UTC) [default: the date in the SETSM name, 12:00 UTC].")
+@click.option("--stat", type=click.Choice(["mean", "median"]), default="mean", show_default=True,
+              help="Statistic of mosaic − strip along the segments.")
+@click.option("--min-samples", type=click.IntRange(1), default=30, show_default=True,
+              help="Fewest valid samples a segment needs to count.")
+@click.option("--write-dem", type=click.Path(dir_okay=False),
+              help="Also write the corrected DEM (m above sea level) over the fjord window.")
+@output_opt("JSON")
+@overwrite_opt
+@json_opt
+def register(strip, mosaic, rock, fjord, geoid, geoid_height, tide, tide_height, time_, stat,
+             min_samples, write_dem, output, overwrite, as_json):
+    """Register STRIP vertically to a mosaic on bedrock, then geoid, tide and a sea-level check.
+
+    Offset = mosaic − strip (m), the mean (or median) of bilinear samples every strip pixel along
+    the rock segments; its std, NMAD, sample count and per-segment values are recorded. The
+    corrected elevation is strip + offset − N(x, y) − tide(t). The most common corrected
+    elevation in the fjord (0.25 m histogram) must not be below sea level, else the strip is
+    flagged (status "flagged"). Only windows around the segments and the fjord are read.
+
+    \b
+    JSON keys: offset_m, offset_std_m, offset_nmad_m, n_samples, segments, geoid_m, tide_m,
+    acquisition_time, sea_level_peak_m, sea_level_ok, status, geoid_grid (coarse N for later
+    steps), provenance.
+
+    \b
+    Example:
+      melange register SETSM_..._2m_lsf_seg1_dem.tif --mosaic mosaic_10m.tif \\
+          --rock rock_segments.geojson --fjord fjord.geojson --geoid EGM2008.tif \\
+          --tide tide.csv -o reg.json
+    """
+    from .steps import run_register
+
+    if output is None and not as_json:
+        raise click.UsageError("give -o REG.json and/or --json")
+    rec = run_register(strip, mosaic, rock, fjord, output, geoid=geoid, geoid_height=geoid_height,
+                       tide=tide, tide_height=tide_height, time=time_, stat=stat,
+                       write_dem=write_dem, overwrite=overwrite, min_samples=min_samples)
+    _emit({k: v for k, v in rec.items() if k not in ("geoid_grid", "provenance")}, as_json)
+    if rec["status"] != "ok":
+        log.warning("%s: %s", strip, rec["reason"])
+
+
+# --------------------------------------------------------------------------- profile
+def _point(ctx, param, value):
+    from .io.vectors import parse_point
+
+    try:
+        return parse_point(value)
+    except MelangeError as exc:
+        raise click.BadParameter(str(exc)) from None
+
+
+@cli.command()
+@click.argument("source", type=click.Path(dir_okay=False))
+@click.option("--registration", type=click.Path(dir_okay=False),
+              help="REG.json from `register`: applies offset, geoid and tide. Without it SOURCE "
+                   "must already hold heights above sea level (e.g. from --write-dem).")
+@click.option("--terminus", required=True, type=click.Path(dir_okay=False),
+              help="Terminus line(s) (vector file, any CRS); with many lines (e.g. MEaSUREs) the "
+                   "one crossing the fjord dated nearest the acquisition is used.")
+@click.option("--terminus-where", metavar="FIELD=VALUE",
+              help="Pick the terminus line by attribute instead of by date.")
+@click.option("--fjord", required=True, type=click.Path(dir_okay=False), help="Fjord polygon.")
+@click.option("--seaward", required=True, callback=_point, metavar="X,Y",
+              help="A point in the melange (EPSG:3413 m) telling which side is seaward.")
+@click.option("--time", "time_", metavar="ISO8601",
+              help="Acquisition time if there is no registration record.")
+@click.option("--dx", type=float, default=50.0, show_default=True,
+              help="Distance bin width (m).")
+@click.option("--dz", type=float, default=0.5, show_default=True,
+              help="Elevation bin width (m).")
+@click.option("--iceberg-max", type=float, default=30.0, show_default=True,
+              help="Elevations above this (m) are icebergs and dropped.")
+@click.option("--z0-within", type=float, default=200.0, show_default=True,
+              help="Z0 uses the profile (or points) within this distance of the terminus (m).")
+@click.option("--z0-stat", type=click.Choice(["max", "mean"]), default="max", show_default=True,
+              help="max: max of Z(x) within --z0-within (strips); mean: mean of all points "
+                   "within --z0-within (TLS, with --z0-within 1000).")
+@click.option("--min-count", type=click.IntRange(1), default=5, show_default=True,
+              help="Fewest pixels a distance bin needs to have a mode.")
+@click.option("--plot", type=click.Path(dir_okay=False),
+              help="Draw the density map with the mode profile (PNG/PDF/SVG).")
+@output_opt("netCDF")
+@overwrite_opt
+@json_opt
+def profile(source, registration, terminus, terminus_where, fjord, seaward, time_, dx, dz,
+            iceberg_max, z0_within, z0_stat, min_count, plot, output, overwrite, as_json):
+    """Melange elevation profile against distance from the terminus, and Z0.
+
+    Every valid pixel of SOURCE inside the fjord on the seaward side of the terminus gets its
+    distance to the terminus line (EPSG:3413 m); pixels above --iceberg-max are dropped; a 2-D
+    histogram (distance × elevation) gives in each distance bin the most common elevation, the
+    profile Z(x). Z0 (m) follows --z0-stat; its spread is the standard deviation of Z0 over
+    bin widths {dx/2, dx, 2dx} × {dz/2, dz, 2dz}.
+
+    \b
+    netCDF: density(distance, elevation), mode_profile(distance), count(distance); attributes
+    z0_m, z0_spread_m, n_points, provenance. --json prints z0_m, z0_spread_m, n_points.
+
+    \b
+    Example:
+      melange profile STRIP.tif --registration reg.json --terminus termini.shp \\
+          --fjord fjord.geojson --seaward 312000,-2579000 -o profile.nc --plot profile.png
+    """
+    from .steps import run_profile
+
+    if output is None and not as_json:
+        raise click.UsageError("give -o PROFILE.nc and/or --json")
+    rec = run_profile(source, terminus, fjord, seaward, output, registration=registration,
+                      terminus_where=terminus_where, time=time_, dx=dx, dz=dz,
+                      iceberg_max=iceberg_max, z0_within=z0_within, z0_stat=z0_stat, plot=plot,
+                      overwrite=overwrite, min_count=min_count)
+    _emit(rec, as_json, ("z0_m", "z0_spread_m", "n_points"))
+
+
+# --------------------------------------------------------------------------- thickness & force
+def _densities(rho_i, rho_i_range, rho_w, rho_w_range):
+    from .config import RHO_I, RHO_W
+
+    return ranged(rho_i, rho_i_range, RHO_I), ranged(rho_w, rho_w_range, RHO_W)
+
+
+@cli.command()
+@click.argument("profile_nc", metavar="[PROFILE.nc]", required=False,
+                type=click.Path(dir_okay=False))
+@click.option("--z0", type=float, metavar="M", help="Freeboard Z0 (m) instead of PROFILE.nc.")
+@z0_error_opt
+@density_opts
+@output_opt("JSON")
+@overwrite_opt
+@json_opt
+def thickness(profile_nc, z0, z0_error, rho_i, rho_i_range, rho_w, rho_w_range, output,
+              overwrite, as_json):
+    """Melange thickness at the terminus, H0 = Z0 / (1 − ρi/ρw) (m), hydrostatic equilibrium.
+
+    Bounds are worst cases over Z0 ± --z0-error (low end clipped at 0) and the density ranges.
+    JSON keys: z0_m, h0_m, h0_low_m, h0_high_m (m), z0_error_m, rho_i, rho_w.
+
+    \b
+    Examples:
+      melange thickness profile.nc -o thick.json
+      melange thickness --z0 6.887 --json       # H0 = 60.0 (+21.1, −22.3) m
+    """
+    from .config import RHO_I, RHO_W, Z0_ERROR_M
+    from .steps import run_thickness
+
+    ri, rw = _densities(rho_i, rho_i_range, rho_w, rho_w_range)
+    rec = run_thickness(profile_nc, z0, output, Z0_ERROR_M if z0_error is None else z0_error,
+                        ri or RHO_I, rw or RHO_W, overwrite)
+    if output is None:
+        as_json = True
+    _emit(rec, as_json, ("z0_m", "h0_m", "h0_low_m", "h0_high_m"))
+
+
+@cli.command()
+@click.argument("thick_json", metavar="[THICK.json]", required=False,
+                type=click.Path(dir_okay=False))
+@click.option("--h0", type=float, metavar="M", help="Thickness H0 (m) instead of THICK.json.")
+@click.option("--z0", type=float, metavar="M", help="Freeboard Z0 (m) instead of THICK.json.")
+@phi0_opts
+@click.option("--method", type=click.Choice(["interval", "montecarlo"]), default="interval",
+              show_default=True,
+              help="interval: worst case at the input extremes (the paper's); montecarlo: "
+                   "2.5–97.5 percentiles with triangular input distributions.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Monte Carlo seed.")
+@z0_error_opt
+@density_opts
+@output_opt("JSON")
+@overwrite_opt
+@json_opt
+def force(thick_json, h0, z0, phi0, phi0_range, method, seed, z0_error, rho_i, rho_i_range,
+          rho_w, rho_w_range, output, overwrite, as_json):
+    """Buttressing force per width F/W = ½ ρi (1 − ρi/ρw) g φ0 H0² (N/m), paper Eq. 5.
+
+    From THICK.json the freeboard, its error and the densities are those of the thickness step
+    (bounds correlated, not stacked: F/W is propagated from Z0, never from H0's bounds). With
+    --h0 alone, Z0 = H0 (1 − ρi/ρw) at the central densities.
+    JSON keys: h0_m, fw_n_per_m, fw_low_n_per_m, fw_high_n_per_m, method.
+
+    \b
+    Examples:
+      melange force thick.json -o force.json
+      melange force --h0 60 --json     # F/W = 1.66 (+1.25, −1.06) × 10^6 N/m
+    """
+    from .config import PHI0
+    from .steps import run_force
+
+    ri, rw = _densities(rho_i, rho_i_range, rho_w, rho_w_range)
+    rec = run_force(thick_json, h0, z0, output, ranged(phi0, tuple(phi0_range), PHI0),
+                    method=method, z0_error=z0_error, rho_i=ri, rho_w=rw, seed=seed,
+                    overwrite=overwrite)
+    if output is None:
+        as_json = True
+    _emit(rec, as_json, ("h0_m", "fw_n_per_m", "fw_low_n_per_m", "fw_high_n_per_m", "method"))
+
+
+# --------------------------------------------------------------------------- report & synth
+@cli.command()
+@click.argument("directory", type=click.Path(file_okay=False, exists=True))
+@click.option("--truth", type=click.Path(dir_okay=False),
+              help="truth.json of a generated scene: adds truth_* and error_* columns.")
+@output_opt("CSV", required=True)
+@overwrite_opt
+def report(directory, truth, output, overwrite):
+    """Collect DIRECTORY's registration.json, profile.nc, thickness.json and force.json into a
+    one-row CSV catalog (columns are the steps' JSON keys plus status and reason).
+
+    \b
+    Example:
+      melange report demo_output --truth sample_data/scene_small/truth.json -o catalog.csv
+    """
+    from .steps import run_report
+
+    row = run_report(directory, output, truth, overwrite)
+    keys = ("offset_m", "z0_m", "h0_m", "fw_n_per_m")
+    summary = ", ".join(f"{k}={row[k]:.4g}" for k in keys if row.get(k) is not None)
+    if truth:
+        summary += "; errors vs truth: " + ", ".join(
+            f"{k[6:]}={row[k]:+.3f}" for k in row if k.startswith("error_"))
+    click.echo(f"{output}: {summary}")
+
+
+@cli.command()
+@click.argument("out_dir", type=click.Path(file_okay=False))
+@click.option("--seed", type=int, default=1, show_default=True, help="Random seed.")
+@click.option("--size", type=click.Choice(["small", "large"]), default="small", show_default=True,
+              help="small: the committed sample (a few MB); large: a 15 km x 4 km melange at 2 m "
+                   "(~15 M pixels) with a 50 km x 50 km 2 m mosaic tile, for benchmarks.")
+@click.option("--resolution", type=click.Choice(["2", "4", "8"]), default="2", show_default=True,
+              help="Strip resolution (m).")
+@click.option("--angle", type=float, default=30.0, show_default=True,
+              help="Fjord axis angle to the x axis (degrees).")
+@click.option("--curvature", type=float, default=0.0, show_default=True,
+              help="Fjord centreline curvature (1/km); 0 = straight.")
+@click.option("--obliquity", type=float, default=15.0, show_default=True,
+              help="Terminus angle to the fjord cross-section (degrees).")
+@click.option("--noise", type=float, default=0.5, show_default=True, help="Strip noise std (m).")
+@click.option("--offset", type=float, default=None, help="True mosaic − strip offset (m).")
+@click.option("--z0", type=float, default=None, help="True melange freeboard at the terminus (m).")
+@overwrite_opt
+def synth(out_dir, seed, size, resolution, angle, curvature, obliquity, noise, offset, z0,
+          overwrite):
+    """Generate a synthetic scene with its ground truth (truth.json) in OUT_DIR.
+
+    EPSG:3413 at Helheim: reference mosaic, a SETSM-named strip with a known offset, noise and
+    nodata holes, bedrock walls, a glacier with a terminus cliff, a melange wedge with icebergs,
+    open water, a geoid grid (EPSG:4326 GeoTIFF and EPSG:3413 netCDF), a tide CSV, rock segments,
+    fjord polygon, dated terminus lines and the seaward point. Deterministic for a seed.
+
+    \b
+    Example:
+      melange synth scene --seed 3 --angle 50 --curvature 0.05
+    """
+    from .io.scene import write_scene
+    from .synth import SceneSpec
+
+    spec = SceneSpec(seed=seed, size=size, strip_resolution_m=float(resolution),
+                     fjord_angle_deg=angle, curvature_per_km=curvature,
+                     terminus_obliquity_deg=obliquity, noise_m=noise, offset_m=offset, z0_m=z0)
+    path = write_scene(spec, out_dir, overwrite=overwrite)
+    click.echo(f"scene written to {path}")
+
+
+def main() -> None:
+    """Console-script entry point."""
+    cli(prog_name="melange")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,232 @@
+"""Raster access: checked opening, windowed reads, bilinear sampling, atomic GeoTIFF writes.
+
+Only windows that a scene needs are read (DESIGN.md: strips and mosaic tiles are GBs).
+Arrays come back as float64 with NaN where the file has nodata.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import MelangeError
+from .records import atomic_path
+
+GEOID_VARIABLES = ("geoid", "geoid_h", "N", "undulation", "geoid_height")
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A 2-D array on a north-up regular grid.
+
+    ``values[i, j]`` is the cell centred at x = x0 + (j + 0.5) dx, y = y0 - (i + 0.5) dy,
+    where (x0, y0) is the top-left corner; dx, dy > 0 in CRS units.
+    """
+
+    values: np.ndarray
+    x0: float
+    y0: float
+    dx: float
+    dy: float
+    crs: str
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.values.shape
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        ny, nx = self.shape
+        return (self.x0, self.y0 - ny * self.dy, self.x0 + nx * self.dx, self.y0)
+
+    def centres(self) -> tuple[np.ndarray, np.ndarray]:
+        """1-D x (columns) and y (rows) cell-centre coordinates."""
+        ny, nx = self.shape
+        return (self.x0 + (np.arange(nx) + 0.5) * self.dx, self.y0 - (np.arange(ny) + 0.5) * self.dy)
+
+    def transform(self):
+        from rasterio.transform import from_origin
+
+        return from_origin(self.x0, self.y0, self.dx, self.dy)
+
+    def bilinear(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Bilinear interpolation at points (x, y) in the grid's CRS; NaN outside or next to NaN."""
+        fx = (np.asarray(x, dtype=float) - self.x0) / self.dx - 0.5
+        fy = (self.y0 - np.asarray(y, dtype=float)) / self.dy - 0.5
+        ny, nx = self.shape
+        # Points within half a cell of the outer edge clamp to the edge cell (no extrapolation).
+        fx = np.where((fx > -0.5) & (fx < 0), 0.0, fx)
+        fy = np.where((fy > -0.5) & (fy < 0), 0.0, fy)
+        fx = np.where((fx > nx - 1) & (fx < nx - 0.5), nx - 1.0, fx)
+        fy = np.where((fy > ny - 1) & (fy < ny - 0.5), ny - 1.0, fy)
+        inside = (fx >= 0) & (fx <= nx - 1) & (fy >= 0) & (fy <= ny - 1)
+        fx = np.where(inside, fx, 0.0)
+        fy = np.where(inside, fy, 0.0)
+        j0 = np.minimum(np.floor(fx).astype(np.intp), max(nx - 2, 0))
+        i0 = np.minimum(np.floor(fy).astype(np.intp), max(ny - 2, 0))
+        j1 = np.minimum(j0 + 1, nx - 1)
+        i1 = np.minimum(i0 + 1, ny - 1)
+        tx = fx - j0
+        ty = fy - i0
+        v = self.values
+        out = (
+            v[i0, j0] * (1 - tx) * (1 - ty)
+            + v[i0, j1] * tx * (1 - ty)
+            + v[i1, j0] * (1 - tx) * ty
+            + v[i1, j1] * tx * ty
+        )
+        return np.where(inside, out, np.nan)
+
+
+def _check_georeferencing(src, path: str) -> None:
+    from pyproj import CRS, Transformer
+
+    if src.crs is None:
+        raise MelangeError("raster has no CRS", path)
+    t = src.transform
+    if t.is_identity or t.a == 0 or t.e == 0:
+        raise MelangeError("raster has no valid geotransform", path)
+    if t.b != 0 or t.d != 0:
+        raise MelangeError("rotated rasters are not supported (geotransform has rotation terms)", path)
+    crs = CRS.from_user_input(src.crs)
+    aou = crs.area_of_use
+    if aou is None:
+        return
+    if crs.is_geographic:
+        west, south, east, north = aou.west, aou.south, aou.east, aou.north
+        west, east = -360.0, 360.0  # longitude conventions vary (0..360 grids)
+    else:
+        to_crs = Transformer.from_crs("EPSG:4326", crs, always_xy=True)
+        west, south, east, north = to_crs.transform_bounds(
+            aou.west, aou.south, aou.east, aou.north, densify_pts=21
+        )
+    b = src.bounds
+    left, right = min(b.left, b.right), max(b.left, b.right)
+    bottom, top = min(b.bottom, b.top), max(b.bottom, b.top)
+    if not np.all(np.isfinite([west, south, east, north])):
+        return
+    if right < west or left > east or top < south or bottom > north:
+        raise MelangeError(
+            f"geotransform places the raster at x {left:.0f}..{right:.0f}, y {bottom:.0f}..{top:.0f}, "
+            f"outside the valid area of {crs.to_string()} (broken georeferencing?)",
+            path,
+        )
+
+
+@contextmanager
+def open_raster(path: str | Path, what: str = "raster") -> Iterator:
+    """Open a raster for reading, checking that it exists and is georeferenced.
+
+    netCDF files holding several variables open the geoid-like one (see GEOID_VARIABLES).
+    """
+    import rasterio
+    from rasterio.errors import NotGeoreferencedWarning, RasterioIOError
+
+    path = str(path)
+    if not Path(path).exists():
+        raise MelangeError(f"{what} file not found", path)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", NotGeoreferencedWarning)
+            src = rasterio.open(path)
+            if src.subdatasets:
+                names = {s.rsplit(":", 1)[-1]: s for s in src.subdatasets}
+                pick = next((names[v] for v in GEOID_VARIABLES if v in names), None)
+                if pick is None:
+                    src.close()
+                    raise MelangeError(
+                        f"{what} has several variables ({', '.join(names)}); none is one of "
+                        f"{', '.join(GEOID_VARIABLES)}",
+                        path,
+                    )
+                src.close()
+                src = rasterio.open(pick)
+    except RasterioIOError as exc:
+        raise MelangeError(f"cannot read {what}: {str(exc).splitlines()[0]}", path) from None
+    try:
+        _check_georeferencing(src, path)
+        yield src
+    finally:
+        src.close()
+
+
+def _nodata_to_nan(arr: np.ndarray, nodata) -> np.ndarray:
+    out = arr.astype(np.float64, copy=False)
+    if nodata is not None and np.isfinite(nodata):
+        out[arr == nodata] = np.nan
+    out[~np.isfinite(out)] = np.nan
+    return out
+
+
+def read_window(
+    src, bounds: tuple[float, float, float, float], band: int = 1, margin_px: int = 1
+) -> Grid | None:
+    """Read the part of ``src`` covering ``bounds`` (left, bottom, right, top, in src CRS).
+
+    Returns None when the bounds miss the raster. A margin of whole pixels is added so that
+    bilinear sampling at the edge of ``bounds`` has its neighbours.
+    """
+    from rasterio.windows import Window, from_bounds
+
+    left, bottom, right, top = bounds
+    win = from_bounds(left, bottom, right, top, transform=src.transform)
+    col0 = int(np.floor(win.col_off)) - margin_px
+    row0 = int(np.floor(win.row_off)) - margin_px
+    col1 = int(np.ceil(win.col_off + win.width)) + margin_px
+    row1 = int(np.ceil(win.row_off + win.height)) + margin_px
+    col0, row0 = max(col0, 0), max(row0, 0)
+    col1, row1 = min(col1, src.width), min(row1, src.height)
+    if col1 <= col0 or row1 <= row0:
+        return None
+    window = Window(col0, row0, col1 - col0, row1 - row0)
+    arr = src.read(band, window=window, masked=False)
+    t = src.window_transform(window)
+    values = _nodata_to_nan(arr, src.nodata)
+    dx, dy = t.a, -t.e
+    if dy < 0:  # south-up raster: flip to north-up
+        values = values[::-1]
+        dy = -dy
+        y0 = t.f + t.e * values.shape[0]
+    else:
+        y0 = t.f
+    return Grid(values, t.c, y0, dx, dy, src.crs.to_string())
+
+
+def read_window_in_crs(
+    src, bounds_3413: tuple[float, float, float, float], dst_crs: str = "EPSG:3413"
+) -> Grid | None:
+    """Read the window of ``src`` that covers ``bounds_3413`` given in ``dst_crs``."""
+    from pyproj import CRS
+    from rasterio.warp import transform_bounds
+
+    if CRS.from_user_input(src.crs) == CRS.from_user_input(dst_crs):
+        return read_window(src, bounds_3413)
+    b = transform_bounds(dst_crs, src.crs, *bounds_3413, densify_pts=21)
+    return read_window(src, b, margin_px=2)
+
+
+def raster_bounds(src, dst_crs: str = "EPSG:3413") -> tuple[float, float, float, float]:
+    """Bounds of ``src`` in ``dst_crs``, from the header only (no pixels read)."""
+    from rasterio.warp import transform_bounds
+
+    return tuple(transform_bounds(src.crs, dst_crs, *src.bounds, densify_pts=21))
+
+
+def write_geotiff(path: str | Path, grid: Grid, overwrite: bool, nodata: float = -9999.0) -> None:
+    """Write ``grid`` as a tiled, compressed float32 GeoTIFF, atomically."""
+    import rasterio
+
+    data = np.where(np.isfinite(grid.values), grid.values, nodata).astype(np.float32)
+    profile = dict(
+        driver="GTiff", width=data.shape[1], height=data.shape[0], count=1, dtype="float32",
+        crs=grid.crs, transform=grid.transform(), nodata=nodata, compress="deflate",
+        tiled=data.shape[0] >= 256 and data.shape[1] >= 256,
+    )
+    with atomic_path(path, overwrite) as tmp:
+        with rasterio.open(tmp, "w", **profile) as dst:
+            dst.write(data, 1)

@@ -1,0 +1,103 @@
+"""Vector inputs (GeoJSON, GeoPackage, shapefile …) read with pyogrio and reprojected to EPSG:3413."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import MelangeError
+
+PIPELINE_CRS = "EPSG:3413"
+
+
+@dataclass
+class Feature:
+    """One vector feature: a shapely geometry in EPSG:3413 and its attributes."""
+
+    geometry: object
+    properties: dict = field(default_factory=dict)
+
+
+def read_features(path: str | Path, what: str = "vector file", layer: str | None = None) -> list:
+    """All features of ``path`` as :class:`Feature` objects in EPSG:3413.
+
+    GeoJSON without a ``crs`` member is RFC 7946 lon/lat (EPSG:4326); other files must carry
+    their CRS (e.g. a shapefile's .prj).
+    """
+    import pyogrio
+    import pyogrio.raw
+    import shapely
+    from pyproj import CRS, Transformer
+
+    p = Path(path)
+    if not p.exists():
+        raise MelangeError(f"{what} not found", p)
+    try:
+        meta, _, wkb, fields = pyogrio.raw.read(p, layer=layer)
+    except Exception as exc:  # pyogrio raises several error types for unreadable data
+        raise MelangeError(f"cannot read {what}: {str(exc).splitlines()[0]}", p) from None
+    if len(wkb) == 0:
+        raise MelangeError(f"{what} holds no features", p)
+    crs = meta.get("crs")
+    if crs is None:
+        if p.suffix.lower() in (".geojson", ".json"):
+            crs = "EPSG:4326"
+        else:
+            raise MelangeError(f"{what} has no CRS (add a .prj or a crs member)", p)
+    geoms = shapely.from_wkb(np.asarray(wkb, dtype=object))
+    src_crs = CRS.from_user_input(crs)
+    if src_crs != CRS.from_user_input(PIPELINE_CRS):
+        tr = Transformer.from_crs(src_crs, PIPELINE_CRS, always_xy=True)
+        geoms = shapely.transform(geoms, lambda xy: np.column_stack(tr.transform(xy[:, 0], xy[:, 1])))
+    names = list(meta["fields"])
+    out = []
+    for i, g in enumerate(geoms):
+        if g is None or g.is_empty:
+            continue
+        props = {n: _py(fields[k][i]) for k, n in enumerate(names)}
+        out.append(Feature(g, props))
+    if not out:
+        raise MelangeError(f"{what} holds only empty geometries", p)
+    return out
+
+
+def _py(v):
+    if hasattr(v, "item"):
+        v = v.item()
+    return v
+
+
+def read_polygon(path: str | Path, what: str = "fjord polygon"):
+    """The union of all polygon features of ``path`` (EPSG:3413)."""
+    import shapely
+
+    polys = [f.geometry for f in read_features(path, what)
+             if f.geometry.geom_type in ("Polygon", "MultiPolygon")]
+    if not polys:
+        raise MelangeError(f"{what} holds no polygon", path)
+    poly = shapely.union_all(polys)
+    if not poly.is_valid:
+        poly = shapely.make_valid(poly)
+    return poly
+
+
+def read_lines(path: str | Path, what: str = "line file") -> list:
+    """All line features of ``path`` (EPSG:3413); MultiLineStrings stay whole."""
+    feats = [f for f in read_features(path, what)
+             if f.geometry.geom_type in ("LineString", "MultiLineString")]
+    if not feats:
+        raise MelangeError(f"{what} holds no line features", path)
+    return feats
+
+
+def parse_point(text: str) -> tuple[float, float]:
+    """Parse ``"X,Y"`` (EPSG:3413 metres)."""
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError:
+        raise MelangeError(f"expected X,Y in EPSG:3413 metres, got {text!r}") from None
+    if not (np.isfinite(x) and np.isfinite(y)):
+        raise MelangeError(f"point must be finite, got {text!r}")
+    return x, y

@@ -1,0 +1,171 @@
+"""Vertical registration of a strip against a mosaic on bedrock, geoid, tide, sea-level check.
+
+Pure science on arrays (paper §3.3, DESIGN.md step 1): offset = mosaic − strip averaged along
+line segments drawn on neighbouring rock; corrected elevation = strip + offset − N(x, y) − tide(t).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from .config import SEA_LEVEL_BIN_M
+from .errors import MelangeError
+
+NMAD_FACTOR = 1.4826
+
+
+def nmad(values: np.ndarray) -> float:
+    """Normalised median absolute deviation, 1.4826 · median|x − median(x)| (same units as x)."""
+    v = np.asarray(values, dtype=float)
+    if v.size == 0:
+        return float("nan")
+    return float(NMAD_FACTOR * np.median(np.abs(v - np.median(v))))
+
+
+def sample_points(lines: list, spacing_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points every ``spacing_m`` along each line (EPSG:3413 m).
+
+    Returns
+    -------
+    x, y : ndarray
+        Sample coordinates (m).
+    line_index : ndarray of int
+        Index into ``lines`` of each sample.
+    """
+    import shapely
+
+    xs, ys, idx = [], [], []
+    for i, line in enumerate(lines):
+        n = max(int(np.floor(line.length / spacing_m)) + 1, 2)
+        pts = shapely.line_interpolate_point(line, np.linspace(0.0, line.length, n))
+        xy = shapely.get_coordinates(pts)
+        xs.append(xy[:, 0])
+        ys.append(xy[:, 1])
+        idx.append(np.full(len(xy), i))
+    return np.concatenate(xs), np.concatenate(ys), np.concatenate(idx)
+
+
+@dataclass
+class SegmentOffset:
+    """Offset (mosaic − strip) along one rock segment."""
+
+    id: str
+    offset_m: float
+    std_m: float
+    n: int
+    n_total: int
+    used: bool
+
+
+@dataclass
+class Offset:
+    """The strip's registration offset and its spread."""
+
+    offset_m: float
+    offset_std_m: float
+    offset_nmad_m: float
+    n_samples: int
+    stat: str
+    segments: list = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def estimate_offset(
+    strip: np.ndarray,
+    mosaic: np.ndarray,
+    segment_index: np.ndarray,
+    segment_ids: list[str],
+    stat: str = "mean",
+    min_samples: int = 30,
+    min_valid_fraction: float = 0.2,
+) -> Offset:
+    """Offset = mosaic − strip from paired samples along rock segments.
+
+    Segments with fewer than ``min_samples`` valid pairs, or with less than ``min_valid_fraction``
+    of their samples valid, are reported but not used. Raises MelangeError when no segment (or
+    fewer than ``min_samples`` pairs in all) remains.
+    """
+    if stat not in ("mean", "median"):
+        raise MelangeError(f"unknown statistic {stat!r} (mean or median)")
+    diff = np.asarray(mosaic, float) - np.asarray(strip, float)
+    valid = np.isfinite(diff)
+    segs = []
+    use = np.zeros_like(valid)
+    for i, sid in enumerate(segment_ids):
+        on = segment_index == i
+        d = diff[on & valid]
+        n_total = int(on.sum())
+        ok = d.size >= min_samples and d.size >= min_valid_fraction * n_total
+        segs.append(SegmentOffset(
+            id=sid,
+            offset_m=float(np.mean(d)) if d.size else float("nan"),
+            std_m=float(np.std(d)) if d.size else float("nan"),
+            n=int(d.size), n_total=n_total, used=bool(ok),
+        ))
+        if ok:
+            use |= on & valid
+    d = diff[use]
+    if d.size < min_samples:
+        counts = ", ".join(f"{s.id}: {s.n}/{s.n_total}" for s in segs)
+        raise MelangeError(
+            f"too few valid strip/mosaic samples on the rock segments ({counts}; "
+            f"need {min_samples} per segment)"
+        )
+    centre = float(np.mean(d)) if stat == "mean" else float(np.median(d))
+    return Offset(centre, float(np.std(d)), nmad(d), int(d.size), stat, segs)
+
+
+def tide_at(seconds: np.ndarray, tide_m: np.ndarray, when: float, max_gap_s: float = 6 * 3600.0):
+    """Tide (m) at POSIX time ``when`` by linear interpolation; no extrapolation.
+
+    Raises MelangeError if ``when`` lies outside the series or in a gap longer than ``max_gap_s``.
+    """
+    if when < seconds[0] or when > seconds[-1]:
+        raise MelangeError("tide series does not cover the acquisition time")
+    k = int(np.searchsorted(seconds, when))
+    if 0 < k < len(seconds) and seconds[k] - seconds[k - 1] > max_gap_s:
+        raise MelangeError(
+            f"tide series has a {(seconds[k] - seconds[k - 1]) / 3600:.1f} h gap at the acquisition time"
+        )
+    return float(np.interp(when, seconds, tide_m))
+
+
+@dataclass
+class SeaLevelCheck:
+    """Peak of the 0.25 m histogram of corrected fjord elevations (paper §3.3)."""
+
+    peak_m: float
+    ok: bool
+    bin_m: float
+
+
+def sea_level_check(corrected: np.ndarray, bin_m: float = SEA_LEVEL_BIN_M,
+                    lower: float = -20.0, upper: float = 60.0) -> SeaLevelCheck:
+    """The most common corrected elevation must not lie below sea level.
+
+    The peak is the centre of the fullest ``bin_m`` bin (bins aligned on 0); it passes when its bin
+    reaches up to sea level or above (peak centre >= −bin/2). Values outside [lower, upper] m
+    (blunders, tall icebergs) are ignored.
+    """
+    z = np.asarray(corrected, float)
+    z = z[np.isfinite(z) & (z >= lower) & (z < upper)]
+    if z.size == 0:
+        raise MelangeError("no valid corrected elevations in the fjord for the sea-level check")
+    k = np.floor((z - lower) / bin_m).astype(np.int64)
+    counts = np.bincount(k)
+    peak = lower + (np.argmax(counts) + 0.5) * bin_m
+    return SeaLevelCheck(float(peak), bool(peak >= -bin_m / 2), bin_m)
+
+
+def coarse_axes(bounds: tuple[float, float, float, float], step_m: float):
+    """1-D x and y (descending) node coordinates covering ``bounds`` every ``step_m`` metres."""
+    left, bottom, right, top = bounds
+    nx = max(int(np.ceil((right - left) / step_m)) + 1, 2)
+    ny = max(int(np.ceil((top - bottom) / step_m)) + 1, 2)
+    xs = np.linspace(left, left + (nx - 1) * step_m, nx)
+    ys = np.linspace(top, top - (ny - 1) * step_m, ny)
+    return xs, ys

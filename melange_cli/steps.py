@@ -1,0 +1,561 @@
+"""The pipeline steps as functions: read inputs through ``io``, call the science, return records.
+
+``cli.py`` (one command per step) and batch code call these. Every function checks its outputs
+before any work, writes atomically, and raises MelangeError for bad input.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+
+from . import physics
+from .config import ICEBERG_MAX_M, PHI0, RHO_I, RHO_W, Z0_ERROR_M, Ranged
+from .errors import MelangeError
+from .io import records
+from .io.rasters import Grid, open_raster, raster_bounds, read_window, read_window_in_crs
+from .io.strips import parse_strip_name
+
+PIPELINE_CRS = "EPSG:3413"
+GEOID_STEP_M = 250.0  # the geoid is smooth: evaluate it on a coarse grid, interpolate to pixels
+
+
+# --------------------------------------------------------------------------- shared helpers
+def _iso(ts: float) -> str:
+    return datetime.fromtimestamp(ts, UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+def parse_time(text: str, what: str = "--time") -> float:
+    """POSIX seconds from an ISO 8601 string (UTC when no zone is given)."""
+    import pandas as pd
+
+    try:
+        ts = pd.Timestamp(text)
+    except ValueError:
+        raise MelangeError(f"{what}: not an ISO 8601 time: {text!r}") from None
+    if ts.tzinfo is None:
+        ts = ts.tz_localize("UTC")
+    return ts.timestamp()
+
+
+def acquisition_time(strip: str | Path, time: str | None) -> tuple[float, str]:
+    """Acquisition time (POSIX s) and where it came from: ``--time`` or the SETSM name's date."""
+    if time:
+        return parse_time(time), "option --time"
+    name = parse_strip_name(strip)
+    if name is None:
+        raise MelangeError("no acquisition time: not a SETSM name; give --time", strip)
+    return parse_time(f"{name.date}T12:00:00Z"), "strip name (date only, 12:00 UTC assumed)"
+
+
+def _transformer(src_crs: str, dst_crs: str):
+    from pyproj import CRS, Transformer
+
+    if CRS.from_user_input(src_crs) == CRS.from_user_input(dst_crs):
+        return None
+    return Transformer.from_crs(src_crs, dst_crs, always_xy=True)
+
+
+def _to_crs(x, y, src_crs: str, dst_crs: str):
+    tr = _transformer(src_crs, dst_crs)
+    if tr is None:
+        return np.asarray(x, float), np.asarray(y, float)
+    return tr.transform(x, y)
+
+
+def _geom_to_crs(geom, dst_crs: str):
+    import shapely
+
+    tr = _transformer(PIPELINE_CRS, dst_crs)
+    if tr is None:
+        return geom
+    return shapely.transform(geom, lambda xy: np.column_stack(tr.transform(xy[:, 0], xy[:, 1])))
+
+
+def _overlaps(a, b) -> bool:
+    return not (a[2] < b[0] or a[0] > b[2] or a[3] < b[1] or a[1] > b[3])
+
+
+def sample_raster(src, x: np.ndarray, y: np.ndarray, crs: str = PIPELINE_CRS) -> np.ndarray:
+    """Bilinear samples of ``src`` at points (x, y) given in ``crs``; NaN where not covered."""
+    sx, sy = _to_crs(x, y, crs, src.crs.to_string())
+    grid = read_window(src, (sx.min(), sy.min(), sx.max(), sy.max()), margin_px=2)
+    if grid is None:
+        return np.full(np.shape(x), np.nan)
+    return grid.bilinear(sx, sy)
+
+
+def read_masked(src, region) -> tuple[Grid, np.ndarray, np.ndarray, np.ndarray]:
+    """Read the window of ``src`` over ``region`` (EPSG:3413 polygon) and its valid pixels inside.
+
+    Returns
+    -------
+    grid : Grid in the raster's CRS
+    z : values of the valid pixels inside the region
+    x, y : their EPSG:3413 coordinates (m)
+    """
+    from rasterio.features import geometry_mask
+
+    crs = src.crs.to_string()
+    grid = read_window_in_crs(src, region.bounds)
+    if grid is None:
+        raise MelangeError("raster does not cover the fjord", src.name)
+    inside = geometry_mask([_geom_to_crs(region, crs)], out_shape=grid.shape,
+                           transform=grid.transform(), invert=True)
+    ok = inside & np.isfinite(grid.values)
+    rows, cols = np.nonzero(ok)
+    xc, yc = grid.centres()
+    x, y = _to_crs(xc[cols], yc[rows], crs, PIPELINE_CRS)
+    return grid, grid.values[rows, cols], np.asarray(x), np.asarray(y)
+
+
+def _ranged(value, low, high) -> Ranged:
+    return Ranged(float(value), float(low), float(high))
+
+
+# --------------------------------------------------------------------------- geoid
+def geoid_grid(
+    bounds: tuple[float, float, float, float], geoid_path: str | None, geoid_height: float | None
+) -> tuple[Grid, str]:
+    """The geoid N (m) on a coarse EPSG:3413 grid over ``bounds`` (nodes every GEOID_STEP_M).
+
+    The grid file (any CRS, GeoTIFF or netCDF) is sampled bilinearly at the nodes; the nodes are
+    later interpolated bilinearly to pixels. Raises MelangeError if the file misses any node.
+    """
+    from .register import coarse_axes
+
+    xs, ys = coarse_axes(bounds, GEOID_STEP_M)
+    gx, gy = np.meshgrid(xs, ys)
+    if geoid_path is None:
+        if geoid_height is None:
+            raise MelangeError("give a geoid: --geoid GRID or --geoid-height M")
+        vals = np.full(gx.shape, float(geoid_height))
+        source = f"constant {geoid_height} m"
+    else:
+        with open_raster(geoid_path, "geoid grid") as src:
+            crs = src.crs.to_string()
+            px, py = _to_crs(gx.ravel(), gy.ravel(), PIPELINE_CRS, crs)
+            if src.crs.is_geographic and src.bounds.right > 180:  # 0..360 longitude grids
+                px = np.mod(px, 360.0)
+            grid = read_window(src, (px.min(), py.min(), px.max(), py.max()), margin_px=2)
+            vals = (np.full(px.shape, np.nan) if grid is None else grid.bilinear(px, py))
+            vals = vals.reshape(gx.shape)
+        if not np.isfinite(vals).all():
+            raise MelangeError("geoid grid does not cover the scene", geoid_path)
+        source = str(geoid_path)
+    node = Grid(vals, xs[0] - GEOID_STEP_M / 2, ys[0] + GEOID_STEP_M / 2,
+                GEOID_STEP_M, GEOID_STEP_M, PIPELINE_CRS)
+    return node, source
+
+
+def grid_to_record(g: Grid) -> dict:
+    return {"crs": g.crs, "x0": g.x0, "y0": g.y0, "dx": g.dx, "dy": g.dy,
+            "values": np.round(g.values, 4).tolist()}
+
+
+def grid_from_record(rec: dict) -> Grid:
+    return Grid(np.asarray(rec["values"], float), rec["x0"], rec["y0"], rec["dx"], rec["dy"],
+                rec["crs"])
+
+
+# --------------------------------------------------------------------------- register
+def run_register(
+    strip: str,
+    mosaic: str,
+    rock: str,
+    fjord: str,
+    output: str | None,
+    geoid: str | None = None,
+    geoid_height: float | None = None,
+    tide: str | None = None,
+    tide_height: float | None = None,
+    time: str | None = None,
+    stat: str = "mean",
+    write_dem: str | None = None,
+    overwrite: bool = False,
+    min_samples: int = 30,
+) -> dict:
+    """Register a strip to a mosaic on rock segments, add geoid and tide, check sea level."""
+    from .io.tables import read_tide_csv
+    from .io.vectors import read_lines, read_polygon
+    from .register import estimate_offset, sample_points, sea_level_check, tide_at
+
+    records.check_output(output, overwrite)
+    records.check_output(write_dem, overwrite)
+    if (geoid is None) == (geoid_height is None):
+        raise MelangeError("give exactly one of --geoid GRID or --geoid-height M")
+    if (tide is None) == (tide_height is None):
+        raise MelangeError("give exactly one of --tide CSV or --tide-height M")
+    fjord_poly = read_polygon(fjord)
+    segs = read_lines(rock, "rock segments file")
+    seg_ids = [str(f.properties.get("id") or f.properties.get("name") or f"segment{i + 1}")
+               for i, f in enumerate(segs)]
+    when, time_source = acquisition_time(strip, time)
+
+    # Tide before any pixel: a series that misses the time fails fast.
+    if tide is not None:
+        secs, vals = read_tide_csv(tide)
+        try:
+            tide_m = tide_at(secs, vals, when)
+        except MelangeError as exc:
+            raise MelangeError(f"{exc.message} ({_iso(when)})", tide) from None
+        tide_source = str(tide)
+    else:
+        tide_m, tide_source = float(tide_height), "constant"
+
+    with open_raster(strip, "strip") as s_src, open_raster(mosaic, "mosaic") as m_src:
+        sb = raster_bounds(s_src)
+        if not _overlaps(sb, fjord_poly.bounds):
+            raise MelangeError("strip does not overlap the fjord polygon", strip)
+        lines = [f.geometry for f in segs]
+        if not any(_overlaps(sb, ln.bounds) for ln in lines):
+            raise MelangeError("strip does not overlap any rock segment", strip)
+        if not any(_overlaps(raster_bounds(m_src), ln.bounds) for ln in lines):
+            raise MelangeError("mosaic does not overlap any rock segment", mosaic)
+        spacing = abs(s_src.transform.a)
+        x, y, idx = sample_points(lines, spacing)
+        zs = np.full(x.size, np.nan)
+        zm = np.full(x.size, np.nan)
+        for i in range(len(lines)):  # one small window per segment, never the whole file
+            on = idx == i
+            zs[on] = sample_raster(s_src, x[on], y[on])
+            zm[on] = sample_raster(m_src, x[on], y[on])
+        try:
+            off = estimate_offset(zs, zm, idx, seg_ids, stat=stat, min_samples=min_samples)
+        except MelangeError as exc:
+            raise MelangeError(exc.message, strip) from None
+
+        grid, z, px, py = read_masked(s_src, fjord_poly)
+        if z.size == 0:
+            raise MelangeError("strip has no valid pixels inside the fjord (all nodata)", strip)
+        geo, geoid_source = geoid_grid(fjord_poly.bounds, geoid, geoid_height)
+        n_pix = geo.bilinear(px, py)
+        corrected = z + off.offset_m - n_pix - tide_m
+        check = sea_level_check(corrected)
+
+        if write_dem:
+            from .io.rasters import write_geotiff
+
+            xc, yc = grid.centres()
+            gx, gy = np.meshgrid(xc, yc)
+            wx, wy = _to_crs(gx.ravel(), gy.ravel(), grid.crs, PIPELINE_CRS)
+            n_full = geo.bilinear(np.asarray(wx), np.asarray(wy)).reshape(grid.shape)
+            out = Grid(grid.values + off.offset_m - n_full - tide_m, grid.x0, grid.y0,
+                       grid.dx, grid.dy, grid.crs)
+            write_geotiff(write_dem, out, overwrite)
+
+    name = parse_strip_name(strip)
+    status = "ok" if check.ok else "flagged"
+    rec = {
+        "strip": str(strip),
+        "strip_id": name.strip_id if name else Path(strip).stem,
+        "sensor": name.sensor if name else None,
+        "registered": True,
+        **{k: v for k, v in off.as_dict().items() if k != "segments"},
+        "segments": [asdict(s) for s in off.segments],
+        "geoid_m": float(np.mean(n_pix)),
+        "geoid_min_m": float(np.min(n_pix)),
+        "geoid_max_m": float(np.max(n_pix)),
+        "geoid_source": geoid_source,
+        "tide_m": tide_m,
+        "tide_source": tide_source,
+        "acquisition_time": _iso(when),
+        "time_source": time_source,
+        "sea_level_peak_m": check.peak_m,
+        "sea_level_bin_m": check.bin_m,
+        "sea_level_ok": check.ok,
+        "status": status,
+        "reason": None if check.ok else (
+            f"most common corrected fjord elevation {check.peak_m:.2f} m is below sea level"),
+        "n_fjord_pixels": int(z.size),
+        "geoid_grid": grid_to_record(geo),
+        "corrected_dem": str(write_dem) if write_dem else None,
+        "provenance": records.provenance(
+            {"strip": strip, "mosaic": mosaic, "rock": rock, "fjord": fjord, "geoid": geoid,
+             "tide": tide},
+            {"stat": stat, "geoid_height": geoid_height, "tide_height": tide_height,
+             "min_samples": min_samples}),
+    }
+    if output:
+        records.write_json(output, rec, overwrite)
+    return rec
+
+
+# --------------------------------------------------------------------------- profile
+def run_profile(
+    source: str,
+    terminus: str,
+    fjord: str,
+    seaward: tuple[float, float],
+    output: str | None,
+    registration: str | None = None,
+    terminus_where: str | None = None,
+    time: str | None = None,
+    dx: float = 50.0,
+    dz: float = 0.5,
+    iceberg_max: float = ICEBERG_MAX_M,
+    z0_within: float = 200.0,
+    z0_stat: str = "max",
+    plot: str | None = None,
+    overwrite: bool = False,
+    min_count: int = 5,
+) -> dict:
+    """Distance × elevation density, mode profile and Z0 of a strip; writes netCDF."""
+    from .io.vectors import read_lines, read_polygon
+    from .profile import (
+        Bins,
+        compute_profile,
+        distance_to_polyline,
+        seaward_region,
+        segments_of,
+        select_terminus,
+    )
+
+    records.check_output(output, overwrite)
+    records.check_output(plot, overwrite)
+    for name, v in (("--dx", dx), ("--dz", dz), ("--z0-within", z0_within),
+                    ("--iceberg-max", iceberg_max)):
+        if not np.isfinite(v) or v <= 0:
+            raise MelangeError(f"{name} must be a positive number, got {v}")
+
+    reg = None
+    if registration:
+        reg = records.read_json(registration, ("offset_m", "tide_m", "geoid_grid",
+                                               "acquisition_time"), "registration record")
+        when = parse_time(reg["acquisition_time"], registration)
+        time_source = f"registration record ({reg.get('time_source', '')})"
+    else:
+        try:
+            when, time_source = acquisition_time(source, time)
+        except MelangeError:
+            when, time_source = None, "unknown"
+
+    fjord_poly = read_polygon(fjord)
+    lines = read_lines(terminus, "terminus file")
+    chosen, rule = select_terminus(lines, fjord_poly,
+                                   None if when is None else datetime.fromtimestamp(when, UTC),
+                                   terminus_where)
+    try:
+        region, inside = seaward_region(fjord_poly, chosen.geometry, seaward)
+    except MelangeError as exc:
+        raise MelangeError(exc.message, terminus) from None
+
+    with open_raster(source, "source raster") as src:
+        if not _overlaps(raster_bounds(src), region.bounds):
+            raise MelangeError("raster does not overlap the seaward part of the fjord", source)
+        _, z, px, py = read_masked(src, region)
+    if z.size == 0:
+        raise MelangeError("no valid pixels on the seaward side of the terminus", source)
+    if reg is not None:
+        n = grid_from_record(reg["geoid_grid"]).bilinear(px, py)
+        if not np.isfinite(n).all():
+            raise MelangeError("the registration's geoid grid does not cover this raster",
+                               registration)
+        z = z + reg["offset_m"] - n - reg["tide_m"]
+    dist = distance_to_polyline(px, py, segments_of(inside))
+    try:
+        prof = compute_profile(dist, z, Bins(dx, dz), z0_stat, z0_within, iceberg_max,
+                               min_count=min_count)
+    except MelangeError as exc:
+        raise MelangeError(exc.message, source) from None
+
+    rec = {
+        "z0_m": prof.z0_m,
+        "z0_spread_m": prof.z0_spread_m,
+        "n_points": prof.n_points,
+        "n_within": prof.n_within,
+        "z0_rule": z0_stat,
+        "z0_within_m": z0_within,
+        "dx_m": dx,
+        "dz_m": dz,
+        "iceberg_max_m": iceberg_max,
+        "z0_by_bins": prof.z0_by_bins,
+        "terminus_rule": rule,
+        "terminus_properties": chosen.properties,
+        "acquisition_time": None if when is None else _iso(when),
+        "time_source": time_source,
+        "registration": registration,
+        "registration_status": None if reg is None else reg.get("status"),
+        "provenance": records.provenance(
+            {"source": source, "registration": registration, "terminus": terminus,
+             "fjord": fjord},
+            {"seaward": list(seaward), "dx": dx, "dz": dz, "iceberg_max": iceberg_max,
+             "z0_within": z0_within, "z0_stat": z0_stat, "min_count": min_count}),
+    }
+    if output:
+        records.write_netcdf(output, _profile_dataset(prof, rec), overwrite)
+    if plot:
+        from .io.figures import plot_profile
+
+        plot_profile(prof, plot, title=f"{Path(source).name}", overwrite=overwrite)
+    return rec
+
+
+def _profile_dataset(prof, rec: dict):
+    import json
+
+    import xarray as xr
+
+    xc = 0.5 * (prof.distance_edges[:-1] + prof.distance_edges[1:])
+    zc = 0.5 * (prof.elevation_edges[:-1] + prof.elevation_edges[1:])
+    ds = xr.Dataset(
+        {
+            "density": (("distance", "elevation"), prof.density.astype(np.int32),
+                        {"long_name": "number of pixels per distance and elevation bin",
+                         "units": "1"}),
+            "mode_profile": (("distance",), prof.mode_profile,
+                             {"long_name": "most common elevation in each distance bin, Z(x)",
+                              "units": "m"}),
+            "count": (("distance",), prof.counts.astype(np.int64),
+                      {"long_name": "number of pixels per distance bin", "units": "1"}),
+        },
+        coords={
+            "distance": ("distance", xc, {"long_name": "distance from terminus", "units": "m"}),
+            "elevation": ("elevation", zc, {"long_name": "elevation above sea level",
+                                            "units": "m"}),
+        },
+    )
+    flat = {k: v for k, v in rec.items() if isinstance(v, int | float | str) and v is not None}
+    flat = {k: (int(v) if isinstance(v, bool) else v) for k, v in flat.items()}
+    ds.attrs.update(flat)
+    ds.attrs["z0_by_bins"] = json.dumps(prof.z0_by_bins)
+    ds.attrs["terminus_properties"] = json.dumps(rec["terminus_properties"], default=str)
+    ds.attrs["provenance"] = json.dumps(rec["provenance"])
+    ds.attrs["Conventions"] = "CF-1.8"
+    ds.attrs["title"] = "melange elevation profile"
+    return ds
+
+
+# --------------------------------------------------------------------------- thickness & force
+def run_thickness(
+    profile: str | None,
+    z0: float | None,
+    output: str | None,
+    z0_error: float = Z0_ERROR_M,
+    rho_i: Ranged = RHO_I,
+    rho_w: Ranged = RHO_W,
+    overwrite: bool = False,
+) -> dict:
+    """H0 = Z0 / (1 − ρi/ρw) with worst-case bounds (DESIGN.md)."""
+    records.check_output(output, overwrite)
+    if (profile is None) == (z0 is None):
+        raise MelangeError("give exactly one of PROFILE.nc or --z0 M")
+    source = "option --z0"
+    if profile is not None:
+        attrs = records.read_netcdf_attrs(profile, ("z0_m",))
+        z0 = float(attrs["z0_m"])
+        source = str(profile)
+    inputs = physics.make_inputs(z0, z0_error, rho_i, rho_w)
+    b = physics.thickness_bounds(inputs)
+    rec = {
+        "z0_m": inputs.z0_m, "h0_m": b.value, "h0_low_m": b.low, "h0_high_m": b.high,
+        "z0_error_m": inputs.z0_error_m,
+        "rho_i": inputs.rho_i.as_dict(), "rho_w": inputs.rho_w.as_dict(),
+        "source": source,
+        "provenance": records.provenance({"profile": profile},
+                                         {"z0": z0, "z0_error": z0_error}),
+    }
+    if output:
+        records.write_json(output, rec, overwrite)
+    return rec
+
+
+def run_force(
+    thickness: str | None,
+    h0: float | None,
+    z0: float | None,
+    output: str | None,
+    phi0: Ranged = PHI0,
+    method: str = "interval",
+    z0_error: float | None = None,
+    rho_i: Ranged | None = None,
+    rho_w: Ranged | None = None,
+    seed: int = 0,
+    overwrite: bool = False,
+) -> dict:
+    """F/W = ½ ρi (1 − ρi/ρw) g φ0 H0² with bounds correlated with the thickness step's."""
+    records.check_output(output, overwrite)
+    if sum(v is not None for v in (thickness, h0, z0)) != 1:
+        raise MelangeError("give exactly one of THICK.json, --h0 M or --z0 M")
+    source = "option --h0" if h0 is not None else "option --z0"
+    if thickness is not None:
+        rec = records.read_json(thickness, ("z0_m", "h0_m", "rho_i", "rho_w"), "thickness record")
+        try:
+            rho_i = rho_i or Ranged(**rec["rho_i"])
+            rho_w = rho_w or Ranged(**rec["rho_w"])
+        except TypeError:
+            raise MelangeError("thickness record has malformed densities", thickness) from None
+        z0_error = rec.get("z0_error_m", Z0_ERROR_M) if z0_error is None else z0_error
+        z0 = float(rec["z0_m"])
+        source = str(thickness)
+    kw = dict(z0_error_m=Z0_ERROR_M if z0_error is None else z0_error,
+              rho_i=rho_i or RHO_I, rho_w=rho_w or RHO_W, phi0=phi0)
+    inputs = physics.inputs_from_h0(h0, **kw) if h0 is not None else physics.make_inputs(z0, **kw)
+    f = physics.force_bounds(inputs, method=method, seed=seed)
+    h = physics.thickness_bounds(inputs)
+    out = {
+        "h0_m": h.value, "z0_m": inputs.z0_m,
+        "fw_n_per_m": f.value, "fw_low_n_per_m": f.low, "fw_high_n_per_m": f.high,
+        "method": method,
+        "phi0": inputs.phi0.as_dict(), "rho_i": inputs.rho_i.as_dict(),
+        "rho_w": inputs.rho_w.as_dict(), "z0_error_m": inputs.z0_error_m,
+        "source": source,
+        "provenance": records.provenance({"thickness": thickness},
+                                         {"h0": h0, "z0": z0, "method": method, "seed": seed}),
+    }
+    if method == "montecarlo":
+        out["percentiles"] = [2.5, 97.5]
+        out["seed"] = seed
+    if output:
+        records.write_json(output, out, overwrite)
+    return out
+
+
+# --------------------------------------------------------------------------- one catalog row
+CATALOG_COLUMNS = (
+    "strip_id", "sensor", "acquisition_time", "time_source", "offset_m", "offset_std_m",
+    "offset_nmad_m", "n_samples", "geoid_m", "tide_m", "sea_level_peak_m", "sea_level_ok",
+    "z0_m", "z0_spread_m", "n_points", "h0_m", "h0_low_m", "h0_high_m", "fw_n_per_m",
+    "fw_low_n_per_m", "fw_high_n_per_m", "method", "status", "reason", "version",
+)
+
+
+def catalog_row(reg: dict | None, prof: dict, thick: dict, force: dict) -> dict:
+    """One catalog row (the steps' JSON keys) from the four records of a strip."""
+    from . import __version__
+
+    row = {k: None for k in CATALOG_COLUMNS}
+    for rec in (reg or {}, prof, thick, force):
+        row.update({k: rec[k] for k in CATALOG_COLUMNS if k in rec})
+    row["status"] = (reg or {}).get("status", "ok")
+    row["reason"] = (reg or {}).get("reason")
+    row["version"] = __version__
+    return row
+
+
+def run_report(directory: str, output: str, truth: str | None = None,
+               overwrite: bool = False) -> dict:
+    """Collect a directory's registration/profile/thickness/force records into one CSV row."""
+    import pandas as pd
+
+    records.check_output(output, overwrite)
+    d = Path(directory)
+    reg_path = d / "registration.json"
+    reg = records.read_json(reg_path, ("offset_m",), "registration record") \
+        if reg_path.exists() else None
+    prof = records.read_netcdf_attrs(d / "profile.nc", ("z0_m",))
+    thick = records.read_json(d / "thickness.json", ("h0_m",), "thickness record")
+    force = records.read_json(d / "force.json", ("fw_n_per_m",), "force record")
+    row = catalog_row(reg, prof, thick, force)
+    if truth:
+        t = records.read_json(truth, ("z0_m",), "truth file")
+        for key in ("offset_m", "tide_m", "geoid_m", "z0_m"):
+            if key in t and row.get(key) is not None:
+                row[f"truth_{key}"] = t[key]
+                row[f"error_{key}"] = row[key] - t[key]
+    with records.atomic_path(output, overwrite) as tmp:
+        pd.DataFrame([row]).to_csv(tmp, index=False)
+    return row
