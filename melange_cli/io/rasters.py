@@ -93,7 +93,10 @@ def _check_georeferencing(src, path: str) -> None:
         raise MelangeError("raster has no valid geotransform", path)
     if t.b != 0 or t.d != 0:
         raise MelangeError("rotated rasters are not supported (geotransform has rotation terms)", path)
-    crs = CRS.from_user_input(src.crs)
+    crs = CRS.from_user_input(src.crs.to_wkt())
+    epsg = crs.to_epsg()
+    if epsg is not None:  # WKT read back from a file may lack the area of use
+        crs = CRS.from_epsg(epsg)
     aou = crs.area_of_use
     if aou is None:
         return
@@ -148,11 +151,37 @@ def open_raster(path: str | Path, what: str = "raster") -> Iterator:
                 src = rasterio.open(pick)
     except RasterioIOError as exc:
         raise MelangeError(f"cannot read {what}: {str(exc).splitlines()[0]}", path) from None
+    if src.crs is None and src.driver == "netCDF" and _has_lonlat_axes(path):
+        src = _WithCRS(src, "EPSG:4326")  # CF lat/lon axes without a grid mapping
     try:
         _check_georeferencing(src, path)
         yield src
     finally:
         src.close()
+
+
+class _WithCRS:
+    """A dataset whose missing CRS is supplied (CF lat/lon netCDF grids carry none)."""
+
+    def __init__(self, src, crs: str):
+        from rasterio.crs import CRS
+
+        self._src = src
+        self.crs = CRS.from_user_input(crs)
+
+    def __getattr__(self, name):
+        return getattr(self._src, name)
+
+
+def _has_lonlat_axes(path: str) -> bool:
+    try:
+        import netCDF4
+
+        with netCDF4.Dataset(path) as ds:
+            dims = set(ds.dimensions)
+    except OSError:
+        return False
+    return bool(dims & {"lat", "latitude"}) and bool(dims & {"lon", "longitude"})
 
 
 def _nodata_to_nan(arr: np.ndarray, nodata) -> np.ndarray:

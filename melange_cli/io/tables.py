@@ -39,6 +39,6 @@ def read_tide_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     good = np.isfinite(tide) & t.notna().to_numpy()
     if good.sum() < 2:
         raise MelangeError("tide CSV needs at least two valid rows", p)
-    secs = (t[good].astype("int64").to_numpy() / 1e9)
+    secs = ((t[good] - pd.Timestamp(0, tz="UTC")) / pd.Timedelta(seconds=1)).to_numpy(dtype=float)
     order = np.argsort(secs, kind="stable")
     return secs[order], tide[good][order]

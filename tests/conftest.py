@@ -1,0 +1,23 @@
+"""Shared fixtures: the real-data folder (skipped when absent) and small helpers."""
+
+from pathlib import Path
+
+import pytest
+
+REALDATA = Path(__file__).resolve().parents[2] / "shared" / "realdata"
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLE = ROOT / "sample_data" / "scene_small"
+
+
+@pytest.fixture
+def realdata() -> Path:
+    if not REALDATA.is_dir():
+        pytest.skip("../shared/realdata is absent")
+    return REALDATA
+
+
+def real(realdata: Path, rel: str) -> Path:
+    p = realdata / rel
+    if not p.exists():
+        pytest.skip(f"{rel} is absent from realdata")
+    return p
