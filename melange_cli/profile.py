@@ -65,9 +65,10 @@ def select_terminus(features: list, fjord, when: datetime | None = None, where: 
         return cands[0], "only line crossing the fjord"
     dates = [_feature_date(f.properties) for f in cands]
     if when is None or any(d is None for d in dates):
+        why = "the acquisition time is unknown (--time)" if when is None else "not all are dated"
         raise MelangeError(
-            f"{len(cands)} terminus lines cross the fjord and they cannot be told apart by date; "
-            "choose one with --terminus-where FIELD=VALUE"
+            f"{len(cands)} terminus lines cross the fjord and {why}; "
+            "choose one with --time or --terminus-where FIELD=VALUE"
         )
     gaps = np.array([abs((d - when).total_seconds()) for d in dates])
     best = np.flatnonzero(gaps == gaps.min())

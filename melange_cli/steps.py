@@ -42,13 +42,41 @@ def parse_time(text: str, what: str = "--time") -> float:
 
 
 def acquisition_time(strip: str | Path, time: str | None) -> tuple[float, str]:
-    """Acquisition time (POSIX s) and where it came from: ``--time`` or the SETSM name's date."""
+    """Acquisition time (POSIX s) and its source: ``--time``, the SETSM meta.txt, or the name's date."""
+    from .io.strips import meta_acquisition_time, meta_path
+
     if time:
         return parse_time(time), "option --time"
+    meta = meta_path(strip)
+    if meta is not None:
+        t = meta_acquisition_time(meta)
+        if t is not None:
+            return t.timestamp(), f"{meta.name} (mean of image acquisition times)"
+    tag = _time_tag(strip)
+    if tag:
+        return parse_time(tag, strip), "raster tag ACQUISITION_TIME"
     name = parse_strip_name(strip)
     if name is None:
         raise MelangeError("no acquisition time: not a SETSM name; give --time", strip)
     return parse_time(f"{name.date}T12:00:00Z"), "strip name (date only, 12:00 UTC assumed)"
+
+
+def _time_tag(path: str | Path) -> str | None:
+    """The ACQUISITION_TIME tag of a GeoTIFF (set on DEMs this tool writes), if any."""
+    import rasterio
+
+    try:
+        with rasterio.open(path) as src:
+            return src.tags().get("ACQUISITION_TIME")
+    except (rasterio.errors.RasterioIOError, OSError):
+        return None
+
+
+def require_files(**paths: str | None) -> None:
+    """Fail with the first input (by option name) that is given but missing."""
+    for what, path in paths.items():
+        if path is not None and not Path(path).exists():
+            raise MelangeError(f"{what.replace('_', ' ')} file not found", path)
 
 
 def _transformer(src_crs: str, dst_crs: str):
@@ -183,6 +211,8 @@ def run_register(
     from .io.vectors import read_lines, read_polygon
     from .register import estimate_offset, sample_points, sea_level_check, tide_at
 
+    require_files(strip=strip, mosaic=mosaic, rock_segments=rock, fjord=fjord, geoid=geoid,
+                  tide=tide)
     records.check_output(output, overwrite)
     records.check_output(write_dem, overwrite)
     if (geoid is None) == (geoid_height is None):
@@ -193,20 +223,18 @@ def run_register(
     segs = read_lines(rock, "rock segments file")
     seg_ids = [str(f.properties.get("id") or f.properties.get("name") or f"segment{i + 1}")
                for i, f in enumerate(segs)]
-    when, time_source = acquisition_time(strip, time)
-
-    # Tide before any pixel: a series that misses the time fails fast.
-    if tide is not None:
-        secs, vals = read_tide_csv(tide)
-        try:
-            tide_m = tide_at(secs, vals, when)
-        except MelangeError as exc:
-            raise MelangeError(f"{exc.message} ({_iso(when)})", tide) from None
-        tide_source = str(tide)
-    else:
-        tide_m, tide_source = float(tide_height), "constant"
-
     with open_raster(strip, "strip") as s_src, open_raster(mosaic, "mosaic") as m_src:
+        when, time_source = acquisition_time(strip, time)
+        # Tide before any pixel: a series that misses the time fails fast.
+        if tide is not None:
+            secs, vals = read_tide_csv(tide)
+            try:
+                tide_m = tide_at(secs, vals, when)
+            except MelangeError as exc:
+                raise MelangeError(f"{exc.message} ({_iso(when)})", tide) from None
+            tide_source = str(tide)
+        else:
+            tide_m, tide_source = float(tide_height), "constant"
         sb = raster_bounds(s_src)
         if not _overlaps(sb, fjord_poly.bounds):
             raise MelangeError("strip does not overlap the fjord polygon", strip)
@@ -245,7 +273,10 @@ def run_register(
             n_full = geo.bilinear(np.asarray(wx), np.asarray(wy)).reshape(grid.shape)
             out = Grid(grid.values + off.offset_m - n_full - tide_m, grid.x0, grid.y0,
                        grid.dx, grid.dy, grid.crs)
-            write_geotiff(write_dem, out, overwrite)
+            write_geotiff(write_dem, out, overwrite, tags={
+                "ACQUISITION_TIME": _iso(when), "UNITS": "m",
+                "VERTICAL_DATUM": "sea level at acquisition (strip + offset - geoid - tide)",
+                "SOURCE": f"melange register {Path(strip).name}"})
 
     name = parse_strip_name(strip)
     status = "ok" if check.ok else "flagged"
@@ -314,6 +345,7 @@ def run_profile(
         select_terminus,
     )
 
+    require_files(source=source, terminus=terminus, fjord=fjord, registration=registration)
     records.check_output(output, overwrite)
     records.check_output(plot, overwrite)
     for name, v in (("--dx", dx), ("--dz", dz), ("--z0-within", z0_within),
@@ -331,7 +363,7 @@ def run_profile(
         try:
             when, time_source = acquisition_time(source, time)
         except MelangeError:
-            when, time_source = None, "unknown"
+            when, time_source = None, "unknown (give --time to choose a terminus line by date)"
 
     fjord_poly = read_polygon(fjord)
     lines = read_lines(terminus, "terminus file")

@@ -131,7 +131,7 @@ def test_select_terminus_by_date_and_where():
     assert f.properties["id"] == 1 and "2019-06-10" in rule
     f, _ = select_terminus(lines, FJORD, None, "id=2")
     assert f.properties["id"] == 2
-    with pytest.raises(MelangeError, match="cannot be told apart"):
+    with pytest.raises(MelangeError, match="acquisition time is unknown"):
         select_terminus(lines, FJORD, None)
     with pytest.raises(MelangeError, match="0 terminus lines"):
         select_terminus(lines, FJORD, None, "id=9")

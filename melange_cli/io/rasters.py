@@ -246,7 +246,8 @@ def raster_bounds(src, dst_crs: str = "EPSG:3413") -> tuple[float, float, float,
     return tuple(transform_bounds(src.crs, dst_crs, *src.bounds, densify_pts=21))
 
 
-def write_geotiff(path: str | Path, grid: Grid, overwrite: bool, nodata: float = -9999.0) -> None:
+def write_geotiff(path: str | Path, grid: Grid, overwrite: bool, nodata: float = -9999.0,
+                  tags: dict | None = None) -> None:
     """Write ``grid`` as a tiled, compressed float32 GeoTIFF, atomically."""
     import rasterio
 
@@ -259,3 +260,5 @@ def write_geotiff(path: str | Path, grid: Grid, overwrite: bool, nodata: float =
     with atomic_path(path, overwrite) as tmp:
         with rasterio.open(tmp, "w", **profile) as dst:
             dst.write(data, 1)
+            if tags:
+                dst.update_tags(**tags)

@@ -38,3 +38,32 @@ def parse_strip_name(path: str | Path) -> StripName | None:
         return None
     strip_id = stem[: -len(m["kind"]) - 1] if m["kind"] else stem
     return StripName(strip_id=strip_id, sensor=m["sensor"], date=date)
+
+
+def meta_path(strip: str | Path) -> Path | None:
+    """The SETSM ``*_meta.txt`` beside a ``*_dem.tif`` strip, if there is one."""
+    p = Path(strip)
+    for suffix in ("_dem.tif", "_dem.TIF", ".tif"):
+        if p.name.endswith(suffix):
+            cand = p.with_name(p.name[: -len(suffix)] + "_meta.txt")
+            return cand if cand.exists() else None
+    return None
+
+
+def meta_acquisition_time(path: str | Path) -> datetime | None:
+    """Mean of the ``Image_1/2_Acquisition_time`` entries of a SETSM meta.txt (UTC), or None."""
+    import pandas as pd
+
+    times = []
+    for line in Path(path).read_text(errors="replace").splitlines():
+        key, _, value = line.partition("=")
+        if re.fullmatch(r"\s*Image_[12]_Acquisition_time\s*", key) and value.strip():
+            try:
+                times.append(pd.Timestamp(value.strip()))
+            except ValueError:
+                continue
+    if not times:
+        return None
+    ts = [t.tz_localize("UTC") if t.tzinfo is None else t for t in times]
+    mean = ts[0] + sum((t - ts[0] for t in ts[1:]), pd.Timedelta(0)) / len(ts)
+    return mean.to_pydatetime()

@@ -64,6 +64,9 @@ def read_features(path: str | Path, what: str = "vector file", layer: str | None
 
 
 def _py(v):
+    """Attribute value as a plain Python object; dates become ISO 8601 strings."""
+    if isinstance(v, np.datetime64):
+        return None if np.isnat(v) else str(np.datetime_as_string(v, unit="s"))
     if hasattr(v, "item"):
         v = v.item()
     return v
