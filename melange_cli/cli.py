@@ -182,13 +182,16 @@ def _point(ctx, param, value):
                    "within --z0-within (TLS, with --z0-within 1000).")
 @click.option("--min-count", type=click.IntRange(1), default=5, show_default=True,
               help="Fewest pixels a distance bin needs to have a mode.")
+@click.option("--subsample", type=click.IntRange(1), default=1, show_default=True,
+              help="Use every n-th pixel in each direction (faster, for large strips).")
 @click.option("--plot", type=click.Path(dir_okay=False),
               help="Draw the density map with the mode profile (PNG/PDF/SVG).")
 @output_opt("netCDF")
 @overwrite_opt
 @json_opt
 def profile(source, registration, terminus, terminus_where, fjord, seaward, time_, dx, dz,
-            iceberg_max, z0_within, z0_stat, min_count, plot, output, overwrite, as_json):
+            iceberg_max, z0_within, z0_stat, min_count, subsample, plot, output, overwrite,
+            as_json):
     """Melange elevation profile against distance from the terminus, and Z0.
 
     Every valid pixel of SOURCE inside the fjord on the seaward side of the terminus gets its
@@ -213,7 +216,7 @@ def profile(source, registration, terminus, terminus_where, fjord, seaward, time
     rec = run_profile(source, terminus, fjord, seaward, output, registration=registration,
                       terminus_where=terminus_where, time=time_, dx=dx, dz=dz,
                       iceberg_max=iceberg_max, z0_within=z0_within, z0_stat=z0_stat, plot=plot,
-                      overwrite=overwrite, min_count=min_count)
+                      overwrite=overwrite, min_count=min_count, subsample=subsample)
     _emit(rec, as_json, ("z0_m", "z0_spread_m", "n_points"))
 
 
@@ -367,6 +370,10 @@ def synth(out_dir, seed, size, resolution, angle, curvature, obliquity, noise, o
 
 def main() -> None:
     """Console-script entry point."""
+    import os
+
+    # GDAL's block cache defaults to 5 % of RAM; windowed reads need far less.
+    os.environ.setdefault("GDAL_CACHEMAX", "256")
     cli(prog_name="melange")
 
 

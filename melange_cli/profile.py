@@ -153,37 +153,91 @@ def _seg_distance2(px, py, segs) -> np.ndarray:
     return dx * dx + dy * dy
 
 
+def _min_dist2_kernel():
+    """Compiled kernel: squared distance from each point to the nearest of the given segments."""
+    import numba
+
+    @numba.njit(parallel=True, cache=True, nogil=True)
+    def kernel(px, py, idx, segs, out):  # pragma: no cover - compiled
+        for m in numba.prange(idx.size):
+            i = idx[m]
+            best = np.inf
+            for j in range(segs.shape[0]):
+                ax, ay, bx, by = segs[j, 0], segs[j, 1], segs[j, 2], segs[j, 3]
+                vx, vy = bx - ax, by - ay
+                wx, wy = px[i] - ax, py[i] - ay
+                vv = vx * vx + vy * vy
+                t = (wx * vx + wy * vy) / vv if vv > 0 else 0.0
+                t = min(max(t, 0.0), 1.0)
+                dx, dy = wx - t * vx, wy - t * vy
+                d2 = dx * dx + dy * dy
+                if d2 < best:
+                    best = d2
+            out[i] = best
+
+    return kernel
+
+
+_KERNEL = None
+
+
 def distance_to_polyline(x: np.ndarray, y: np.ndarray, segs: np.ndarray,
-                         chunk: int = 1 << 16) -> np.ndarray:
+                         tile_m: float = 500.0) -> np.ndarray:
     """Exact Euclidean distance (m) from points to a polyline given as segments.
 
-    Vectorised over points in chunks; per chunk only segments that can be nearest to some point
-    of the chunk's bounding box are evaluated (lower bound: box-to-segment-box distance; upper
-    bound: the largest corner distance, since distance to a segment is convex).
+    Points are grouped into square tiles of ``tile_m``; per tile only segments that can be
+    nearest to some point of the tile are evaluated (lower bound: tile-to-segment-box distance;
+    upper bound: the largest corner distance, since distance to a segment is convex).
     """
-    x = np.asarray(x, float)
-    y = np.asarray(y, float)
+    global _KERNEL
+    if _KERNEL is None:
+        _KERNEL = _min_dist2_kernel()
+    kernel = _KERNEL
+    x = np.ascontiguousarray(x, dtype=float)
+    y = np.ascontiguousarray(y, dtype=float)
+    segs = np.ascontiguousarray(segs, dtype=float)
     out = np.empty(x.size)
     if x.size == 0:
         return out
-    # Spatially coherent chunks so the pruning bites: sort along the longer axis.
-    order = np.argsort(x if np.ptp(x) >= np.ptp(y) else y, kind="stable")
+    x0, y0 = x.min(), y.min()
+    tx = ((x - x0) // tile_m).astype(np.int64)
+    ty = ((y - y0) // tile_m).astype(np.int64)
+    key = tx * (int(ty.max()) + 1) + ty
+    order = np.argsort(key, kind="stable")
+    starts = np.flatnonzero(np.r_[True, np.diff(key[order]) != 0])
+    ends = np.r_[starts[1:], x.size]
     sx0 = np.minimum(segs[:, 0], segs[:, 2])
     sx1 = np.maximum(segs[:, 0], segs[:, 2])
     sy0 = np.minimum(segs[:, 1], segs[:, 3])
     sy1 = np.maximum(segs[:, 1], segs[:, 3])
-    for start in range(0, x.size, chunk):
-        idx = order[start:start + chunk]
-        px, py = x[idx], y[idx]
-        bx0, bx1, by0, by1 = px.min(), px.max(), py.min(), py.max()
+    for s0, s1 in zip(starts, ends, strict=True):
+        idx = order[s0:s1]
+        k = idx[0]
+        bx0 = x0 + tx[k] * tile_m
+        by0 = y0 + ty[k] * tile_m
+        bx1, by1 = bx0 + tile_m, by0 + tile_m
         gx = np.maximum(0, np.maximum(sx0 - bx1, bx0 - sx1))
         gy = np.maximum(0, np.maximum(sy0 - by1, by0 - sy1))
         lower = gx * gx + gy * gy
         corners = np.array([[bx0, bx0, bx1, bx1], [by0, by1, by0, by1]])
         upper = _seg_distance2(corners[0], corners[1], segs).max(axis=0)
         keep = lower <= upper.min()
-        out[idx] = np.sqrt(_seg_distance2(px, py, segs[keep]).min(axis=1))
-    return out
+        kernel(x, y, idx, np.ascontiguousarray(segs[keep]), out)
+    return np.sqrt(out, out=out)
+
+
+def max_distance(region, segs: np.ndarray) -> float:
+    """An upper bound (m) of the distance from any point of ``region`` to the polyline.
+
+    For any line vertex q, dist(p, line) <= |p - q| <= max over region vertices v of |v - q|
+    (a convex function of p peaks at a vertex); the bound is the smallest over q.
+    """
+    import shapely
+
+    v = shapely.get_coordinates(region)
+    q = np.vstack([segs[:, :2], segs[-1:, 2:]])
+    far = np.sqrt(((v[:, None, :] - q[None, :, :]) ** 2).sum(axis=2)).max(axis=0)
+    return float(far.min())
 
 
 # --------------------------------------------------------------------------- histogram & Z0
@@ -234,6 +288,102 @@ def _coarsen(hist: np.ndarray, fx: int, fz: int) -> np.ndarray:
     return h.reshape(nx2 // fx, fx, nz2 // fz, fz).sum(axis=(1, 3))
 
 
+class ProfileAccumulator:
+    """Distance × elevation counts accumulated chunk by chunk (memory independent of N points).
+
+    Counts are kept at (dx/2, dz/2) so that the nine bin choices of the Z0 spread are sums of
+    fine bins (one pass over the data). The mean rule keeps running sums within ``z0_within_m``.
+
+    Parameters
+    ----------
+    bins : Bins
+        Histogram bin widths (m).
+    max_distance_m : float
+        Upper bound of the distances that will be added (m); larger ones are dropped.
+    z0_within_m, iceberg_max_m, z_min_m : float
+        Z0 window (m from the terminus), iceberg cut-off and lowest elevation kept (m).
+    """
+
+    def __init__(self, bins: Bins, max_distance_m: float, z0_within_m: float = 200.0,
+                 iceberg_max_m: float = ICEBERG_MAX_M, z_min_m: float = -10.0):
+        if bins.dx <= 0 or bins.dz <= 0 or not np.isfinite([bins.dx, bins.dz]).all():
+            raise MelangeError(f"bin widths must be positive, got dx={bins.dx}, dz={bins.dz}")
+        if z0_within_m <= 0:
+            raise MelangeError(f"--z0-within must be positive, got {z0_within_m}")
+        if not max_distance_m > 0:
+            raise MelangeError(f"maximum distance must be positive, got {max_distance_m}")
+        self.bins, self.z0_within_m = bins, float(z0_within_m)
+        self.iceberg_max_m, self.z_min_m = float(iceberg_max_m), float(z_min_m)
+        self.max_distance_m = float(max_distance_m)
+        self.fine_dx, self.fine_dz = bins.dx / 2, bins.dz / 2
+        self.z_lo = np.floor(z_min_m / (4 * self.fine_dz)) * 4 * self.fine_dz  # aligned for 4x
+        self.nxf = int(np.ceil((max_distance_m + 1e-9) / (4 * self.fine_dx))) * 4
+        self.nzf = int(np.ceil((iceberg_max_m - self.z_lo + 1e-9) / (4 * self.fine_dz))) * 4
+        self.fine = np.zeros((self.nxf, self.nzf), np.int64)
+        self.n_within = 0
+        self.sum_within = 0.0
+        self.sumsq_within = 0.0
+
+    def add(self, distance: np.ndarray, elevation: np.ndarray) -> int:
+        """Add points (distance m, elevation m); returns how many were kept."""
+        d = np.asarray(distance, float)
+        z = np.asarray(elevation, float)
+        keep = ((d >= 0) & (d < self.max_distance_m) & (z <= self.iceberg_max_m)
+                & (z >= self.z_min_m))  # NaN compares False: dropped
+        d, z = d[keep], z[keep]
+        ix = np.minimum((d / self.fine_dx).astype(np.int64), self.nxf - 1)
+        iz = np.minimum(((z - self.z_lo) / self.fine_dz).astype(np.int64), self.nzf - 1)
+        self.fine += np.bincount(ix * self.nzf + iz, minlength=self.fine.size).reshape(self.fine.shape)
+        zw = z[d < self.z0_within_m]
+        self.n_within += zw.size
+        self.sum_within += float(zw.sum())
+        self.sumsq_within += float(np.square(zw).sum())
+        return int(d.size)
+
+    def finish(self, z0_rule: str = "max", min_count: int = 5) -> Profile:
+        """Mode profile and Z0 (see :func:`compute_profile`)."""
+        if z0_rule not in ("max", "mean"):
+            raise MelangeError(f"unknown Z0 rule {z0_rule!r} (max or mean)")
+        n_points = int(self.fine.sum())
+        if n_points == 0:
+            raise MelangeError("no valid elevations on the seaward side of the terminus")
+        if self.n_within == 0:
+            raise MelangeError(f"no valid elevations within {self.z0_within_m:g} m of the terminus")
+        occupied = np.flatnonzero(self.fine.sum(axis=1))
+        nx_used = (occupied[-1] // 4 + 1) * 4  # trim empty far bins, keep 4x alignment
+        fine = self.fine[:nx_used]
+
+        def edges(n, w, lo=0.0):
+            return lo + np.arange(n + 1) * w
+
+        z0_by = {}
+        for fx in (1, 2, 4):
+            for fz in (1, 2, 4):
+                h = _coarsen(fine, fx, fz) if (fx, fz) != (1, 1) else fine
+                xe = edges(h.shape[0], self.fine_dx * fx)
+                ze = edges(h.shape[1], self.fine_dz * fz, self.z_lo)
+                z0_by[f"dx{self.fine_dx * fx:g}_dz{self.fine_dz * fz:g}"] = _z0_max(
+                    h, xe, ze, self.z0_within_m, min_count)
+        main = _coarsen(fine, 2, 2)
+        x_edges = edges(main.shape[0], self.bins.dx)
+        z_edges = edges(main.shape[1], self.bins.dz, self.z_lo)
+        prof, counts = _mode_profile(main, z_edges, min_count)
+        if z0_rule == "max":
+            z0 = z0_by[f"dx{self.bins.dx:g}_dz{self.bins.dz:g}"]
+            if not np.isfinite(z0):
+                raise MelangeError(
+                    f"fewer than {min_count} points in every distance bin within "
+                    f"{self.z0_within_m:g} m of the terminus")
+            spread = float(np.std([v for v in z0_by.values() if np.isfinite(v)]))
+        else:
+            n = self.n_within
+            z0 = self.sum_within / n
+            var = max(self.sumsq_within / n - z0 * z0, 0.0)
+            spread = float(np.sqrt(var / n))
+        return Profile(x_edges, z_edges, main, prof, counts, float(z0), spread, z0_rule, z0_by,
+                       n_points, int(self.n_within))
+
+
 def compute_profile(
     distance: np.ndarray,
     elevation: np.ndarray,
@@ -261,61 +411,10 @@ def compute_profile(
         ``mean``: mean elevation of all points within ``z0_within_m`` (TLS), spread = its
         standard error.
     """
-    if bins.dx <= 0 or bins.dz <= 0 or not np.isfinite([bins.dx, bins.dz]).all():
-        raise MelangeError(f"bin widths must be positive, got dx={bins.dx}, dz={bins.dz}")
-    if z0_within_m <= 0:
-        raise MelangeError(f"--z0-within must be positive, got {z0_within_m}")
-    if z0_rule not in ("max", "mean"):
-        raise MelangeError(f"unknown Z0 rule {z0_rule!r} (max or mean)")
     d = np.asarray(distance, float)
-    z = np.asarray(elevation, float)
-    keep = np.isfinite(d) & np.isfinite(z) & (d >= 0) & (z <= iceberg_max_m) & (z >= z_min_m)
-    if max_distance_m is not None:
-        keep &= d < max_distance_m
-    d, z = d[keep], z[keep]
-    if d.size == 0:
-        raise MelangeError("no valid elevations on the seaward side of the terminus")
-    within = d < z0_within_m
-    n_within = int(within.sum())
-    if n_within == 0:
-        raise MelangeError(f"no valid elevations within {z0_within_m:g} m of the terminus")
-
-    fine_dx, fine_dz = bins.dx / 2, bins.dz / 2
-    z_lo = np.floor(z_min_m / (4 * fine_dz)) * 4 * fine_dz  # aligned for 2x and 4x coarsening
-    d_top = d.max()
-    nxf = int(np.ceil((d_top + 1e-9) / (4 * fine_dx))) * 4
-    nzf = int(np.ceil((iceberg_max_m - z_lo + 1e-9) / (4 * fine_dz))) * 4
-    ix = np.minimum((d / fine_dx).astype(np.int64), nxf - 1)
-    iz = np.minimum(((z - z_lo) / fine_dz).astype(np.int64), nzf - 1)
-    fine = np.bincount(ix * nzf + iz, minlength=nxf * nzf).reshape(nxf, nzf)
-
-    def edges(n, w, lo=0.0):
-        return lo + np.arange(n + 1) * w
-
-    z0_by = {}
-    for fx in (1, 2, 4):
-        for fz in (1, 2, 4):
-            h = _coarsen(fine, fx, fz) if (fx, fz) != (1, 1) else fine
-            xe = edges(h.shape[0], fine_dx * fx)
-            ze = edges(h.shape[1], fine_dz * fz, z_lo)
-            z0_by[f"dx{fine_dx * fx:g}_dz{fine_dz * fz:g}"] = _z0_max(
-                h, xe, ze, z0_within_m, min_count)
-
-    main = _coarsen(fine, 2, 2)
-    x_edges = edges(main.shape[0], bins.dx)
-    z_edges = edges(main.shape[1], bins.dz, z_lo)
-    prof, counts = _mode_profile(main, z_edges, min_count)
-    if z0_rule == "max":
-        z0 = z0_by[f"dx{bins.dx:g}_dz{bins.dz:g}"]
-        if not np.isfinite(z0):
-            raise MelangeError(
-                f"fewer than {min_count} points in every distance bin within {z0_within_m:g} m "
-                "of the terminus")
-        choices = np.array([v for v in z0_by.values() if np.isfinite(v)])
-        spread = float(np.std(choices))
-    else:
-        zw = z[within]
-        z0 = float(np.mean(zw))
-        spread = float(np.std(zw) / np.sqrt(zw.size))
-    return Profile(x_edges, z_edges, main, prof, counts, float(z0), spread, z0_rule, z0_by,
-                   int(d.size), n_within)
+    if max_distance_m is None:
+        finite = d[np.isfinite(d)]
+        max_distance_m = float(finite.max()) + 1e-6 if finite.size else 1.0
+    acc = ProfileAccumulator(bins, max_distance_m, z0_within_m, iceberg_max_m, z_min_m)
+    acc.add(d, elevation)
+    return acc.finish(z0_rule, min_count)

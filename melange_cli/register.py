@@ -143,22 +143,38 @@ class SeaLevelCheck:
     bin_m: float
 
 
-def sea_level_check(corrected: np.ndarray, bin_m: float = SEA_LEVEL_BIN_M,
-                    lower: float = -20.0, upper: float = 60.0) -> SeaLevelCheck:
-    """The most common corrected elevation must not lie below sea level.
+class SeaLevelHistogram:
+    """Counts of corrected fjord elevations in ``bin_m`` bins aligned on 0, accumulated by chunk.
 
-    The peak is the centre of the fullest ``bin_m`` bin (bins aligned on 0); it passes when its bin
-    reaches up to sea level or above (peak centre >= −bin/2). Values outside [lower, upper] m
-    (blunders, tall icebergs) are ignored.
+    Values outside [lower, upper) m (blunders, tall icebergs) are ignored.
     """
-    z = np.asarray(corrected, float)
-    z = z[np.isfinite(z) & (z >= lower) & (z < upper)]
-    if z.size == 0:
-        raise MelangeError("no valid corrected elevations in the fjord for the sea-level check")
-    k = np.floor((z - lower) / bin_m).astype(np.int64)
-    counts = np.bincount(k)
-    peak = lower + (np.argmax(counts) + 0.5) * bin_m
-    return SeaLevelCheck(float(peak), bool(peak >= -bin_m / 2), bin_m)
+
+    def __init__(self, bin_m: float = SEA_LEVEL_BIN_M, lower: float = -20.0, upper: float = 60.0):
+        self.bin_m, self.lower = bin_m, lower
+        self.counts = np.zeros(int(round((upper - lower) / bin_m)), np.int64)
+
+    def add(self, corrected: np.ndarray) -> None:
+        k = np.floor((np.asarray(corrected, float) - self.lower) / self.bin_m)
+        k = k[np.isfinite(k) & (k >= 0) & (k < self.counts.size)].astype(np.int64)
+        self.counts += np.bincount(k, minlength=self.counts.size)
+
+    def check(self) -> SeaLevelCheck:
+        """The most common corrected elevation must not lie below sea level.
+
+        The peak is the centre of the fullest bin; it passes when that bin reaches sea level or
+        above (peak centre >= -bin/2).
+        """
+        if self.counts.sum() == 0:
+            raise MelangeError("no valid corrected elevations in the fjord for the sea-level check")
+        peak = self.lower + (np.argmax(self.counts) + 0.5) * self.bin_m
+        return SeaLevelCheck(float(peak), bool(peak >= -self.bin_m / 2), self.bin_m)
+
+
+def sea_level_check(corrected: np.ndarray, bin_m: float = SEA_LEVEL_BIN_M) -> SeaLevelCheck:
+    """Sea-level check (paper §3.3) of an array of corrected elevations (m)."""
+    h = SeaLevelHistogram(bin_m)
+    h.add(corrected)
+    return h.check()
 
 
 def coarse_axes(bounds: tuple[float, float, float, float], step_m: float):

@@ -16,7 +16,7 @@ from . import physics
 from .config import ICEBERG_MAX_M, PHI0, RHO_I, RHO_W, Z0_ERROR_M, Ranged
 from .errors import MelangeError
 from .io import records
-from .io.rasters import Grid, open_raster, raster_bounds, read_window, read_window_in_crs
+from .io.rasters import Grid, open_raster, raster_bounds, read_window
 from .io.strips import parse_strip_name
 
 PIPELINE_CRS = "EPSG:3413"
@@ -116,32 +116,89 @@ def sample_raster(src, x: np.ndarray, y: np.ndarray, crs: str = PIPELINE_CRS) ->
     return grid.bilinear(sx, sy)
 
 
-def read_masked(src, region) -> tuple[Grid, np.ndarray, np.ndarray, np.ndarray]:
-    """Read the window of ``src`` over ``region`` (EPSG:3413 polygon) and its valid pixels inside.
+def iter_region_pixels(src, region, subsample: int = 1):
+    """Valid pixels of ``src`` inside ``region`` (EPSG:3413 polygon), one row block at a time.
 
-    Returns
-    -------
-    grid : Grid in the raster's CRS
-    z : values of the valid pixels inside the region
-    x, y : their EPSG:3413 coordinates (m)
+    Yields
+    ------
+    block : Grid
+        The block as read (raster CRS).
+    rows, cols : ndarray
+        Indices of the valid pixels inside the region within the block.
+    z : ndarray
+        Their values.
+    x, y : ndarray
+        Their EPSG:3413 coordinates (m).
     """
     from rasterio.features import geometry_mask
 
+    from .io.rasters import iter_blocks
+
     crs = src.crs.to_string()
-    grid = read_window_in_crs(src, region.bounds)
-    if grid is None:
-        raise MelangeError("raster does not cover the fjord", src.name)
-    inside = geometry_mask([_geom_to_crs(region, crs)], out_shape=grid.shape,
-                           transform=grid.transform(), invert=True)
-    ok = inside & np.isfinite(grid.values)
-    rows, cols = np.nonzero(ok)
-    xc, yc = grid.centres()
-    x, y = _to_crs(xc[cols], yc[rows], crs, PIPELINE_CRS)
-    return grid, grid.values[rows, cols], np.asarray(x), np.asarray(y)
+    region_src = _geom_to_crs(region, crs)
+    for block in iter_blocks(src, region.bounds, PIPELINE_CRS, subsample=subsample):
+        inside = geometry_mask([region_src], out_shape=block.shape, transform=block.transform(),
+                               invert=True)
+        rows, cols = np.nonzero(inside & np.isfinite(block.values))
+        xc, yc = block.centres()
+        x, y = _to_crs(xc[cols], yc[rows], crs, PIPELINE_CRS)
+        yield block, rows, cols, block.values[rows, cols], np.asarray(x), np.asarray(y)
+
+
+def geoid_on_block(geo: Grid, block: Grid) -> np.ndarray:
+    """N (m) at every pixel of ``block``: separable on the lattice when both are EPSG:3413."""
+    xc, yc = block.centres()
+    if _transformer(block.crs, geo.crs) is None:
+        return geo.bilinear_lattice(xc, yc)
+    gx, gy = np.meshgrid(xc, yc)
+    x, y = _to_crs(gx.ravel(), gy.ravel(), block.crs, geo.crs)
+    return geo.bilinear(np.asarray(x), np.asarray(y)).reshape(block.shape)
 
 
 def _ranged(value, low, high) -> Ranged:
     return Ranged(float(value), float(low), float(high))
+
+
+class _BlockWriter:
+    """Writes a corrected DEM over the region's window block by block, atomically."""
+
+    def __init__(self, path: str, src, region, overwrite: bool):
+        import rasterio
+
+        from .io.rasters import _bounds_in_src, _window
+
+        records.check_output(path, overwrite)
+        b, margin = _bounds_in_src(src, region.bounds, PIPELINE_CRS)
+        row0, row1, col0, col1 = _window(src, b, margin)
+        t = src.transform
+        self.path, self.overwrite = Path(path), overwrite
+        self.tmp = self.path.with_name(f".{self.path.name}.partial")
+        self.x0, self.y0, self.res = t.c + col0 * t.a, t.f + row0 * t.e, abs(t.a)
+        self.dst = rasterio.open(
+            self.tmp, "w", driver="GTiff", width=col1 - col0, height=row1 - row0, count=1,
+            dtype="float32", crs=src.crs, nodata=-9999.0, compress="deflate", tiled=True,
+            transform=rasterio.transform.from_origin(self.x0, self.y0, self.res, self.res))
+
+    def write(self, block: Grid, values: np.ndarray) -> None:
+        from rasterio.windows import Window
+
+        row = int(round((self.y0 - block.y0) / self.res))
+        col = int(round((block.x0 - self.x0) / self.res))
+        data = np.where(np.isfinite(values), values, -9999.0).astype(np.float32)
+        self.dst.write(data, 1, window=Window(col, row, data.shape[1], data.shape[0]))
+
+    def close(self, tags: dict) -> None:
+        import os
+
+        self.dst.update_tags(**tags)
+        self.dst.close()
+        records.check_output(self.path, self.overwrite)
+        os.replace(self.tmp, self.path)
+
+    def abort(self) -> None:
+        if not self.dst.closed:
+            self.dst.close()
+        self.tmp.unlink(missing_ok=True)
 
 
 # --------------------------------------------------------------------------- geoid
@@ -209,7 +266,7 @@ def run_register(
     """Register a strip to a mosaic on rock segments, add geoid and tide, check sea level."""
     from .io.tables import read_tide_csv
     from .io.vectors import read_lines, read_polygon
-    from .register import estimate_offset, sample_points, sea_level_check, tide_at
+    from .register import SeaLevelHistogram, estimate_offset, sample_points, tide_at
 
     require_files(strip=strip, mosaic=mosaic, rock_segments=rock, fjord=fjord, geoid=geoid,
                   tide=tide)
@@ -256,27 +313,33 @@ def run_register(
         except MelangeError as exc:
             raise MelangeError(exc.message, strip) from None
 
-        grid, z, px, py = read_masked(s_src, fjord_poly)
-        if z.size == 0:
-            raise MelangeError("strip has no valid pixels inside the fjord (all nodata)", strip)
         geo, geoid_source = geoid_grid(fjord_poly.bounds, geoid, geoid_height)
-        n_pix = geo.bilinear(px, py)
-        corrected = z + off.offset_m - n_pix - tide_m
-        check = sea_level_check(corrected)
-
-        if write_dem:
-            from .io.rasters import write_geotiff
-
-            xc, yc = grid.centres()
-            gx, gy = np.meshgrid(xc, yc)
-            wx, wy = _to_crs(gx.ravel(), gy.ravel(), grid.crs, PIPELINE_CRS)
-            n_full = geo.bilinear(np.asarray(wx), np.asarray(wy)).reshape(grid.shape)
-            out = Grid(grid.values + off.offset_m - n_full - tide_m, grid.x0, grid.y0,
-                       grid.dx, grid.dy, grid.crs)
-            write_geotiff(write_dem, out, overwrite, tags={
-                "ACQUISITION_TIME": _iso(when), "UNITS": "m",
-                "VERTICAL_DATUM": "sea level at acquisition (strip + offset - geoid - tide)",
-                "SOURCE": f"melange register {Path(strip).name}"})
+        hist = SeaLevelHistogram()
+        n_sum, n_min, n_max, n_pix = 0.0, np.inf, -np.inf, 0
+        dem_out = _BlockWriter(write_dem, s_src, fjord_poly, overwrite) if write_dem else None
+        try:
+            for block, rows, cols, z, _, _ in iter_region_pixels(s_src, fjord_poly):
+                n_block = geoid_on_block(geo, block)
+                corrected = block.values + off.offset_m - n_block - tide_m
+                if dem_out:
+                    dem_out.write(block, corrected)
+                n = n_block[rows, cols]
+                hist.add(corrected[rows, cols])
+                if z.size:
+                    n_sum += float(n.sum())
+                    n_min, n_max = min(n_min, float(n.min())), max(n_max, float(n.max()))
+                    n_pix += z.size
+            if n_pix == 0:
+                raise MelangeError("strip has no valid pixels inside the fjord (all nodata)", strip)
+            check = hist.check()
+            if dem_out:
+                dem_out.close(tags={
+                    "ACQUISITION_TIME": _iso(when), "UNITS": "m",
+                    "VERTICAL_DATUM": "sea level at acquisition (strip + offset - geoid - tide)",
+                    "SOURCE": f"melange register {Path(strip).name}"})
+        finally:
+            if dem_out:
+                dem_out.abort()
 
     name = parse_strip_name(strip)
     status = "ok" if check.ok else "flagged"
@@ -287,9 +350,9 @@ def run_register(
         "registered": True,
         **{k: v for k, v in off.as_dict().items() if k != "segments"},
         "segments": [asdict(s) for s in off.segments],
-        "geoid_m": float(np.mean(n_pix)),
-        "geoid_min_m": float(np.min(n_pix)),
-        "geoid_max_m": float(np.max(n_pix)),
+        "geoid_m": n_sum / n_pix,
+        "geoid_min_m": n_min,
+        "geoid_max_m": n_max,
         "geoid_source": geoid_source,
         "tide_m": tide_m,
         "tide_source": tide_source,
@@ -301,7 +364,7 @@ def run_register(
         "status": status,
         "reason": None if check.ok else (
             f"most common corrected fjord elevation {check.peak_m:.2f} m is below sea level"),
-        "n_fjord_pixels": int(z.size),
+        "n_fjord_pixels": n_pix,
         "geoid_grid": grid_to_record(geo),
         "corrected_dem": str(write_dem) if write_dem else None,
         "provenance": records.provenance(
@@ -333,13 +396,15 @@ def run_profile(
     plot: str | None = None,
     overwrite: bool = False,
     min_count: int = 5,
+    subsample: int = 1,
 ) -> dict:
     """Distance × elevation density, mode profile and Z0 of a strip; writes netCDF."""
     from .io.vectors import read_lines, read_polygon
     from .profile import (
         Bins,
-        compute_profile,
+        ProfileAccumulator,
         distance_to_polyline,
+        max_distance,
         seaward_region,
         segments_of,
         select_terminus,
@@ -375,24 +440,30 @@ def run_profile(
     except MelangeError as exc:
         raise MelangeError(exc.message, terminus) from None
 
-    with open_raster(source, "source raster") as src:
-        if not _overlaps(raster_bounds(src), region.bounds):
-            raise MelangeError("raster does not overlap the seaward part of the fjord", source)
-        _, z, px, py = read_masked(src, region)
-    if z.size == 0:
-        raise MelangeError("no valid pixels on the seaward side of the terminus", source)
-    if reg is not None:
-        n = grid_from_record(reg["geoid_grid"]).bilinear(px, py)
-        if not np.isfinite(n).all():
-            raise MelangeError("the registration's geoid grid does not cover this raster",
-                               registration)
-        z = z + reg["offset_m"] - n - reg["tide_m"]
-    dist = distance_to_polyline(px, py, segments_of(inside))
+    segs = segments_of(inside)
+    geo = grid_from_record(reg["geoid_grid"]) if reg is not None else None
     try:
-        prof = compute_profile(dist, z, Bins(dx, dz), z0_stat, z0_within, iceberg_max,
-                               min_count=min_count)
+        acc = ProfileAccumulator(Bins(dx, dz), max_distance(region, segs), z0_within, iceberg_max)
+        with open_raster(source, "source raster") as src:
+            if not _overlaps(raster_bounds(src), region.bounds):
+                raise MelangeError("raster does not overlap the seaward part of the fjord", source)
+            n_valid = 0
+            for block, rows, cols, z, px, py in iter_region_pixels(src, region, subsample):
+                if z.size == 0:
+                    continue
+                n_valid += z.size
+                if geo is not None:
+                    n = geoid_on_block(geo, block)[rows, cols]
+                    if not np.isfinite(n).all():
+                        raise MelangeError("the registration's geoid grid does not cover this "
+                                           "raster", registration)
+                    z = z + reg["offset_m"] - n - reg["tide_m"]
+                acc.add(distance_to_polyline(px, py, segs), z)
+        if n_valid == 0:
+            raise MelangeError("no valid pixels on the seaward side of the terminus", source)
+        prof = acc.finish(z0_stat, min_count)
     except MelangeError as exc:
-        raise MelangeError(exc.message, source) from None
+        raise MelangeError(exc.message, exc.path or source) from None
 
     rec = {
         "z0_m": prof.z0_m,
@@ -415,7 +486,8 @@ def run_profile(
             {"source": source, "registration": registration, "terminus": terminus,
              "fjord": fjord},
             {"seaward": list(seaward), "dx": dx, "dz": dz, "iceberg_max": iceberg_max,
-             "z0_within": z0_within, "z0_stat": z0_stat, "min_count": min_count}),
+             "z0_within": z0_within, "z0_stat": z0_stat, "min_count": min_count,
+             "subsample": subsample}),
     }
     if output:
         records.write_netcdf(output, _profile_dataset(prof, rec), overwrite)

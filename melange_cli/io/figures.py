@@ -29,9 +29,7 @@ def plot_profile(prof, path: str | Path, title: str = "", overwrite: bool = Fals
                label=f"Z0 = {prof.z0_m:.2f} ± {prof.z0_spread_m:.2f} m ({prof.z0_rule})")
     ax.set_xlabel("distance from terminus (km)")
     ax.set_ylabel("elevation above sea level (m)")
-    finite = prof.mode_profile[np.isfinite(prof.mode_profile)]
-    top = max(float(finite.max()) if finite.size else 1.0, prof.z0_m) + 5
-    ax.set_ylim(max(ze[0], -3), min(ze[-1], top))
+    ax.set_ylim(max(ze[0], -3), ze[-1])
     ax.set_title(title or "melange elevation profile", fontsize=9)
     ax.legend(loc="upper right", fontsize=8)
     fig.colorbar(mesh, ax=ax, label="number of pixels")

@@ -83,6 +83,32 @@ class Grid:
         return np.where(inside, out, np.nan)
 
 
+    def bilinear_lattice(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+        """Bilinear interpolation on the lattice xs × ys (1-D, this grid's CRS) → (len(ys), len(xs)).
+
+        Separable: two 1-D interpolations, so a smooth coarse field (the geoid) is evaluated at
+        millions of pixels in a few array operations. NaN outside the grid.
+        """
+
+        def axis(f, n):
+            f = np.where((f > -0.5) & (f < 0), 0.0, f)
+            f = np.where((f > n - 1) & (f < n - 0.5), n - 1.0, f)
+            inside = (f >= 0) & (f <= n - 1)
+            f = np.where(inside, f, 0.0)
+            i0 = np.minimum(np.floor(f).astype(np.intp), max(n - 2, 0))
+            i1 = np.minimum(i0 + 1, n - 1)
+            return i0, i1, f - i0, inside
+
+        ny, nx = self.shape
+        j0, j1, tx, okx = axis((np.asarray(xs, float) - self.x0) / self.dx - 0.5, nx)
+        i0, i1, ty, oky = axis((self.y0 - np.asarray(ys, float)) / self.dy - 0.5, ny)
+        rows = self.values[:, j0] * (1 - tx) + self.values[:, j1] * tx
+        out = rows[i0] * (1 - ty)[:, None] + rows[i1] * ty[:, None]
+        out[~oky] = np.nan
+        out[:, ~okx] = np.nan
+        return out
+
+
 def _check_georeferencing(src, path: str) -> None:
     from pyproj import CRS, Transformer
 
@@ -192,6 +218,35 @@ def _nodata_to_nan(arr: np.ndarray, nodata) -> np.ndarray:
     return out
 
 
+def _window(src, bounds: tuple[float, float, float, float], margin_px: int = 1):
+    """Pixel window (row0, row1, col0, col1) of ``src`` covering ``bounds``; None if disjoint."""
+    from rasterio.windows import from_bounds
+
+    left, bottom, right, top = bounds
+    win = from_bounds(left, bottom, right, top, transform=src.transform)
+    col0 = max(int(np.floor(win.col_off)) - margin_px, 0)
+    row0 = max(int(np.floor(win.row_off)) - margin_px, 0)
+    col1 = min(int(np.ceil(win.col_off + win.width)) + margin_px, src.width)
+    row1 = min(int(np.ceil(win.row_off + win.height)) + margin_px, src.height)
+    if col1 <= col0 or row1 <= row0:
+        return None
+    return row0, row1, col0, col1
+
+
+def _read_rows(src, row0: int, row1: int, col0: int, col1: int, band: int = 1) -> Grid:
+    from rasterio.windows import Window
+
+    window = Window(col0, row0, col1 - col0, row1 - row0)
+    values = _nodata_to_nan(src.read(band, window=window, masked=False), src.nodata)
+    t = src.window_transform(window)
+    dx, dy, y0 = t.a, -t.e, t.f
+    if dy < 0:  # south-up raster: flip to north-up
+        values = values[::-1]
+        dy = -dy
+        y0 = t.f + t.e * values.shape[0]
+    return Grid(values, t.c, y0, dx, dy, src.crs.to_string())
+
+
 def read_window(
     src, bounds: tuple[float, float, float, float], band: int = 1, margin_px: int = 1
 ) -> Grid | None:
@@ -200,43 +255,46 @@ def read_window(
     Returns None when the bounds miss the raster. A margin of whole pixels is added so that
     bilinear sampling at the edge of ``bounds`` has its neighbours.
     """
-    from rasterio.windows import Window, from_bounds
+    win = _window(src, bounds, margin_px)
+    return None if win is None else _read_rows(src, *win, band=band)
 
-    left, bottom, right, top = bounds
-    win = from_bounds(left, bottom, right, top, transform=src.transform)
-    col0 = int(np.floor(win.col_off)) - margin_px
-    row0 = int(np.floor(win.row_off)) - margin_px
-    col1 = int(np.ceil(win.col_off + win.width)) + margin_px
-    row1 = int(np.ceil(win.row_off + win.height)) + margin_px
-    col0, row0 = max(col0, 0), max(row0, 0)
-    col1, row1 = min(col1, src.width), min(row1, src.height)
-    if col1 <= col0 or row1 <= row0:
-        return None
-    window = Window(col0, row0, col1 - col0, row1 - row0)
-    arr = src.read(band, window=window, masked=False)
-    t = src.window_transform(window)
-    values = _nodata_to_nan(arr, src.nodata)
-    dx, dy = t.a, -t.e
-    if dy < 0:  # south-up raster: flip to north-up
-        values = values[::-1]
-        dy = -dy
-        y0 = t.f + t.e * values.shape[0]
-    else:
-        y0 = t.f
-    return Grid(values, t.c, y0, dx, dy, src.crs.to_string())
+
+def _bounds_in_src(src, bounds: tuple[float, float, float, float], crs: str):
+    from pyproj import CRS
+    from rasterio.warp import transform_bounds
+
+    if CRS.from_user_input(src.crs) == CRS.from_user_input(crs):
+        return bounds, 1
+    return transform_bounds(crs, src.crs, *bounds, densify_pts=21), 2
 
 
 def read_window_in_crs(
     src, bounds_3413: tuple[float, float, float, float], dst_crs: str = "EPSG:3413"
 ) -> Grid | None:
     """Read the window of ``src`` that covers ``bounds_3413`` given in ``dst_crs``."""
-    from pyproj import CRS
-    from rasterio.warp import transform_bounds
+    b, margin = _bounds_in_src(src, bounds_3413, dst_crs)
+    return read_window(src, b, margin_px=margin)
 
-    if CRS.from_user_input(src.crs) == CRS.from_user_input(dst_crs):
-        return read_window(src, bounds_3413)
-    b = transform_bounds(dst_crs, src.crs, *bounds_3413, densify_pts=21)
-    return read_window(src, b, margin_px=2)
+
+def iter_blocks(src, bounds: tuple[float, float, float, float], crs: str = "EPSG:3413",
+                block_rows: int = 512, subsample: int = 1) -> Iterator[Grid]:
+    """Row blocks of the window of ``src`` over ``bounds`` (given in ``crs``), top to bottom.
+
+    Memory stays at one block whatever the window size. ``subsample`` > 1 keeps every n-th row
+    and column (the same lattice across blocks).
+    """
+    b, margin = _bounds_in_src(src, bounds, crs)
+    win = _window(src, b, margin)
+    if win is None:
+        return
+    row0, row1, col0, col1 = win
+    k = max(int(subsample), 1)
+    step = max(block_rows // k, 1) * k
+    for r in range(row0, row1, step):
+        g = _read_rows(src, r, min(r + step, row1), col0, col1)
+        if k > 1:
+            g = Grid(g.values[::k, ::k], g.x0, g.y0, g.dx * k, g.dy * k, g.crs)
+        yield g
 
 
 def raster_bounds(src, dst_crs: str = "EPSG:3413") -> tuple[float, float, float, float]:
