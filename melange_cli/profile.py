@@ -321,6 +321,7 @@ class ProfileAccumulator:
         self.nzf = int(np.ceil((iceberg_max_m - self.z_lo + 1e-9) / (4 * self.fine_dz))) * 4
         self.fine = np.zeros((self.nxf, self.nzf), np.int64)
         self.n_within = 0
+        self.n_above = 0  # pixels above the iceberg cut-off (dropped)
         self.sum_within = 0.0
         self.sumsq_within = 0.0
 
@@ -328,6 +329,7 @@ class ProfileAccumulator:
         """Add points (distance m, elevation m); returns how many were kept."""
         d = np.asarray(distance, float)
         z = np.asarray(elevation, float)
+        self.n_above += int(np.count_nonzero(z > self.iceberg_max_m))
         keep = ((d >= 0) & (d < self.max_distance_m) & (z <= self.iceberg_max_m)
                 & (z >= self.z_min_m))  # NaN compares False: dropped
         d, z = d[keep], z[keep]
@@ -345,6 +347,10 @@ class ProfileAccumulator:
         if z0_rule not in ("max", "mean"):
             raise MelangeError(f"unknown Z0 rule {z0_rule!r} (max or mean)")
         n_points = int(self.fine.sum())
+        if self.n_above > n_points:
+            raise MelangeError(
+                f"{self.n_above} of {self.n_above + n_points} pixels on the chosen side lie above "
+                f"{self.iceberg_max_m:g} m: is the seaward point on the glacier side of the terminus?")
         if n_points == 0:
             raise MelangeError("no valid elevations on the seaward side of the terminus")
         if self.n_within == 0:

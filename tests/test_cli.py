@@ -249,6 +249,30 @@ def test_seaward_point_outside_fjord(run, tmp_path):
     assert_clean_failure(r, "seaward point", out=out)
 
 
+def test_seaward_point_on_glacier_side(run, tmp_path, truth):
+    d, _ = run
+    import shapely
+    from shapely.geometry import shape
+
+    fjord = shape(json.loads((SAMPLE / "fjord.geojson").read_text())["features"][0]["geometry"])
+    term = json.loads((SAMPLE / "terminus.geojson").read_text())["features"]
+    line = next(shape(f["geometry"]) for f in term if f["properties"]["date"] == truth["terminus_date"])
+    glacier = [g for g in shapely.ops.split(fjord, line).geoms
+               if not g.contains(shapely.Point(*truth["seaward_xy"]))]
+    p = max(glacier, key=lambda g: g.area).representative_point()
+    out = tmp_path / "p.nc"
+    r = invoke(*profile_args(out, d / "registration.json", **{"--seaward": f"{p.x},{p.y}"}))
+    assert_clean_failure(r, "glacier side", out=out)
+
+
+def test_unreadable_mosaic(tmp_path):
+    bad = tmp_path / "mosaic.tif"
+    bad.write_bytes(b"II*\x00garbage")
+    out = tmp_path / "r.json"
+    assert_clean_failure(invoke(*register_args(out, **{"--mosaic": bad})), "mosaic.tif", "cannot read",
+                         out=out)
+
+
 @pytest.mark.parametrize(
     "args, needle",
     [
