@@ -301,6 +301,117 @@ def force(thick_json, h0, z0, phi0, phi0_range, method, seed, z0_error, rho_i, r
     _emit(rec, as_json, ("h0_m", "fw_n_per_m", "fw_low_n_per_m", "fw_high_n_per_m", "method"))
 
 
+# --------------------------------------------------------------------------- batches
+@cli.command("check-config")
+@click.argument("config", type=click.Path(dir_okay=False))
+def check_config(config):
+    """Validate a terminus config (config/termini/<id>.toml), reporting every problem at once.
+
+    Checks keys (unknown, missing, conflicting), types and ranges, and that every file it names
+    exists (paths are relative to the config file). Exit code 0 when valid.
+
+    \b
+    Example:
+      melange check-config config/termini/sample_helheim.toml
+    """
+    from .io.configs import read_terminus_config
+
+    cfg = read_terminus_config(config)
+    click.echo(f"{config}: ok ({cfg.id}, {cfg.name}; {len(cfg.mosaic)} mosaic file(s))")
+
+
+@cli.command()
+@click.argument("strips_dirs", nargs=-1, required=True, type=click.Path(file_okay=False),
+                metavar="STRIPS_DIR...")
+@click.option("--terminus", "terminus_cfg", required=True, type=click.Path(dir_okay=False),
+              help="Terminus config TOML (config/termini/<id>.toml).")
+@output_opt("CSV", required=True)
+@click.option("-j", "--jobs", type=click.IntRange(1), default=1, show_default=True,
+              help="Worker processes on this machine.")
+@click.option("--scheduler", metavar="ADDRESS",
+              help="Run on an existing Dask distributed cluster (e.g. tcp://host:8786).")
+@click.option("--resume", is_flag=True, help="Keep the rows already in the CSV; run the rest.")
+@click.option("--force", is_flag=True, help="Redo every strip, replacing the CSV and records.")
+def catalog(strips_dirs, terminus_cfg, output, jobs, scheduler, resume, force):
+    """Run register → profile → thickness → force on every strip under STRIPS_DIR... .
+
+    Strips are SETSM `*_dem.tif` files (searched recursively); a `*_bitmask.tif` beside a strip
+    is applied, and the acquisition time comes from its `*_meta.txt` when present, else from the
+    name's date (the `time_source` column says which). Each strip is classified as advance,
+    retreat, alternating, stationary or unknown from the config's terminus-position series.
+
+    \b
+    Output: one CSV row per strip — terminus_id, strip_id, sensor, acquisition_time, state,
+    offset_m, geoid_m, tide_m, sea_level_ok, z0_m, z0_spread_m, h0_m (+ bounds), fw_n_per_m
+    (+ bounds, N/m), n_points, status (ok, flagged, failed, skipped), reason, run_time_s,
+    version — and per-strip records in <CSV stem>_records/<strip_id>/. A failing strip gets a
+    failed row and the batch goes on; strips whose bounds miss the fjord are skipped before any
+    pixel is read. The CSV is rewritten atomically after each strip, so an interrupted run leaves
+    a valid catalog that --resume continues.
+
+    \b
+    Examples:
+      melange catalog strips/helheim --terminus config/termini/helheim.toml -o helheim.csv -j 2
+      melange catalog strips/ --terminus cfg.toml -o cat.csv --scheduler tcp://10.0.0.5:8786
+    """
+    from .catalog import run_catalog
+    from .io.configs import read_terminus_config
+
+    cfg = read_terminus_config(terminus_cfg)
+    counts: dict[str, int] = {}
+    bars = []
+
+    def on_start(n):
+        bars.append(click.progressbar(length=n, label=f"{cfg.id}: strips", file=sys.stderr,
+                                      show_pos=True))
+        bars[0].__enter__()
+
+    def progress(row):
+        counts[row["status"]] = counts.get(row["status"], 0) + 1
+        if row["status"] == "failed":
+            log.warning("%s: %s", row["strip_id"], row["reason"])
+        bars[0].update(1)
+
+    try:
+        rows = run_catalog(strips_dirs, cfg, output, jobs=jobs, scheduler=scheduler,
+                           resume=resume, force=force, progress=progress, on_start=on_start)
+    finally:
+        if bars:
+            bars[0].__exit__(None, None, None)
+    summary = ", ".join(f"{v} {k}" for k, v in sorted(counts.items())) or "nothing new to run"
+    click.echo(f"{output}: {len(rows)} strips ({summary})")
+
+
+@cli.command()
+@click.argument("catalogs", nargs=-1, required=True, type=click.Path(dir_okay=False),
+                metavar="CATALOG.csv...")
+@output_opt("CSV", required=True)
+@click.option("--plot", type=click.Path(dir_okay=False),
+              help="Figure like the paper's Fig. 7b (Z0, H0, F/W by terminus state).")
+@overwrite_opt
+def summarize(catalogs, output, plot, overwrite):
+    """Summarise catalogs by terminus state, per terminus and over all termini.
+
+    Strips with status ok in state advance or retreat count; per group: the number of strips,
+    the mean Z0 (m), and H0 (m) and F/W (N/m) with bounds computed from that mean (as the paper's
+    averages), the mean of the per-strip F/W, and the thickest advance / thinnest retreat strip
+    with its month (the paper's SI table).
+
+    \b
+    Example:
+      melange summarize catalogs/*.csv -o summary.csv --plot fig7b.png
+    """
+    from .steps import run_summarize
+
+    df = run_summarize(catalogs, output, plot, overwrite)
+    for _, r in df[df["terminus_id"] == "ALL"].iterrows():
+        if r["n_strips"]:
+            click.echo(f"{r['state']}: {r['n_strips']} strips, H0 {r['h0_m']:.0f} "
+                       f"(+{r['h0_high_m'] - r['h0_m']:.0f}, -{r['h0_m'] - r['h0_low_m']:.0f}) m, "
+                       f"F/W {r['fw_n_per_m']:.2e} N/m")
+    click.echo(f"summary written to {output}")
+
+
 # --------------------------------------------------------------------------- report & synth
 @cli.command()
 @click.argument("directory", type=click.Path(file_okay=False, exists=True))

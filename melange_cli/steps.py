@@ -16,7 +16,7 @@ from . import physics
 from .config import ICEBERG_MAX_M, PHI0, RHO_I, RHO_W, Z0_ERROR_M, Ranged
 from .errors import MelangeError
 from .io import records
-from .io.rasters import Grid, open_raster, raster_bounds, read_window
+from .io.rasters import Grid, open_raster, open_strip, raster_bounds, read_window
 from .io.strips import parse_strip_name
 
 PIPELINE_CRS = "EPSG:3413"
@@ -280,7 +280,7 @@ def run_register(
     segs = read_lines(rock, "rock segments file")
     seg_ids = [str(f.properties.get("id") or f.properties.get("name") or f"segment{i + 1}")
                for i, f in enumerate(segs)]
-    with open_raster(strip, "strip") as s_src, open_raster(mosaic, "mosaic") as m_src:
+    with open_strip(strip, "strip") as s_src, open_raster(mosaic, "mosaic") as m_src:
         when, time_source = acquisition_time(strip, time)
         # Tide before any pixel: a series that misses the time fails fast.
         if tide is not None:
@@ -346,6 +346,7 @@ def run_register(
     rec = {
         "strip": str(strip),
         "strip_id": name.strip_id if name else Path(strip).stem,
+        "bitmask": s_src.bitmask,
         "sensor": name.sensor if name else None,
         "registered": True,
         **{k: v for k, v in off.as_dict().items() if k != "segments"},
@@ -444,7 +445,7 @@ def run_profile(
     geo = grid_from_record(reg["geoid_grid"]) if reg is not None else None
     try:
         acc = ProfileAccumulator(Bins(dx, dz), max_distance(region, segs), z0_within, iceberg_max)
-        with open_raster(source, "source raster") as src:
+        with open_strip(source, "source raster") as src:
             if not _overlaps(raster_bounds(src), region.bounds):
                 raise MelangeError("raster does not overlap the seaward part of the fjord", source)
             n_valid = 0
@@ -663,3 +664,32 @@ def run_report(directory: str, output: str, truth: str | None = None,
     with records.atomic_path(output, overwrite) as tmp:
         pd.DataFrame([row]).to_csv(tmp, index=False)
     return row
+
+
+def run_summarize(catalogs, output: str, plot: str | None = None, overwrite: bool = False):
+    """Concatenate catalog CSVs, write the by-state summary (and Fig. 7b)."""
+    import pandas as pd
+
+    from .catalog import read_catalog
+    from .summary import summarize
+
+    records.check_output(output, overwrite)
+    records.check_output(plot, overwrite)
+    frames = []
+    for c in catalogs:
+        rows = read_catalog(c) if Path(c).exists() else None
+        if rows is None:
+            raise MelangeError("catalog file not found", c)
+        frames.append(pd.DataFrame(rows))
+    df = pd.concat(frames, ignore_index=True)
+    missing = {"terminus_id", "state", "z0_m", "h0_m", "fw_n_per_m"} - set(df.columns)
+    if missing:
+        raise MelangeError(f"catalogs lack column(s) {', '.join(sorted(missing))}")
+    out = summarize(df)
+    with records.atomic_path(output, overwrite) as tmp:
+        out.to_csv(tmp, index=False)
+    if plot:
+        from .io.figures import plot_summary
+
+        plot_summary(df, plot, overwrite)
+    return out

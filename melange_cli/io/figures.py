@@ -36,3 +36,48 @@ def plot_profile(prof, path: str | Path, title: str = "", overwrite: bool = Fals
     with atomic_path(path, overwrite) as tmp:
         fig.savefig(tmp, dpi=120, format=Path(path).suffix.lstrip(".") or "png")
     plt.close(fig)
+
+
+def plot_summary(catalog, path: str | Path, overwrite: bool = False) -> None:
+    """Paper Fig. 7b: Z0 of every usable strip against its date, advance vs retreat, with
+    secondary axes for H0 and F/W (central densities and φ0)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import pandas as pd
+
+    from .. import physics
+    from ..config import PHI0, RHO_I, RHO_W
+    from ..summary import usable
+
+    use = usable(catalog)
+    fig, ax = plt.subplots(figsize=(8, 5), constrained_layout=True)
+    styles = {"advance": dict(marker="^", color="tab:red", label="terminus advancing"),
+              "retreat": dict(marker="o", color="black", mfc="none", label="terminus retreating")}
+    for state, st in styles.items():
+        g = use[use["state"] == state]
+        t = pd.to_datetime(g["acquisition_time"], utc=True, format="ISO8601")
+        ax.plot(g["z0_m"].astype(float), t, ls="none", ms=6, **st)
+    ax.set_xlabel("melange freeboard at the terminus Z0 (m)")
+    ax.set_ylabel("acquisition date")
+    ri, rw, phi = RHO_I.value, RHO_W.value, PHI0.value
+    ax.set_xlim(left=0)
+    top = ax.secondary_xaxis(
+        "top", functions=(lambda z: physics.thickness(z, ri, rw),
+                          lambda h: physics.freeboard(h, ri, rw)))
+    top.set_xlabel("thickness H0 (m)")
+    zmax = float(ax.get_xlim()[1])
+    for z in np.linspace(0, zmax, 6)[1:]:
+        fw = physics.force_per_width(z, ri, rw, phi)
+        ax.annotate(f"{fw:.1e}", (z, 0), xycoords=("data", "axes fraction"),
+                    xytext=(0, -30), textcoords="offset points", ha="center", fontsize=7,
+                    color="tab:blue")
+    ax.text(0.0, -0.16, "F/W (N/m) at φ0 = 0.9:", transform=ax.transAxes, fontsize=7,
+            color="tab:blue", ha="right")
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(f"{len(use)} strips ({(use['state'] == 'advance').sum()} advance, "
+                 f"{(use['state'] == 'retreat').sum()} retreat)", fontsize=9)
+    with atomic_path(path, overwrite) as tmp:
+        fig.savefig(tmp, dpi=120, format=Path(path).suffix.lstrip(".") or "png")
+    plt.close(fig)

@@ -199,6 +199,57 @@ class _WithCRS:
         return getattr(self._src, name)
 
 
+class _Masked:
+    """A strip whose SETSM ``*_bitmask.tif`` (non-zero = bad) is applied on every read."""
+
+    def __init__(self, src, mask, mask_path: str):
+        self._src, self._mask, self.bitmask = src, mask, mask_path
+
+    def read(self, band=1, window=None, masked=False):
+        values = self._src.read(band, window=window, masked=False)
+        bad = self._mask.read(1, window=window, masked=False) != 0
+        nodata = self._src.nodata if self._src.nodata is not None else np.nan
+        return np.where(bad, np.asarray(nodata, values.dtype), values)
+
+    def close(self):
+        self._mask.close()
+        self._src.close()
+
+    def __getattr__(self, name):
+        return getattr(self._src, name)
+
+
+def bitmask_path(strip: str | Path) -> Path | None:
+    """The ``*_bitmask.tif`` beside a ``*_dem.tif`` strip, if present."""
+    p = Path(strip)
+    if not p.name.endswith("_dem.tif"):
+        return None
+    cand = p.with_name(p.name[: -len("_dem.tif")] + "_bitmask.tif")
+    return cand if cand.exists() else None
+
+
+@contextmanager
+def open_strip(path: str | Path, what: str = "strip") -> Iterator:
+    """Open a strip DEM, applying its SETSM bitmask when one lies beside it.
+
+    The yielded dataset has ``bitmask`` (the mask path or None).
+    """
+    mask_path = bitmask_path(path)
+    with open_raster(path, what) as src:
+        if mask_path is None:
+            src.bitmask = None
+            yield src
+            return
+        import rasterio
+
+        mask = rasterio.open(mask_path)
+        if (mask.width, mask.height) != (src.width, src.height) or mask.transform != src.transform:
+            mask.close()
+            raise MelangeError("bitmask grid differs from its strip's grid", mask_path)
+        yield _Masked(src, mask, str(mask_path))
+        mask.close()
+
+
 def _has_lonlat_axes(path: str) -> bool:
     try:
         import netCDF4
