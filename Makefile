@@ -6,7 +6,14 @@ STAMP  := $(VENV)/.installed
 SCENE  := sample_data/scene_small
 DEMO   := demo_output
 
-.PHONY: venv demo test bench lint clean
+.PHONY: venv demo test bench bench-campaign campaign catalogs campaign-catalogs lint clean
+
+# Batch catalogs: one per terminus config, in parallel with `make -j`, then the summary.
+TERMINI  ?= config/termini
+CATALOGS ?= catalogs
+JOBS     ?= 1
+CONFIGS  := $(wildcard $(TERMINI)/*.toml)
+CSVS     := $(patsubst $(TERMINI)/%.toml,$(CATALOGS)/%.csv,$(CONFIGS))
 
 venv: $(STAMP)
 
@@ -35,6 +42,25 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_pipeline.py
+
+catalogs: $(CATALOGS)/summary.csv
+
+$(CATALOGS)/summary.csv: $(CSVS)
+	$(BIN)/melange summarize $(CSVS) -o $@ --plot $(CATALOGS)/summary.png --overwrite
+
+$(CATALOGS)/%.csv: $(TERMINI)/%.toml | $(STAMP)
+	@mkdir -p $(CATALOGS)
+	$(BIN)/melange catalog --terminus $< -o $@ --resume -j $(JOBS)
+
+# A synthetic 32-terminus campaign (about 200 strips, ~5 min), and its catalogs.
+campaign: $(STAMP)
+	test -d benchmarks/data/campaign || $(BIN)/python benchmarks/campaign.py benchmarks/data/campaign
+
+campaign-catalogs: campaign
+	$(MAKE) catalogs TERMINI=benchmarks/data/campaign/config CATALOGS=benchmarks/data/campaign/catalogs
+
+bench-campaign: $(STAMP)
+	$(BIN)/python benchmarks/bench_campaign.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check melange_cli tests benchmarks

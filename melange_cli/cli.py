@@ -321,8 +321,8 @@ def check_config(config):
 
 
 @cli.command()
-@click.argument("strips_dirs", nargs=-1, required=True, type=click.Path(file_okay=False),
-                metavar="STRIPS_DIR...")
+@click.argument("strips_dirs", nargs=-1, type=click.Path(file_okay=False),
+                metavar="[STRIPS_DIR...]")
 @click.option("--terminus", "terminus_cfg", required=True, type=click.Path(dir_okay=False),
               help="Terminus config TOML (config/termini/<id>.toml).")
 @output_opt("CSV", required=True)
@@ -333,7 +333,8 @@ def check_config(config):
 @click.option("--resume", is_flag=True, help="Keep the rows already in the CSV; run the rest.")
 @click.option("--force", is_flag=True, help="Redo every strip, replacing the CSV and records.")
 def catalog(strips_dirs, terminus_cfg, output, jobs, scheduler, resume, force):
-    """Run register → profile → thickness → force on every strip under STRIPS_DIR... .
+    """Run register → profile → thickness → force on every strip under STRIPS_DIR... (default:
+    the config's `strips` folder).
 
     Strips are SETSM `*_dem.tif` files (searched recursively); a `*_bitmask.tif` beside a strip
     is applied, and the acquisition time comes from its `*_meta.txt` when present, else from the
@@ -358,6 +359,10 @@ def catalog(strips_dirs, terminus_cfg, output, jobs, scheduler, resume, force):
     from .io.configs import read_terminus_config
 
     cfg = read_terminus_config(terminus_cfg)
+    if not strips_dirs:
+        if cfg.strips is None:
+            raise click.UsageError("give STRIPS_DIR... or set `strips` in the terminus config")
+        strips_dirs = (cfg.strips,)
     counts: dict[str, int] = {}
     bars = []
 

@@ -72,6 +72,7 @@ class TerminusConfig:
     tide: str | None = None
     tide_height: float | None = None
     terminus_where: str | None = None
+    strips: str | None = None  # default folder of strips for `melange catalog`
     positions: str | None = None  # CSV time,position_m (positive = advance)
     positions_lines: str | None = None  # dated terminus lines, converted along ``flowline``
     flowline: str | None = None
@@ -87,7 +88,7 @@ class TerminusConfig:
 
 _TOP = {"id", "name", "region", "fjord", "seaward", "rock", "mosaic", "terminus", "geoid",
         "geoid_height", "tide", "tide_height", "terminus_where", "positions", "positions_lines",
-        "flowline", "register", "profile", "physics", "classify"}
+        "flowline", "strips", "register", "profile", "physics", "classify"}
 _SECTIONS = {
     "register": {"stat": str, "min_samples": int},
     "profile": {"dx": float, "dz": float, "iceberg_max": float, "z0_within": float,
@@ -97,7 +98,8 @@ _SECTIONS = {
     "classify": {"window_days": float, "tolerance_m": "nonneg", "min_samples": int,
                  "rule": str},
 }
-_PATHS = ("fjord", "rock", "terminus", "geoid", "tide", "positions", "positions_lines", "flowline")
+_PATHS = ("fjord", "rock", "terminus", "geoid", "tide", "positions", "positions_lines", "flowline",
+          "strips")
 
 
 def terminus_config_from_dict(doc: dict, base_dir, source: str = "") -> TerminusConfig:
@@ -176,7 +178,8 @@ def terminus_config_from_dict(doc: dict, base_dir, source: str = "") -> Terminus
         mosaic=tuple(mosaics), terminus=paths["terminus"], geoid=paths.get("geoid"),
         geoid_height=doc.get("geoid_height"), tide=paths.get("tide"),
         tide_height=doc.get("tide_height"), terminus_where=doc.get("terminus_where"),
-        positions=paths.get("positions"), positions_lines=paths.get("positions_lines"),
+        strips=paths.get("strips"), positions=paths.get("positions"),
+        positions_lines=paths.get("positions_lines"),
         flowline=paths.get("flowline"), register=dict(doc.get("register", {})),
         profile=dict(doc.get("profile", {})), physics=dict(doc.get("physics", {})),
         classify=dict(doc.get("classify", {})), source=source)
