@@ -34,8 +34,12 @@ demo: $(STAMP)
 	    --seaward $$(cat $(SCENE)/seaward.txt) --plot $(DEMO)/profile.png -o $(DEMO)/profile.nc
 	$(BIN)/melange thickness $(DEMO)/profile.nc -o $(DEMO)/thickness.json
 	$(BIN)/melange force $(DEMO)/thickness.json -o $(DEMO)/force.json
-	$(BIN)/melange report $(DEMO) --truth $(SCENE)/truth.json -o $(DEMO)/catalog.csv
-	@echo "Demo records, figure and catalog written to $(CURDIR)/$(DEMO)/"
+	$(BIN)/melange report $(DEMO) --truth $(SCENE)/truth.json -o $(DEMO)/demo_vs_truth.csv
+	$(BIN)/melange catalog --terminus config/termini/sample_helheim.toml -o $(DEMO)/catalog.csv
+	$(BIN)/melange summarize $(DEMO)/catalog.csv -o $(DEMO)/summary.csv --plot $(DEMO)/summary.png
+	@echo "Demo written to $(CURDIR)/$(DEMO)/: step records (registration.json, profile.nc,"
+	@echo "thickness.json, force.json), profile.png, demo_vs_truth.csv, catalog.csv with"
+	@echo "catalog_records/, summary.csv and summary.png"
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -80,6 +80,47 @@ def _pick_mosaic(cfg: TerminusConfig, rock_bounds) -> str:
     return cfg.mosaic[0]
 
 
+def fill_row(row: dict, reg: dict | None, prof: dict, thick: dict, force: dict) -> dict:
+    """Copy the four step records' keys into a catalog row (status and reason from register)."""
+    for rec in (prof, thick, force, reg or {}):  # the registration's time and source win
+        row.update({k: rec[k] for k in COLUMNS if k in rec and k not in ("status", "reason")})
+    row["status"] = (reg or {}).get("status", "ok")
+    row["reason"] = (reg or {}).get("reason")
+    return row
+
+
+def run_report(directory: str, output: str, truth: str | None = None,
+               overwrite: bool = False) -> dict:
+    """One catalog row from a folder holding registration.json, profile.nc, thickness.json and
+    force.json (as `make demo` writes), with truth_* and error_* columns from a truth.json."""
+    import pandas as pd
+
+    from . import __version__
+    from .io import records
+
+    records.check_output(output, overwrite)
+    d = Path(directory)
+    reg_path = d / "registration.json"
+    reg = (records.read_json(reg_path, ("offset_m",), "registration record")
+           if reg_path.exists() else None)
+    prof = records.read_netcdf_attrs(d / "profile.nc", ("z0_m",))
+    thick = records.read_json(d / "thickness.json", ("h0_m",), "thickness record")
+    force = records.read_json(d / "force.json", ("fw_n_per_m",), "force record")
+    row = dict.fromkeys(COLUMNS)
+    row.update(strip=(reg or {}).get("strip"), strip_id=(reg or {}).get("strip_id"),
+               version=__version__, records=str(d))
+    fill_row(row, reg, prof, thick, force)
+    if truth:
+        t = records.read_json(truth, ("z0_m",), "truth file")
+        for key in ("offset_m", "tide_m", "geoid_m", "z0_m"):
+            if key in t and row.get(key) is not None:
+                row[f"truth_{key}"] = t[key]
+                row[f"error_{key}"] = row[key] - t[key]
+    with records.atomic_path(output, overwrite) as tmp:
+        pd.DataFrame([row]).to_csv(tmp, index=False)
+    return row
+
+
 def process_strip(strip: str | Path, cfg: TerminusConfig, records_root: str | Path,
                   positions: Positions | None = None, overwrite: bool = False) -> dict:
     """Run the four steps on one strip and return its catalog row; never raises for bad input.
@@ -131,9 +172,7 @@ def process_strip(strip: str | Path, cfg: TerminusConfig, records_root: str | Pa
         fo = run_force(str(out / "thickness.json"), None, None, str(out / "force.json"),
                        phi0=_ranged(ph, "phi0", PHI0), method=ph.get("method", "interval"),
                        overwrite=overwrite)
-        for rec in (prof, th, fo, reg):  # the registration's time and its source win
-            row.update({k: rec[k] for k in COLUMNS if k in rec and k not in ("status", "reason")})
-        row["status"], row["reason"] = reg["status"], reg["reason"]
+        fill_row(row, reg, prof, th, fo)
         if positions is not None:
             when = parse_time(reg["acquisition_time"])
             st = classify(positions.times_s, positions.positions_m, when, **cfg.classify)

@@ -432,7 +432,7 @@ def report(directory, truth, output, overwrite):
     Example:
       melange report demo_output --truth sample_data/scene_small/truth.json -o catalog.csv
     """
-    from .steps import run_report
+    from .catalog import run_report
 
     row = run_report(directory, output, truth, overwrite)
     keys = ("offset_m", "z0_m", "h0_m", "fw_n_per_m")

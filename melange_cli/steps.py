@@ -619,53 +619,6 @@ def run_force(
     return out
 
 
-# --------------------------------------------------------------------------- one catalog row
-CATALOG_COLUMNS = (
-    "strip_id", "sensor", "acquisition_time", "time_source", "offset_m", "offset_std_m",
-    "offset_nmad_m", "n_samples", "geoid_m", "tide_m", "sea_level_peak_m", "sea_level_ok",
-    "z0_m", "z0_spread_m", "n_points", "h0_m", "h0_low_m", "h0_high_m", "fw_n_per_m",
-    "fw_low_n_per_m", "fw_high_n_per_m", "method", "status", "reason", "version",
-)
-
-
-def catalog_row(reg: dict | None, prof: dict, thick: dict, force: dict) -> dict:
-    """One catalog row (the steps' JSON keys) from the four records of a strip."""
-    from . import __version__
-
-    row = {k: None for k in CATALOG_COLUMNS}
-    for rec in (reg or {}, prof, thick, force):
-        row.update({k: rec[k] for k in CATALOG_COLUMNS if k in rec})
-    row["status"] = (reg or {}).get("status", "ok")
-    row["reason"] = (reg or {}).get("reason")
-    row["version"] = __version__
-    return row
-
-
-def run_report(directory: str, output: str, truth: str | None = None,
-               overwrite: bool = False) -> dict:
-    """Collect a directory's registration/profile/thickness/force records into one CSV row."""
-    import pandas as pd
-
-    records.check_output(output, overwrite)
-    d = Path(directory)
-    reg_path = d / "registration.json"
-    reg = records.read_json(reg_path, ("offset_m",), "registration record") \
-        if reg_path.exists() else None
-    prof = records.read_netcdf_attrs(d / "profile.nc", ("z0_m",))
-    thick = records.read_json(d / "thickness.json", ("h0_m",), "thickness record")
-    force = records.read_json(d / "force.json", ("fw_n_per_m",), "force record")
-    row = catalog_row(reg, prof, thick, force)
-    if truth:
-        t = records.read_json(truth, ("z0_m",), "truth file")
-        for key in ("offset_m", "tide_m", "geoid_m", "z0_m"):
-            if key in t and row.get(key) is not None:
-                row[f"truth_{key}"] = t[key]
-                row[f"error_{key}"] = row[key] - t[key]
-    with records.atomic_path(output, overwrite) as tmp:
-        pd.DataFrame([row]).to_csv(tmp, index=False)
-    return row
-
-
 def run_summarize(catalogs, output: str, plot: str | None = None, overwrite: bool = False):
     """Concatenate catalog CSVs, write the by-state summary (and Fig. 7b)."""
     import pandas as pd

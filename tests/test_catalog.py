@@ -163,3 +163,26 @@ def test_check_config_reports_every_problem(tmp_path):
         assert needle in line, needle
     ok = CliRunner().invoke(cli, ["check-config", str(CONFIG)])
     assert ok.exit_code == 0 and "ok" in ok.output
+
+
+def test_bitmask_is_applied(tmp_path):
+    """A SETSM *_bitmask.tif beside the strip blanks its non-zero pixels."""
+    from melange_cli.steps import run_register
+
+    shutil.copy(STRIP, tmp_path / STRIP.name)
+    shutil.copy(next(SAMPLE.glob("*_meta.txt")), tmp_path)
+    with rasterio.open(STRIP) as src:
+        prof = src.profile
+        mask = np.zeros((src.height, src.width), np.uint8)
+    mask[:, : src.width // 2] = 1  # blank the western half
+    prof.update(dtype="uint8", nodata=None)
+    with rasterio.open(tmp_path / STRIP.name.replace("_dem.tif", "_bitmask.tif"), "w", **prof) as dst:
+        dst.write(mask, 1)
+    args = (str(SAMPLE / "mosaic_10m.tif"), str(SAMPLE / "rock_segments.geojson"),
+            str(SAMPLE / "fjord.geojson"), None)
+    kw = dict(geoid=str(SAMPLE / "geoid_egm_like.tif"), tide=str(SAMPLE / "tide.csv"))
+    full = run_register(str(STRIP), *args, **kw)
+    half = run_register(str(tmp_path / STRIP.name), *args, **kw)
+    assert half["bitmask"].endswith("_bitmask.tif") and full["bitmask"] is None
+    assert 0 < half["n_fjord_pixels"] < 0.8 * full["n_fjord_pixels"]
+    assert half["n_samples"] < full["n_samples"]

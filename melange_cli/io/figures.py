@@ -67,16 +67,13 @@ def plot_summary(catalog, path: str | Path, overwrite: bool = False) -> None:
         "top", functions=(lambda z: physics.thickness(z, ri, rw),
                           lambda h: physics.freeboard(h, ri, rw)))
     top.set_xlabel("thickness H0 (m)")
-    zmax = float(ax.get_xlim()[1])
-    for z in np.linspace(0, zmax, 6)[1:]:
-        fw = physics.force_per_width(z, ri, rw, phi)
-        ax.annotate(f"{fw:.1e}", (z, 0), xycoords=("data", "axes fraction"),
-                    xytext=(0, -30), textcoords="offset points", ha="center", fontsize=7,
-                    color="tab:blue")
-    ax.text(0.0, -0.16, "F/W (N/m) at φ0 = 0.9:", transform=ax.transAxes, fontsize=7,
-            color="tab:blue", ha="right")
+    k = float(physics.force_per_width(1.0, ri, rw, phi))  # F/W = k Z0²
+    bottom = ax.secondary_xaxis(
+        -0.16, functions=(lambda z: k * np.square(np.clip(z, 0, None)),
+                          lambda f: np.sqrt(np.clip(f, 0, None) / k)))
+    bottom.set_xlabel(f"buttressing force F/W (N/m) at φ0 = {phi:g}")
     ax.legend(loc="best", fontsize=8)
-    ax.set_title(f"{len(use)} strips ({(use['state'] == 'advance').sum()} advance, "
+    fig.suptitle(f"{len(use)} strips ({(use['state'] == 'advance').sum()} advance, "
                  f"{(use['state'] == 'retreat').sum()} retreat)", fontsize=9)
     with atomic_path(path, overwrite) as tmp:
         fig.savefig(tmp, dpi=120, format=Path(path).suffix.lstrip(".") or "png")
