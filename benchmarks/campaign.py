@@ -2,7 +2,7 @@
 
 Each terminus is one synthetic fjord (its own seed and geometry, placed at Helheim); its strips
 are scenes of that fjord at different dates, with a thick melange (Z0 10–27 m) when the
-terminus-position series says the terminus advances and a thin one (1–8 m) when it retreats.
+terminus-position series says the terminus advances and a thin one (2–8 m) when it retreats.
 A few strips are broken on purpose: a truncated file, an all-nodata strip, a strip far from the
 fjord (skipped) and a strip outside the tide series (failed).
 
@@ -77,8 +77,8 @@ def make_terminus(k: int, out: Path, rng) -> list[dict]:
         base / "inputs" / "terminus_positions.csv", index=False)
     rows, tides, lines = [], [], []
     for d, st in _dates(rng, int(rng.integers(3, 11)), t, pos):
-        z0 = float(rng.uniform(10, 27) if st == "advance" else rng.uniform(1, 8)
-                   if st == "retreat" else rng.uniform(1, 27))
+        z0 = float(rng.uniform(10, 27) if st == "advance" else rng.uniform(2, 8)
+                   if st == "retreat" else rng.uniform(2, 27))
         spec = SceneSpec(size="small", acquisition=d.strftime("%Y-%m-%dT%H:%M:%SZ"), z0_m=z0,
                          offset_m=float(rng.uniform(-3, 3)), **geom)
         with tempfile.TemporaryDirectory(dir=out) as tmp:
