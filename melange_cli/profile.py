@@ -142,30 +142,28 @@ def segments_of(line) -> np.ndarray:
     return np.vstack(segs)
 
 
-def _seg_distance2(px, py, segs) -> np.ndarray:
-    """Squared distance (m²) from points to each segment, shape (n_points, n_segs)."""
-    ax, ay, bx, by = (segs[:, k][None, :] for k in range(4))
-    vx, vy = bx - ax, by - ay
-    wx, wy = px[:, None] - ax, py[:, None] - ay
-    vv = vx * vx + vy * vy
-    t = np.clip((wx * vx + wy * vy) / np.where(vv > 0, vv, 1.0), 0.0, 1.0)
-    dx, dy = wx - t * vx, wy - t * vy
-    return dx * dx + dy * dy
+def _min_dist_kernel():
+    """Compiled kernel: distance from each point to the nearest segment, parallel over points.
 
-
-def _min_dist2_kernel():
-    """Compiled kernel: squared distance from each point to the nearest of the given segments."""
+    Segments whose bounding box is already farther than the best distance found are skipped
+    (a 2-comparison lower bound), so long terminus lines cost little more than short ones.
+    """
     import numba
 
     @numba.njit(parallel=True, cache=True, nogil=True)
-    def kernel(px, py, idx, segs, out):  # pragma: no cover - compiled
-        for m in numba.prange(idx.size):
-            i = idx[m]
+    def kernel(px, py, segs, out):  # pragma: no cover - compiled
+        k = segs.shape[0]
+        for i in numba.prange(px.size):
+            x, y = px[i], py[i]
             best = np.inf
-            for j in range(segs.shape[0]):
+            for j in range(k):
                 ax, ay, bx, by = segs[j, 0], segs[j, 1], segs[j, 2], segs[j, 3]
+                gx = max(min(ax, bx) - x, x - max(ax, bx), 0.0)
+                gy = max(min(ay, by) - y, y - max(ay, by), 0.0)
+                if gx * gx + gy * gy >= best:
+                    continue
                 vx, vy = bx - ax, by - ay
-                wx, wy = px[i] - ax, py[i] - ay
+                wx, wy = x - ax, y - ay
                 vv = vx * vx + vy * vy
                 t = (wx * vx + wy * vy) / vv if vv > 0 else 0.0
                 t = min(max(t, 0.0), 1.0)
@@ -173,7 +171,7 @@ def _min_dist2_kernel():
                 d2 = dx * dx + dy * dy
                 if d2 < best:
                     best = d2
-            out[i] = best
+            out[i] = np.sqrt(best)
 
     return kernel
 
@@ -181,49 +179,25 @@ def _min_dist2_kernel():
 _KERNEL = None
 
 
-def distance_to_polyline(x: np.ndarray, y: np.ndarray, segs: np.ndarray,
-                         tile_m: float = 500.0) -> np.ndarray:
-    """Exact Euclidean distance (m) from points to a polyline given as segments.
+def distance_to_polyline(x: np.ndarray, y: np.ndarray, segs: np.ndarray) -> np.ndarray:
+    """Exact Euclidean distance (m) from points (x, y) to a polyline given as (k, 4) segments.
 
-    Points are grouped into square tiles of ``tile_m``; per tile only segments that can be
-    nearest to some point of the tile are evaluated (lower bound: tile-to-segment-box distance;
-    upper bound: the largest corner distance, since distance to a segment is convex).
+    Compiled (numba) and parallel over points; no temporaries of size points × segments.
     """
     global _KERNEL
     if _KERNEL is None:
-        _KERNEL = _min_dist2_kernel()
-    kernel = _KERNEL
+        _KERNEL = _min_dist_kernel()
     x = np.ascontiguousarray(x, dtype=float)
     y = np.ascontiguousarray(y, dtype=float)
-    segs = np.ascontiguousarray(segs, dtype=float)
+    segs = np.ascontiguousarray(segs, dtype=float).reshape(-1, 4)
     out = np.empty(x.size)
-    if x.size == 0:
-        return out
-    x0, y0 = x.min(), y.min()
-    tx = ((x - x0) // tile_m).astype(np.int64)
-    ty = ((y - y0) // tile_m).astype(np.int64)
-    key = tx * (int(ty.max()) + 1) + ty
-    order = np.argsort(key, kind="stable")
-    starts = np.flatnonzero(np.r_[True, np.diff(key[order]) != 0])
-    ends = np.r_[starts[1:], x.size]
-    sx0 = np.minimum(segs[:, 0], segs[:, 2])
-    sx1 = np.maximum(segs[:, 0], segs[:, 2])
-    sy0 = np.minimum(segs[:, 1], segs[:, 3])
-    sy1 = np.maximum(segs[:, 1], segs[:, 3])
-    for s0, s1 in zip(starts, ends, strict=True):
-        idx = order[s0:s1]
-        k = idx[0]
-        bx0 = x0 + tx[k] * tile_m
-        by0 = y0 + ty[k] * tile_m
-        bx1, by1 = bx0 + tile_m, by0 + tile_m
-        gx = np.maximum(0, np.maximum(sx0 - bx1, bx0 - sx1))
-        gy = np.maximum(0, np.maximum(sy0 - by1, by0 - sy1))
-        lower = gx * gx + gy * gy
-        corners = np.array([[bx0, bx0, bx1, bx1], [by0, by1, by0, by1]])
-        upper = _seg_distance2(corners[0], corners[1], segs).max(axis=0)
-        keep = lower <= upper.min()
-        kernel(x, y, idx, np.ascontiguousarray(segs[keep]), out)
-    return np.sqrt(out, out=out)
+    if x.size:
+        # nearest segments first: the bounding-box test then prunes most of the others
+        mid = 0.5 * (segs[:, :2] + segs[:, 2:])
+        c = np.array([x.mean(), y.mean()])
+        segs = np.ascontiguousarray(segs[np.argsort(((mid - c) ** 2).sum(axis=1))])
+        _KERNEL(x, y, segs, out)
+    return out
 
 
 def max_distance(region, segs: np.ndarray) -> float:

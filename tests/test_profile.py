@@ -25,7 +25,7 @@ def test_distance_matches_shapely_exactly():
     line = LineString(np.column_stack([np.linspace(0, 4000, 17), 300 * np.sin(np.linspace(0, 3, 17))]))
     x = rng.uniform(-2000, 6000, 20000)
     y = rng.uniform(-3000, 3000, 20000)
-    d = distance_to_polyline(x, y, segments_of(line), tile_m=300.0)
+    d = distance_to_polyline(x, y, segments_of(line))
     ref = shapely.distance(shapely.points(x, y), line)
     np.testing.assert_allclose(d, ref, rtol=0, atol=1e-6)
 
