@@ -87,7 +87,8 @@ def main(argv=None) -> int:
     identical = a1.equals(a2)
     cat = cats[1]
     cat["name"] = cat.strip.str.split("/").str[-1]
-    m = cat.merge(truth, left_on="name", right_on="strip", suffixes=("", "_true"))
+    truth = truth.rename(columns={"strip": "name"})
+    m = cat.merge(truth, on=["terminus_id", "name"], suffixes=("", "_true"))
     good = m[m.status == "ok"]
     z0_err = (good.z0_m - good.z0_m_true).abs()
     off_err = (good.offset_m - good.offset_m_true).abs()

@@ -308,7 +308,14 @@ def _run_processes(todo, jobs, args, finished) -> None:
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    ctx = mp.get_context("spawn")  # no fork of a process holding GDAL/numba state
+    # Workers fork from a clean server process that has imported the steps once (cheap start);
+    # forking this process could inherit GDAL or numba/OpenMP threads.
+    if "forkserver" in mp.get_all_start_methods():
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload(["melange_cli.steps", "melange_cli.profile",
+                                    "melange_cli.catalog"])
+    else:
+        ctx = mp.get_context("spawn")
     with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
         futures = [pool.submit(process_strip, s, **args) for s in todo]
         try:
