@@ -12,6 +12,8 @@ import sys
 import click
 
 from . import __version__
+from .cli_points import point_source_options, timeseries
+from .cli_simulate import simulate
 from .errors import MelangeError
 from .options import (
     density_opts,
@@ -60,7 +62,8 @@ def _emit(record: dict, as_json: bool, keys: tuple[str, ...] | None = None) -> N
 @click.option("-q", "--quiet", count=True, help="Less log output.")
 @click.pass_context
 def cli(ctx, verbose, quiet):
-    """Ice melange freeboard, thickness and buttressing force from DEM strips.
+    """Ice melange freeboard, thickness and buttressing force from DEM strips, laser scans and
+    ICESat-2 tracks, and a discrete element model of melange (`simulate`).
 
     \b
     The pipeline (coordinates EPSG:3413 m, heights m, forces per width N/m, times UTC):
@@ -68,7 +71,10 @@ def cli(ctx, verbose, quiet):
       profile    distance x elevation density, mode profile Z(x), Z0 -> PROFILE.nc
       thickness  H0 = Z0 / (1 - rho_i/rho_w) with bounds             -> THICK.json
       force      F/W = 1/2 rho_i (1 - rho_i/rho_w) g phi0 H0^2       -> FORCE.json
-    plus `synth` (sample scenes with ground truth) and `report` (records -> one CSV row).
+    Batches: `catalog` (a folder of strips -> one CSV row each), `summarize` (catalogs by
+    terminus state), `check-config`, `timeseries` (a year of scans -> Z0 against time).
+    Also `simulate` (3-D DEM of cubic icebergs), `synth` (sample scenes with ground truth) and
+    `report` (a folder of records -> one CSV row).
 
     \b
     Example (the bundled sample scene, see `make demo`):
@@ -88,12 +94,13 @@ def cli(ctx, verbose, quiet):
 # --------------------------------------------------------------------------- register
 @cli.command()
 @click.argument("strip", type=click.Path(dir_okay=False))
-@click.option("--mosaic", required=True, type=click.Path(dir_okay=False),
-              help="Reference mosaic DEM (ellipsoidal heights, m), e.g. an ArcticDEM mosaic tile.")
-@click.option("--rock", required=True, type=click.Path(dir_okay=False),
+@click.option("--mosaic", type=click.Path(dir_okay=False),
+              help="Reference mosaic DEM (ellipsoidal heights, m), e.g. an ArcticDEM mosaic tile. "
+                   "Required for a strip; optional for a point cloud (offset 0, 'not registered').")
+@click.option("--rock", type=click.Path(dir_okay=False),
               help="Line segments on stable bedrock (GeoJSON/GeoPackage/shapefile, any CRS).")
-@click.option("--fjord", required=True, type=click.Path(dir_okay=False),
-              help="Fjord polygon (vector file, any CRS).")
+@click.option("--fjord", type=click.Path(dir_okay=False),
+              help="Fjord polygon (vector file, any CRS); required for a strip.")
 @click.option("--geoid", type=click.Path(dir_okay=False),
               help="Geoid grid N (m; GeoTIFF or netCDF, any CRS, sampled bilinearly).")
 @click.option("--geoid-height", type=float, metavar="M", help="Constant geoid height N (m).")
@@ -108,12 +115,17 @@ def cli(ctx, verbose, quiet):
               help="Fewest valid samples a segment needs to count.")
 @click.option("--write-dem", type=click.Path(dir_okay=False),
               help="Also write the corrected DEM (m above sea level) over the fjord window.")
+@point_source_options
 @output_opt("JSON")
 @overwrite_opt
 @json_opt
 def register(strip, mosaic, rock, fjord, geoid, geoid_height, tide, tide_height, time_, stat,
-             min_samples, write_dem, output, overwrite, as_json):
+             min_samples, write_dem, src_crs, band, beams, use_granule_geoid, use_granule_tide,
+             chunk_size, output, overwrite, as_json):
     """Register STRIP vertically to a mosaic on bedrock, then geoid, tide and a sea-level check.
+
+    STRIP is a DEM strip (GeoTIFF) or a point cloud (LAS/LAZ, CSV/XYZ x,y,z[,time], ATL06 HDF5);
+    a point cloud without --mosaic gets offset 0 and is recorded as not registered.
 
     Offset = mosaic − strip (m), the mean (or median) of bilinear samples every strip pixel along
     the rock segments; its std, NMAD, sample count and per-segment values are recorded. The
@@ -132,13 +144,30 @@ def register(strip, mosaic, rock, fjord, geoid, geoid_height, tide, tide_height,
           --rock rock_segments.geojson --fjord fjord.geojson --geoid EGM2008.tif \\
           --tide tide.csv -o reg.json
     """
-    from .steps import run_register
+    from .io.points import detect_kind
 
     if output is None and not as_json:
         raise click.UsageError("give -o REG.json and/or --json")
-    rec = run_register(strip, mosaic, rock, fjord, output, geoid=geoid, geoid_height=geoid_height,
-                       tide=tide, tide_height=tide_height, time=time_, stat=stat,
-                       write_dem=write_dem, overwrite=overwrite, min_samples=min_samples)
+    if detect_kind(strip) == "raster":
+        from .steps import run_register
+
+        missing = [n for n, v in (("--mosaic", mosaic), ("--rock", rock), ("--fjord", fjord))
+                   if v is None]
+        if missing:
+            raise click.UsageError(f"a strip needs {', '.join(missing)}")
+        rec = run_register(strip, mosaic, rock, fjord, output, geoid=geoid,
+                           geoid_height=geoid_height, tide=tide, tide_height=tide_height,
+                           time=time_, stat=stat, write_dem=write_dem, overwrite=overwrite,
+                           min_samples=min_samples)
+    else:
+        from .steps_points import run_register_points
+
+        rec = run_register_points(strip, output, geoid=geoid, geoid_height=geoid_height, tide=tide,
+                                  tide_height=tide_height, time=time_, mosaic=mosaic, rock=rock,
+                                  fjord=fjord, src_crs=src_crs, overwrite=overwrite, stat=stat,
+                                  min_samples=min_samples, beams=beams,
+                                  use_granule_geoid=use_granule_geoid,
+                                  use_granule_tide=use_granule_tide, chunk_size=chunk_size)
     _emit({k: v for k, v in rec.items() if k not in ("geoid_grid", "provenance")}, as_json)
     if rec["status"] != "ok":
         log.warning("%s: %s", strip, rec["reason"])
@@ -175,24 +204,30 @@ def _point(ctx, param, value):
               help="Elevation bin width (m).")
 @click.option("--iceberg-max", type=float, default=30.0, show_default=True,
               help="Elevations above this (m) are icebergs and dropped.")
-@click.option("--z0-within", type=float, default=200.0, show_default=True,
-              help="Z0 uses the profile (or points) within this distance of the terminus (m).")
-@click.option("--z0-stat", type=click.Choice(["max", "mean"]), default="max", show_default=True,
-              help="max: max of Z(x) within --z0-within (strips); mean: mean of all points "
-                   "within --z0-within (TLS, with --z0-within 1000).")
+@click.option("--z0-within", type=float, default=None,
+              help="Z0 uses the profile (or points) within this distance of the terminus (m) "
+                   "[default: 200 for rasters, 1000 for point clouds].")
+@click.option("--z0-stat", type=click.Choice(["max", "mean"]), default=None,
+              help="max: max of Z(x) within --z0-within; mean: mean of all points within it "
+                   "[default: max for rasters (paper §3.3), mean for point clouds (§1.1)].")
 @click.option("--min-count", type=click.IntRange(1), default=5, show_default=True,
               help="Fewest pixels a distance bin needs to have a mode.")
 @click.option("--subsample", type=click.IntRange(1), default=1, show_default=True,
               help="Use every n-th pixel in each direction (faster, for large strips).")
 @click.option("--plot", type=click.Path(dir_okay=False),
               help="Draw the density map with the mode profile (PNG/PDF/SVG).")
+@point_source_options
 @output_opt("netCDF")
 @overwrite_opt
 @json_opt
 def profile(source, registration, terminus, terminus_where, fjord, seaward, time_, dx, dz,
-            iceberg_max, z0_within, z0_stat, min_count, subsample, plot, output, overwrite,
-            as_json):
+            iceberg_max, z0_within, z0_stat, min_count, subsample, plot, src_crs, band, beams,
+            use_granule_geoid, use_granule_tide, chunk_size, output, overwrite, as_json):
     """Melange elevation profile against distance from the terminus, and Z0.
+
+    SOURCE is a DEM strip or gridded DEM (GeoTIFF; --band for a min/max/mean TLS grid) or a point
+    cloud (LAS/LAZ, CSV/XYZ, ATL06 HDF5: along-track distance to the terminus crossing), read in
+    chunks so memory stays flat.
 
     Every valid pixel of SOURCE inside the fjord on the seaward side of the terminus gets its
     distance to the terminus line (EPSG:3413 m); pixels above --iceberg-max are dropped; a 2-D
@@ -209,14 +244,25 @@ def profile(source, registration, terminus, terminus_where, fjord, seaward, time
       melange profile STRIP.tif --registration reg.json --terminus termini.shp \\
           --fjord fjord.geojson --seaward 312000,-2579000 -o profile.nc --plot profile.png
     """
-    from .steps import run_profile
+    from .io.points import detect_kind
 
     if output is None and not as_json:
         raise click.UsageError("give -o PROFILE.nc and/or --json")
-    rec = run_profile(source, terminus, fjord, seaward, output, registration=registration,
-                      terminus_where=terminus_where, time=time_, dx=dx, dz=dz,
-                      iceberg_max=iceberg_max, z0_within=z0_within, z0_stat=z0_stat, plot=plot,
-                      overwrite=overwrite, min_count=min_count, subsample=subsample)
+    kw = dict(registration=registration, terminus_where=terminus_where, time=time_, dx=dx, dz=dz,
+              iceberg_max=iceberg_max, plot=plot, overwrite=overwrite, min_count=min_count,
+              subsample=subsample)
+    if detect_kind(source) == "raster":
+        from .steps import run_profile
+
+        rec = run_profile(source, terminus, fjord, seaward, output, band=band,
+                          z0_within=z0_within or 200.0, z0_stat=z0_stat or "max", **kw)
+    else:
+        from .steps_points import run_profile_points
+
+        rec = run_profile_points(source, terminus, fjord, seaward, output,
+                                 z0_within=z0_within or 1000.0, z0_stat=z0_stat or "mean",
+                                 src_crs=src_crs, beams=beams, use_granule_geoid=use_granule_geoid,
+                                 use_granule_tide=use_granule_tide, chunk_size=chunk_size, **kw)
     _emit(rec, as_json, ("z0_m", "z0_spread_m", "n_points"))
 
 
@@ -482,6 +528,10 @@ def synth(out_dir, seed, size, resolution, angle, curvature, obliquity, noise, o
                      terminus_obliquity_deg=obliquity, noise_m=noise, offset_m=offset, z0_m=z0)
     path = write_scene(spec, out_dir, overwrite=overwrite)
     click.echo(f"scene written to {path}")
+
+
+cli.add_command(timeseries)
+cli.add_command(simulate)
 
 
 def main() -> None:

@@ -116,7 +116,7 @@ def sample_raster(src, x: np.ndarray, y: np.ndarray, crs: str = PIPELINE_CRS) ->
     return grid.bilinear(sx, sy)
 
 
-def iter_region_pixels(src, region, subsample: int = 1):
+def iter_region_pixels(src, region, subsample: int = 1, band: int = 1):
     """Valid pixels of ``src`` inside ``region`` (EPSG:3413 polygon), one row block at a time.
 
     Yields
@@ -136,7 +136,7 @@ def iter_region_pixels(src, region, subsample: int = 1):
 
     crs = src.crs.to_string()
     region_src = _geom_to_crs(region, crs)
-    for block in iter_blocks(src, region.bounds, PIPELINE_CRS, subsample=subsample):
+    for block in iter_blocks(src, region.bounds, PIPELINE_CRS, subsample=subsample, band=band):
         inside = geometry_mask([region_src], out_shape=block.shape, transform=block.transform(),
                                invert=True)
         rows, cols = np.nonzero(inside & np.isfinite(block.values))
@@ -398,8 +398,13 @@ def run_profile(
     overwrite: bool = False,
     min_count: int = 5,
     subsample: int = 1,
+    band: int | str | None = None,
 ) -> dict:
-    """Distance × elevation density, mode profile and Z0 of a strip; writes netCDF."""
+    """Distance × elevation density, mode profile and Z0 of a raster; writes netCDF.
+
+    ``band`` picks the band of a multi-band raster (a number, or a description such as "mean"
+    for a gridded TLS DEM with min/max/mean bands).
+    """
     from .io.vectors import read_lines, read_polygon
     from .profile import (
         Bins,
@@ -448,8 +453,11 @@ def run_profile(
         with open_strip(source, "source raster") as src:
             if not _overlaps(raster_bounds(src), region.bounds):
                 raise MelangeError("raster does not overlap the seaward part of the fjord", source)
+            from .io.rasters import band_index
+
+            b = band_index(src, band)
             n_valid = 0
-            for block, rows, cols, z, px, py in iter_region_pixels(src, region, subsample):
+            for block, rows, cols, z, px, py in iter_region_pixels(src, region, subsample, b):
                 if z.size == 0:
                     continue
                 n_valid += z.size
@@ -488,7 +496,7 @@ def run_profile(
              "fjord": fjord},
             {"seaward": list(seaward), "dx": dx, "dz": dz, "iceberg_max": iceberg_max,
              "z0_within": z0_within, "z0_stat": z0_stat, "min_count": min_count,
-             "subsample": subsample}),
+             "subsample": subsample, "band": band}),
     }
     if output:
         records.write_netcdf(output, _profile_dataset(prof, rec), overwrite)

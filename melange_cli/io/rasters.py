@@ -327,8 +327,24 @@ def read_window_in_crs(
     return read_window(src, b, margin_px=margin)
 
 
+def band_index(src, band: int | str | None) -> int:
+    """1-based band number from a number or a band description (e.g. "mean" of a TLS grid)."""
+    if band is None:
+        return 1
+    if isinstance(band, str) and not band.isdigit():
+        names = [(d or "").lower() for d in src.descriptions]
+        if band.lower() not in names:
+            raise MelangeError(f"no band named {band!r} (bands: {', '.join(map(str, names))})",
+                               src.name)
+        return names.index(band.lower()) + 1
+    b = int(band)
+    if not 1 <= b <= src.count:
+        raise MelangeError(f"band {b} out of range 1..{src.count}", src.name)
+    return b
+
+
 def iter_blocks(src, bounds: tuple[float, float, float, float], crs: str = "EPSG:3413",
-                block_rows: int = 512, subsample: int = 1) -> Iterator[Grid]:
+                block_rows: int = 512, subsample: int = 1, band: int = 1) -> Iterator[Grid]:
     """Row blocks of the window of ``src`` over ``bounds`` (given in ``crs``), top to bottom.
 
     Memory stays at one block whatever the window size. ``subsample`` > 1 keeps every n-th row
@@ -342,7 +358,7 @@ def iter_blocks(src, bounds: tuple[float, float, float, float], crs: str = "EPSG
     k = max(int(subsample), 1)
     step = max(block_rows // k, 1) * k
     for r in range(row0, row1, step):
-        g = _read_rows(src, r, min(r + step, row1), col0, col1)
+        g = _read_rows(src, r, min(r + step, row1), col0, col1, band=band)
         if k > 1:
             g = Grid(g.values[::k, ::k], g.x0, g.y0, g.dx * k, g.dy * k, g.crs)
         yield g

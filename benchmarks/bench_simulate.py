@@ -1,0 +1,373 @@
+"""Benchmark of the ``melange simulate`` DEM engine, with LAMMPS as the reference engine.
+
+Measures ms per step and particle-steps per second against N for the sphere and cube (2x2x2 clump)
+contact modes on 1 and 2 threads (NUMBA_NUM_THREADS, one subprocess each), and the same sphere
+system with LAMMPS ``pair gran/hertz/history`` on 1 and 2 MPI ranks when ``lmp``/``mpirun`` from
+``pip install 'lammps[mpi]'`` are present (an optional benchmark extra, never a runtime dependency).
+The packing density of the two contact modes (a settled box) is measured too.
+
+Usage::
+
+    .venv/bin/python benchmarks/bench_simulate.py                      # full: N = 1k, 4k, 15k
+    .venv/bin/python benchmarks/bench_simulate.py --n 1000 --steps 50  # quick
+
+Writes ``benchmarks/results/simulate.csv`` and ``benchmarks/results/simulate_bench.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import platform
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+A = 35.4  # cube side (m)
+D = 2 * (3 * A**3 / (4 * np.pi)) ** (1 / 3)  # volume-equivalent sphere diameter (m)
+
+
+def dims(n: int) -> tuple[int, int, int]:
+    """Lattice dimensions (nx, ny, nz) with nx*ny*nz >= n; the same for our engine and LAMMPS."""
+    nz = max(int(round((n / 4) ** (1 / 3))), 1)
+    ny = 2 * nz
+    return int(np.ceil(n / (ny * nz))), ny, nz
+
+
+def lattice(n: int, spacing: float) -> np.ndarray:
+    """All nx*ny*nz sites of a simple cubic lattice (so N is rounded up as in LAMMPS)."""
+    nx, ny, nz = dims(n)
+    g = np.array(np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij")).reshape(3, -1).T
+    return g * spacing + [100.0, 100.0, -spacing * nz]
+
+
+def worker(mode: str, n: int, steps: int, threads: int) -> dict:
+    sys.path.insert(0, str(ROOT))
+    from melange_cli.simulate.engine import Engine, Walls
+
+    spacing = 0.99 * (D if mode == "sphere" else A)
+    pos = lattice(n, spacing)
+    n = pos.shape[0]
+    rng = np.random.default_rng(0)
+    pos += rng.normal(0, 0.05, pos.shape)
+    walls = Walls(
+        terminus=True,
+        x_t=0.0,
+        side=True,
+        width=float(pos[:, 1].max() + 200),
+        floor=True,
+        z_floor=float(pos[:, 2].min() - 200),
+        end=False,
+    )
+    e = Engine(
+        np.full(n, A),
+        pos,
+        shape=mode,
+        buoyancy="surrogate",
+        buoyancy_every=50,
+        drag=0.5,
+        dt=0.05,
+        walls=walls,
+        threads=threads,
+    )
+    e.vel[:] = rng.normal(0, 0.01, (n, 3))
+    e.step(20)
+    for k in e.counters.timers:
+        e.counters.timers[k] = 0.0
+    b0 = e.counters.builds
+    t0 = time.perf_counter()
+    e.step(steps)
+    wall = time.perf_counter() - t0
+    return {
+        "engine": "melange",
+        "mode": mode,
+        "n": n,
+        "threads": threads,
+        "steps": steps,
+        "ms_per_step": 1000 * wall / steps,
+        "particle_steps_per_s": n * steps / wall,
+        "contact_spheres": int(e.srad.size),
+        "pairs": int(e.pj.size),
+        "contacts": e.n_contacts(),
+        "builds": e.counters.builds - b0,
+        "timers_ms_per_step": {k: 1000 * v / steps for k, v in e.counters.timers.items()},
+    }
+
+
+def packing(mode: str, n: int = 400) -> dict:
+    """Packing density of a box of equal icebergs settled under gravity on a floor (no water)."""
+    sys.path.insert(0, str(ROOT))
+    from melange_cli.simulate.engine import Engine, Walls, random_quaternions
+
+    rng = np.random.default_rng(1)
+    L = 6 * A
+    ext = 1.1 * (D if mode == "sphere" else A * np.sqrt(3))
+    per = int(L // ext) ** 2
+    nl = int(np.ceil(n / per))
+    g = (
+        np.array(
+            np.meshgrid(np.arange(int(L // ext)), np.arange(int(L // ext)), np.arange(nl), indexing="ij")
+        )
+        .reshape(3, -1)
+        .T[:n]
+    )
+    pos = (g + 0.5) * ext + rng.normal(0, 0.02 * ext, (n, 3))
+    walls = Walls(terminus=True, x_t=0.0, end=True, x_e=L, side=True, width=L, floor=True, z_floor=0.0)
+    e = Engine(
+        np.full(n, A),
+        pos,
+        random_quaternions(n, rng) if mode == "cube" else None,
+        shape=mode,
+        buoyancy="off",
+        drag=0.0,
+        E=1e8,
+        dt=0.01,
+        walls=walls,
+        mu_p=0.3,
+        mu_w=0.0,
+        g=9.81,
+    )
+    e.set_settling_damping(1.0)
+    t0 = time.perf_counter()
+    for _ in range(80):
+        e.step(250)
+        if e.health()[1] < 1e-3 and e.time > 20:
+            break
+    hh = e.half_height()
+    top = np.sort(e.pos[:, 2] + hh)[-int(0.1 * n) :].mean()  # mean of the top 10 %
+    phi = n * A**3 / (L * L * top)
+    return {
+        "mode": mode,
+        "n": n,
+        "phi": float(phi),
+        "settle_wall_s": time.perf_counter() - t0,
+        "max_overlap": e.max_overlap(),
+    }
+
+
+LMP_IN = """units si
+atom_style sphere
+boundary f f f
+lattice sc {spacing}
+region box block -0.5 {nx} -0.5 {ny} -0.5 {nz}
+create_box 1 box
+create_atoms 1 box
+set type 1 diameter {d}
+set type 1 density 910
+pair_style gran/hertz/history {kn} {kt} 0.5 0.25 1.0 1
+pair_coeff * *
+neighbor {skin} bin
+neigh_modify delay 0 every 1 check yes
+comm_modify vel yes
+fix 1 all nve/sphere
+timestep 0.05
+thermo 100000
+run 20
+run {steps}
+"""
+
+
+def lammps(n: int, steps: int, ranks: int) -> dict | None:
+    lmp = shutil.which("lmp", path=str(ROOT / ".venv" / "bin"))
+    mpirun = shutil.which("mpirun", path=str(ROOT / ".venv" / "bin"))
+    if not lmp or not mpirun:
+        return None
+    nx, ny, nz = dims(n)
+    estar = 2.6e6 / (2 * (1 - 0.3**2))
+    with tempfile.TemporaryDirectory() as td:
+        inp = Path(td) / "in.bench"
+        inp.write_text(
+            LMP_IN.format(
+                spacing=0.99 * D,
+                nx=nx - 0.5,
+                ny=ny - 0.5,
+                nz=nz - 0.5,
+                d=D,
+                kn=4 / 3 * estar,
+                kt=4 / 3 * estar * 2 / 7,
+                skin=0.125 * D,
+                steps=steps,
+            )
+        )
+        env = dict(os.environ, LD_LIBRARY_PATH=str(ROOT / ".venv" / "lib"), OMP_NUM_THREADS="1")
+        res = subprocess.run(
+            [mpirun, "-np", str(ranks), lmp, "-in", str(inp), "-log", "none"],
+            cwd=td,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=1800,
+        )
+    m = re.findall(r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps with (\d+) atoms", res.stdout)
+    if res.returncode != 0 or not m:
+        return {"engine": "lammps", "error": (res.stderr or res.stdout)[-300:]}
+    t, procs, st, atoms = m[-1]
+    t, st, atoms = float(t), int(st), int(atoms)
+    return {
+        "engine": "lammps",
+        "mode": "sphere",
+        "n": atoms,
+        "threads": int(procs),
+        "steps": st,
+        "ms_per_step": 1000 * t / st,
+        "particle_steps_per_s": atoms * st / t,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", default="1000,4000,15000")
+    ap.add_argument("--modes", default="sphere,cube")
+    ap.add_argument("--threads", default="1,2")
+    ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument("--no-lammps", action="store_true")
+    ap.add_argument("--no-packing", action="store_true")
+    ap.add_argument("--worker", nargs=4, metavar=("MODE", "N", "STEPS", "THREADS"))
+    ap.add_argument("--packing-worker", metavar="MODE")
+    args = ap.parse_args()
+    if args.worker:
+        mode, n, steps, threads = args.worker
+        print(json.dumps(worker(mode, int(n), int(steps), int(threads))))
+        return
+    if args.packing_worker:
+        print(json.dumps(packing(args.packing_worker)))
+        return
+    rows = []
+    load0 = os.getloadavg()
+    for mode in args.modes.split(","):
+        for n in map(int, args.n.split(",")):
+            for th in map(int, args.threads.split(",")):
+                env = dict(os.environ, NUMBA_NUM_THREADS=str(th))
+                out = subprocess.run(
+                    [sys.executable, __file__, "--worker", mode, str(n), str(args.steps), str(th)],
+                    env=env,
+                    capture_output=True,
+                    text=True,
+                )
+                if out.returncode != 0:
+                    print(out.stderr[-2000:], file=sys.stderr)
+                    continue
+                r = json.loads(out.stdout.strip().splitlines()[-1])
+                rows.append(r)
+                print(
+                    f"melange {mode:6s} N={n:6d} threads={th}: {r['ms_per_step']:8.2f} ms/step "
+                    f"{r['particle_steps_per_s']:10.3g} particle-steps/s",
+                    flush=True,
+                )
+    if not args.no_lammps:
+        for n in map(int, args.n.split(",")):
+            for ranks in map(int, args.threads.split(",")):
+                r = lammps(n, args.steps * 5, ranks)
+                if r is None:
+                    print("LAMMPS not installed (pip install 'lammps[mpi]'); skipped", flush=True)
+                    break
+                if "error" in r:
+                    print(f"LAMMPS failed: {r['error']}", flush=True)
+                    continue
+                rows.append(r)
+                print(
+                    f"lammps sphere N={r['n']:6d} ranks={ranks}:   {r['ms_per_step']:8.2f} ms/step "
+                    f"{r['particle_steps_per_s']:10.3g} particle-steps/s",
+                    flush=True,
+                )
+    pack = []
+    if not args.no_packing:
+        for mode in args.modes.split(","):
+            out = subprocess.run(
+                [sys.executable, __file__, "--packing-worker", mode],
+                capture_output=True,
+                text=True,
+                env=dict(os.environ, NUMBA_NUM_THREADS="1"),
+            )
+            if out.returncode == 0:
+                pack.append(json.loads(out.stdout.strip().splitlines()[-1]))
+                print(f"packing {mode}: phi = {pack[-1]['phi']:.3f}", flush=True)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    with open(RESULTS / "simulate.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(
+            [
+                "engine",
+                "mode",
+                "n",
+                "threads_or_ranks",
+                "steps",
+                "ms_per_step",
+                "particle_steps_per_s",
+                "ratio_to_lammps_same_n_threads",
+            ]
+        )
+        lam = {(r["n"], r["threads"]): r["ms_per_step"] for r in rows if r["engine"] == "lammps"}
+        for r in rows:
+            ref = lam.get((r["n"], r["threads"]))
+            ratio = (
+                r["ms_per_step"] / ref if ref and r["engine"] == "melange" and r["mode"] == "sphere" else ""
+            )
+            w.writerow(
+                [
+                    r["engine"],
+                    r["mode"],
+                    r["n"],
+                    r["threads"],
+                    r["steps"],
+                    f"{r['ms_per_step']:.4f}",
+                    f"{r['particle_steps_per_s']:.4g}",
+                    f"{ratio:.2f}" if ratio != "" else "",
+                ]
+            )
+    lines = [
+        f"# simulate benchmark ({time.strftime('%Y-%m-%d %H:%M')})",
+        "",
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, load average at "
+        f"start {load0[0]:.1f} / end {os.getloadavg()[0]:.1f} (shared machine: other jobs were running)",
+        "",
+        "| engine | mode | N | threads/ranks | ms/step | particle-steps/s | vs LAMMPS |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    lam = {(r["n"], r["threads"]): r["ms_per_step"] for r in rows if r["engine"] == "lammps"}
+    for r in rows:
+        ref = lam.get((r["n"], r["threads"]))
+        ratio = (
+            f"{r['ms_per_step'] / ref:.2f}x"
+            if ref and r["engine"] == "melange" and r["mode"] == "sphere"
+            else ""
+        )
+        lines.append(
+            f"| {r['engine']} | {r['mode']} | {r['n']} | {r['threads']} | {r['ms_per_step']:.2f} | "
+            f"{r['particle_steps_per_s']:.3g} | {ratio} |"
+        )
+    lines += ["", "Timing breakdown (melange, ms/step): "]
+    for r in rows:
+        if r["engine"] == "melange":
+            t = ", ".join(f"{k} {v:.2f}" for k, v in r["timers_ms_per_step"].items())
+            lines.append(
+                f"- {r['mode']} N={r['n']} threads={r['threads']}: {t}; pairs {r['pairs']}, "
+                f"contacts {r['contacts']}, builds {r['builds']}"
+            )
+    if pack:
+        lines += [
+            "",
+            "Packing density of 400 equal icebergs (a = 35.4 m) settled in a 212 m box (no water):",
+            "",
+        ]
+        for p in pack:
+            lines.append(
+                f"- {p['mode']}: phi = {p['phi']:.3f} (settling {p['settle_wall_s']:.0f} s wall, max overlap "
+                f"{p['max_overlap']:.3f})"
+            )
+    (RESULTS / "simulate_bench.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()

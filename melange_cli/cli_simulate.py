@@ -1,0 +1,167 @@
+"""The ``melange simulate`` click command (registered in cli.py with ``cli.add_command(simulate)``).
+
+Heavy imports (numba kernels, xarray, matplotlib) happen inside the command body.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from .errors import MelangeError
+
+
+@click.command("simulate")
+@click.argument("run_toml", required=False, type=click.Path(dir_okay=False))
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False),
+    help="Run file (netCDF) to write; rewritten atomically at every snapshot.",
+)
+@click.option(
+    "--plot",
+    "plot_dir",
+    type=click.Path(file_okay=False),
+    help="Directory for force.png (F/W vs days), views.png (side/top, speed), summary.json, log.txt.",
+)
+@click.option(
+    "--resume",
+    type=click.Path(dir_okay=False),
+    help="Continue the run in this run file from its last snapshot (written back to it unless -o).",
+)
+@click.option(
+    "--speedup",
+    type=float,
+    default=None,
+    help="Terminus speed-up factor (overrides [protocol] speedup); the summary reports the "
+    "inertial number and warns beyond 1e-3.",
+)
+@click.option("--overwrite", is_flag=True, help="Replace an existing output file (refused otherwise).")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
+@click.pass_context
+def simulate(ctx, run_toml, output, plot_dir, resume, speedup, overwrite, as_json):
+    """3-D DEM of cubic icebergs pushed by an advancing terminus (paper §1.4, §3.4-3.5).
+
+    \b
+    RUN_TOML is a run configuration (config/simulate/*.toml; every key of Table 1 is an option, an
+    unknown key is an error).  Protocol: three batches deposited and settled under gravity and
+    buoyancy, end wall removed, terminus pushed at 43.2 m/day (x --speedup) for 16 days.
+    Units: lengths m, time s (series also in terminus-equivalent days), forces per width N/m.
+
+    \b
+    The run file holds time series of F/W on the terminus, H0 (80 m sampling cylinders, icebergs
+    within 200 m of the terminus), phi(x) on 67 m intervals and phi0, melange length, kinetic
+    energy, max overlap and inertial number; particle snapshots; the full config and version; and
+    the restart state for --resume.  The summary gives steady-state F/W and H0 (mean and range
+    over days 5-15), phi0, and F/W divided by Eq. 5 at the measured phi0 and H0,
+    F/W = 1/2 rho_i (1 - rho_i/rho_w) g phi0 H0^2.  A LAMMPS-style log (input, neighbour-list
+    counts incl. dangerous builds, timing per section, guards) goes to stderr.
+
+    \b
+    Example:
+      melange simulate config/simulate/small_demo.toml -o demo.nc --plot demo/
+      melange simulate config/simulate/paper_thick_rugged.toml -o rugged.nc --speedup 100 --json
+      melange simulate --resume demo.nc
+    """
+    from .io.records import check_output, dumps, write_json
+    from .io.simrun import plot_force, plot_views, read_run, write_run
+    from .simulate.config import load
+    from .simulate.protocol import Run
+
+    quiet = bool(ctx.obj and ctx.obj.get("quiet", 0) > 0) if isinstance(ctx.obj, dict) else False
+    try:
+        if resume and run_toml:
+            raise MelangeError("give either RUN.toml or --resume RUN.nc, not both")
+        if not resume and not run_toml:
+            raise MelangeError("give a run configuration RUN.toml (or --resume RUN.nc)")
+        if resume:
+            if speedup is not None:
+                raise MelangeError("--speedup cannot change a run being resumed", resume)
+            out = Path(output or resume)
+            if output:
+                check_output(out, overwrite)
+            rec = read_run(resume)
+            bar = _Bar(rec["config"]["protocol"]["duration_days"], quiet)
+            run = Run.from_record(rec, writer=lambda r: write_run(out, r), progress=bar.update)
+        else:
+            if not output:
+                raise MelangeError("give the run file to write with -o/--output")
+            out = Path(output)
+            check_output(out, overwrite)
+            if plot_dir and Path(plot_dir).exists() and not Path(plot_dir).is_dir():
+                raise MelangeError("--plot must be a directory", plot_dir)
+            cfg = load(run_toml, {"protocol.speedup": speedup} if speedup is not None else None)
+            bar = _Bar(cfg.protocol.duration_days, quiet)
+            first = [True]
+
+            def writer(r):
+                write_run(out, r, overwrite=overwrite or not first[0])
+                first[0] = False
+
+            run = Run(cfg, writer=writer, progress=bar.update)
+        for w in run.warnings:
+            click.echo(f"warning: {w}", err=True)
+        try:
+            summary = run.run()
+        finally:
+            bar.close()
+        if not quiet:
+            click.echo(run.log_text(), err=True)
+        if plot_dir:
+            d = Path(plot_dir)
+            d.mkdir(parents=True, exist_ok=True)
+            rec = run.record()
+            plot_force(rec, d / "force.png")
+            plot_views(rec, d / "views.png")
+            write_json(d / "summary.json", summary, overwrite=True)
+            (d / "log.txt").write_text(run.log_text())
+        if as_json:
+            click.echo(dumps(summary))
+        elif not quiet and "F_W_mean" in summary:
+            click.echo(
+                f"{out}: steady F/W = {summary['F_W_mean']:.3e} N/m "
+                f"[{summary['F_W_min']:.3e}, {summary['F_W_max']:.3e}], H0 = {summary['H0_mean']:.1f} m, "
+                f"phi0 = {summary['phi0_mean']:.2f}, F/W / Eq.5 = {summary['F_W_over_eq5']:.2f}",
+                err=True,
+            )
+    except MelangeError as exc:
+        raise click.ClickException(str(exc)) from None
+
+
+class _Bar:
+    """Progress in simulated (terminus-equivalent) days; settling is shown as a label."""
+
+    def __init__(self, total_days: float, quiet: bool):
+        self.total = max(int(round(total_days * 100)), 1)
+        self.done = 0
+        self.bar = None
+        self.quiet = quiet or not sys.stderr.isatty()
+        self.phase = None
+
+    def update(self, phase: str, days: float, total: float) -> None:
+        if self.quiet:
+            if phase != self.phase:
+                click.echo(f"simulate: {phase}", err=True)
+                self.phase = phase
+            return
+        if self.bar is None:
+            self.bar = click.progressbar(
+                length=self.total, label="simulated days", file=sys.stderr, show_eta=True, show_percent=True
+            )
+            self.bar.__enter__()
+        if phase != "push":
+            self.bar.label = f"{phase}"
+            self.bar.render_progress()
+            return
+        self.bar.label = "simulated days"
+        n = min(int(days * 100), self.total)
+        if n > self.done:
+            self.bar.update(n - self.done)
+            self.done = n
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.__exit__(None, None, None)

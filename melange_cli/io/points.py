@@ -1,0 +1,1050 @@
+"""Point sources: LAS/LAZ clouds, CSV/XYZ text and ICESat-2 ATL06 granules, read in chunks.
+
+Every reader yields :class:`PointChunk` tuples ``(x, y, z, t)`` of numpy arrays: x, y in
+EPSG:3413 (m), z in metres as stored (ellipsoidal heights for TLS and ATL06; the geoid and tide
+come later, in the register step), t in POSIX seconds (UTC; NaN where the file holds no usable
+time). Memory stays at one chunk whatever the file size. Points outside ``bbox_3413`` are dropped
+before anything else: first with the box carried into the file's own CRS (a cheap comparison on
+the raw coordinates), then exactly after the transformation to EPSG:3413.
+
+CRS: a LAS file's GeoKeyDirectory or WKT VLR, a text file's ``# crs: …`` comment line or
+sidecar ``.prj`` (WKT), else ``--src-crs`` (which overrides the file's). Heights in a CRS whose
+vertical (or, without one, horizontal) unit is not the metre are converted to metres.
+
+Kinds (:func:`detect_kind`): ``las`` (LASF signature, LAS or LAZ), ``csv`` (text with
+``x,y,z[,time]`` columns: comma, semicolon or whitespace separated, with or without a header;
+a numeric time is POSIX seconds, a text time ISO 8601), ``atl06`` (HDF5 with
+``gt*/land_ice_segments``), ``raster`` (anything else: GeoTIFF/netCDF through rasterio).
+"""
+
+from __future__ import annotations
+
+import functools
+import re
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from ..errors import MelangeError
+from .records import atomic_path
+
+PIPELINE_CRS = "EPSG:3413"
+DEFAULT_CHUNK = 2_000_000
+KINDS = ("las", "csv", "atl06", "raster")
+
+LAS_SUFFIXES = (".las", ".laz")
+TEXT_SUFFIXES = (".csv", ".xyz", ".txt", ".pts")
+HDF5_SUFFIXES = (".h5", ".hdf5", ".he5")
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+RASTER_SIGNATURES = (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+", b"CDF\x01", b"CDF\x02")
+
+LAS_NOISE_CLASSES = (7, 18)  # ASPRS low and high noise: dropped with withheld points
+
+# GPS time: seconds since 1980-01-06T00:00:00 UTC without leap seconds.
+GPS_EPOCH_POSIX = 315964800.0
+ADJUSTED_GPS_OFFSET = 1.0e9  # LAS "adjusted standard GPS time" = GPS time - 1e9
+ATL06_EPOCH_FALLBACK_GPS = 1198800018.0  # 2018-01-01T00:00:00 UTC in GPS seconds
+# (UTC date from which it applies, GPS - UTC in s): IERS bulletin C, valid until the next one.
+_LEAPS = (("1981-07-01", 1), ("1982-07-01", 2), ("1983-07-01", 3), ("1985-07-01", 4),
+          ("1988-01-01", 5), ("1990-01-01", 6), ("1991-01-01", 7), ("1992-07-01", 8),
+          ("1993-07-01", 9), ("1994-07-01", 10), ("1996-01-01", 11), ("1997-07-01", 12),
+          ("1999-01-01", 13), ("2006-01-01", 14), ("2009-01-01", 15), ("2012-07-01", 16),
+          ("2015-07-01", 17), ("2017-01-01", 18))
+_LEAP_POSIX = np.array([datetime.fromisoformat(d).replace(tzinfo=UTC).timestamp() for d, _ in _LEAPS])
+_LEAP_SECONDS = np.array([s for _, s in _LEAPS], float)
+
+ATL06_BEAMS = ("gt1l", "gt1r", "gt2l", "gt2r", "gt3l", "gt3r")
+ATL06_FILL_MIN = 1.0e30  # float fill values in ATL06 are 3.4028235e38 (and 1.797e308)
+
+
+class PointChunk(NamedTuple):
+    """One chunk of points: EPSG:3413 x, y (m), height z (m), time t (POSIX s, NaN unknown)."""
+
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    t: np.ndarray
+
+
+@dataclass
+class ReadStats:
+    """Counts a reader updates while it runs (for records and error messages)."""
+
+    n_read: int = 0  # points read from the file (after subsampling)
+    n_dropped: int = 0  # withheld/noise-class LAS points, NaN coordinates, bad ATL06 segments
+    n_in_bbox: int = 0  # points yielded (inside the box)
+    crs: str | None = None
+    crs_source: str | None = None
+    z_factor: float = 1.0
+    n_exact: int = 0  # points transformed exactly (the others on the checked lattice)
+    lattice_max_error_m: float = 0.0  # largest checked interpolation error of the lattice (m)
+    notes: list = field(default_factory=list)
+
+
+# --------------------------------------------------------------------------- kind detection
+def _head(path: Path, n: int = 4096) -> bytes:
+    try:
+        with path.open("rb") as f:
+            return f.read(n)
+    except OSError as exc:
+        raise MelangeError(f"cannot read file: {exc.strerror}", path) from None
+
+
+def _is_atl06(path: Path) -> bool:
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            return any(f"{b}/land_ice_segments" in f for b in ATL06_BEAMS) or "ancillary_data" in f
+    except OSError:
+        return False
+
+
+def _looks_like_point_text(head: bytes) -> bool:
+    try:
+        text = head.decode("ascii")
+    except UnicodeDecodeError:
+        return False
+    for line in text.splitlines():
+        s = line.strip()
+        if not s or s.startswith("#"):
+            continue
+        fields = [f for f in re.split(r"[,;\s]+", s) if f]
+        nums = 0
+        for f in fields[:3]:
+            try:
+                float(f)
+                nums += 1
+            except ValueError:
+                pass
+        if nums == 3 or (nums == 0 and len(fields) >= 3):  # data line or header line
+            return True
+        return False
+    return False
+
+
+def detect_kind(path: str | Path) -> str:
+    """What a SOURCE file is: ``"las"``, ``"csv"``, ``"atl06"`` or ``"raster"``.
+
+    Decided from the file's signature (LASF, HDF5, TIFF, netCDF) and, for text, its suffix or
+    first data line. A ``.las``/``.laz`` file without the LASF signature, or a ``.h5`` file that
+    is not HDF5, is an error rather than a raster.
+
+    Raises
+    ------
+    MelangeError
+        The file is missing, unreadable, or its suffix promises a format its bytes do not hold.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise MelangeError("source file not found", p)
+    if p.is_dir():
+        raise MelangeError("source is a directory, not a file", p)
+    head = _head(p)
+    suffix = p.suffix.lower()
+    if head[:4] == b"LASF":
+        return "las"
+    if head[:8] == HDF5_SIGNATURE:
+        if suffix in HDF5_SUFFIXES or _is_atl06(p):
+            return "atl06"
+        return "raster"  # netCDF-4 grid
+    if suffix in LAS_SUFFIXES:
+        raise MelangeError("not a LAS/LAZ file (no LASF signature)", p)
+    if suffix in HDF5_SUFFIXES:
+        raise MelangeError("not an HDF5 file (no HDF5 signature)", p)
+    if any(head.startswith(s) for s in RASTER_SIGNATURES):
+        return "raster"
+    if suffix in TEXT_SUFFIXES or _looks_like_point_text(head):
+        return "csv"
+    return "raster"
+
+
+# --------------------------------------------------------------------------- CRS handling
+@functools.lru_cache(maxsize=32)
+def _transformer_from_wkt(src_wkt: str, dst: str):
+    from pyproj import CRS, Transformer
+
+    src = CRS.from_wkt(src_wkt)
+    if src == CRS.from_user_input(dst):
+        return None
+    return Transformer.from_crs(src, dst, always_xy=True)
+
+
+def transformer(crs, dst: str = PIPELINE_CRS):
+    """A cached always-xy pyproj Transformer from ``crs`` to ``dst`` (None if they are equal)."""
+    return _transformer_from_wkt(crs.to_wkt(), dst)
+
+
+def parse_crs_option(src_crs: str, what: str = "--src-crs"):
+    """A pyproj CRS from user input (``EPSG:32624``, WKT, PROJ string); MelangeError if invalid."""
+    from pyproj import CRS
+    from pyproj.exceptions import CRSError
+
+    try:
+        return CRS.from_user_input(src_crs)
+    except CRSError as exc:
+        raise MelangeError(f"{what}: not a CRS: {src_crs!r} ({str(exc).splitlines()[0]})") from None
+
+
+def _split_crs(crs):
+    """(horizontal CRS, factor from z units to metres, note)."""
+    vertical = None
+    horizontal = crs
+    if crs.is_compound:
+        subs = crs.sub_crs_list
+        horizontal = next((c for c in subs if not c.is_vertical), subs[0])
+        vertical = next((c for c in subs if c.is_vertical), None)
+    if horizontal.is_geocentric:
+        raise MelangeError(f"geocentric CRS {horizontal.name!r} is not supported; give --src-crs")
+    if vertical is not None and vertical.axis_info:
+        ax = vertical.axis_info[0]
+        return horizontal, float(ax.unit_conversion_factor or 1.0), f"z unit {ax.unit_name} (vertical CRS)"
+    if horizontal.is_projected and horizontal.axis_info:
+        ax = horizontal.axis_info[0]
+        f = float(ax.unit_conversion_factor or 1.0)
+        if abs(f - 1.0) > 1e-12:
+            return horizontal, f, f"z unit {ax.unit_name} (taken from the horizontal CRS)"
+    return horizontal, 1.0, "z unit metre"
+
+
+def _resolve_crs(path: Path, file_crs, file_what: str, src_crs: str | None, stats: ReadStats):
+    """Pick the CRS (option over file), split it, record it in ``stats``."""
+    if src_crs is not None:
+        crs, source = parse_crs_option(src_crs), "option --src-crs"
+        if file_crs is not None and file_crs != crs:
+            source += f" (overrides the {file_what} {file_crs.name!r})"
+    elif file_crs is not None:
+        crs, source = file_crs, file_what
+    else:
+        raise MelangeError(f"no CRS in the file ({file_what} absent); give --src-crs "
+                           "(e.g. EPSG:32624 for UTM 24N)", path)
+    try:
+        horizontal, z_factor, note = _split_crs(crs)
+    except MelangeError as exc:
+        raise MelangeError(exc.message, path) from None
+    auth = horizontal.to_authority(min_confidence=70)
+    stats.crs = f"{auth[0]}:{auth[1]}" if auth else horizontal.name
+    stats.crs_source, stats.z_factor = source, z_factor
+    stats.notes.append(note)
+    return horizontal, z_factor
+
+
+def _bbox_in_src(bbox_3413, crs, margin: float = 1.0):
+    """``bbox_3413`` carried into ``crs`` (densified edges, plus a margin in src units)."""
+    tr = transformer(crs)
+    if tr is None:
+        b = bbox_3413
+    else:
+        from pyproj import Transformer
+
+        inv = Transformer.from_crs(PIPELINE_CRS, crs, always_xy=True)
+        b = inv.transform_bounds(*bbox_3413, densify_pts=51)
+    if not np.all(np.isfinite(b)):
+        return None
+    pad = margin * (1e-5 if crs.is_geographic else 1.0)
+    return b[0] - pad, b[1] - pad, b[2] + pad, b[3] + pad
+
+
+def _in_box(x, y, b) -> np.ndarray:
+    return (x >= b[0]) & (x <= b[2]) & (y >= b[1]) & (y <= b[3])
+
+
+LATTICE_M = 100.0  # node spacing (m) of the interpolated transformation
+LATTICE_TOL_M = 0.001  # largest allowed interpolation error (m), checked on every chunk
+LATTICE_MIN_POINTS = 20_000  # below this the exact transformation is as cheap
+LATTICE_MAX_NODES = 400_000
+LATTICE_CHECKS = 512
+
+
+def _lattice_step(crs) -> float:
+    """LATTICE_M in the units of ``crs`` (degrees: ~LATTICE_M at the equator, less towards the pole)."""
+    if crs.is_geographic:
+        return LATTICE_M / 111_320.0
+    ax = crs.axis_info[0] if crs.axis_info else None
+    return LATTICE_M / float(ax.unit_conversion_factor or 1.0) if ax else LATTICE_M
+
+
+def _bilinear_kernel():
+    """Compiled bilinear interpolation of two node grids at scattered points (one pass)."""
+    import numba
+
+    @numba.njit(cache=True, nogil=True)
+    def kernel(x, y, x0, y0, step, gx, gy, outx, outy):  # pragma: no cover - compiled
+        ny, nx = gx.shape
+        for m in range(x.size):
+            fx = (x[m] - x0) / step
+            fy = (y[m] - y0) / step
+            j = min(int(fx), nx - 2)
+            i = min(int(fy), ny - 2)
+            tx = fx - j
+            ty = fy - i
+            w00 = (1 - tx) * (1 - ty)
+            w01 = tx * (1 - ty)
+            w10 = (1 - tx) * ty
+            w11 = tx * ty
+            outx[m] = w00 * gx[i, j] + w01 * gx[i, j + 1] + w10 * gx[i + 1, j] + w11 * gx[i + 1, j + 1]
+            outy[m] = w00 * gy[i, j] + w01 * gy[i, j + 1] + w10 * gy[i + 1, j] + w11 * gy[i + 1, j + 1]
+
+    return kernel
+
+
+_BILINEAR = None
+
+
+def _to_3413_lattice(x, y, crs, tr, stats: ReadStats | None):
+    """Bilinear interpolation of the exact transformation at lattice nodes, or None.
+
+    The nodes every LATTICE_M cover the chunk; the result is compared with the exact one at
+    LATTICE_CHECKS points spread over the chunk, and rejected (None) above LATTICE_TOL_M. A map
+    projection is smooth: at 100 m nodes UTM 24N -> EPSG:3413 interpolates to ~0.05 mm.
+    """
+    step = _lattice_step(crs)
+    x0, x1, y0, y1 = x.min(), x.max(), y.min(), y.max()
+    nx, ny = int((x1 - x0) // step) + 2, int((y1 - y0) // step) + 2
+    if nx * ny > LATTICE_MAX_NODES:
+        return None
+    gx, gy = np.meshgrid(x0 + step * np.arange(nx), y0 + step * np.arange(ny))
+    nx3, ny3 = tr.transform(gx, gy)
+    if not (np.isfinite(nx3).all() and np.isfinite(ny3).all()):
+        return None
+    global _BILINEAR
+    if _BILINEAR is None:
+        _BILINEAR = _bilinear_kernel()
+    out = (np.empty(x.size), np.empty(x.size))
+    _BILINEAR(x, y, x0, y0, step, np.ascontiguousarray(nx3), np.ascontiguousarray(ny3), *out)
+    pick = np.linspace(0, x.size - 1, min(LATTICE_CHECKS, x.size)).astype(np.int64)
+    ex, ey = tr.transform(x[pick], y[pick])
+    err = float(np.max(np.hypot(out[0][pick] - ex, out[1][pick] - ey)))
+    if not err <= LATTICE_TOL_M:
+        return None
+    if stats is not None:
+        stats.lattice_max_error_m = max(stats.lattice_max_error_m, err)
+    return out[0], out[1]
+
+
+def _to_3413(x, y, crs, stats: ReadStats | None = None):
+    """EPSG:3413 coordinates of points in ``crs``: interpolated on a checked lattice for large
+    chunks (see :func:`_to_3413_lattice`), otherwise exactly with pyproj."""
+    tr = transformer(crs)
+    if tr is None:
+        return np.asarray(x, float), np.asarray(y, float)
+    x = np.asarray(x, float)
+    y = np.asarray(y, float)
+    if x.size >= LATTICE_MIN_POINTS and np.isfinite(x).all() and np.isfinite(y).all():
+        fast = _to_3413_lattice(x, y, crs, tr, stats)
+        if fast is not None:
+            return fast
+    x, y = np.array(x), np.array(y)
+    tr.transform(x, y, inplace=True)
+    if stats is not None:
+        stats.n_exact += x.size
+    return x, y
+
+
+# --------------------------------------------------------------------------- times
+def gps_to_posix(gps_seconds: np.ndarray | float) -> np.ndarray:
+    """UTC POSIX seconds from GPS seconds (since 1980-01-06, no leap seconds)."""
+    approx = np.asarray(gps_seconds, float) + GPS_EPOCH_POSIX  # UTC + leap seconds
+    k = np.searchsorted(_LEAP_POSIX + _LEAP_SECONDS, approx, side="right")
+    leap = np.where(k > 0, _LEAP_SECONDS[np.maximum(k - 1, 0)], 0.0)
+    return approx - leap
+
+
+def posix_to_gps(posix: np.ndarray | float) -> np.ndarray:
+    """GPS seconds from UTC POSIX seconds (inverse of :func:`gps_to_posix`)."""
+    p = np.asarray(posix, float)
+    k = np.searchsorted(_LEAP_POSIX, p, side="right")
+    leap = np.where(k > 0, _LEAP_SECONDS[np.maximum(k - 1, 0)], 0.0)
+    return p - GPS_EPOCH_POSIX + leap
+
+
+_NAME_PATTERNS = (
+    (re.compile(r"(?<!\d)(\d{4})-(\d{2})-(\d{2})[T_ ](\d{2})[:\-]?(\d{2})[:\-]?(\d{2})(?!\d)"), "full4"),
+    (re.compile(r"(?<!\d)(\d{4})(\d{2})(\d{2})[T_\-]?(\d{2})(\d{2})(\d{2})(?!\d)"), "full4"),
+    (re.compile(r"(?<!\d)(\d{2})(\d{2})(\d{2})_(\d{2})(\d{2})(\d{2})(?!\d)"), "full2"),
+    (re.compile(r"(?<!\d)(\d{4})-?(\d{2})-?(\d{2})(?!\d)"), "date"),
+)
+
+
+def time_from_name(path: str | Path) -> tuple[float, str] | None:
+    """Acquisition time from a file name: ``YYYYMMDD[T_]HHMMSS``, ``YYYY-MM-DDTHH:MM:SS``, the
+    ATLAS TLS ``YYMMDD_HHMMSS``, or a date ``YYYYMMDD`` (12:00 UTC assumed). None if none fits."""
+    name = Path(path).name
+    for pat, kind in _NAME_PATTERNS:
+        for m in pat.finditer(name):
+            g = [int(v) for v in m.groups()]
+            if kind == "full2":
+                g[0] += 2000
+            if kind == "date":
+                g += [12, 0, 0]
+            try:
+                t = datetime(*g, tzinfo=UTC)
+            except ValueError:
+                continue
+            if not 1990 <= t.year <= 2100:
+                continue
+            note = "file name (date only, 12:00 UTC assumed)" if kind == "date" else "file name"
+            return t.timestamp(), note
+    return None
+
+
+def points_time(path: str | Path, kind: str | None = None, src_crs: str | None = None,
+                beams=None) -> tuple[float, str] | None:
+    """Acquisition time (POSIX s) of a point file and where it came from, or None.
+
+    In order: times stored with the points (median of the first chunk's LAS adjusted standard
+    GPS time or CSV time column; mean ATL06 ``delta_time`` of the good segments), then the file
+    name (:func:`time_from_name`), then the LAS header's creation date (12:00 UTC assumed).
+    """
+    p = Path(path)
+    kind = kind or detect_kind(p)
+    if kind == "las":
+        laspy = _laspy()
+        try:
+            with laspy.open(p) as reader:
+                hdr = reader.header
+                if ("gps_time" in hdr.point_format.dimension_names and hdr.point_count > 0
+                        and hdr.global_encoding.gps_time_type == laspy.header.GpsTimeType.STANDARD):
+                    pts = next(reader.chunk_iterator(100_000))
+                    gt = np.asarray(pts.gps_time, float)
+                    gt = gt[np.isfinite(gt)]
+                    if gt.size:
+                        return (float(gps_to_posix(np.median(gt) + ADJUSTED_GPS_OFFSET)),
+                                "LAS adjusted standard GPS time (median of the first points)")
+                created = hdr.creation_date
+        except _las_errors() as exc:
+            raise MelangeError(f"cannot read LAS/LAZ file: {str(exc).splitlines()[0]}", p) from None
+        named = time_from_name(p)
+        if named:
+            return named
+        if created is not None:
+            t = datetime(created.year, created.month, created.day, 12, tzinfo=UTC)
+            return t.timestamp(), "LAS header creation date (date only, 12:00 UTC assumed)"
+        return None
+    if kind == "csv":
+        layout = _csv_layout(p)
+        if layout.time_col is not None:
+            frames = _csv_frames(p, layout, 100_000)
+            try:
+                first = next(frames, None)
+            finally:
+                frames.close()
+            t = np.empty(0) if first is None else _csv_times(first, layout, p)
+            t = t[np.isfinite(t)]
+            if t.size:
+                return float(np.median(t)), "CSV time column (median of the first rows)"
+        return time_from_name(p)
+    if kind == "atl06":
+        ts = [np.nanmean(b.t) for b in read_atl06(p, beams=beams) if b.t.size]
+        if ts:
+            return float(np.mean(ts)), "ATL06 delta_time (mean of the good segments)"
+        return time_from_name(p)
+    return time_from_name(p)
+
+
+# --------------------------------------------------------------------------- LAS / LAZ
+def _laspy():
+    import laspy
+
+    return laspy
+
+
+def _las_errors() -> tuple:
+    """Exception types laspy and its LAZ backends raise for unreadable or corrupt files."""
+    import laspy
+
+    errs = [laspy.errors.LaspyException, OSError, ValueError, EOFError]
+    try:
+        import lazrs
+
+        errs.append(lazrs.LazrsError)
+    except ImportError:  # pragma: no cover - lazrs is a declared dependency
+        pass
+    return tuple(errs)
+
+
+def las_bounds_3413(path: str | Path, src_crs: str | None = None) -> tuple[float, float, float, float]:
+    """Bounds (left, bottom, right, top) of a LAS/LAZ file in EPSG:3413 from its header only."""
+    laspy = _laspy()
+    p = Path(path)
+    stats = ReadStats()
+    try:
+        with laspy.open(p) as reader:
+            hdr = reader.header
+            crs, _ = _resolve_crs(p, _las_crs(hdr, p), "LAS CRS VLR", src_crs, stats)
+            mins, maxs = hdr.mins, hdr.maxs
+    except _las_errors() as exc:
+        raise MelangeError(f"cannot read LAS/LAZ file: {str(exc).splitlines()[0]}", p) from None
+    tr = transformer(crs)
+    if tr is None:
+        return float(mins[0]), float(mins[1]), float(maxs[0]), float(maxs[1])
+    return tuple(float(v) for v in tr.transform_bounds(mins[0], mins[1], maxs[0], maxs[1],
+                                                       densify_pts=21))
+
+
+def _las_crs(hdr, path: Path):
+    try:
+        return hdr.parse_crs()
+    except Exception as exc:  # laspy/pyproj raise several types on a malformed VLR
+        raise MelangeError(f"LAS CRS VLR cannot be parsed ({str(exc).splitlines()[0]}); "
+                           "give --src-crs", path) from None
+
+
+def _iter_las(p: Path, src_crs, bbox, chunk_size, subsample, stats) -> Iterator[PointChunk]:
+    laspy = _laspy()
+    try:
+        reader = laspy.open(p)
+    except _las_errors() as exc:
+        raise MelangeError(f"not a readable LAS/LAZ file: {str(exc).splitlines()[0]}", p) from None
+    with reader:
+        hdr = reader.header
+        crs, z_factor = _resolve_crs(p, _las_crs(hdr, p), "LAS CRS VLR", src_crs, stats)
+        names = set(hdr.point_format.dimension_names)
+        has_time = "gps_time" in names
+        adjusted = hdr.global_encoding.gps_time_type == laspy.header.GpsTimeType.STANDARD
+        if has_time and not adjusted:
+            stats.notes.append("LAS GPS week time: point times unknown")
+        sx, sy, sz = (float(v) for v in hdr.scales)
+        ox, oy, oz = (float(v) for v in hdr.offsets)
+        ibox = None
+        if bbox is not None:
+            b = _bbox_in_src(bbox, crs)
+            if b is None:
+                return
+            # the box on the stored integers: one comparison per point before any scaling
+            ibox = (np.floor((b[0] - ox) / sx), np.floor((b[1] - oy) / sy),
+                    np.ceil((b[2] - ox) / sx), np.ceil((b[3] - oy) / sy))
+            hb = (hdr.mins[0], hdr.mins[1], hdr.maxs[0], hdr.maxs[1])
+            if hb[2] < b[0] or hb[0] > b[2] or hb[3] < b[1] or hb[1] > b[3]:
+                stats.notes.append("header bounds miss the box: no point read")
+                return
+        k = max(int(subsample), 1)
+        seen = 0
+        try:
+            for pts in reader.chunk_iterator(int(chunk_size)):
+                n = len(pts)
+                start = (-seen) % k
+                seen += n
+                sel = slice(start, None, k)
+                X, Y = np.asarray(pts.X)[sel], np.asarray(pts.Y)[sel]
+                stats.n_read += X.size
+                keep = np.ones(X.size, bool) if ibox is None else _in_box(X, Y, ibox)
+                if "classification" in names:
+                    cls = np.asarray(pts.classification)[sel]
+                    bad = np.isin(cls, LAS_NOISE_CLASSES)
+                    if "withheld" in names:
+                        bad |= np.asarray(pts.withheld, bool)[sel]
+                    stats.n_dropped += int(np.count_nonzero(keep & bad))
+                    keep &= ~bad
+                idx = np.flatnonzero(keep)
+                if idx.size == 0:
+                    continue
+                x = X[idx] * sx + ox
+                y = Y[idx] * sy + oy
+                z = (np.asarray(pts.Z)[sel][idx] * sz + oz) * z_factor
+                if has_time and adjusted:
+                    t = gps_to_posix(np.asarray(pts.gps_time, float)[sel][idx] + ADJUSTED_GPS_OFFSET)
+                else:
+                    t = np.full(idx.size, np.nan)
+                yield from _finish_chunk(x, y, z, t, crs, bbox, stats)
+        except _las_errors() as exc:
+            raise MelangeError(f"corrupt LAS/LAZ point data: {str(exc).splitlines()[0]}", p) from None
+
+
+def _finish_chunk(x, y, z, t, crs, bbox, stats) -> Iterator[PointChunk]:
+    """Transform to EPSG:3413, apply the exact box, count, yield (nothing when empty)."""
+    x3, y3 = _to_3413(x, y, crs, stats)
+    ok = np.isfinite(x3) & np.isfinite(y3) & np.isfinite(z)
+    if bbox is not None:
+        ok &= _in_box(x3, y3, bbox)
+    if not ok.all():
+        x3, y3, z, t = x3[ok], y3[ok], z[ok], t[ok]
+    stats.n_in_bbox += x3.size
+    if x3.size:
+        yield PointChunk(x3, y3, np.asarray(z, float), np.asarray(t, float))
+
+
+# --------------------------------------------------------------------------- CSV / XYZ text
+@dataclass
+class _CsvLayout:
+    sep: str
+    header: bool
+    cols: tuple[int, int, int]
+    time_col: int | None
+    time_numeric: bool
+    crs_text: str | None
+    names: list | None
+
+
+_X_NAMES = ("x", "easting", "e", "east", "lon", "longitude")
+_Y_NAMES = ("y", "northing", "n", "north", "lat", "latitude")
+_Z_NAMES = ("z", "h", "height", "elevation", "elev", "alt", "altitude", "h_ell")
+_T_NAMES = ("time", "t", "timestamp", "datetime", "date", "posix_time", "utc")
+
+
+def _csv_layout(p: Path) -> _CsvLayout:
+    head = _head(p, 65536)
+    try:
+        text = head.decode("utf-8")
+    except UnicodeDecodeError:
+        raise MelangeError("not a point text file (not UTF-8/ASCII text)", p) from None
+    crs_text = None
+    lines = []
+    for line in text.splitlines():
+        s = line.strip()
+        if not s:
+            continue
+        if s.startswith("#"):
+            m = re.match(r"#\s*crs\s*[:=]\s*(.+)$", s, re.IGNORECASE)
+            if m:
+                crs_text = m.group(1).strip()
+            continue
+        lines.append(s)
+        if len(lines) == 2:
+            break
+    if not lines:
+        raise MelangeError("point text file holds no data lines", p)
+    first = lines[0]
+    sep = "," if "," in first else (";" if ";" in first else r"\s+")
+    split = (lambda s: [f.strip() for f in s.split(sep)]) if sep != r"\s+" else (lambda s: s.split())
+
+    def numeric(v: str) -> bool:
+        try:
+            float(v)
+            return True
+        except ValueError:
+            return False
+
+    fields = split(first)
+    header = not all(numeric(f) for f in fields[:3])
+    if header:
+        original = [f.strip().strip('"') for f in fields]
+        names = [f.lower() for f in original]
+
+        def find(cands):
+            return next((i for i, n in enumerate(names) if n in cands), None)
+
+        ix, iy, iz, it = find(_X_NAMES), find(_Y_NAMES), find(_Z_NAMES), find(_T_NAMES)
+        if ix is None or iy is None or iz is None:
+            raise MelangeError(f"point text file needs x, y, z columns; header has {', '.join(names)}", p)
+        data = split(lines[1]) if len(lines) > 1 else None
+    else:
+        if len(fields) < 3:
+            raise MelangeError("point text file needs at least 3 columns (x y z [time])", p)
+        ix, iy, iz = 0, 1, 2
+        it = 3 if len(fields) > 3 else None
+        data = fields
+    time_numeric = True
+    if it is not None and data is not None and it < len(data):
+        time_numeric = numeric(data[it])
+    return _CsvLayout(sep, header, (ix, iy, iz), it, time_numeric, crs_text, original if header else None)
+
+
+def _csv_frames(p: Path, layout: _CsvLayout, chunk_size: int):
+    import pandas as pd
+
+    usecols = sorted(set(layout.cols) | ({layout.time_col} - {None}))
+    dtype = {i: "float64" for i in layout.cols}
+    if layout.time_col is not None:
+        dtype[layout.time_col] = "float64" if layout.time_numeric else "object"
+    if layout.header:  # pandas keys dtypes by the header's names; frames get positional labels
+        dtype = {layout.names[i]: v for i, v in dtype.items()}
+    try:
+        with pd.read_csv(p, sep=layout.sep, header=0 if layout.header else None, comment="#",
+                         usecols=usecols, dtype=dtype, chunksize=int(chunk_size), engine="c",
+                         skipinitialspace=True) as reader:
+            for frame in reader:
+                frame.columns = usecols
+                yield frame
+    except (ValueError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+        raise MelangeError(f"cannot read point text file: {str(exc).splitlines()[0]}", p) from None
+
+
+def _csv_times(frame, layout: _CsvLayout, p: Path) -> np.ndarray:
+    import pandas as pd
+
+    if layout.time_col is None:
+        return np.full(len(frame), np.nan)
+    col = frame[layout.time_col]
+    if layout.time_numeric:
+        return pd.to_numeric(col, errors="coerce").to_numpy(float)
+    try:
+        ts = pd.to_datetime(col, utc=True, format="ISO8601", errors="coerce")
+    except (ValueError, TypeError) as exc:
+        raise MelangeError(f"unreadable times in the time column: {exc}", p) from None
+    out = (ts - pd.Timestamp(0, tz="UTC")) / pd.Timedelta(seconds=1)
+    return out.to_numpy(float, na_value=np.nan)
+
+
+def _text_crs(p: Path, layout: _CsvLayout):
+    if layout.crs_text:
+        return parse_crs_option(layout.crs_text, f"{p}: '# crs:' line"), "'# crs:' comment line"
+    prj = p.with_suffix(".prj")
+    if prj.exists():
+        return parse_crs_option(prj.read_text().strip(), str(prj)), f"sidecar {prj.name}"
+    return None, "'# crs:' line or .prj sidecar"
+
+
+def _iter_csv(p: Path, src_crs, bbox, chunk_size, subsample, stats) -> Iterator[PointChunk]:
+    layout = _csv_layout(p)
+    file_crs, what = _text_crs(p, layout)
+    crs, z_factor = _resolve_crs(p, file_crs, what, src_crs, stats)
+    b = None if bbox is None else _bbox_in_src(bbox, crs)
+    if bbox is not None and b is None:
+        return
+    k = max(int(subsample), 1)
+    seen = 0
+    ix, iy, iz = layout.cols
+    for frame in _csv_frames(p, layout, chunk_size):
+        start = (-seen) % k
+        seen += len(frame)
+        if k > 1:
+            frame = frame.iloc[start::k]
+        x = frame[ix].to_numpy(float)
+        y = frame[iy].to_numpy(float)
+        stats.n_read += x.size
+        keep = np.isfinite(x) & np.isfinite(y)
+        stats.n_dropped += int(x.size - np.count_nonzero(keep))
+        if b is not None:
+            keep &= _in_box(x, y, b)
+        idx = np.flatnonzero(keep)
+        if idx.size == 0:
+            continue
+        z = frame[iz].to_numpy(float)[idx] * z_factor
+        t = _csv_times(frame, layout, p)[idx]
+        yield from _finish_chunk(x[idx], y[idx], z, t, crs, bbox, stats)
+
+
+# --------------------------------------------------------------------------- ATL06
+@dataclass
+class Atl06Beam:
+    """The usable segments of one ATL06 beam (``atl06_quality_summary == 0``, finite h_li).
+
+    ``x, y`` EPSG:3413 (m); ``z`` h_li (m above WGS84) minus the granule geoid and/or ocean tide
+    when asked; ``t`` POSIX s; ``x_atc`` along-track distance (m); ``geoid``/``tide`` the
+    granule's geoid_h and tide_ocean (m, NaN where filled). ``track_*``: every segment of the beam
+    inside the box (any quality), ordered by x_atc, for finding where the track crosses a line.
+    """
+
+    name: str
+    strength: str
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    t: np.ndarray
+    x_atc: np.ndarray
+    geoid: np.ndarray
+    tide: np.ndarray
+    n_segments: int
+    n_good: int
+    track_x: np.ndarray
+    track_y: np.ndarray
+    track_s: np.ndarray
+
+
+def _h5_float(group, name: str, path: Path) -> np.ndarray:
+    if name not in group:
+        raise MelangeError(f"ATL06 granule lacks {group.name}/{name}", path)
+    ds = group[name]
+    v = np.asarray(ds[()], float)
+    fill = ds.attrs.get("_FillValue")
+    bad = ~np.isfinite(v) | (np.abs(v) >= ATL06_FILL_MIN)
+    if fill is not None:
+        bad |= v == float(np.asarray(fill).ravel()[0])
+    v[bad] = np.nan
+    return v
+
+
+def _beam_strength(group) -> str:
+    s = group.attrs.get("atlas_beam_type")
+    if isinstance(s, bytes | np.bytes_):
+        s = s.decode()
+    return str(s).strip().lower() if s is not None else "unknown"
+
+
+def select_beams(available: dict[str, str], beams) -> list[str]:
+    """Beams to read: None/"strong" (default), "weak", "all", or names (list or comma string)."""
+    if beams is None:
+        beams = "strong"
+    if isinstance(beams, str):
+        beams = [b.strip().lower() for b in beams.split(",") if b.strip()]
+    beams = [str(b).lower() for b in beams]
+    if beams in (["strong"], ["weak"]):
+        chosen = [n for n, s in available.items() if s == beams[0]]
+        if not chosen and "unknown" in available.values():
+            raise MelangeError("ATL06 beams carry no atlas_beam_type; give --beams by name")
+        return chosen
+    if beams == ["all"]:
+        return list(available)
+    unknown = [b for b in beams if b not in ATL06_BEAMS]
+    if unknown:
+        raise MelangeError(f"unknown ATL06 beam(s) {', '.join(unknown)} "
+                           f"(use {', '.join(ATL06_BEAMS)}, strong, weak or all)")
+    missing = [b for b in beams if b not in available]
+    if missing:
+        raise MelangeError(f"ATL06 granule has no beam(s) {', '.join(missing)}")
+    return beams
+
+
+def read_atl06(path: str | Path, beams=None, bbox_3413=None, use_granule_geoid: bool = False,
+               use_granule_tide: bool = False, stats: ReadStats | None = None) -> list[Atl06Beam]:
+    """Read the land-ice segments of an ATL06 granule (h5py), beam by beam.
+
+    Parameters
+    ----------
+    beams : None, str or list of str
+        ``None``/``"strong"``: the strong beams by their ``atlas_beam_type`` attribute (paper §3.2);
+        ``"weak"``, ``"all"``, or names such as ``"gt1r,gt2r"``.
+    bbox_3413 : (left, bottom, right, top), optional
+        Keep segments inside this EPSG:3413 box (m).
+    use_granule_geoid, use_granule_tide : bool
+        Subtract the granule's ``dem/geoid_h`` and/or ``geophysical/tide_ocean`` from h_li
+        (segments where they are filled are dropped). The register/profile steps then apply no
+        other geoid or tide (never both).
+
+    Raises
+    ------
+    MelangeError
+        Not HDF5, no ``gt*/land_ice_segments`` groups, a required dataset missing.
+    """
+    import h5py
+
+    p = Path(path)
+    stats = stats if stats is not None else ReadStats()
+    stats.crs, stats.crs_source = "EPSG:4326", "ATL06 latitude/longitude (WGS84)"
+    try:
+        f = h5py.File(p, "r")
+    except OSError as exc:
+        raise MelangeError(f"not a readable HDF5 file: {str(exc).splitlines()[0]}", p) from None
+    with f:
+        available = {b: _beam_strength(f[b]) for b in ATL06_BEAMS if f"{b}/land_ice_segments" in f}
+        if not available:
+            raise MelangeError("not an ATL06 granule: no gt*/land_ice_segments groups", p)
+        try:
+            names = select_beams(available, beams)
+        except MelangeError as exc:
+            raise MelangeError(exc.message, p) from None
+        epoch = ATL06_EPOCH_FALLBACK_GPS
+        if "ancillary_data/atlas_sdp_gps_epoch" in f:
+            epoch = float(np.asarray(f["ancillary_data/atlas_sdp_gps_epoch"][()]).ravel()[0])
+        else:
+            stats.notes.append("no ancillary_data/atlas_sdp_gps_epoch: 2018-01-01 assumed")
+        tr = _transformer_from_wkt(parse_crs_option("EPSG:4326").to_wkt(), PIPELINE_CRS)
+        out = []
+        for name in names:
+            g = f[f"{name}/land_ice_segments"]
+            h = _h5_float(g, "h_li", p)
+            lat = _h5_float(g, "latitude", p)
+            lon = _h5_float(g, "longitude", p)
+            dt = _h5_float(g, "delta_time", p)
+            if "atl06_quality_summary" not in g:
+                raise MelangeError(f"ATL06 granule lacks {g.name}/atl06_quality_summary", p)
+            q = np.asarray(g["atl06_quality_summary"][()])
+            x_atc = _h5_float(g, "ground_track/x_atc", p)
+            geoid = (_h5_float(g, "dem/geoid_h", p) if (use_granule_geoid or "dem/geoid_h" in g)
+                     else np.full(h.shape, np.nan))
+            tide = (_h5_float(g, "geophysical/tide_ocean", p)
+                    if (use_granule_tide or "geophysical/tide_ocean" in g) else np.full(h.shape, np.nan))
+            x, y = np.array(lon), np.array(lat)
+            ok_xy = np.isfinite(x) & np.isfinite(y)
+            x[~ok_xy], y[~ok_xy] = 0.0, 90.0
+            tr.transform(x, y, inplace=True)
+            x[~ok_xy], y[~ok_xy] = np.nan, np.nan
+            in_box = ok_xy & np.isfinite(x_atc)
+            if bbox_3413 is not None:
+                in_box &= _in_box(x, y, bbox_3413)
+            good = in_box & (q == 0) & np.isfinite(h) & np.isfinite(dt)
+            z = h.copy()
+            if use_granule_geoid:
+                good &= np.isfinite(geoid)
+                z = z - geoid
+            if use_granule_tide:
+                good &= np.isfinite(tide)
+                z = z - tide
+            stats.n_read += h.size
+            stats.n_dropped += int(np.count_nonzero(in_box & ~good))
+            stats.n_in_bbox += int(np.count_nonzero(good))
+            order = np.argsort(x_atc[in_box], kind="stable")
+            out.append(Atl06Beam(
+                name=name, strength=available[name], x=x[good], y=y[good], z=z[good],
+                t=gps_to_posix(epoch + dt[good]), x_atc=x_atc[good], geoid=geoid[good],
+                tide=tide[good], n_segments=int(h.size), n_good=int(np.count_nonzero(good)),
+                track_x=x[in_box][order], track_y=y[in_box][order], track_s=x_atc[in_box][order]))
+    return out
+
+
+# --------------------------------------------------------------------------- the one entry point
+def iter_points(
+    path: str | Path,
+    src_crs: str | None = None,
+    bbox_3413: tuple[float, float, float, float] | None = None,
+    chunk_size: int = DEFAULT_CHUNK,
+    beams=None,
+    use_granule_geoid: bool = False,
+    use_granule_tide: bool = False,
+    subsample: int = 1,
+    stats: ReadStats | None = None,
+    kind: str | None = None,
+) -> Iterator[PointChunk]:
+    """Chunks ``(x, y, z, t)`` of a point file in EPSG:3413, at most ``chunk_size`` points each.
+
+    Parameters
+    ----------
+    path : str or Path
+        LAS/LAZ, CSV/XYZ text or ATL06 HDF5 (see :func:`detect_kind`).
+    src_crs : str, optional
+        CRS of the file's coordinates (``EPSG:32624``, WKT, PROJ); overrides the file's own.
+        ATL06 is always WGS84 latitude/longitude.
+    bbox_3413 : (left, bottom, right, top), optional
+        Only points inside this EPSG:3413 box (m) are yielded.
+    chunk_size : int
+        Points read per chunk (LAS chunk iterator, pandas chunks); ATL06 yields one chunk per beam.
+    beams, use_granule_geoid, use_granule_tide
+        ATL06 only, see :func:`read_atl06`.
+    subsample : int
+        Keep every n-th point of the file (benchmarks, previews).
+    stats : ReadStats, optional
+        Filled with counts and the CRS used while iterating.
+
+    Yields
+    ------
+    PointChunk
+        x, y (EPSG:3413 m), z (m, ellipsoidal as stored, times the unit factor), t (POSIX s).
+    """
+    p = Path(path)
+    kind = kind or detect_kind(p)
+    stats = stats if stats is not None else ReadStats()
+    if chunk_size < 1:
+        raise MelangeError(f"chunk size must be positive, got {chunk_size}")
+    if kind == "las":
+        yield from _iter_las(p, src_crs, bbox_3413, chunk_size, subsample, stats)
+    elif kind == "csv":
+        yield from _iter_csv(p, src_crs, bbox_3413, chunk_size, subsample, stats)
+    elif kind == "atl06":
+        for b in read_atl06(p, beams, bbox_3413, use_granule_geoid, use_granule_tide, stats):
+            if b.x.size:
+                k = max(int(subsample), 1)
+                yield PointChunk(b.x[::k], b.y[::k], b.z[::k], b.t[::k])
+    else:
+        raise MelangeError("a raster, not a point file (LAS/LAZ, CSV/XYZ or ATL06)", p)
+
+
+def point_bounds_3413(path: str | Path, src_crs: str | None = None, kind: str | None = None,
+                      beams=None) -> tuple[float, float, float, float]:
+    """EPSG:3413 bounds of a point file: the LAS header, else one pass over the points."""
+    p = Path(path)
+    kind = kind or detect_kind(p)
+    if kind == "las":
+        return las_bounds_3413(p, src_crs)
+    lo = np.array([np.inf, np.inf])
+    hi = -lo
+    for c in iter_points(p, src_crs, None, beams=beams, kind=kind):
+        lo = np.minimum(lo, [c.x.min(), c.y.min()])
+        hi = np.maximum(hi, [c.x.max(), c.y.max()])
+    if not np.isfinite(lo).all():
+        raise MelangeError("the file holds no valid points", p)
+    return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+
+
+# --------------------------------------------------------------------------- gridded TLS DEMs
+def raster_band(src, band: int | str | None, path: str | Path | None = None) -> int:
+    """The 1-based band index of ``src`` selected by ``band``.
+
+    ``band`` is an index (1..count, as int or digit string) or a band description such as
+    ``mean``, ``min``, ``max`` (case-insensitive; gridded TLS DEMs carry min/max/mean bands,
+    paper §3.1). ``None`` is band 1 for a single-band raster and an error for several bands.
+    """
+    count = int(src.count)
+    descs = [(d or "").strip().lower() for d in (src.descriptions or ())]
+    listing = ", ".join(f"{i + 1}={d or '?'}" for i, d in enumerate(descs)) or f"{count} bands"
+    if band is None:
+        if count == 1:
+            return 1
+        raise MelangeError(f"raster has {count} bands ({listing}); choose one with --band", path)
+    text = str(band).strip().lower()
+    if text.isdigit():
+        k = int(text)
+        if 1 <= k <= count:
+            return k
+        raise MelangeError(f"--band {k}: raster has bands 1..{count} ({listing})", path)
+    matches = [i + 1 for i, d in enumerate(descs) if d == text]
+    if len(matches) == 1:
+        return matches[0]
+    raise MelangeError(f"--band {band!r}: no band (or several) described so ({listing})", path)
+
+
+# --------------------------------------------------------------------------- calving periods & figure
+def read_calving_periods(path: str | Path) -> list[tuple[float, float, str]]:
+    """Calving windows from a CSV with columns ``start``, ``end`` (UTC ISO 8601) and optional
+    ``type`` (e.g. major/minor). Returns (start POSIX s, end POSIX s, type) sorted by start."""
+    import pandas as pd
+
+    p = Path(path)
+    if not p.exists():
+        raise MelangeError("calving periods file not found", p)
+    try:
+        df = pd.read_csv(p, comment="#")
+    except Exception as exc:  # pandas raises many parser error types
+        raise MelangeError(f"cannot read calving CSV: {str(exc).splitlines()[0]}", p) from None
+    cols = {c.strip().lower(): c for c in df.columns}
+    if "start" not in cols or "end" not in cols:
+        raise MelangeError("calving CSV needs columns start, end (UTC ISO 8601) [, type]", p)
+    try:
+        s = pd.to_datetime(df[cols["start"]], utc=True, format="ISO8601")
+        e = pd.to_datetime(df[cols["end"]], utc=True, format="ISO8601")
+    except (ValueError, TypeError) as exc:
+        raise MelangeError(f"calving CSV has unreadable times: {str(exc).splitlines()[0]}", p) from None
+    kind = df[cols["type"]].astype(str) if "type" in cols else pd.Series(["calving"] * len(df))
+    out = []
+    for a, b, k in zip(s, e, kind, strict=True):
+        if pd.isna(a) or pd.isna(b) or b < a:
+            raise MelangeError(f"calving CSV: bad period {a} .. {b}", p)
+        out.append((a.timestamp(), b.timestamp(), str(k)))
+    return sorted(out)
+
+
+def plot_z0_timeseries(times: np.ndarray, z0: np.ndarray, spread: np.ndarray, flagged: np.ndarray,
+                       path: str | Path, calving=None, title: str = "", overwrite: bool = False) -> None:
+    """Z0 (m) against time like paper Fig. 1b: dots with their spread, calving windows shaded.
+
+    ``times`` POSIX s; ``flagged`` marks scans whose sea-level check failed (open markers).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.dates as mdates
+    import matplotlib.pyplot as plt
+
+    def dates(ts):
+        return np.array([datetime.fromtimestamp(float(v), UTC).replace(tzinfo=None) for v in ts])
+
+    fig, ax = plt.subplots(figsize=(9, 3.6), constrained_layout=True)
+    shaded = set()
+    for a, b, kind in calving or []:
+        major = "minor" not in kind.lower()
+        label = None if kind in shaded else f"{kind} calving"
+        shaded.add(kind)
+        ax.axvspan(dates([a])[0], dates([b])[0], color="tab:red", alpha=0.35 if major else 0.15,
+                   lw=0, label=label)
+    ok = np.isfinite(z0) & ~flagged
+    if ok.any():
+        ax.errorbar(dates(times[ok]), z0[ok], yerr=spread[ok], fmt="o", ms=3.5, color="tab:blue",
+                    ecolor="tab:blue", elinewidth=0.8, label="Z0 (mean within the window)")
+    bad = np.isfinite(z0) & flagged
+    if bad.any():
+        ax.plot(dates(times[bad]), z0[bad], "o", ms=4, mfc="none", color="tab:gray",
+                label="Z0, sea-level check failed")
+    ax.set_ylabel("mélange elevation at terminus Z0 (m)")
+    ax.set_xlabel("time (UTC)")
+    ax.xaxis.set_major_formatter(mdates.ConciseDateFormatter(mdates.AutoDateLocator()))
+    ax.set_title(title or "mélange freeboard at the terminus", fontsize=9)
+    ax.grid(alpha=0.3)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="best", fontsize=8)
+    with atomic_path(path, overwrite) as tmp:
+        fig.savefig(tmp, dpi=120, format=Path(path).suffix.lstrip(".") or "png")
+    plt.close(fig)

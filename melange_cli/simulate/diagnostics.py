@@ -1,0 +1,151 @@
+"""Melange diagnostics of a DEM state (paper §3.5): thickness H(x), H0, packing density phi(x), phi0.
+
+These run at the sampling cadence, not inside the time step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+
+
+@njit(parallel=True, cache=True)
+def cylinder_thickness(x, y, top, bot, radius):
+    """Thickness (m) at every iceberg: in a vertical cylinder of ``radius`` (m) around its centre,
+    the highest iceberg top minus the lowest iceberg bottom (paper §3.5, radius 80 m)."""
+    n = x.size
+    out = np.zeros(n)
+    if n == 0:
+        return out
+    x0 = x.min()
+    y0 = y.min()
+    nx = int((x.max() - x0) / radius) + 1
+    ny = int((y.max() - y0) / radius) + 1
+    cell = np.empty(n, np.int64)
+    counts = np.zeros(nx * ny + 1, np.int64)
+    for i in range(n):
+        c = int((y[i] - y0) / radius) * nx + int((x[i] - x0) / radius)
+        cell[i] = c
+        counts[c + 1] += 1
+    for c in range(nx * ny):
+        counts[c + 1] += counts[c]
+    fill = counts[:-1].copy()
+    idx = np.empty(n, np.int64)
+    for i in range(n):
+        idx[fill[cell[i]]] = i
+        fill[cell[i]] += 1
+    r2 = radius * radius
+    for i in prange(n):
+        cx = int((x[i] - x0) / radius)
+        cy = int((y[i] - y0) / radius)
+        hi = top[i]
+        lo = bot[i]
+        for yy in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
+            for xx in range(max(cx - 1, 0), min(cx + 1, nx - 1) + 1):
+                c = yy * nx + xx
+                for q in range(counts[c], counts[c + 1]):
+                    j = idx[q]
+                    dx = x[j] - x[i]
+                    dy = y[j] - y[i]
+                    if dx * dx + dy * dy <= r2:
+                        hi = max(hi, top[j])
+                        lo = min(lo, bot[j])
+        out[i] = hi - lo
+    return out
+
+
+@dataclass
+class Diagnostics:
+    """One sample of the melange state.
+
+    Attributes
+    ----------
+    H0, H0_min, H0_max : float
+        Mean, min and max cylinder thickness (m) of icebergs within ``near`` m of the terminus.
+    phi0 : float
+        Packing density at the terminus: mean of phi(x) over the first three intervals.
+    length : float
+        Melange length (m): 99th percentile of the distance of iceberg centres from the terminus.
+    x_edges : ndarray
+        Interval edges (m from the terminus) of H(x) and phi(x).
+    H_x, phi_x, u_x : ndarray
+        Mean thickness (m), packing density and mean along-fjord speed (m/s) per interval
+        (NaN where empty).
+    """
+
+    H0: float
+    H0_min: float
+    H0_max: float
+    phi0: float
+    length: float
+    x_edges: np.ndarray
+    H_x: np.ndarray
+    phi_x: np.ndarray
+    u_x: np.ndarray
+
+
+def melange_profile(
+    pos, vel, size, half_height, x_t, width, *, dx=67.0, nbins=150, radius=80.0, near=200.0
+) -> Diagnostics:
+    """Thickness and packing-density profiles from the terminus seaward (paper §3.5).
+
+    Parameters
+    ----------
+    pos, vel : (N, 3) arrays
+        Iceberg centres (m) and velocities (m/s).
+    size : (N,) array
+        Cube sides (m); an iceberg's volume is a^3.
+    half_height : (N,) array
+        Vertical half-extent of each iceberg (m), for the tops and bottoms capping the cylinders.
+    x_t : float
+        Terminus position (m).
+    width : float
+        Fjord width W (m).
+    dx : float
+        Interval of phi(x) (m, paper 67).
+    nbins : int
+        Number of intervals.
+    radius : float
+        Sampling cylinder radius (m, paper 80).
+    near : float
+        H0 is averaged over icebergs within this distance of the terminus (m, paper 200).
+    """
+    xr = pos[:, 0] - x_t
+    thick = cylinder_thickness(
+        pos[:, 0].copy(), pos[:, 1].copy(), pos[:, 2] + half_height, pos[:, 2] - half_height, radius
+    )
+    sel = xr < near
+    if np.any(sel):
+        h0, h0min, h0max = float(thick[sel].mean()), float(thick[sel].min()), float(thick[sel].max())
+    else:
+        h0 = h0min = h0max = float("nan")
+    edges = np.arange(nbins + 1) * dx
+    k = np.floor(xr / dx).astype(np.int64)
+    ok = (k >= 0) & (k < nbins)
+    cnt = np.bincount(k[ok], minlength=nbins)
+    hsum = np.bincount(k[ok], weights=thick[ok], minlength=nbins)
+    vsum = np.bincount(k[ok], weights=size[ok] ** 3, minlength=nbins)
+    usum = np.bincount(k[ok], weights=vel[ok, 0], minlength=nbins)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        hx = np.where(cnt > 0, hsum / cnt, np.nan)
+        phix = np.where(cnt > 0, vsum / (hx * width * dx), np.nan)
+        ux = np.where(cnt > 0, usum / cnt, np.nan)
+    first = phix[:3]
+    phi0 = float(np.mean(first[np.isfinite(first)])) if np.any(np.isfinite(first)) else float("nan")
+    length = float(np.percentile(xr, 99)) if xr.size else float("nan")
+    return Diagnostics(h0, h0min, h0max, phi0, length, edges, hx, phix, ux)
+
+
+def eq5_force(phi0: float, h0: float, rho_i: float = 910.0, rho_w: float = 1028.0, g: float = 9.81) -> float:
+    """Paper Eq. 5, F/W = 1/2 rho_i (1 - rho_i/rho_w) g phi0 H0^2 (N/m)."""
+    return 0.5 * rho_i * (1.0 - rho_i / rho_w) * g * phi0 * h0 * h0
+
+
+def inertial_number(strain_rate: float, d: float, pressure: float, rho_i: float) -> float:
+    """I = gamma_dot d / sqrt(P / rho) (dimensionless); NaN for non-positive pressure."""
+    if not pressure > 0:
+        return float("nan")
+    return strain_rate * d / math.sqrt(pressure / rho_i)

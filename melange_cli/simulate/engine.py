@@ -1,0 +1,687 @@
+"""The DEM engine: state arrays, one velocity-Verlet step, neighbour lists with persistent history.
+
+The engine knows nothing about the protocol (batches, settling, pushing); :mod:`.protocol` drives it.
+All loops over particles and contacts are numba kernels (:mod:`.kernels`); the Python ``step``
+only sequences them and times each phase.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import kernels as K
+
+
+def effective_moduli(E: float, nu: float) -> tuple[float, float, float, float]:
+    """E* and G* (Pa) for ice-ice contacts and for ice against a rigid wall.
+
+    ice-ice: ``1/E* = 2 (1 - nu^2)/E`` and ``1/G* = 2 * 2 (2 - nu)(1 + nu)/E``;
+    ice-rigid wall: the wall term drops out.
+    """
+    G = E / (2 * (1 + nu))
+    e_pp = E / (2 * (1 - nu**2))
+    g_pp = G / (2 * (2 - nu))
+    return e_pp, g_pp, 2 * e_pp, 2 * g_pp
+
+
+def clump_offsets(n: int) -> tuple[np.ndarray, float]:
+    """Sphere centres (fractions of a, body frame) and radius (fraction of a) of an n x n x n clump.
+
+    The spheres of radius a/(2n) touch the cube faces; for n >= 3 the interior spheres, which never
+    touch anything, are left out.
+    """
+    c = (np.arange(n) + 0.5) / n - 0.5
+    g = np.array(np.meshgrid(c, c, c, indexing="ij")).reshape(3, -1).T
+    if n >= 3:
+        g = g[np.any(np.abs(g) > c.max() - 1e-9, axis=1)]
+    return g, 0.5 / n
+
+
+def random_quaternions(n: int, rng: np.random.Generator) -> np.ndarray:
+    """Uniformly random unit quaternions (Shoemake)."""
+    u1, u2, u3 = rng.random((3, n))
+    a, b = np.sqrt(1 - u1), np.sqrt(u1)
+    return np.stack(
+        [
+            a * np.sin(2 * np.pi * u2),
+            a * np.cos(2 * np.pi * u2),
+            b * np.sin(2 * np.pi * u3),
+            b * np.cos(2 * np.pi * u3),
+        ],
+        axis=1,
+    )
+
+
+@dataclass
+class Walls:
+    """The container (m, m/s).  x_t terminus plane (fjord at x > x_t), x_e end wall, side walls at
+    y = 0 and y = width, floor at z = z_floor; optional cuboid bulges on the side walls."""
+
+    terminus: bool = True
+    x_t: float = 0.0
+    v_t: float = 0.0
+    end: bool = False
+    x_e: float = 3000.0
+    side: bool = True
+    width: float = 1000.0
+    floor: bool = True
+    z_floor: float = -800.0
+    rugged: bool = False
+    bulge_size: float = 60.0
+    bulge_thickness: float = 20.0
+    bulge_spacing: float = 150.0
+    bulge_x0: float = 75.0
+    bulge_z0: float = 0.0
+    bulge_xmax: float = 12000.0
+    bulge_zmin: float = -800.0
+    bulge_zmax: float = 150.0
+
+
+@dataclass
+class Counters:
+    """Neighbour-list and guard bookkeeping for the end-of-run log."""
+
+    steps: int = 0
+    builds: int = 0
+    dangerous: int = 0
+    pairs_last: int = 0
+    pairs_max: int = 0
+    pairs_sum: float = 0.0
+    cells: int = 0
+    timers: dict = field(
+        default_factory=lambda: dict.fromkeys(
+            ("integrate", "neighbour", "buoyancy", "pair", "wall+sum", "body"), 0.0
+        )
+    )
+
+
+class Engine:
+    """Cubic icebergs as rigid bodies with sphere or multi-sphere (clump) contact geometry.
+
+    Parameters
+    ----------
+    size : (N,) array
+        Cube side lengths a (m).
+    pos : (N, 3) array
+        Centre positions (m); z = 0 is sea level.
+    quat : (N, 4) array, optional
+        Orientations (w, x, y, z); identity if omitted.
+    shape : {"sphere", "cube"}
+        "sphere": one volume-equivalent sphere, r = (3 a^3 / 4 pi)^(1/3); "cube": an n^3 clump of
+        spheres of radius a/(2n) inscribed in the cube (``clump_per_edge`` = n).
+    density : float
+        Ice density (kg/m3); mass = rho a^3, inertia = rho a^5 / 6 (true cube values).
+    E, nu : float
+        Young's modulus (Pa) and Poisson ratio of ice.
+    mu_p, mu_w : float
+        Coulomb friction ice-ice and ice-wall.
+    beta : float
+        Critical damping ratio of the contact dashpots.
+    rho_w, g : float
+        Sea-water density (kg/m3) and gravity (m/s2).
+    gravity : 3-sequence, optional
+        Gravity vector (m/s2); default (0, 0, -g).
+    buoyancy : {"surrogate", "exact", "off"}
+        Surrogate sphere of equal volume (paper) or the exact immersed cube.
+    buoyancy_every : int
+        Recompute buoyancy every this many steps (paper: 5 s / 0.1 s = 50).
+    drag : float
+        Drag coefficient Cw (fraction of the critical heave damping; 0 = no drag).
+    dt : float
+        Time step (s).
+    skin : float
+        Neighbour-list skin (m); 0 = a quarter of the smallest contact radius.
+    walls : Walls
+        Container.
+    check_every : int
+        Steps between neighbour-list displacement checks.
+    """
+
+    def __init__(
+        self,
+        size,
+        pos,
+        quat=None,
+        *,
+        shape="sphere",
+        clump_per_edge=2,
+        density=910.0,
+        E=2.6e6,
+        nu=0.3,
+        mu_p=1.0,
+        mu_w=0.3,
+        beta=0.7,
+        rho_w=1028.0,
+        g=9.81,
+        gravity=None,
+        buoyancy="surrogate",
+        buoyancy_every=1,
+        drag=0.5,
+        dt=0.1,
+        skin=0.0,
+        walls=None,
+        check_every=1,
+        vel=None,
+        omg=None,
+        threads=None,
+    ):
+        size = np.ascontiguousarray(size, float)
+        n = size.size
+        self.shape = shape
+        self.clump_per_edge = int(clump_per_edge)
+        self.density = float(density)
+        self.rho_w = float(rho_w)
+        self.g = float(g)
+        self.buoyancy_mode = buoyancy
+        self.buoyancy_every = max(int(buoyancy_every), 1)
+        self.drag = float(drag)
+        self.dt = float(dt)
+        self.check_every = max(int(check_every), 1)
+        self.walls = walls if walls is not None else Walls()
+        self.counters = Counters()
+        self.E, self.nu, self.mu_p, self.mu_w, self.beta = (
+            float(E),
+            float(nu),
+            float(mu_p),
+            float(mu_w),
+            float(beta),
+        )
+        self.gravity = np.array(gravity if gravity is not None else (0.0, 0.0, -self.g), float)
+        self._skin_cfg = float(skin)
+        self.threads_cfg = threads
+        self.time = 0.0
+        self.size = np.empty(0)
+        self._alloc_bodies(0)
+        self.add_bodies(size, pos, quat, vel=vel, omg=omg)
+        if n == 0:
+            raise ValueError("no bodies")
+
+    # ------------------------------------------------------------------ set-up
+    def _alloc_bodies(self, n):
+        self.pos = np.zeros((n, 3))
+        self.vel = np.zeros((n, 3))
+        self.omg = np.zeros((n, 3))
+        self.quat = np.zeros((n, 4))
+        self.quat[:, 0] = 1.0
+
+    def add_bodies(self, size, pos, quat=None, vel=None, omg=None) -> None:
+        """Append bodies (their contact spheres go to the end, so existing pair indices survive)."""
+        size = np.ascontiguousarray(size, float)
+        pos = np.ascontiguousarray(pos, float).reshape(-1, 3)
+        nnew = size.size
+        if quat is None:
+            quat = np.tile([1.0, 0.0, 0.0, 0.0], (nnew, 1))
+        quat = np.asarray(quat, float).reshape(-1, 4)
+        quat = quat / np.linalg.norm(quat, axis=1)[:, None]
+        old_m = getattr(self, "srad", np.empty(0)).size
+        self.size = np.concatenate([self.size, size])
+        self.pos = np.ascontiguousarray(np.concatenate([self.pos, pos]))
+        self.vel = np.ascontiguousarray(
+            np.concatenate([self.vel, np.zeros((nnew, 3)) if vel is None else vel])
+        )
+        self.omg = np.ascontiguousarray(
+            np.concatenate([self.omg, np.zeros((nnew, 3)) if omg is None else omg])
+        )
+        self.quat = np.ascontiguousarray(np.concatenate([self.quat, quat]))
+        n = self.size.size
+        a = self.size
+        self.mass = self.density * a**3
+        self.inert = self.mass * a**2 / 6.0
+        # drag: Cw x critical damping of free heave, 2 sqrt(m * rho_w g a^2)
+        self.cdrag = 2.0 * np.sqrt(self.mass * self.rho_w * self.g * a**2)
+        if self.shape == "sphere":
+            self.soff = np.zeros((n, 3))
+            self.srad = (3.0 * a**3 / (4.0 * np.pi)) ** (1.0 / 3.0)
+            self.sbody = np.arange(n, dtype=np.int64)
+            self.bstart = np.arange(n + 1, dtype=np.int64)
+        else:
+            off, rf = clump_offsets(self.clump_per_edge)
+            ns = off.shape[0]
+            self.soff = (off[None, :, :] * a[:, None, None]).reshape(-1, 3)
+            self.srad = np.repeat(a * rf, ns)
+            self.sbody = np.repeat(np.arange(n, dtype=np.int64), ns)
+            self.bstart = np.arange(n + 1, dtype=np.int64) * ns
+        m = self.srad.size
+        self.spos = self.pos if self.shape == "sphere" else np.zeros((m, 3))
+        self.force = np.zeros((n, 3))
+        self.torque = np.zeros((n, 3))
+        self.fb = np.zeros((n, 3))
+        self.tb = np.zeros((n, 3))
+        self.frac = np.zeros(n)
+        self.fdrag = np.zeros(n)
+        self.sf = np.zeros((m, 3))
+        self.st = np.zeros((m, 3))
+        self.swall = np.zeros((m, 3))
+        self.sov = np.zeros(m)
+        self.sen = np.zeros(m)
+        self.d2 = np.zeros(m)
+        grow = m - old_m
+        self.whist = np.concatenate(
+            [getattr(self, "whist", np.zeros((0, K.NWALL, 3))), np.zeros((grow, K.NWALL, 3))]
+        )
+        self.bhist = np.concatenate(
+            [getattr(self, "bhist", np.zeros((0, K.NBSLOT, 3))), np.zeros((grow, K.NBSLOT, 3))]
+        )
+        self.bid = np.concatenate(
+            [getattr(self, "bid", np.zeros((0, K.NBSLOT), np.int64)), np.full((grow, K.NBSLOT), -1, np.int64)]
+        )
+        self.skin = self._skin_cfg if self._skin_cfg > 0 else 0.25 * float(self.srad.min())
+        self.cell = 2.0 * float(self.srad.min()) + self.skin
+        if not hasattr(self, "rowptr"):
+            self.rowptr = np.zeros(m + 1, np.int64)
+            self.pj = np.zeros(0, np.int64)
+            self.hist = np.zeros((0, 3))
+        else:  # pad the old CSR with empty rows for the new spheres
+            self.rowptr = np.concatenate([self.rowptr, np.full(grow, self.rowptr[-1], np.int64)])
+        self.params = self._params()
+        self._update_spheres()
+        self.rebuild()
+        self._buoyancy()
+        self._forces()
+
+    def _params(self) -> np.ndarray:
+        w = self.walls
+        e_pp, g_pp, e_pw, g_pw = effective_moduli(self.E, self.nu)
+        p = np.zeros(K.NPARAM)
+        p[K.P_DT] = self.dt
+        p[K.P_ESTAR], p[K.P_GSTAR], p[K.P_ESTAR_W], p[K.P_GSTAR_W] = e_pp, g_pp, e_pw, g_pw
+        p[K.P_BETA] = self.beta
+        p[K.P_MU_P] = self.mu_p
+        p[K.P_MU_W] = self.mu_w
+        p[K.P_GX : K.P_GZ + 1] = self.gravity
+        p[K.P_RHOW] = self.rho_w
+        p[K.P_G] = self.g
+        p[K.P_XT] = w.x_t
+        p[K.P_VT] = w.v_t
+        p[K.P_XE] = w.x_e
+        p[K.P_ENDON] = float(w.end)
+        p[K.P_WIDTH] = w.width
+        p[K.P_ZFLOOR] = w.z_floor
+        p[K.P_RUGGED] = float(w.rugged)
+        p[K.P_BSIZE] = w.bulge_size
+        p[K.P_BTHICK] = w.bulge_thickness
+        p[K.P_BSPACE] = w.bulge_spacing
+        p[K.P_BX0] = w.bulge_x0
+        p[K.P_BZ0] = w.bulge_z0
+        p[K.P_SETTLE] = getattr(self, "_settle_inv", 0.0)
+        p[K.P_TERMON] = float(w.terminus)
+        p[K.P_SIDEON] = float(w.side)
+        p[K.P_FLOORON] = float(w.floor)
+        p[K.P_DRAG] = 1.0 if self.drag > 0 else 0.0
+        p[K.P_BXMAX] = w.bulge_xmax
+        p[K.P_BZMIN] = w.bulge_zmin
+        p[K.P_BZMAX] = w.bulge_zmax
+        p[K.P_DRAGH] = getattr(self, "_dragh", 1.0)
+        # the terminus overrides the bulges it reaches: none closer than the largest contact diameter, so
+        # no iceberg is ever crushed between the terminus and a bulge face parallel to it
+        p[K.P_BCLEAR] = (
+            2.0 * float(self.srad.max() + np.abs(self.soff).max() * math.sqrt(3.0)) if self.srad.size else 0.0
+        )
+        return p
+
+    # ------------------------------------------------------------------ knobs used by the protocol
+    @property
+    def x_terminus(self) -> float:
+        return float(self.params[K.P_XT])
+
+    @x_terminus.setter
+    def x_terminus(self, v: float) -> None:
+        self.params[K.P_XT] = v
+        self.walls.x_t = v
+
+    def set_terminus_velocity(self, v: float) -> None:
+        """Terminus speed (m/s, +x)."""
+        self.walls.v_t = v
+        self.params[K.P_VT] = v
+
+    def set_end_wall(self, on: bool) -> None:
+        self.walls.end = bool(on)
+        self.params[K.P_ENDON] = float(on)
+
+    def set_settling_damping(self, tau: float) -> None:
+        """Extra linear damping m v / tau used while depositing (0 = off)."""
+        self._settle_inv = 1.0 / tau if tau > 0 else 0.0
+        self.params[K.P_SETTLE] = self._settle_inv
+
+    def set_dt(self, dt: float) -> None:
+        self.dt = float(dt)
+        self.params[K.P_DT] = self.dt
+
+    # ------------------------------------------------------------------ the step
+    def _update_spheres(self):
+        if self.shape != "sphere":
+            K.update_subspheres(self.pos, self.quat, self.sbody, self.soff, self.spos)
+
+    def rebuild(self) -> None:
+        """Rebuild the neighbour list, carrying the tangential springs of surviving pairs."""
+        rowptr, pj, pi, colptr, colidx, ncell = K.build_pairs(
+            self.spos, self.srad, self.sbody, self.cell, self.skin, 4_000_000
+        )
+        hist = np.zeros((pj.size, 3))
+        danger = K.remap_history(self.rowptr, self.pj, self.hist, rowptr, pj, self.spos, self.srad, hist)
+        self.rowptr, self.pj, self.pi, self.colptr, self.colidx, self.hist = (
+            rowptr,
+            pj,
+            pi,
+            colptr,
+            colidx,
+            hist,
+        )
+        k = pj.size
+        self.pf = np.zeros((k, 3))
+        self.pc = np.zeros((k, 3))
+        self.pov = np.zeros(k)
+        self.pen = np.zeros(k)
+        self.spos0 = self.spos.copy()
+        c = self.counters
+        c.builds += 1
+        c.dangerous += int(danger) if c.builds > 1 else 0
+        c.pairs_last = k
+        c.pairs_max = max(c.pairs_max, k)
+        c.cells = int(ncell)
+
+    def _buoyancy(self):
+        if self.buoyancy_mode == "off":
+            self.fb[:] = 0.0
+            self.tb[:] = 0.0
+            self.frac[:] = 0.0
+            return
+        K.buoyancy(
+            self.pos,
+            self.quat,
+            self.size,
+            0 if self.buoyancy_mode == "surrogate" else 1,
+            self.params,
+            self.fb,
+            self.tb,
+            self.frac,
+        )
+
+    def _forces(self):
+        t = time.perf_counter
+        tm = self.counters.timers
+        t0 = t()
+        K.pair_forces(
+            self.pi,
+            self.pj,
+            self.spos,
+            self.srad,
+            self.sbody,
+            self.pos,
+            self.vel,
+            self.omg,
+            self.mass,
+            self.hist,
+            self.params,
+            self.pf,
+            self.pc,
+            self.pov,
+            self.pen,
+        )
+        t1 = t()
+        K.sphere_forces(
+            self.rowptr,
+            self.colptr,
+            self.colidx,
+            self.pf,
+            self.pc,
+            self.spos,
+            self.srad,
+            self.sbody,
+            self.pos,
+            self.vel,
+            self.omg,
+            self.mass,
+            self.whist,
+            self.bhist,
+            self.bid,
+            self.params,
+            self.sf,
+            self.st,
+            self.swall,
+            self.sov,
+            self.sen,
+        )
+        t2 = t()
+        K.body_forces(
+            self.bstart,
+            self.sf,
+            self.st,
+            self.mass,
+            self.inert,
+            self.size,
+            self.vel,
+            self.omg,
+            self.fb,
+            self.tb,
+            self.frac,
+            self._cd(),
+            self.params,
+            self.force,
+            self.torque,
+            self.fdrag,
+        )
+        t3 = t()
+        tm["pair"] += t1 - t0
+        tm["wall+sum"] += t2 - t1
+        tm["body"] += t3 - t2
+
+    def _cd(self):
+        if getattr(self, "_cd_cache", None) is None or self._cd_cache.size != self.cdrag.size:
+            self._cd_cache = self.cdrag * self.drag
+        return self._cd_cache
+
+    def threads(self) -> int:
+        """Threads the kernels run on: ``threads`` if given, else 1 below 20,000 contact spheres (where
+        the parallel launch overhead outweighs the work) and NUMBA_NUM_THREADS above."""
+        import numba
+
+        if self.threads_cfg:
+            return max(1, min(int(self.threads_cfg), numba.config.NUMBA_NUM_THREADS))
+        return 1 if self.srad.size < 20000 else numba.config.NUMBA_NUM_THREADS
+
+    def set_horizontal_drag_factor(self, f: float) -> None:
+        """Scale the horizontal (x, y) drag by ``f`` (1/speedup while pushing: the drag force of the
+        real, slower flow); vertical (heave) and rotational drag, which keep the sample-and-hold
+        buoyancy stable, are unchanged."""
+        self._dragh = float(f)
+        self.params[K.P_DRAGH] = self._dragh
+
+    def step(self, nsteps: int = 1) -> None:
+        """Advance ``nsteps`` velocity-Verlet steps."""
+        import numba
+
+        numba.set_num_threads(self.threads())
+        t = time.perf_counter
+        tm = self.counters.timers
+        dt = self.dt
+        for _ in range(nsteps):
+            t0 = t()
+            K.kick_drift(
+                self.pos, self.vel, self.omg, self.quat, self.force, self.torque, self.mass, self.inert, dt
+            )
+            self._update_spheres()
+            if self.walls.terminus and self.walls.v_t != 0.0:
+                self.x_terminus = self.x_terminus + self.walls.v_t * dt
+            t1 = t()
+            c = self.counters
+            c.steps += 1
+            self.time += dt
+            if c.steps % self.check_every == 0:
+                d1, d2 = K.displacement_top2(self.spos, self.spos0, self.d2)
+                if d1 + d2 > self.skin:
+                    self.rebuild()
+            c.pairs_sum += c.pairs_last
+            t2 = t()
+            if c.steps % self.buoyancy_every == 0:
+                self._buoyancy()
+            t3 = t()
+            self._forces()
+            t4 = t()
+            K.kick(self.vel, self.omg, self.force, self.torque, self.mass, self.inert, dt)
+            t5 = t()
+            tm["integrate"] += (t1 - t0) + (t5 - t4)
+            tm["neighbour"] += t2 - t1
+            tm["buoyancy"] += t3 - t2
+
+    # ------------------------------------------------------------------ measurements
+    def kinetic_energy(self) -> float:
+        """Translational + rotational kinetic energy (J)."""
+        return float(
+            0.5 * np.sum(self.mass * np.sum(self.vel**2, 1))
+            + 0.5 * np.sum(self.inert * np.sum(self.omg**2, 1))
+        )
+
+    def elastic_energy(self) -> float:
+        """Hertz normal elastic energy of all pair and wall contacts (J), as of the last force call."""
+        return float(self.pen.sum() + self.sen.sum())
+
+    def potential_energy(self) -> float:
+        """Gravitational potential energy -m g.x (J); buoyancy excluded."""
+        return float(-np.sum(self.mass[:, None] * self.pos * self.gravity[None, :]))
+
+    def max_overlap(self) -> float:
+        """Largest contact overlap as a fraction of the smaller contact-sphere radius."""
+        a = float(self.pov.max()) if self.pov.size else 0.0
+        return max(a, float(self.sov.max()) if self.sov.size else 0.0)
+
+    def n_contacts(self) -> int:
+        return int(np.count_nonzero(self.pov > 0))
+
+    def terminus_force(self) -> float:
+        """Normal (x) force of the melange on the terminus (N, positive = pushing the terminus back)."""
+        return float(self.swall[:, 0].sum())
+
+    def side_force(self) -> float:
+        """x-force of the side walls (and bulges) on the melange (N; negative = resisting)."""
+        return float(self.swall[:, 1].sum())
+
+    def drag_force(self) -> float:
+        """x-force of the water drag on the melange (N)."""
+        return float(self.fdrag.sum())
+
+    def health(self) -> tuple[float, float, bool]:
+        """Kinetic energy (J), largest speed (m/s), all-finite flag."""
+        ke, vmax, ok = K.health(self.pos, self.vel, self.omg, self.mass, self.inert)
+        return float(ke), float(vmax), bool(ok)
+
+    def half_height(self) -> np.ndarray:
+        """Vertical half-extent of each body (m): r for spheres, the oriented cube's for cubes."""
+        if self.shape == "sphere":
+            return self.srad.copy()
+        q = self.quat
+        w, x, y, z = q.T
+        r20 = 2 * (x * z - w * y)
+        r21 = 2 * (y * z + w * x)
+        r22 = 1 - 2 * (x * x + y * y)
+        return 0.5 * self.size * (np.abs(r20) + np.abs(r21) + np.abs(r22))
+
+    # ------------------------------------------------------------------ restart
+    def state(self) -> dict:
+        """Everything needed to continue bit-for-bit from here (arrays copied)."""
+        names = (
+            "size",
+            "pos",
+            "vel",
+            "omg",
+            "quat",
+            "rowptr",
+            "pj",
+            "hist",
+            "whist",
+            "bhist",
+            "bid",
+            "force",
+            "torque",
+            "fb",
+            "tb",
+            "frac",
+        )
+        return {**{k: getattr(self, k).copy() for k in names}, "time": self.time, "x_t": self.x_terminus}
+
+    def load_state(self, st: dict) -> None:
+        """Restore positions, velocities, forces and contact history written by :meth:`state`.
+
+        The neighbour list is rebuilt (a superset of the touching pairs, whose springs are carried
+        over), and the stored forces are used for the first half kick, so the continuation is exact.
+        """
+        for k in (
+            "pos",
+            "vel",
+            "omg",
+            "quat",
+            "whist",
+            "bhist",
+            "bid",
+            "force",
+            "torque",
+            "fb",
+            "tb",
+            "frac",
+        ):
+            getattr(self, k)[:] = st[k]
+        self.rowptr = np.ascontiguousarray(st["rowptr"], np.int64)
+        self.pj = np.ascontiguousarray(st["pj"], np.int64)
+        self.hist = np.ascontiguousarray(st["hist"], float)
+        self.time = float(st["time"])
+        self.x_terminus = float(st["x_t"])
+        self._update_spheres()
+        self.rebuild()
+        self.counters.builds -= 1
+
+
+def critical_timestep(
+    size_min: float,
+    density: float,
+    E: float,
+    nu: float,
+    shape: str = "sphere",
+    clump_per_edge: int = 2,
+    v_ref: float = 1.0,
+    overlap: float = 0.8,
+    beta: float = 0.7,
+) -> dict:
+    """Critical time steps (s) for the smallest iceberg.
+
+    Rayleigh: ``dt_R = pi R sqrt(rho/G) / (0.1631 nu + 0.8766)`` with R the smallest contact-sphere
+    radius.  Hertz: duration of a head-on collision of two smallest icebergs at ``v_ref`` (m/s),
+    ``t_c = 2 * 1.4716 * d_max / v`` with ``d_max = (15 m* v^2 / (16 E* sqrt(R*)))^(2/5)``.
+    Stiffness: the stability limit of velocity Verlet for the stiffest mode of one contact at the
+    guard overlap (``overlap`` x R), ``dt_s = 2 (sqrt(1 + z^2) - z) / w``, where the tangential mode
+    couples to rotation (effective mass m* / (1 + R^2 m/I)) and z is its damping ratio; Hertz
+    contacts stiffen with overlap, so this limit binds for soft, heavily loaded icebergs.
+    """
+    G = E / (2 * (1 + nu))
+    if shape == "sphere":
+        r = (3 * size_min**3 / (4 * math.pi)) ** (1 / 3)
+    else:
+        r = size_min / (2 * clump_per_edge)
+    dt_r = math.pi * r * math.sqrt(density / G) / (0.1631 * nu + 0.8766)
+    m = density * size_min**3
+    mstar = m / 2
+    rstar = r / 2
+    estar, gstar = effective_moduli(E, nu)[:2]
+    dmax = (15 * mstar * v_ref**2 / (16 * estar * math.sqrt(rstar))) ** 0.4
+    t_c = 2 * 1.4715973 * dmax / v_ref
+    delta = overlap * r
+    sq = math.sqrt(rstar * delta)
+    inert = m * size_min**2 / 6
+    m_t = mstar / (1 + r * r * m / inert)
+    w_n = math.sqrt(2 * estar * sq / mstar)
+    kt = 8 * gstar * sq
+    w_t = math.sqrt(kt / m_t)
+    z_n = beta
+    z_t = 2 * beta * math.sqrt(mstar * kt) / (2 * math.sqrt(kt * m_t))
+    dt_s = min(2 * (math.sqrt(1 + z * z) - z) / w for z, w in ((z_n, w_n), (z_t, w_t)))
+    return {
+        "contact_radius_m": r,
+        "rayleigh_s": dt_r,
+        "hertz_contact_s": t_c,
+        "v_ref_m_s": v_ref,
+        "stiffness_limit_s": dt_s,
+        "critical_s": min(dt_r, t_c),
+    }

@@ -1,0 +1,912 @@
+"""Compiled (numba) kernels of the DEM time step.
+
+Everything that loops over particles ("bodies"), contact spheres ("sub-spheres") or contacts lives
+here; the Python driver only calls these kernels once per step.  Units are SI throughout (m, s, kg,
+N, Pa).
+
+Data layout
+-----------
+Bodies (N): ``pos (N,3)``, ``vel (N,3)``, ``omg (N,3)`` (angular velocity, world frame), ``quat (N,4)``
+(w, x, y, z), ``mass (N)``, ``inert (N)`` (cube inertia is isotropic, I = m a^2/6, so there is no
+gyroscopic term), ``size (N)`` (cube side a).
+
+Sub-spheres (M): the contact geometry.  In sphere mode there is one sphere per body (M = N, the
+volume-equivalent radius); in clump mode each cube carries ``n^3`` (n = 2) or ``n^3 - (n-2)^3`` (n >= 3,
+surface only) spheres of radius a/(2n).  ``sbody (M)`` is the owning body, ``soff (M,3)`` the offset
+in the body frame, ``srad (M)`` the radius, ``spos (M,3)`` the world position.  Sub-spheres of a body
+are contiguous: ``bstart (N+1)``.
+
+Pairs (K): a half neighbour list (i < j, different bodies) in CSR form ``rowptr (M+1)``, ``pj (K)``
+with rows sorted, plus ``pi (K)`` and the transposed index ``colptr (M+1)``, ``colidx (K)``.  The
+tangential spring ``hist (K,3)`` travels with a pair across rebuilds.
+
+Walls: terminus (plane x = x_t, normal +x, moving at V), end wall (x = x_e, normal -x, removable),
+side walls y = 0 and y = W, floor z = -D, and for rugged walls a lattice of cuboid bulges on both
+side walls.  Wall tangential springs live in ``whist (M, NWALL, 3)``; bulge springs in
+``bhist (M, NBSLOT, 3)`` keyed by bulge id ``bid (M, NBSLOT)``.
+
+Contact law (per contact, identical for pairs and walls)
+--------------------------------------------------------
+Hertz normal force ``Fn = 4/3 E* sqrt(R* d) d`` with tangent stiffness ``kn = 2 E* sqrt(R* d)``;
+viscous dashpot ``cn = 2 beta sqrt(m* kn)`` (beta = critical damping ratio, PFC's Hertz model);
+Mindlin tangential spring ``kt = 8 G* sqrt(R* d)`` with the same dashpot law and a Coulomb cap
+``|Ft| <= mu Fn`` (LAMMPS gran/hertz/history style: on sliding the spring is reset so that it carries
+exactly the capped force).  The normal force is never attractive.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+# ---------------------------------------------------------------- parameter vector indices
+P_DT = 0
+P_ESTAR = 1  # particle-particle effective modulus E* (Pa)
+P_GSTAR = 2  # particle-particle effective shear modulus G* (Pa)
+P_ESTAR_W = 3  # particle-wall (rigid wall)
+P_GSTAR_W = 4
+P_BETA = 5  # critical damping ratio of the contact dashpots
+P_MU_P = 6
+P_MU_W = 7
+P_GX = 8  # gravity vector (m/s2)
+P_GY = 9
+P_GZ = 10
+P_RHOW = 11  # sea-water density (kg/m3)
+P_G = 12  # |g| used by buoyancy (m/s2)
+P_XT = 13  # terminus position x (m)
+P_VT = 14  # terminus velocity (m/s)
+P_XE = 15  # end wall position x (m)
+P_ENDON = 16  # 1: end wall present
+P_WIDTH = 17  # fjord width W (m); side walls at y = 0 and y = W
+P_ZFLOOR = 18  # floor height (m, negative)
+P_RUGGED = 19  # 1: bulges on the side walls
+P_BSIZE = 20  # bulge side a_r (m) in x and z
+P_BTHICK = 21  # bulge thickness h_r (m) in y
+P_BSPACE = 22  # bulge spacing d_r (m) in x and z
+P_BX0 = 23  # x of the first bulge centre (m)
+P_BZ0 = 24  # z of a bulge-row centre (m)
+P_SETTLE = 25  # 1/tau of the extra settling damping (1/s), 0 = off
+P_TERMON = 26  # 1: terminus wall present
+P_SIDEON = 27  # 1: side walls present
+P_FLOORON = 28  # 1: floor present
+P_DRAG = 29  # drag multiplier (0 = off, 1 = on)
+P_BXMAX = 30  # bulges exist for centre x <= this (m)
+P_BZMIN = 31  # bulges exist for centre z in [BZMIN, BZMAX] (m)
+P_BZMAX = 32
+P_BCLEAR = 33  # a bulge is dropped once its upstream face is closer than this to the terminus (m)
+P_DRAGH = 34  # factor on the horizontal drag (1/speedup while pushing; heave drag unchanged)
+NPARAM = 35
+
+NWALL = 5  # wall slots: 0 terminus, 1 end wall, 2 side y=0, 3 side y=W, 4 floor
+NBSLOT = 4  # bulge contact slots per sub-sphere
+
+
+# ---------------------------------------------------------------- small helpers
+@njit(cache=True, inline="always")
+def _cross(ax, ay, az, bx, by, bz):
+    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+
+
+@njit(cache=True, inline="always")
+def _rotate(q, vx, vy, vz):
+    """Rotate a vector by the unit quaternion q = (w, x, y, z)."""
+    w, ux, uy, uz = q[0], q[1], q[2], q[3]
+    tx, ty, tz = _cross(ux, uy, uz, vx, vy, vz)
+    tx *= 2.0
+    ty *= 2.0
+    tz *= 2.0
+    cx, cy, cz = _cross(ux, uy, uz, tx, ty, tz)
+    return vx + w * tx + cx, vy + w * ty + cy, vz + w * tz + cz
+
+
+@njit(cache=True, inline="always")
+def _contact(nx, ny, nz, delta, rstar, mstar, vrx, vry, vrz, xi, estar, gstar, beta, mu, dt):
+    """Force on body i of one Hertz-Mindlin contact.
+
+    ``n`` points from i towards the other body, ``delta`` > 0 is the overlap (m), ``vr`` the
+    velocity of i relative to the other at the contact point (m/s), ``xi`` the tangential spring
+    (m, updated in place).  Returns the force (N) on i, the normal force magnitude and the elastic
+    normal energy (J).
+    """
+    sq = math.sqrt(rstar * delta)
+    kn = 2.0 * estar * sq
+    vn = vrx * nx + vry * ny + vrz * nz  # > 0: approaching
+    fn = 4.0 / 3.0 * estar * sq * delta + 2.0 * beta * math.sqrt(mstar * kn) * vn
+    if fn < 0.0:
+        fn = 0.0
+    # tangential relative velocity
+    vtx = vrx - vn * nx
+    vty = vry - vn * ny
+    vtz = vrz - vn * nz
+    # rotate the stored spring into the current tangent plane, keeping its length
+    x0, x1, x2 = xi[0], xi[1], xi[2]
+    old = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+    dn = x0 * nx + x1 * ny + x2 * nz
+    x0 -= dn * nx
+    x1 -= dn * ny
+    x2 -= dn * nz
+    new = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+    if new > 0.0:
+        s = old / new
+        x0 *= s
+        x1 *= s
+        x2 *= s
+    x0 += vtx * dt
+    x1 += vty * dt
+    x2 += vtz * dt
+    kt = 8.0 * gstar * sq
+    ct = 2.0 * beta * math.sqrt(mstar * kt)
+    ftx = -kt * x0 - ct * vtx
+    fty = -kt * x1 - ct * vty
+    ftz = -kt * x2 - ct * vtz
+    ft = math.sqrt(ftx * ftx + fty * fty + ftz * ftz)
+    cap = mu * fn
+    if ft > cap:
+        if ft > 0.0:
+            s = cap / ft
+            ftx *= s
+            fty *= s
+            ftz *= s
+        if kt > 0.0:
+            x0 = -(ftx + ct * vtx) / kt
+            x1 = -(fty + ct * vty) / kt
+            x2 = -(ftz + ct * vtz) / kt
+    xi[0] = x0
+    xi[1] = x1
+    xi[2] = x2
+    energy = 8.0 / 15.0 * estar * sq * delta * delta
+    return -fn * nx + ftx, -fn * ny + fty, -fn * nz + ftz, fn, energy
+
+
+# ---------------------------------------------------------------- geometry of the contact spheres
+@njit(parallel=True, cache=True)
+def update_subspheres(pos, quat, sbody, soff, spos):
+    """World positions of the clump spheres from the body pose."""
+    for s in prange(sbody.shape[0]):
+        b = sbody[s]
+        rx, ry, rz = _rotate(quat[b], soff[s, 0], soff[s, 1], soff[s, 2])
+        spos[s, 0] = pos[b, 0] + rx
+        spos[s, 1] = pos[b, 1] + ry
+        spos[s, 2] = pos[b, 2] + rz
+
+
+@njit(parallel=True, cache=True)
+def displacement_top2(spos, spos0, d2):
+    """The two largest displacements (m) of contact spheres since the last neighbour build."""
+    m = spos.shape[0]
+    for s in prange(m):
+        dx = spos[s, 0] - spos0[s, 0]
+        dy = spos[s, 1] - spos0[s, 1]
+        dz = spos[s, 2] - spos0[s, 2]
+        d2[s] = dx * dx + dy * dy + dz * dz
+    a = 0.0
+    b = 0.0
+    for s in range(m):
+        v = d2[s]
+        if v > a:
+            b = a
+            a = v
+        elif v > b:
+            b = v
+    return math.sqrt(a), math.sqrt(b)
+
+
+# ---------------------------------------------------------------- neighbour list
+@njit(cache=True)
+def bin_cells(spos, lo, h, dims):
+    """Counting sort of the contact spheres into cubic cells of side h (m)."""
+    m = spos.shape[0]
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    ncell = nx * ny * nz
+    cell_of = np.empty(m, np.int64)
+    counts = np.zeros(ncell + 1, np.int64)
+    for s in range(m):
+        cx = min(max(int((spos[s, 0] - lo[0]) / h), 0), nx - 1)
+        cy = min(max(int((spos[s, 1] - lo[1]) / h), 0), ny - 1)
+        cz = min(max(int((spos[s, 2] - lo[2]) / h), 0), nz - 1)
+        c = (cz * ny + cy) * nx + cx
+        cell_of[s] = c
+        counts[c + 1] += 1
+    for c in range(ncell):
+        counts[c + 1] += counts[c]
+    fill = counts[:-1].copy()
+    idx = np.empty(m, np.int64)
+    for s in range(m):
+        c = cell_of[s]
+        idx[fill[c]] = s
+        fill[c] += 1
+    return counts, idx
+
+
+@njit(parallel=True, cache=True)
+def _pair_search(spos, srad, sbody, cstart, cidx, lo, h, dims, rmax, skin, rowptr, pj, fill):
+    """Count (fill=False) or write (fill=True) the half neighbour list.
+
+    Each sphere searches a stencil whose half-width ceil((r_i + r_max + skin)/h) is its own, so a
+    small sphere in cells sized for the small spheres looks at few cells while a big one reaches
+    far enough: this copes with any size ratio without cells sized for the largest sphere.
+    """
+    m = spos.shape[0]
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    counts = np.zeros(m, np.int64)
+    for i in prange(m):
+        xi = spos[i, 0]
+        yi = spos[i, 1]
+        zi = spos[i, 2]
+        ri = srad[i]
+        bi = sbody[i]
+        k = int(math.ceil((ri + rmax + skin) / h))
+        cx = min(max(int((xi - lo[0]) / h), 0), nx - 1)
+        cy = min(max(int((yi - lo[1]) / h), 0), ny - 1)
+        cz = min(max(int((zi - lo[2]) / h), 0), nz - 1)
+        n = 0
+        base = rowptr[i] if fill else 0
+        for zz in range(max(cz - k, 0), min(cz + k, nz - 1) + 1):
+            for yy in range(max(cy - k, 0), min(cy + k, ny - 1) + 1):
+                for xx in range(max(cx - k, 0), min(cx + k, nx - 1) + 1):
+                    c = (zz * ny + yy) * nx + xx
+                    for q in range(cstart[c], cstart[c + 1]):
+                        j = cidx[q]
+                        if j <= i or sbody[j] == bi:
+                            continue
+                        dx = spos[j, 0] - xi
+                        dy = spos[j, 1] - yi
+                        dz = spos[j, 2] - zi
+                        cut = ri + srad[j] + skin
+                        if dx * dx + dy * dy + dz * dz < cut * cut:
+                            if fill:
+                                pj[base + n] = j
+                            n += 1
+        counts[i] = n
+        if fill and n > 1:  # insertion sort of the row (rows are short)
+            for a in range(base + 1, base + n):
+                v = pj[a]
+                b = a - 1
+                while b >= base and pj[b] > v:
+                    pj[b + 1] = pj[b]
+                    b -= 1
+                pj[b + 1] = v
+    return counts
+
+
+@njit(cache=True)
+def build_pairs(spos, srad, sbody, h, skin, max_cells):
+    """Build the CSR half neighbour list (pairs within r_i + r_j + skin).
+
+    Returns ``rowptr, pj, pi, colptr, colidx, ncell``.
+    """
+    m = spos.shape[0]
+    lo = np.empty(3)
+    hi = np.empty(3)
+    for d in range(3):
+        lo[d] = spos[0, d]
+        hi[d] = spos[0, d]
+    for s in range(m):
+        for d in range(3):
+            v = spos[s, d]
+            if v < lo[d]:
+                lo[d] = v
+            if v > hi[d]:
+                hi[d] = v
+    dims = np.empty(3, np.int64)
+    while True:
+        for d in range(3):
+            dims[d] = int((hi[d] - lo[d]) / h) + 1
+        if dims[0] * dims[1] * dims[2] <= max_cells:
+            break
+        h *= 1.25
+    rmax = 0.0
+    for s in range(m):
+        rmax = max(rmax, srad[s])
+    cstart, cidx = bin_cells(spos, lo, h, dims)
+    dummy_row = np.zeros(1, np.int64)
+    dummy_pj = np.zeros(1, np.int64)
+    counts = _pair_search(
+        spos, srad, sbody, cstart, cidx, lo, h, dims, rmax, skin, dummy_row, dummy_pj, False
+    )
+    rowptr = np.zeros(m + 1, np.int64)
+    for s in range(m):
+        rowptr[s + 1] = rowptr[s] + counts[s]
+    k = rowptr[m]
+    pj = np.empty(k, np.int64)
+    _pair_search(spos, srad, sbody, cstart, cidx, lo, h, dims, rmax, skin, rowptr, pj, True)
+    pi = np.empty(k, np.int64)
+    colptr = np.zeros(m + 1, np.int64)
+    for s in range(m):
+        for q in range(rowptr[s], rowptr[s + 1]):
+            pi[q] = s
+            colptr[pj[q] + 1] += 1
+    for s in range(m):
+        colptr[s + 1] += colptr[s]
+    fillc = colptr[:-1].copy()
+    colidx = np.empty(k, np.int64)
+    for q in range(k):
+        j = pj[q]
+        colidx[fillc[j]] = q
+        fillc[j] += 1
+    return rowptr, pj, pi, colptr, colidx, dims[0] * dims[1] * dims[2]
+
+
+@njit(parallel=True, cache=True)
+def remap_history(old_rowptr, old_pj, old_hist, rowptr, pj, spos, srad, hist):
+    """Carry the tangential springs of surviving pairs into a new list.
+
+    Returns the number of "dangerous" pairs: pairs in contact now that the old list did not hold
+    (a contact the old list could have missed).
+    """
+    m = rowptr.shape[0] - 1
+    danger = np.zeros(m, np.int64)
+    for i in prange(m):
+        a0 = old_rowptr[i]
+        a1 = old_rowptr[i + 1]
+        for q in range(rowptr[i], rowptr[i + 1]):
+            j = pj[q]
+            lo = a0
+            hi = a1
+            found = -1
+            while lo < hi:
+                mid = (lo + hi) // 2
+                v = old_pj[mid]
+                if v < j:
+                    lo = mid + 1
+                elif v > j:
+                    hi = mid
+                else:
+                    found = mid
+                    break
+            if found >= 0:
+                hist[q, 0] = old_hist[found, 0]
+                hist[q, 1] = old_hist[found, 1]
+                hist[q, 2] = old_hist[found, 2]
+            else:
+                hist[q, 0] = 0.0
+                hist[q, 1] = 0.0
+                hist[q, 2] = 0.0
+                dx = spos[j, 0] - spos[i, 0]
+                dy = spos[j, 1] - spos[i, 1]
+                dz = spos[j, 2] - spos[i, 2]
+                r = srad[i] + srad[j]
+                if dx * dx + dy * dy + dz * dz < r * r:
+                    danger[i] += 1
+    return danger.sum()
+
+
+# ---------------------------------------------------------------- forces
+@njit(parallel=True, cache=True)
+def pair_forces(pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, pf, pc, pov, pen):
+    """Contact force on sphere i of every pair (stored per pair; no write races)."""
+    dt = params[P_DT]
+    estar = params[P_ESTAR]
+    gstar = params[P_GSTAR]
+    beta = params[P_BETA]
+    mu = params[P_MU_P]
+    for k in prange(pi.shape[0]):
+        i = pi[k]
+        j = pj[k]
+        dx = spos[j, 0] - spos[i, 0]
+        dy = spos[j, 1] - spos[i, 1]
+        dz = spos[j, 2] - spos[i, 2]
+        dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+        ri = srad[i]
+        rj = srad[j]
+        delta = ri + rj - dist
+        if delta <= 0.0 or dist == 0.0:
+            hist[k, 0] = 0.0
+            hist[k, 1] = 0.0
+            hist[k, 2] = 0.0
+            pf[k, 0] = 0.0
+            pf[k, 1] = 0.0
+            pf[k, 2] = 0.0
+            pov[k] = 0.0
+            pen[k] = 0.0
+            continue
+        nx = dx / dist
+        ny = dy / dist
+        nz = dz / dist
+        a = ri - 0.5 * delta
+        cx = spos[i, 0] + nx * a
+        cy = spos[i, 1] + ny * a
+        cz = spos[i, 2] + nz * a
+        bi = sbody[i]
+        bj = sbody[j]
+        rix = cx - pos[bi, 0]
+        riy = cy - pos[bi, 1]
+        riz = cz - pos[bi, 2]
+        rjx = cx - pos[bj, 0]
+        rjy = cy - pos[bj, 1]
+        rjz = cz - pos[bj, 2]
+        wix, wiy, wiz = _cross(omg[bi, 0], omg[bi, 1], omg[bi, 2], rix, riy, riz)
+        wjx, wjy, wjz = _cross(omg[bj, 0], omg[bj, 1], omg[bj, 2], rjx, rjy, rjz)
+        vrx = vel[bi, 0] + wix - vel[bj, 0] - wjx
+        vry = vel[bi, 1] + wiy - vel[bj, 1] - wjy
+        vrz = vel[bi, 2] + wiz - vel[bj, 2] - wjz
+        rstar = ri * rj / (ri + rj)
+        mstar = mass[bi] * mass[bj] / (mass[bi] + mass[bj])
+        fx, fy, fz, fn, en = _contact(
+            nx, ny, nz, delta, rstar, mstar, vrx, vry, vrz, hist[k], estar, gstar, beta, mu, dt
+        )
+        pf[k, 0] = fx
+        pf[k, 1] = fy
+        pf[k, 2] = fz
+        pc[k, 0] = cx
+        pc[k, 1] = cy
+        pc[k, 2] = cz
+        pov[k] = delta / min(ri, rj)
+        pen[k] = en
+
+
+@njit(cache=True, inline="always")
+def _wall(b, px, py, pz, r, nx, ny, nz, delta, vwx, pos, vel, omg, mass, xi, params, mu):
+    """One sphere-wall contact; ``n`` points from the sphere into the wall.
+
+    Returns force (N), torque about the body centre (N m), overlap / radius and elastic energy (J).
+    """
+    a = r - 0.5 * delta
+    cx = px + nx * a
+    cy = py + ny * a
+    cz = pz + nz * a
+    rx = cx - pos[b, 0]
+    ry = cy - pos[b, 1]
+    rz = cz - pos[b, 2]
+    wx, wy, wz = _cross(omg[b, 0], omg[b, 1], omg[b, 2], rx, ry, rz)
+    vrx = vel[b, 0] + wx - vwx
+    vry = vel[b, 1] + wy
+    vrz = vel[b, 2] + wz
+    fx, fy, fz, fn, en = _contact(
+        nx,
+        ny,
+        nz,
+        delta,
+        r,
+        mass[b],
+        vrx,
+        vry,
+        vrz,
+        xi,
+        params[P_ESTAR_W],
+        params[P_GSTAR_W],
+        params[P_BETA],
+        mu,
+        params[P_DT],
+    )
+    tx, ty, tz = _cross(rx, ry, rz, fx, fy, fz)
+    return fx, fy, fz, tx, ty, tz, delta / r, en
+
+
+@njit(parallel=True, cache=True)
+def sphere_forces(
+    rowptr,
+    colptr,
+    colidx,
+    pf,
+    pc,
+    spos,
+    srad,
+    sbody,
+    pos,
+    vel,
+    omg,
+    mass,
+    whist,
+    bhist,
+    bid,
+    params,
+    sf,
+    st,
+    swall,
+    sov,
+    sen,
+):
+    """Sum the pair forces on each contact sphere and add its wall contacts.
+
+    ``sf``/``st`` receive force (N) and torque about the body centre (N m); ``swall[s, 0]`` the
+    x-force of the terminus on the sphere, ``swall[s, 1]`` the x-force of the side walls and bulges,
+    ``swall[s, 2]`` the x-force of the end wall; ``sov`` the largest wall overlap / radius and
+    ``sen`` the wall elastic energy.
+    """
+    m = spos.shape[0]
+    mu = params[P_MU_W]
+    width = params[P_WIDTH]
+    rug = params[P_RUGGED] > 0.5
+    sideon = params[P_SIDEON] > 0.5
+    hr = params[P_BTHICK]
+    half = 0.5 * params[P_BSIZE]
+    dr = params[P_BSPACE]
+    bx0 = params[P_BX0]
+    bz0 = params[P_BZ0]
+    for s in prange(m):
+        b = sbody[s]
+        bpx = pos[b, 0]
+        bpy = pos[b, 1]
+        bpz = pos[b, 2]
+        Fx = 0.0
+        Fy = 0.0
+        Fz = 0.0
+        Tx = 0.0
+        Ty = 0.0
+        Tz = 0.0
+        ov = 0.0
+        en = 0.0
+        for q in range(rowptr[s], rowptr[s + 1]):
+            fx = pf[q, 0]
+            fy = pf[q, 1]
+            fz = pf[q, 2]
+            if fx == 0.0 and fy == 0.0 and fz == 0.0:
+                continue
+            tx, ty, tz = _cross(pc[q, 0] - bpx, pc[q, 1] - bpy, pc[q, 2] - bpz, fx, fy, fz)
+            Fx += fx
+            Fy += fy
+            Fz += fz
+            Tx += tx
+            Ty += ty
+            Tz += tz
+        for qq in range(colptr[s], colptr[s + 1]):
+            q = colidx[qq]
+            fx = -pf[q, 0]
+            fy = -pf[q, 1]
+            fz = -pf[q, 2]
+            if fx == 0.0 and fy == 0.0 and fz == 0.0:
+                continue
+            tx, ty, tz = _cross(pc[q, 0] - bpx, pc[q, 1] - bpy, pc[q, 2] - bpz, fx, fy, fz)
+            Fx += fx
+            Fy += fy
+            Fz += fz
+            Tx += tx
+            Ty += ty
+            Tz += tz
+        px = spos[s, 0]
+        py = spos[s, 1]
+        pz = spos[s, 2]
+        r = srad[s]
+        fterm = 0.0
+        fside = 0.0
+        fend = 0.0
+        for w in range(NWALL):
+            nx = 0.0
+            ny = 0.0
+            nz = 0.0
+            d = 0.0
+            vw = 0.0
+            if w == 0 and params[P_TERMON] > 0.5:  # terminus x = XT, moving at VT
+                d = r - (px - params[P_XT])
+                nx = -1.0
+                vw = params[P_VT]
+            elif w == 1 and params[P_ENDON] > 0.5:  # end wall x = XE
+                d = r - (params[P_XE] - px)
+                nx = 1.0
+            elif w == 2 and sideon:  # side wall y = 0
+                d = r - py
+                ny = -1.0
+            elif w == 3 and sideon:  # side wall y = W
+                d = r - (width - py)
+                ny = 1.0
+            elif w == 4 and params[P_FLOORON] > 0.5:  # floor
+                d = r - (pz - params[P_ZFLOOR])
+                nz = -1.0
+            if d > 0.0:
+                fx, fy, fz, tx, ty, tz, o, e = _wall(
+                    b, px, py, pz, r, nx, ny, nz, d, vw, pos, vel, omg, mass, whist[s, w], params, mu
+                )
+                Fx += fx
+                Fy += fy
+                Fz += fz
+                Tx += tx
+                Ty += ty
+                Tz += tz
+                ov = max(ov, o)
+                en += e
+                if w == 0:
+                    fterm = fx
+                elif w == 1:
+                    fend = fx
+                elif w == 2 or w == 3:
+                    fside += fx
+            else:
+                whist[s, w, 0] = 0.0
+                whist[s, w, 1] = 0.0
+                whist[s, w, 2] = 0.0
+        # rugged walls: axis-aligned cuboid bulges on both side walls
+        if rug and sideon and (py < hr + r or py > width - hr - r):
+            newid = np.full(NBSLOT, -1, np.int64)
+            newh = np.zeros((NBSLOT, 3))
+            side = 0 if py < 0.5 * width else 1
+            ylo = 0.0 if side == 0 else width - hr
+            yhi = hr if side == 0 else width
+            kc = int(math.floor((px - bx0) / dr + 0.5))
+            mc = int(math.floor((pz - bz0) / dr + 0.5))
+            nslot = 0
+            for kk in range(kc - 1, kc + 2):
+                xc = bx0 + kk * dr
+                if kk < 0 or xc > params[P_BXMAX] or xc - half < params[P_XT] + params[P_BCLEAR]:
+                    continue
+                for mm in range(mc - 1, mc + 2):
+                    zc = bz0 + mm * dr
+                    if zc < params[P_BZMIN] or zc > params[P_BZMAX]:
+                        continue
+                    qx = min(max(px, xc - half), xc + half)
+                    qy = min(max(py, ylo), yhi)
+                    qz = min(max(pz, zc - half), zc + half)
+                    dx = qx - px
+                    dy = qy - py
+                    dz = qz - pz
+                    dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+                    if dist >= r or nslot >= NBSLOT:
+                        continue
+                    if dist > 1e-9:
+                        nx = dx / dist
+                        ny = dy / dist
+                        nz = dz / dist
+                        d = r - dist
+                    else:  # centre inside the bulge: push out towards the fjord
+                        nx = 0.0
+                        ny = -1.0 if side == 0 else 1.0
+                        nz = 0.0
+                        d = r + (yhi - py if side == 0 else py - ylo)
+                    ident = (side * 100000 + kk) * 1000 + (mm + 500)
+                    for t in range(NBSLOT):
+                        if bid[s, t] == ident:
+                            newh[nslot, 0] = bhist[s, t, 0]
+                            newh[nslot, 1] = bhist[s, t, 1]
+                            newh[nslot, 2] = bhist[s, t, 2]
+                    newid[nslot] = ident
+                    fx, fy, fz, tx, ty, tz, o, e = _wall(
+                        b, px, py, pz, r, nx, ny, nz, d, 0.0, pos, vel, omg, mass, newh[nslot], params, mu
+                    )
+                    Fx += fx
+                    Fy += fy
+                    Fz += fz
+                    Tx += tx
+                    Ty += ty
+                    Tz += tz
+                    ov = max(ov, o)
+                    en += e
+                    fside += fx
+                    nslot += 1
+            for t in range(NBSLOT):
+                bid[s, t] = newid[t]
+                bhist[s, t, 0] = newh[t, 0]
+                bhist[s, t, 1] = newh[t, 1]
+                bhist[s, t, 2] = newh[t, 2]
+        elif rug:
+            for t in range(NBSLOT):
+                bid[s, t] = -1
+        sf[s, 0] = Fx
+        sf[s, 1] = Fy
+        sf[s, 2] = Fz
+        st[s, 0] = Tx
+        st[s, 1] = Ty
+        st[s, 2] = Tz
+        swall[s, 0] = fterm
+        swall[s, 1] = fside
+        swall[s, 2] = fend
+        sov[s] = ov
+        sen[s] = en
+
+
+# ---------------------------------------------------------------- buoyancy
+_CUBE_FACES = np.array(
+    [[0, 2, 3, 1], [4, 5, 7, 6], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]], np.int64
+)
+_CUBE_NORMALS = np.array(
+    [[-1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [0.0, 0.0, 1.0]]
+)
+
+
+@njit(cache=True)
+def cube_immersed(cx, cy, cz, q, a, faces, normals):
+    """Exact immersed volume (m3) and centre of buoyancy of an oriented cube below z = 0.
+
+    Each face is clipped to z <= 0 (Sutherland-Hodgman) and the divergence theorem is applied with
+    fields (0,0,z), (0,0,xz), (0,0,yz), (0,0,z^2/2): their flux through the water-plane cap (z = 0)
+    vanishes, so the clipped faces alone give the volume and its first moments exactly.
+    """
+    h = 0.5 * a
+    vx = np.empty(8)
+    vy = np.empty(8)
+    vz = np.empty(8)
+    for k in range(8):
+        lx = h if (k & 4) else -h
+        ly = h if (k & 2) else -h
+        lz = h if (k & 1) else -h
+        rx, ry, rz = _rotate(q, lx, ly, lz)
+        vx[k] = cx + rx
+        vy[k] = cy + ry
+        vz[k] = cz + rz
+    vol = 0.0
+    mx = 0.0
+    my = 0.0
+    mz = 0.0
+    px = np.empty(8)
+    py = np.empty(8)
+    pz = np.empty(8)
+    for f in range(6):
+        _, _, nzw = _rotate(q, normals[f, 0], normals[f, 1], normals[f, 2])
+        if abs(nzw) < 1e-14:
+            continue
+        # clip the face polygon to z <= 0
+        npnt = 0
+        for e in range(4):
+            a0 = faces[f, e]
+            a1 = faces[f, (e + 1) % 4]
+            z0 = vz[a0]
+            z1 = vz[a1]
+            if z0 <= 0.0:
+                px[npnt] = vx[a0]
+                py[npnt] = vy[a0]
+                pz[npnt] = z0
+                npnt += 1
+            if (z0 <= 0.0) != (z1 <= 0.0):
+                t = z0 / (z0 - z1)
+                px[npnt] = vx[a0] + t * (vx[a1] - vx[a0])
+                py[npnt] = vy[a0] + t * (vy[a1] - vy[a0])
+                pz[npnt] = 0.0
+                npnt += 1
+        if npnt < 3:
+            continue
+        for t in range(1, npnt - 1):
+            ax_ = px[t] - px[0]
+            ay_ = py[t] - py[0]
+            az_ = pz[t] - pz[0]
+            bx_ = px[t + 1] - px[0]
+            by_ = py[t + 1] - py[0]
+            bz_ = pz[t + 1] - pz[0]
+            sx, sy, sz = _cross(ax_, ay_, az_, bx_, by_, bz_)
+            area = 0.5 * math.sqrt(sx * sx + sy * sy + sz * sz)
+            w = area * nzw  # n_z dA of this triangle
+            x0, x1, x2 = px[0], px[t], px[t + 1]
+            y0, y1, y2 = py[0], py[t], py[t + 1]
+            z0, z1, z2 = pz[0], pz[t], pz[t + 1]
+            sz_ = z0 + z1 + z2
+            vol += w * sz_ / 3.0
+            mx += w * (x0 * z0 + x1 * z1 + x2 * z2 + (x0 + x1 + x2) * sz_) / 12.0
+            my += w * (y0 * z0 + y1 * z1 + y2 * z2 + (y0 + y1 + y2) * sz_) / 12.0
+            mz += 0.5 * w * (z0 * z0 + z1 * z1 + z2 * z2 + sz_ * sz_) / 12.0
+    if vol <= 0.0:
+        return 0.0, cx, cy, cz
+    return vol, mx / vol, my / vol, mz / vol
+
+
+@njit(parallel=True, cache=True)
+def buoyancy(pos, quat, size, mode, params, fb, tb, frac):
+    """Buoyant force (N) and torque (N m) on every body; ``frac`` = immersed volume fraction.
+
+    mode 0: the paper's surrogate sphere of equal volume (force at the centre, no torque);
+    mode 1: the exact immersed volume of the oriented cube, applied at its centre of buoyancy.
+    """
+    rhow_g = params[P_RHOW] * params[P_G]
+    faces = _CUBE_FACES
+    normals = _CUBE_NORMALS
+    for b in prange(pos.shape[0]):
+        a = size[b]
+        v = a * a * a
+        if mode == 0:
+            r = (3.0 * v / (4.0 * math.pi)) ** (1.0 / 3.0)
+            d = min(max(r - pos[b, 2], 0.0), 2.0 * r)
+            vim = math.pi * d * d * (3.0 * r - d) / 3.0
+            fb[b, 0] = 0.0
+            fb[b, 1] = 0.0
+            fb[b, 2] = rhow_g * vim
+            tb[b, 0] = 0.0
+            tb[b, 1] = 0.0
+            tb[b, 2] = 0.0
+        else:
+            vim, bx, by, bz = cube_immersed(pos[b, 0], pos[b, 1], pos[b, 2], quat[b], a, faces, normals)
+            f = rhow_g * vim
+            fb[b, 0] = 0.0
+            fb[b, 1] = 0.0
+            fb[b, 2] = f
+            tx, ty, tz = _cross(bx - pos[b, 0], by - pos[b, 1], bz - pos[b, 2], 0.0, 0.0, f)
+            tb[b, 0] = tx
+            tb[b, 1] = ty
+            tb[b, 2] = tz
+        frac[b] = vim / v
+
+
+# ---------------------------------------------------------------- integration
+@njit(parallel=True, cache=True)
+def kick_drift(pos, vel, omg, quat, force, torque, mass, inert, dt):
+    """First half of velocity Verlet: half kick, full drift, orientation update."""
+    for b in prange(pos.shape[0]):
+        im = 0.5 * dt / mass[b]
+        ii = 0.5 * dt / inert[b]
+        for d in range(3):
+            vel[b, d] += im * force[b, d]
+            omg[b, d] += ii * torque[b, d]
+            pos[b, d] += dt * vel[b, d]
+        wx = omg[b, 0]
+        wy = omg[b, 1]
+        wz = omg[b, 2]
+        w = math.sqrt(wx * wx + wy * wy + wz * wz)
+        if w > 0.0:
+            ang = 0.5 * w * dt
+            c = math.cos(ang)
+            s = math.sin(ang) / w
+            dw = c
+            dx = s * wx
+            dy = s * wy
+            dz = s * wz
+            q0, q1, q2, q3 = quat[b, 0], quat[b, 1], quat[b, 2], quat[b, 3]
+            n0 = dw * q0 - dx * q1 - dy * q2 - dz * q3
+            n1 = dw * q1 + dx * q0 + dy * q3 - dz * q2
+            n2 = dw * q2 - dx * q3 + dy * q0 + dz * q1
+            n3 = dw * q3 + dx * q2 - dy * q1 + dz * q0
+            nn = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2 + n3 * n3)
+            quat[b, 0] = n0 / nn
+            quat[b, 1] = n1 / nn
+            quat[b, 2] = n2 / nn
+            quat[b, 3] = n3 / nn
+
+
+@njit(parallel=True, cache=True)
+def body_forces(
+    bstart, sf, st, mass, inert, size, vel, omg, fb, tb, frac, cdrag, params, force, torque, fdrag
+):
+    """Total force and torque on each body: contacts + gravity + buoyancy + drag (+ settling damping).
+
+    Drag is linear in velocity, ``-Cw * 2 sqrt(m rho_w g a^2) * f_im * v`` (Cw = fraction of the
+    critical damping of free heave, f_im = immersed volume fraction); the same time constant damps
+    rotation.  ``fdrag`` receives the drag x-force (N).
+    """
+    gx = params[P_GX]
+    gy = params[P_GY]
+    gz = params[P_GZ]
+    dragon = params[P_DRAG]
+    settle = params[P_SETTLE]
+    for b in prange(mass.shape[0]):
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        tx = 0.0
+        ty = 0.0
+        tz = 0.0
+        for s in range(bstart[b], bstart[b + 1]):
+            fx += sf[s, 0]
+            fy += sf[s, 1]
+            fz += sf[s, 2]
+            tx += st[s, 0]
+            ty += st[s, 1]
+            tz += st[s, 2]
+        m = mass[b]
+        c = dragon * cdrag[b] * frac[b]
+        ct = c * size[b] * size[b] / 6.0
+        cs = settle * m
+        cst = settle * inert[b]
+        fdrag[b] = -c * params[P_DRAGH] * vel[b, 0]
+        ch = c * params[P_DRAGH]
+        force[b, 0] = fx + m * gx + fb[b, 0] - (ch + cs) * vel[b, 0]
+        force[b, 1] = fy + m * gy + fb[b, 1] - (ch + cs) * vel[b, 1]
+        force[b, 2] = fz + m * gz + fb[b, 2] - (c + cs) * vel[b, 2]
+        torque[b, 0] = tx + tb[b, 0] - (ct + cst) * omg[b, 0]
+        torque[b, 1] = ty + tb[b, 1] - (ct + cst) * omg[b, 1]
+        torque[b, 2] = tz + tb[b, 2] - (ct + cst) * omg[b, 2]
+
+
+@njit(parallel=True, cache=True)
+def kick(vel, omg, force, torque, mass, inert, dt):
+    """Second half kick of velocity Verlet."""
+    for b in prange(vel.shape[0]):
+        im = 0.5 * dt / mass[b]
+        ii = 0.5 * dt / inert[b]
+        for d in range(3):
+            vel[b, d] += im * force[b, d]
+            omg[b, d] += ii * torque[b, d]
+
+
+@njit(parallel=True, cache=True)
+def health(pos, vel, omg, mass, inert):
+    """Kinetic energy (J), largest speed (m/s) and whether every state value is finite."""
+    n = pos.shape[0]
+    ke = np.zeros(n)
+    sp = np.zeros(n)
+    bad = np.zeros(n, np.int64)
+    for b in prange(n):
+        v2 = vel[b, 0] ** 2 + vel[b, 1] ** 2 + vel[b, 2] ** 2
+        w2 = omg[b, 0] ** 2 + omg[b, 1] ** 2 + omg[b, 2] ** 2
+        ke[b] = 0.5 * mass[b] * v2 + 0.5 * inert[b] * w2
+        sp[b] = math.sqrt(v2)
+        for d in range(3):
+            if not (math.isfinite(pos[b, d]) and math.isfinite(vel[b, d]) and math.isfinite(omg[b, d])):
+                bad[b] = 1
+    return ke.sum(), sp.max(), bad.sum() == 0

@@ -1,0 +1,749 @@
+"""The run protocol of paper §3.4 and the run driver.
+
+deposit (batches from one height, each settled with an extra settling damping) -> settle (no extra
+damping, to static equilibrium) -> remove the end wall -> push the terminus at V x speed-up for the
+configured number of (terminus-equivalent) days.  Samples, snapshots, guards, summary and the
+LAMMPS-style end-of-run log are produced here; writing files is left to a ``writer`` callback
+(:func:`melange_cli.io.simrun.write_run`).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+import warnings
+from collections.abc import Callable
+
+import numpy as np
+
+from .. import __version__
+from ..errors import MelangeError
+from . import diagnostics as D
+from .config import SimConfig, from_dict
+from .engine import Engine, Walls, critical_timestep, random_quaternions
+
+log = logging.getLogger("melange_cli.simulate")
+
+PHASES = ("deposit", "settle", "push", "done")
+SERIES = (
+    "time_s",
+    "days",
+    "phase",
+    "x_terminus",
+    "F_W",
+    "F_W_inst",
+    "F_W_side",
+    "F_W_drag",
+    "H0",
+    "H0_min",
+    "H0_max",
+    "phi0",
+    "length",
+    "ke",
+    "max_overlap",
+    "inertial_number",
+    "n_contacts",
+    "max_speed",
+)
+
+
+class GuardTripped(MelangeError):
+    """A run guard (NaN/Inf, overlap, kinetic energy) stopped the run."""
+
+
+def timestep_check(cfg: SimConfig) -> dict:
+    """Critical time steps of the smallest iceberg; raises MelangeError if dt is not safe.
+
+    dt must be within ``dt_safe_fraction`` of min(Rayleigh, Hertz contact duration) and within the
+    Verlet stability limit of a contact at the overlap guard (see :func:`.engine.critical_timestep`).
+    """
+    a, _ = cfg.size_classes()
+    cnt = cfg.class_counts()
+    amin = float(a[cnt > 0].min()) if np.any(cnt > 0) else float(a.min())
+    nu = cfg.numerics
+    crit = critical_timestep(
+        amin,
+        cfg.particles.density,
+        cfg.contact.youngs_modulus,
+        cfg.contact.poisson_ratio,
+        cfg.particles.shape,
+        cfg.particles.clump_per_edge,
+        nu.hertz_reference_speed,
+        nu.max_overlap_fraction,
+        cfg.contact.damping_ratio,
+    )
+    crit["dt_s"] = nu.dt
+    crit["dt_max_s"] = min(nu.dt_safe_fraction * crit["critical_s"], crit["stiffness_limit_s"])
+    crit["fraction_of_critical"] = nu.dt / crit["critical_s"]
+    if nu.dt > crit["dt_max_s"] * (1 + 1e-12):
+        raise MelangeError(
+            f"dt = {nu.dt:g} s is not safe: smallest iceberg {amin:g} m, contact radius "
+            f"{crit['contact_radius_m']:.2f} m, Rayleigh {crit['rayleigh_s']:.3f} s, Hertz contact duration "
+            f"at "
+            f"{crit['v_ref_m_s']:g} m/s {crit['hertz_contact_s']:.3f} s (dt beyond the safe "
+            f"{nu.dt_safe_fraction:g} x {crit['critical_s']:.3f} s), stiffness limit at overlap "
+            f"{nu.max_overlap_fraction:g} x radius {crit['stiffness_limit_s']:.3f} s -> dt must be <= "
+            f"{crit['dt_max_s']:.3f} s"
+        )
+    return crit
+
+
+def draw_sizes(cfg: SimConfig) -> tuple[np.ndarray, np.ndarray]:
+    """All iceberg sizes (m) in deposition order and the batch boundaries (indices)."""
+    a, _ = cfg.size_classes()
+    cnt = cfg.class_counts()
+    sizes = np.repeat(a, cnt)
+    rng = np.random.default_rng(cfg.run.seed)
+    rng.shuffle(sizes)
+    nb = cfg.protocol.batches
+    bounds = np.linspace(0, sizes.size, nb + 1).round().astype(int)
+    return sizes, bounds
+
+
+def contact_extent(cfg: SimConfig, a: np.ndarray) -> np.ndarray:
+    """Diameter (m) of the sphere bounding an iceberg's contact geometry."""
+    if cfg.particles.shape == "sphere":
+        return 2.0 * (3.0 * a**3 / (4.0 * np.pi)) ** (1.0 / 3.0)
+    n = cfg.particles.clump_per_edge
+    return math.sqrt(3.0) * a * (1 - 1 / n) + a / n
+
+
+def place_batch(
+    cfg: SimConfig, sizes: np.ndarray, z_from: float, rng: np.random.Generator, downward: bool = False
+) -> np.ndarray:
+    """Loose lattice positions (m) for one batch: one layer band per size class, random class order.
+
+    The band starts at ``z_from`` and grows upward (``downward=False``, dropping from a height) or
+    downward (``downward=True``, rising under buoyancy from a depth).
+    """
+    g = cfg.geometry
+    ylo = g.bulge_thickness if g.walls == "rugged" else 0.0
+    yhi = g.width - ylo
+    pos = np.zeros((sizes.size, 3))
+    z = z_from
+    classes = np.unique(sizes)
+    rng.shuffle(classes)
+    sign = -1.0 if downward else 1.0
+    for a in classes:
+        idx = np.flatnonzero(sizes == a)
+        s = 1.05 * float(contact_extent(cfg, np.array([a]))[0])
+        nx = max(int((g.length - s) // s) + 1, 1)
+        ny = max(int((yhi - ylo - s) // s) + 1, 1)
+        per = nx * ny
+        nl = int(math.ceil(idx.size / per))
+        sites = rng.permutation(nl * per)[: idx.size]
+        ix, iy, il = sites % nx, (sites // nx) % ny, sites // per
+        jit = (rng.random((idx.size, 2)) - 0.5) * 0.02 * s
+        pos[idx, 0] = 0.5 * s + ix * (g.length - s) / max(nx - 1, 1) + jit[:, 0]
+        pos[idx, 1] = ylo + 0.5 * s + iy * (yhi - ylo - s) / max(ny - 1, 1) + jit[:, 1]
+        pos[idx, 2] = z + sign * (0.5 * s + il * s)
+        z += sign * nl * s
+    return pos
+
+
+def batch_height(cfg: SimConfig, sizes: np.ndarray) -> float:
+    """Height (m) of the loose lattice band :func:`place_batch` builds for these sizes."""
+    pos = place_batch(cfg, sizes, 0.0, np.random.default_rng(0))
+    return float(pos[:, 2].max() + 0.55 * contact_extent(cfg, sizes).max()) if sizes.size else 0.0
+
+
+def make_walls(cfg: SimConfig) -> Walls:
+    g = cfg.geometry
+    fl = g.fjord_length if g.fjord_length > 0 else 4.0 * g.length
+    return Walls(
+        terminus=True,
+        x_t=0.0,
+        v_t=0.0,
+        end=True,
+        x_e=g.length,
+        side=True,
+        width=g.width,
+        floor=True,
+        z_floor=-g.floor_depth,
+        rugged=g.walls == "rugged",
+        bulge_size=g.bulge_size,
+        bulge_thickness=g.bulge_thickness,
+        bulge_spacing=g.bulge_spacing,
+        bulge_x0=0.5 * g.bulge_spacing,
+        bulge_z0=0.0,
+        bulge_xmax=fl,
+        bulge_zmin=-g.floor_depth,
+        bulge_zmax=g.bulge_spacing,
+    )
+
+
+def make_engine(cfg: SimConfig, sizes, pos, quat=None, walls: Walls | None = None) -> Engine:
+    """An :class:`Engine` with the run configuration's physics and numerics."""
+    p, c, w, n = cfg.particles, cfg.contact, cfg.water, cfg.numerics
+    every = max(int(round(w.buoyancy_interval / n.dt)), 1)
+    return Engine(
+        sizes,
+        pos,
+        quat,
+        shape=p.shape,
+        clump_per_edge=p.clump_per_edge,
+        density=p.density,
+        E=c.youngs_modulus,
+        nu=c.poisson_ratio,
+        mu_p=c.friction_particle,
+        mu_w=c.friction_wall,
+        beta=c.damping_ratio,
+        rho_w=w.density,
+        g=w.gravity,
+        buoyancy=w.buoyancy,
+        buoyancy_every=every,
+        drag=w.drag_coefficient,
+        dt=n.dt,
+        skin=n.skin,
+        walls=walls or make_walls(cfg),
+        check_every=n.check_every,
+        threads=n.threads or None,
+    )
+
+
+class Run:
+    """One simulation: protocol state, engine, records.
+
+    Parameters
+    ----------
+    cfg : SimConfig
+        The run configuration (validated).
+    writer : callable, optional
+        ``writer(record: dict)`` called at every snapshot and at the end (writes the run file).
+    progress : callable, optional
+        ``progress(phase: str, days: float, total_days: float)`` called at every sample.
+    """
+
+    def __init__(self, cfg: SimConfig, writer: Callable | None = None, progress: Callable | None = None):
+        self.cfg = cfg
+        self.writer = writer
+        self.progress = progress
+        self.crit = timestep_check(cfg)
+        self.warnings: list[str] = []
+        inom = cfg.nominal_inertial_number()
+        self.inertial_nominal = inom
+        if inom > 1e-3:
+            self.warnings.append(
+                f"nominal inertial number {inom:.2e} > 1e-3 (speedup {cfg.protocol.speedup:g}): "
+                "the flow may no longer be quasi-static"
+            )
+        self.sizes_all, self.bounds = draw_sizes(cfg)
+        # sample-and-hold buoyancy lags the heave by ~interval/2: a negative damping ~ w h / 4 that the
+        # heave drag (damping ratio Cw) must beat
+        amin = float(self.sizes_all.min())
+        w_heave = math.sqrt(cfg.water.density * cfg.water.gravity / (cfg.particles.density * amin))
+        lag = w_heave * max(cfg.water.buoyancy_interval, cfg.numerics.dt) / 4
+        if lag > 0.5 * cfg.water.drag_coefficient:
+            self.warnings.append(
+                f"buoyancy_interval {cfg.water.buoyancy_interval:g} s is long against the heave period "
+                f"{2 * math.pi / w_heave:.1f} s of the smallest iceberg ({amin:g} m): the hold lag "
+                f"(w h / 4 = {lag:.2f}) outweighs the heave drag (Cw / 2 = "
+                f"{0.5 * cfg.water.drag_coefficient:g}); transients are amplified (measured: a lone 17.7 m "
+                "iceberg displaced 2 m swings 13 m, keeps a 0.04-0.3 m limit cycle at 5 s; at 0.5 s it comes "
+                "to rest)"
+            )
+        if cfg.protocol.deposit == "rise":
+            # the pile after k batches drafts ~ k/nb of the total; the next batch hangs below it
+            a = self.sizes_all
+            g = cfg.geometry
+            clear = g.width - (2 * g.bulge_thickness if g.walls == "rugged" else 0.0)
+            draft_tot = (
+                float(np.sum(a**3))
+                / (cfg.particles.initial_packing * g.length * clear)
+                * cfg.particles.density
+                / cfg.water.density
+            )
+            nb = cfg.protocol.batches
+            for k in range(nb):
+                hb = batch_height(cfg, a[self.bounds[k] : self.bounds[k + 1]])
+                need = draft_tot * k / nb + cfg.protocol.deposit_height + hb
+                if need > g.floor_depth:
+                    raise MelangeError(
+                        f"batch {k + 1} of {nb} needs {need:.0f} m below sea level to be deposited "
+                        f"(pile draft {draft_tot * k / nb:.0f} m + gap + loose batch {hb:.0f} m) but "
+                        f"the floor is {g.floor_depth:g} m deep: deepen geometry.floor_depth or use "
+                        "more batches"
+                    )
+        self.series = {k: [] for k in SERIES}
+        self.profiles = {"phi_x": [], "H_x": [], "u_x": []}
+        self.snapshots: list[dict] = []
+        self.engine: Engine | None = None
+        self.st = {
+            "phase": "deposit",
+            "batch": 0,
+            "placed": 0,
+            "phase_t0": 0.0,
+            "push_t0": float("nan"),
+            "next_sample": 0.0,
+            "next_snap": 0.0,
+            "status": "running",
+        }
+        self.restart: dict | None = None
+        self.wall_time = 0.0
+        self.wall_time_prev = 0.0
+        self._facc = np.zeros(4)
+        self._nacc = 0
+        self.summary: dict = {}
+        self.initial: dict = {}
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def days(self) -> float:
+        """Terminus-equivalent days since the push started (NaN before)."""
+        e = self.engine
+        t0 = self.st["push_t0"]
+        if e is None or not math.isfinite(t0):
+            return float("nan")
+        return (e.time - t0) * self.cfg.protocol.speedup / 86400.0
+
+    def _place_next_batch(self):
+        e = self.engine
+        k = self.st["placed"]
+        lo, hi = self.bounds[k], self.bounds[k + 1]
+        sizes = self.sizes_all[lo:hi]
+        rng = np.random.default_rng([self.cfg.run.seed, k])
+        pr = self.cfg.protocol
+        if pr.deposit == "drop":  # from a height above the sea (or above the pile)
+            z0 = pr.deposit_height
+            if e is not None:
+                z0 = max(z0, float(np.max(e.pos[:, 2] + e.half_height())) + 2.0)
+        else:  # from a depth below the sea (or below the pile), rising
+            z0 = -pr.deposit_height
+            if e is not None:
+                z0 = min(z0, float(np.min(e.pos[:, 2] - e.half_height())) - pr.deposit_height)
+        pos = place_batch(self.cfg, sizes, z0, rng, downward=pr.deposit == "rise")
+        if pos[:, 2].min() - 0.55 * contact_extent(self.cfg, sizes).max() < -self.cfg.geometry.floor_depth:
+            raise MelangeError(
+                f"batch {k + 1} does not fit above the floor ({self.cfg.geometry.floor_depth:g} m "
+                f"deep) when deposited from z = {z0:.0f} m; deepen geometry.floor_depth"
+            )
+        quat = (
+            random_quaternions(sizes.size, rng)
+            if (self.cfg.particles.random_orientation and self.cfg.particles.shape == "cube")
+            else None
+        )
+        if e is None:
+            self.engine = make_engine(self.cfg, sizes, pos, quat)
+            self.engine.set_settling_damping(self.cfg.protocol.settle_damping_time)
+        else:
+            e.add_bodies(sizes, pos, quat)
+        self.st["placed"] = k + 1
+        self.st["phase_t0"] = self.engine.time
+        log.info("batch %d: %d icebergs placed from z = %.1f m", k + 1, sizes.size, z0)
+
+    def _guard(self):
+        e = self.engine
+        ke, vmax, ok = e.health()
+        n = self.cfg.numerics
+        if not ok:
+            raise GuardTripped(
+                f"non-finite positions or velocities at t = {e.time:.1f} s (step {e.counters.steps})"
+            )
+        if vmax > n.max_speed:
+            raise GuardTripped(
+                f"an iceberg moves at {vmax:.1f} m/s > max_speed {n.max_speed:g} m/s at "
+                f"t = {e.time:.1f} s: kinetic-energy blow-up (dt {e.dt:g} s too large?)"
+            )
+        vbar = math.sqrt(2 * ke / e.mass.sum())
+        if vbar > 0.5 * n.max_speed:
+            raise GuardTripped(
+                f"mean speed {vbar:.1f} m/s > {0.5 * n.max_speed:g} m/s at t = {e.time:.1f} s: "
+                "kinetic-energy blow-up"
+            )
+        ov = e.max_overlap()
+        if ov > n.max_overlap_fraction:
+            raise GuardTripped(
+                f"contact overlap {ov:.2f} x radius > max_overlap_fraction "
+                f"{n.max_overlap_fraction:g} at t = {e.time:.1f} s (contacts too soft or dt too large)"
+            )
+        return vmax
+
+    def _sample(self, inst_force: float):
+        e = self.engine
+        cfg = self.cfg
+        W = cfg.geometry.width
+        hh = e.half_height()
+        dg = D.melange_profile(e.pos, e.vel, e.size, hh, e.x_terminus, W)
+        fw = self._facc / max(self._nacc, 1)
+        self._facc[:] = 0.0
+        self._nacc = 0
+        rho_i = cfg.particles.density
+        p_eq5 = (
+            D.eq5_force(dg.phi0, dg.H0, rho_i, cfg.water.density, cfg.water.gravity) / dg.H0
+            if dg.H0 and math.isfinite(dg.H0) and math.isfinite(dg.phi0) and dg.H0 > 0
+            else float("nan")
+        )
+        vpush = e.walls.v_t
+        inum = (
+            D.inertial_number(
+                vpush / dg.length if dg.length > 0 else float("nan"), float(np.mean(e.size)), p_eq5, rho_i
+            )
+            if vpush > 0
+            else float("nan")
+        )
+        ke, vmax, _ = e.health()
+        row = {
+            "time_s": e.time,
+            "days": self.days,
+            "phase": PHASES.index(self.st["phase"]),
+            "x_terminus": e.x_terminus,
+            "F_W": fw[0] / W,
+            "F_W_inst": inst_force / W,
+            "F_W_side": fw[1] / W,
+            "F_W_drag": fw[2] / W,
+            "H0": dg.H0,
+            "H0_min": dg.H0_min,
+            "H0_max": dg.H0_max,
+            "phi0": dg.phi0,
+            "length": dg.length,
+            "ke": ke,
+            "max_overlap": e.max_overlap(),
+            "inertial_number": inum,
+            "n_contacts": e.n_contacts(),
+            "max_speed": vmax,
+        }
+        for k in SERIES:
+            self.series[k].append(float(row[k]))
+        self.profiles["phi_x"].append(dg.phi_x.astype(np.float32))
+        self.profiles["H_x"].append(dg.H_x.astype(np.float32))
+        self.profiles["u_x"].append(dg.u_x.astype(np.float32))
+        self.x_edges = dg.x_edges
+        if self.progress:
+            self.progress(self.st["phase"], self.days, cfg.protocol.duration_days)
+        return dg
+
+    def _snapshot(self, write=True):
+        e = self.engine
+        self.snapshots.append(
+            {
+                "time_s": e.time,
+                "days": self.days,
+                "phase": PHASES.index(self.st["phase"]),
+                "n": e.size.size,
+                "pos": e.pos.astype(np.float32),
+                "vel": e.vel.astype(np.float32),
+                "quat": e.quat.astype(np.float32),
+            }
+        )
+        self.st["facc"] = self._facc.tolist()
+        self.st["nacc"] = self._nacc
+        self.restart = {
+            **e.state(),
+            "run_state": json.dumps(self.st),
+            "counters": json.dumps(
+                {k: v for k, v in vars(e.counters).items() if k != "timers"} | {"timers": e.counters.timers}
+            ),
+        }
+        if write and self.writer:
+            self.writer(self.record())
+
+    # ------------------------------------------------------------------ the loop
+    def run(self) -> dict:
+        """Run (or continue) the protocol to the end; returns the summary."""
+        t_wall0 = time.perf_counter()
+        cfg = self.cfg
+        pr, out, nu = cfg.protocol, cfg.output, cfg.numerics
+        try:
+            if self.engine is None:
+                self._place_next_batch()
+            e = self.engine
+            fe = out.force_every
+            steps_since_guard = self.st.get("since_guard", 0)
+            while self.st["phase"] != "done":
+                e.step(fe)
+                steps_since_guard += fe
+                self._facc += (e.terminus_force(), e.side_force(), e.drag_force(), 0.0)
+                self._nacc += 1
+                phase = self.st["phase"]
+                if steps_since_guard >= nu.guard_every:
+                    steps_since_guard = 0
+                    vmax = self._guard()
+                    tph = e.time - self.st["phase_t0"]
+                    if phase == "deposit":
+                        if (tph >= pr.batch_time_min and vmax < pr.settle_speed) or tph >= pr.batch_time_max:
+                            log.info(
+                                "batch %d settled after %.0f s (max speed %.3g m/s)",
+                                self.st["placed"],
+                                tph,
+                                vmax,
+                            )
+                            if self.st["placed"] < pr.batches:
+                                self._snapshot()
+                                self._place_next_batch()
+                                e = self.engine
+                            else:
+                                e.set_settling_damping(0.0)
+                                self.st["phase"] = "settle"
+                                self.st["phase_t0"] = e.time
+                    elif phase == "settle":
+                        if (tph >= pr.batch_time_min and vmax < pr.settle_speed) or tph >= pr.settle_time_max:
+                            self._begin_push(vmax, tph)
+                    elif phase == "push" and self.days >= pr.duration_days - 1e-9:
+                        self.st["phase"] = "done"
+                        self._sample(e.terminus_force())
+                        break
+                # sampling
+                if self.st["phase"] in ("deposit", "settle"):
+                    if e.time >= self.st["next_sample"]:
+                        self._sample(e.terminus_force())
+                        self.st["next_sample"] = e.time + out.settle_sample_s
+                elif self.st["phase"] == "push":
+                    d = self.days
+                    if d >= self.st["next_sample"] - 1e-9:
+                        self._sample(e.terminus_force())
+                        self.st["next_sample"] += out.sample_days
+                    if d >= self.st["next_snap"] - 1e-9:
+                        self.st["next_snap"] += out.snapshot_days
+                        self.wall_time = self.wall_time_prev + time.perf_counter() - t_wall0
+                        self.st["since_guard"] = steps_since_guard
+                        self._snapshot()
+            self.st["status"] = "complete"
+        except GuardTripped as exc:
+            self.st["status"] = f"failed: {exc.message}"
+            self.wall_time = self.wall_time_prev + time.perf_counter() - t_wall0
+            self.summary = self.make_summary()
+            if self.writer:
+                self.writer(self.record(keep_restart=True))
+            raise
+        self.wall_time = self.wall_time_prev + time.perf_counter() - t_wall0
+        self._snapshot(write=False)
+        self.summary = self.make_summary()
+        if self.writer:
+            self.writer(self.record())
+        return self.summary
+
+    def _begin_push(self, vmax, tph):
+        e = self.engine
+        dg = self._sample(e.terminus_force())
+        hh = e.half_height()
+        thick = D.cylinder_thickness(
+            e.pos[:, 0].copy(), e.pos[:, 1].copy(), e.pos[:, 2] + hh, e.pos[:, 2] - hh, 80.0
+        )
+        self.initial = {
+            "settle_time_s": e.time,
+            "settle_max_speed_m_s": vmax,
+            "H_ini_mean_m": float(thick.mean()),
+            "H0_settled_m": dg.H0,
+            "phi0_settled": dg.phi0,
+            "max_overlap_settled": e.max_overlap(),
+        }
+        log.info(
+            "settled after %.0f s of undamped settling (max speed %.3g m/s); H_ini = %.1f m",
+            tph,
+            vmax,
+            thick.mean(),
+        )
+        self._snapshot()
+        self._push_settings()
+        self.st["phase"] = "push"
+        self.st["phase_t0"] = e.time
+        self.st["push_t0"] = e.time
+        self.st["next_sample"] = 0.0
+        self.st["next_snap"] = 0.0
+
+    def _push_settings(self):
+        e = self.engine
+        cfg = self.cfg
+        e.set_end_wall(False)
+        e.set_settling_damping(0.0)
+        e.set_terminus_velocity(cfg.terminus_speed)
+        if cfg.protocol.speedup_scales_drag:
+            e.set_horizontal_drag_factor(1.0 / cfg.protocol.speedup)
+
+    # ------------------------------------------------------------------ summary and log
+    def make_summary(self) -> dict:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return self._make_summary()
+
+    def _make_summary(self) -> dict:
+        cfg = self.cfg
+        s = {k: np.asarray(v) for k, v in self.series.items()}
+        T = cfg.protocol.duration_days
+        w0, w1 = cfg.output.steady_window
+        if T < w1:  # short runs: the same fractions of the run (5/16 .. 15/16)
+            w0, w1 = T * 5 / 16, T * 15 / 16
+        sel = (
+            (s["phase"] == PHASES.index("push")) & (s["days"] >= w0) & (s["days"] <= w1)
+            if s["days"].size
+            else np.zeros(0, bool)
+        )
+        rho_i, rho_w, g = cfg.particles.density, cfg.water.density, cfg.water.gravity
+        e = self.engine
+        out = {
+            "name": cfg.run.name,
+            "version": __version__,
+            "status": self.st["status"],
+            "n_icebergs": int(self.sizes_all.size),
+            "shape": cfg.particles.shape,
+            "walls": cfg.geometry.walls,
+            "buoyancy": cfg.water.buoyancy,
+            "dt_s": cfg.numerics.dt,
+            "speedup": cfg.protocol.speedup,
+            "terminus_velocity_m_day": cfg.protocol.terminus_velocity * cfg.protocol.speedup,
+            "duration_days": T,
+            "steady_window_days": [w0, w1],
+            "n_samples_steady": int(sel.sum()),
+            "inertial_number_nominal": self.inertial_nominal,
+            "timestep": self.crit,
+            "initial": self.initial,
+            "warnings": self.warnings,
+            "wall_time_s": self.wall_time,
+            "steps": e.counters.steps if e else 0,
+            "simulated_time_s": e.time if e else 0.0,
+        }
+        if sel.any():
+            fw, h0, phi0 = s["F_W"][sel], s["H0"][sel], s["phi0"][sel]
+            h0m, phim = float(np.nanmean(h0)), float(np.nanmean(phi0))
+            eq5 = D.eq5_force(phim, h0m, rho_i, rho_w, g)
+            out.update(
+                {
+                    "F_W_mean": float(np.mean(fw)),
+                    "F_W_min": float(np.min(fw)),
+                    "F_W_max": float(np.max(fw)),
+                    "F_W_std": float(np.std(fw)),
+                    "H0_mean": h0m,
+                    "H0_min": float(np.nanmin(h0)),
+                    "H0_max": float(np.nanmax(h0)),
+                    "H0_spatial_min": float(np.nanmean(s["H0_min"][sel])),
+                    "H0_spatial_max": float(np.nanmean(s["H0_max"][sel])),
+                    "phi0_mean": phim,
+                    "length_mean_m": float(np.nanmean(s["length"][sel])),
+                    "F_W_side_mean": float(np.mean(s["F_W_side"][sel])),
+                    "F_W_drag_mean": float(np.mean(s["F_W_drag"][sel])),
+                    "inertial_number_mean": float(np.nanmean(s["inertial_number"][sel])),
+                    "max_overlap": float(np.nanmax(s["max_overlap"][sel])),
+                    "eq5_F_W": eq5,
+                    "F_W_over_eq5": float(np.mean(fw)) / eq5 if eq5 > 0 else float("nan"),
+                    "eq5_F_W_phi0_0.5": D.eq5_force(0.5, h0m, rho_i, rho_w, g),
+                    "eq5_F_W_phi0_1.0": D.eq5_force(1.0, h0m, rho_i, rho_w, g),
+                }
+            )
+            out["within_eq5_bounds"] = bool(
+                out["eq5_F_W_phi0_0.5"] <= out["F_W_mean"] <= out["eq5_F_W_phi0_1.0"]
+            )
+        if hasattr(self, "x_edges") and self.profiles["H_x"]:
+            hx = np.array(self.profiles["H_x"])
+            if sel.any():
+                prof = np.nanmean(hx[sel], axis=0)
+                good = np.isfinite(prof)
+                if good.sum() > 3:
+                    xc = 0.5 * (self.x_edges[:-1] + self.x_edges[1:])
+                    slope = np.polyfit(xc[good], prof[good], 1)[0]
+                    out["thickness_slope_m_per_km"] = float(slope * 1000)
+        if e is not None:
+            c = e.counters
+            out["ms_per_step"] = 1000 * sum(c.timers.values()) / max(c.steps, 1)
+        return out
+
+    def log_text(self) -> str:
+        """LAMMPS-style end-of-run log: input, neighbour settings and counts, timing, guards."""
+        e = self.engine
+        cfg = self.cfg
+        c = e.counters
+        tot = sum(c.timers.values())
+        lines = [
+            f"melange simulate {__version__} -- end-of-run log",
+            "",
+            "# input (full configuration)",
+            cfg.to_toml(),
+            "# model",
+            f"icebergs {e.size.size} (sizes {', '.join(f'{a:g}' for a in np.unique(e.size))} m), shape "
+            f"{e.shape}{f' clump {cfg.particles.clump_per_edge}^3' if e.shape == 'cube' else ''}, "
+            f"contact spheres {e.srad.size}",
+            f"time step {e.dt:g} s = {self.crit['fraction_of_critical']:.3f} x critical "
+            f"(Rayleigh {self.crit['rayleigh_s']:.3f} s, Hertz {self.crit['hertz_contact_s']:.3f} s)",
+            f"buoyancy {e.buoyancy_mode} every {e.buoyancy_every} steps; drag Cw {e.drag:g}",
+            "",
+            "# neighbour list",
+            f"skin {e.skin:.3f} m, cell {e.cell:.3f} m (per-sphere stencil), check every {e.check_every} "
+            f"steps, rebuild when the two largest displacements sum beyond the skin",
+            f"cells {c.cells}, pairs now {c.pairs_last}, max {c.pairs_max}, mean "
+            f"{c.pairs_sum / max(c.steps, 1):.0f}, neighbours/sphere {2 * c.pairs_last / e.srad.size:.2f}",
+            f"total # of neighbor list builds = {c.builds}",
+            f"dangerous builds = {c.dangerous}",
+            "",
+            f"# timing: {c.steps} steps, {e.time:.1f} s simulated, loop time {tot:.2f} s, "
+            f"{1000 * tot / max(c.steps, 1):.3f} ms/step, "
+            f"{e.size.size * c.steps / max(tot, 1e-12):.3g} particle-steps/s",
+            "section    |  time (s) |  %total",
+        ]
+        for k, v in c.timers.items():
+            lines.append(f"{k:<10} | {v:9.3f} | {100 * v / max(tot, 1e-12):6.2f}")
+        lines += [
+            "",
+            "# guards",
+            f"status: {self.st['status']}",
+            f"max overlap now {e.max_overlap():.3f} x radius (limit {cfg.numerics.max_overlap_fraction:g})",
+            f"warnings: {'; '.join(self.warnings) if self.warnings else 'none'}",
+            f"wall time {self.wall_time:.1f} s",
+        ]
+        return "\n".join(lines) + "\n"
+
+    # ------------------------------------------------------------------ records (for io.simrun)
+    def record(self, keep_restart: bool = False) -> dict:
+        """Everything the run file holds (see :func:`melange_cli.io.simrun.write_run`)."""
+        return {
+            "config": self.cfg.to_dict(),
+            "config_toml": self.cfg.to_toml(),
+            "version": __version__,
+            "status": self.st["status"],
+            "series": self.series,
+            "profiles": self.profiles,
+            "x_edges": getattr(self, "x_edges", np.arange(151) * 67.0),
+            "snapshots": self.snapshots,
+            "size": self.engine.size if self.engine is not None else np.zeros(0),
+            "restart": self.restart,
+            "summary": self.summary or self.make_summary(),
+            "log": self.log_text() if self.engine is not None else "",
+            "wall_time_s": self.wall_time,
+            "sizes_all": self.sizes_all,
+        }
+
+    @classmethod
+    def from_record(cls, rec: dict, writer=None, progress=None, overrides: dict | None = None) -> Run:
+        """Continue a run from the restart state of its run file."""
+        cfgd = rec["config"]
+        for key, val in (overrides or {}).items():
+            sec, k = key.split(".")
+            cfgd[sec][k] = val
+        cfg = from_dict(cfgd)
+        run = cls(cfg, writer=writer, progress=progress)
+        rs = rec["restart"]
+        if rs is None:
+            raise MelangeError("the run file holds no restart state")
+        n = rs["pos"].shape[0]
+        run.engine = make_engine(cfg, rs["size"], rs["pos"], rs["quat"])
+        run.engine.load_state(rs)
+        st = json.loads(rs["run_state"])
+        run.st = st
+        run._facc = np.asarray(st.get("facc", [0.0] * 4), float)
+        run._nacc = int(st.get("nacc", 0))
+        run.st["status"] = "running"
+        cnt = json.loads(rs["counters"])
+        for k, v in cnt.items():
+            if k == "timers":
+                run.engine.counters.timers.update(v)
+            else:
+                setattr(run.engine.counters, k, v)
+        if st["phase"] == "deposit":
+            run.engine.set_settling_damping(cfg.protocol.settle_damping_time)
+        else:
+            run.engine.set_settling_damping(0.0)
+        if st["phase"] in ("push", "done"):
+            run._push_settings()
+        # keep records up to the restart time only
+        t_r = float(rs["time"])
+        ser = rec["series"]
+        keep = np.asarray(ser["time_s"]) <= t_r + 1e-9
+        run.series = {k: list(np.asarray(ser[k])[keep]) for k in SERIES}
+        run.profiles = {k: [np.asarray(x) for x in np.asarray(v)[keep]] for k, v in rec["profiles"].items()}
+        run.x_edges = np.asarray(rec["x_edges"])
+        run.snapshots = [s for s in rec["snapshots"] if s["time_s"] <= t_r + 1e-9]
+        run.initial = rec["summary"].get("initial", {}) if rec.get("summary") else {}
+        run.wall_time_prev = float(rec.get("wall_time_s", 0.0))
+        run.restart = rs
+        assert n == run.engine.size.size
+        return run

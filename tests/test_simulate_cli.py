@@ -1,0 +1,137 @@
+"""``melange simulate``: configuration errors, the run file, summary, plots and --resume."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from melange_cli.cli_simulate import simulate
+from melange_cli.errors import MelangeError
+from melange_cli.io.simrun import read_run, write_run
+from melange_cli.simulate.config import SimConfig, load
+from melange_cli.simulate.protocol import Run, timestep_check
+
+TINY = """
+[run]
+name = "tiny"
+seed = 3
+[particles]
+distribution = "half"
+count = 36
+[geometry]
+width = 250.0
+length = 300.0
+walls = "rugged"
+floor_depth = 300.0
+[protocol]
+duration_days = 1.0
+speedup = 400.0
+batch_time_min = 30.0
+[numerics]
+dt = 0.1
+[output]
+sample_days = 0.05
+snapshot_days = 0.25
+settle_sample_s = 30.0
+"""
+
+
+@pytest.fixture
+def tiny(tmp_path):
+    p = tmp_path / "tiny.toml"
+    p.write_text(TINY)
+    return p
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        ("[particles]\ncolour = 1\n", "unknown key 'colour' in [particles]"),
+        ("[numerics]\ndt = 0.1\n[wind]\nspeed = 3\n", "unknown section [wind]"),
+        (
+            "[particles]\ndistribution = 'custom'\nsizes = [-5.0, 10.0]\nratios = [1.0, 1.0]\ncount = 10\n",
+            "sizes must be positive",
+        ),
+        ("[particles]\ndensity = 1030.0\n", "must be below sea-water density"),
+        ("[geometry]\nwidth = 200.0\n", "narrower than the largest iceberg"),
+        ("[particles]\ncount = 200000\n", "do not fit"),
+        ("[numerics]\ndt = 2.0\n", "is not safe"),
+    ],
+)
+def test_bad_input_is_refused_before_any_step(tmp_path, extra, message):
+    p = tmp_path / "bad.toml"
+    base = "[geometry]\nwidth = 1000.0\nlength = 3000.0\n" if "width" not in extra else ""
+    p.write_text(base + extra)
+    with pytest.raises(MelangeError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        cfg = load(p)
+        timestep_check(cfg)
+    res = CliRunner().invoke(simulate, [str(p), "-o", str(tmp_path / "x.nc")])
+    assert res.exit_code != 0
+    assert message in res.output and "Traceback" not in res.output
+    assert not (tmp_path / "x.nc").exists()
+
+
+def test_timestep_check_reports_numbers():
+    cfg = SimConfig()
+    crit = timestep_check(cfg)
+    assert crit["rayleigh_s"] == pytest.approx(2.2486, rel=1e-3)  # 35.4 m cube, E = 2.6 MPa
+    assert cfg.numerics.dt / crit["critical_s"] < 0.05  # the paper's 0.1 s is 4.4 %
+
+
+def test_cli_run_summary_plots_and_resume(tiny, tmp_path):
+    out = tmp_path / "run.nc"
+    figs = tmp_path / "figs"
+    res = CliRunner().invoke(
+        simulate, [str(tiny), "-o", str(out), "--plot", str(figs), "--json", "--speedup", "300"]
+    )
+    assert res.exit_code == 0, res.output
+    summary = json.loads(res.output[res.output.index("{") :])
+    assert summary["status"] == "complete" and summary["speedup"] == 300
+    for k in ("F_W_mean", "F_W_min", "F_W_max", "H0_mean", "phi0_mean", "F_W_over_eq5", "eq5_F_W"):
+        assert np.isfinite(summary[k]), k
+    assert summary["F_W_mean"] > 0
+    assert (figs / "force.png").stat().st_size > 1000 and (figs / "views.png").stat().st_size > 1000
+    rec = read_run(out)
+    assert rec["config"]["protocol"]["speedup"] == 300
+    assert "dangerous builds" in rec["log"] and "neighbour" in rec["log"]
+    s = rec["series"]
+    assert len(s["F_W"]) > 10 and np.nanmax(s["days"]) == pytest.approx(1.0, abs=0.06)
+    assert len(rec["snapshots"]) >= 5
+    # refusing to overwrite
+    res = CliRunner().invoke(simulate, [str(tiny), "-o", str(out)])
+    assert res.exit_code != 0 and "--overwrite" in res.output
+
+
+def test_resume_continues_exactly(tiny, tmp_path):
+    cfg = load(tiny)
+    full = Run(cfg)
+    ref = full.run()
+
+    part = tmp_path / "part.nc"
+
+    class Stop(Exception):
+        pass
+
+    def stop(phase, days, total):
+        if phase == "push" and days > 0.55:
+            raise Stop
+
+    run = Run(load(tiny), writer=lambda r: write_run(part, r), progress=stop)
+    with pytest.raises(Stop):
+        run.run()
+    rec = read_run(part)
+    t_restart = rec["restart"]["time"]
+    assert 0 < t_restart < full.engine.time
+    res = CliRunner().invoke(simulate, ["--resume", str(part), "--json"])
+    assert res.exit_code == 0, res.output
+    rec2 = read_run(part)
+    assert rec2["status"] == "complete"
+    a, b = np.asarray(full.series["F_W"]), np.asarray(rec2["series"]["F_W"])
+    assert a.size == b.size
+    np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-6)
+    assert json.loads(res.output[res.output.index("{") :])["F_W_mean"] == pytest.approx(
+        ref["F_W_mean"], rel=1e-9
+    )

@@ -1,0 +1,399 @@
+"""Closed-form checks of the DEM engine (melange_cli.simulate): buoyancy, Hertz collisions, friction,
+energy and momentum conservation, rest, neighbour lists and contact history."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import quad, solve_ivp
+from scipy.optimize import brentq
+
+from melange_cli.simulate import kernels as K
+from melange_cli.simulate.engine import Engine, Walls, critical_timestep, effective_moduli, random_quaternions
+
+RHO_I, RHO_W, G = 910.0, 1028.0, 9.81
+E, NU = 2.6e6, 0.3
+FREE = dict(terminus=False, side=False, floor=False, end=False)
+
+
+def quat_axis(axis, deg):
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    h = math.radians(deg) / 2
+    return np.array([math.cos(h), *(math.sin(h) * axis)])
+
+
+# ----------------------------------------------------------------------------- buoyancy
+def test_exact_immersed_volume_closed_forms():
+    a = 40.0
+    rng = np.random.default_rng(3)
+    qs = random_quaternions(20, rng)
+    for q in qs:
+        v, cx, cy, cz = K.cube_immersed(1.0, 2.0, 0.0, q, a, K._CUBE_FACES, K._CUBE_NORMALS)
+        assert v == pytest.approx(a**3 / 2, rel=1e-12)  # plane through the centre: half, any tilt
+        v, cx, cy, cz = K.cube_immersed(1.0, 2.0, -100.0, q, a, K._CUBE_FACES, K._CUBE_NORMALS)
+        assert v == pytest.approx(a**3, rel=1e-12)
+        assert (cx, cy, cz) == pytest.approx((1.0, 2.0, -100.0), abs=1e-9)
+    # face-up cube at depth d of its bottom: V = a^2 d, centroid at z = -d/2
+    q = np.array([1.0, 0, 0, 0])
+    v, _, _, cz = K.cube_immersed(0.0, 0.0, a / 2 - 7.0, q, a, K._CUBE_FACES, K._CUBE_NORMALS)
+    assert v == pytest.approx(a * a * 7.0, rel=1e-12)
+    assert cz == pytest.approx(-3.5, rel=1e-12)
+    # edge-down cube (45 deg about x), water line at the bottom edge + h: triangular prism a h^2
+    q = quat_axis([1, 0, 0], 45)
+    h = 5.0
+    zc = -h + a / math.sqrt(2)
+    v, _, _, cz = K.cube_immersed(0.0, 0.0, zc, q, a, K._CUBE_FACES, K._CUBE_NORMALS)
+    assert v == pytest.approx(a * h * h, rel=1e-12)
+    assert cz == pytest.approx(-h / 3, rel=1e-10)
+
+
+def _float(shape, buoyancy, a, z0, quat=None, t_end=400.0, dt=0.1):
+    e = Engine(
+        [a],
+        [[0.0, 0.0, z0]],
+        None if quat is None else [quat],
+        shape=shape,
+        buoyancy=buoyancy,
+        buoyancy_every=1,
+        drag=0.5,
+        dt=dt,
+        walls=Walls(**FREE),
+        rho_w=RHO_W,
+        density=RHO_I,
+    )
+    e.step(int(t_end / dt))
+    return e
+
+
+def test_lone_cube_floats_at_exact_freeboard_and_rights_itself():
+    a = 50.0
+    e = _float("cube", "exact", a, 0.0, quat_axis([1, 1, 0], 12.0), t_end=1500.0)
+    up = np.array([K._rotate(e.quat[0], *n) for n in np.eye(3)])
+    tilt = math.degrees(math.acos(np.max(np.abs(up[:, 2]))))
+    freeboard = e.pos[0, 2] + a / 2
+    expected = a * (1 - RHO_I / RHO_W)
+    print(f"exact: freeboard {freeboard:.4f} m vs a(1 - rho_i/rho_w) = {expected:.4f} m; tilt {tilt:.3g} deg")
+    assert freeboard == pytest.approx(expected, rel=2e-3)
+    assert tilt < 0.2  # the righting torque brought it face-up
+    assert np.abs(e.vel).max() < 1e-3
+
+
+def test_lone_cube_floats_at_surrogate_sphere_freeboard():
+    a = 50.0
+    r = (3 * a**3 / (4 * math.pi)) ** (1 / 3)
+    vol = a**3
+
+    def cap(d):
+        return math.pi * d * d * (3 * r - d) / 3 - RHO_I / RHO_W * vol
+
+    d = brentq(cap, 0.0, 2 * r)
+    zc = r - d  # sphere centre height at equilibrium
+    e = _float("sphere", "surrogate", a, 3.0, t_end=600.0)
+    print(f"surrogate: centre {e.pos[0, 2]:.4f} m vs {zc:.4f} m; sphere freeboard {r - d + r:.3f} m")
+    assert e.pos[0, 2] == pytest.approx(zc, abs=5e-3)
+    # the same surrogate law in cube-contact mode
+    e = _float("cube", "surrogate", a, 3.0, t_end=600.0)
+    assert e.pos[0, 2] == pytest.approx(zc, abs=5e-3)
+
+
+# ----------------------------------------------------------------------------- Hertz collision
+def _collide(beta, v=1.0, a=35.4, dt=0.005):
+    r = (3 * a**3 / (4 * math.pi)) ** (1 / 3)
+    e = Engine(
+        [a, a],
+        [[0, 0, 0], [2 * r + 0.05, 0, 0]],
+        shape="sphere",
+        buoyancy="off",
+        drag=0.0,
+        gravity=(0, 0, 0),
+        beta=beta,
+        dt=dt,
+        walls=Walls(**FREE),
+        E=E,
+        nu=NU,
+        density=RHO_I,
+    )
+    e.vel[0, 0], e.vel[1, 0] = v / 2, -v / 2
+    t_in = None
+    for _ in range(200000):
+        e.step()
+        touching = e.n_contacts() > 0
+        if touching and t_in is None:
+            t_in = e.time - e.dt
+        if t_in is not None and not touching:
+            break
+    vr = e.vel[1, 0] - e.vel[0, 0]
+    return e.time - e.dt - t_in, vr / v, r, e
+
+
+def test_hertz_collision_duration_and_restitution_undamped():
+    tc, eps, r, e = _collide(0.0)
+    estar = effective_moduli(E, NU)[0]
+    mstar = RHO_I * 35.4**3 / 2
+    rstar = r / 2
+    v = 1.0
+    dmax = (15 * mstar * v**2 / (16 * estar * math.sqrt(rstar))) ** 0.4
+    integral = quad(lambda x: 1 / math.sqrt(1 - x**2.5), 0, 1)[0]
+    tc_exact = 2 * integral * dmax / v
+    print(f"Hertz undamped: t_c {tc:.4f} s vs analytic {tc_exact:.4f} s; restitution {eps:.6f} vs 1")
+    assert tc == pytest.approx(tc_exact, rel=2e-3)
+    assert eps == pytest.approx(1.0, abs=1e-4)
+    assert critical_timestep(35.4, RHO_I, E, NU)["hertz_contact_s"] == pytest.approx(tc_exact, rel=1e-4)
+
+
+def test_hertz_collision_damped_matches_ode():
+    beta = 0.7
+    tc, eps, r, e = _collide(beta)
+    estar = effective_moduli(E, NU)[0]
+    mstar = RHO_I * 35.4**3 / 2
+    rstar = r / 2
+
+    def rhs(t, y):
+        d, vd = y
+        d = max(d, 0.0)
+        kn = 2 * estar * math.sqrt(rstar * d)
+        f = 4 / 3 * estar * math.sqrt(rstar * d) * d + 2 * beta * math.sqrt(mstar * kn) * vd
+        return [vd, -max(f, 0.0) / mstar]
+
+    def leave(t, y):
+        return y[0]
+
+    leave.terminal, leave.direction = True, -1
+    sol = solve_ivp(rhs, (0, 100), [1e-12, 1.0], events=leave, rtol=1e-10, atol=1e-12, max_step=0.01)
+    tc_ref, eps_ref = sol.t_events[0][0], -sol.y_events[0][0][1]
+    print(f"Hertz beta=0.7: t_c {tc:.4f} s vs {tc_ref:.4f} s; restitution {eps:.4f} vs {eps_ref:.4f}")
+    assert tc == pytest.approx(tc_ref, rel=5e-3)
+    assert eps == pytest.approx(eps_ref, abs=5e-3)
+    # the Hertz dashpot c ~ sqrt(kn) gives a speed-independent restitution
+    _, eps2, _, _ = _collide(beta, v=4.0, dt=0.002)
+    assert eps2 == pytest.approx(eps, abs=5e-3)
+
+
+# ----------------------------------------------------------------------------- friction
+def _block_on_floor(tan_theta, mu=0.3, t_end=60.0):
+    # a stiff block (E = 1 GPa): the closed form does not depend on E, and at 2.6 MPa a 40 m cube
+    # sinks 5 m into the floor, so its elastic creep would mask the onset of sliding
+    a = 40.0
+    th = math.atan(tan_theta)
+    walls = Walls(terminus=False, side=False, end=False, floor=True, z_floor=0.0)
+    e = Engine(
+        [a],
+        [[0.0, 0.0, a / 2 - 0.01]],
+        shape="cube",
+        clump_per_edge=2,
+        buoyancy="off",
+        drag=0.0,
+        gravity=(0, 0, -G),
+        beta=0.7,
+        mu_w=mu,
+        dt=0.005,
+        walls=walls,
+        E=1e9,
+    )
+    e.step(4000)  # settle on the floor
+    e.vel[:] = 0.0
+    e.gravity = np.array([G * math.sin(th), 0.0, -G * math.cos(th)])
+    e.params[K.P_GX : K.P_GZ + 1] = e.gravity
+    x0 = e.pos[0, 0]
+    n = int(t_end / e.dt)
+    xs = np.empty(n)
+    for i in range(n):
+        e.step()
+        xs[i] = e.pos[0, 0]
+    t = np.arange(1, n + 1) * e.dt
+    return t, xs - x0, e
+
+
+def test_block_sliding_on_wall_starts_at_mu():
+    mu = 0.3
+    t, dx, e = _block_on_floor(0.9 * mu, mu)
+    # the sudden tilt costs a few cm of micro-slip on the unloaded contacts; then the block sticks
+    creep = dx[-1] - dx[np.searchsorted(t, 10.0)]
+    print(f"tan(theta) = 0.9 mu: initial shift {dx[-1]:.3f} m, then {creep:.1e} m in {t[-1] - 10:.0f} s")
+    assert abs(dx[-1]) < 0.3 and abs(creep) < 1e-4 and np.abs(e.vel).max() < 1e-6
+    th = math.atan(1.1 * mu)
+    t, dx, e = _block_on_floor(1.1 * mu, mu)
+    late = t > 10.0
+    acc = 2 * np.polyfit(t[late], dx[late], 2)[0]
+    acc_exact = G * (math.sin(th) - mu * math.cos(th))
+    print(f"tan(theta) = 1.1 mu: acceleration {acc:.5f} vs g(sin - mu cos) = {acc_exact:.5f} m/s2")
+    assert acc == pytest.approx(acc_exact, rel=0.03)
+    assert np.abs(e.omg).max() < 1e-3  # slides, does not tip
+
+
+# ----------------------------------------------------------------------------- conservation
+def test_energy_conserved_without_damping_and_drag():
+    rng = np.random.default_rng(7)
+    a = rng.choice([17.7, 35.4, 70.7], 27)
+    g = np.array(np.meshgrid(np.arange(3), np.arange(3), np.arange(3), indexing="ij")).reshape(3, -1).T
+    pos = g * 110.0 + rng.normal(0, 3, (27, 3))
+    walls = Walls(
+        terminus=True, x_t=-60, end=True, x_e=280.0, side=True, width=280.0, floor=True, z_floor=-60.0
+    )
+    pos[:, 1] += 0.0
+    e = Engine(
+        a,
+        pos,
+        shape="sphere",
+        buoyancy="off",
+        drag=0.0,
+        gravity=(0, 0, 0),
+        beta=0.0,
+        mu_p=0.0,
+        mu_w=0.0,
+        dt=0.02,
+        walls=walls,
+    )
+    e.vel[:] = rng.normal(0, 2.0, (27, 3))
+    e0 = e.kinetic_energy() + e.elastic_energy()
+    worst = 0.0
+    contacts = 0
+    for _ in range(150):
+        e.step(20)
+        contacts = max(contacts, e.n_contacts())
+        worst = max(worst, abs(e.kinetic_energy() + e.elastic_energy() - e0) / e0)
+    print(f"energy drift {worst:.2e} over {e.counters.steps} steps, up to {contacts} contacts")
+    assert contacts > 0
+    assert worst < 2e-3
+
+
+def test_momentum_conserved_in_free_collision_of_cubes():
+    a = np.array([50.0, 35.4])
+    pos = np.array([[0.0, 0.0, 0.0], [46.0, 12.0, 7.0]])
+    q = random_quaternions(2, np.random.default_rng(1))
+    e = Engine(
+        a,
+        pos,
+        q,
+        shape="cube",
+        clump_per_edge=3,
+        buoyancy="off",
+        drag=0.0,
+        gravity=(0, 0, 0),
+        beta=0.7,
+        mu_p=1.0,
+        dt=0.02,
+        walls=Walls(**FREE),
+    )
+    e.vel[0] = [1.0, 0.2, 0.0]
+    e.vel[1] = [-1.5, 0.0, 0.3]
+    e.omg[1] = [0.0, 0.01, 0.02]
+
+    def moms():
+        p = (e.mass[:, None] * e.vel).sum(0)
+        L = (e.mass[:, None] * np.cross(e.pos, e.vel)).sum(0) + (e.inert[:, None] * e.omg).sum(0)
+        return p, L
+
+    p0, l0 = moms()
+    touched = False
+    for _ in range(300):
+        e.step(10)
+        touched |= e.n_contacts() > 0
+    p1, l1 = moms()
+    print(
+        f"momentum error {np.abs(p1 - p0).max() / np.abs(p0).max():.1e}, "
+        f"angular {np.abs(l1 - l0).max() / np.abs(l0).max():.1e}"
+    )
+    assert touched
+    assert np.allclose(p1, p0, rtol=0, atol=1e-9 * np.abs(p0).max())
+    assert np.allclose(l1, l0, rtol=0, atol=1e-8 * np.abs(l0).max())
+
+
+def test_settled_box_of_icebergs_stays_at_rest():
+    rng = np.random.default_rng(2)
+    n = 48
+    a = rng.choice([35.4, 50.0], n)
+    walls = Walls(
+        terminus=True, x_t=0.0, end=True, x_e=300.0, side=True, width=200.0, floor=True, z_floor=-300.0
+    )
+    gx, gy, gz = np.meshgrid(np.arange(6), np.arange(4), np.arange(2), indexing="ij")
+    pos = np.stack([35 + gx.ravel() * 46.0, 30 + gy.ravel() * 46.0, 10 + gz.ravel() * 50.0], 1)
+    e = Engine(a, pos, shape="sphere", buoyancy="surrogate", buoyancy_every=1, drag=0.5, dt=0.1, walls=walls)
+    e.set_settling_damping(2.0)
+    e.step(4000)
+    e.set_settling_damping(0.0)
+    e.step(2000)
+    p0 = e.pos.copy()
+    e.step(2000)
+    ke, vmax, ok = e.health()
+    disp = np.linalg.norm(e.pos - p0, axis=1).max()
+    print(
+        f"settled box: max speed {vmax:.2e} m/s, max displacement {disp:.2e} m over 200 s, "
+        f"{e.n_contacts()} contacts"
+    )
+    assert ok and vmax < 1e-3 and disp < 0.02
+    assert e.n_contacts() > n / 2
+
+
+# ----------------------------------------------------------------------------- neighbour list
+def test_neighbour_list_matches_brute_force_with_8_to_1_sizes():
+    rng = np.random.default_rng(5)
+    n = 600
+    r = rng.choice([2.0, 4.0, 8.0, 16.0], n, p=[0.7, 0.2, 0.07, 0.03])
+    x = rng.random((n, 3)) * [400, 300, 200]
+    body = np.arange(n, dtype=np.int64)
+    skin = 1.5
+    rowptr, pj, pi, colptr, colidx, _ = K.build_pairs(x, r, body, 2 * r.min() + skin, skin, 1_000_000)
+    got = set(zip(pi.tolist(), pj.tolist(), strict=True))
+    d = np.linalg.norm(x[:, None] - x[None], axis=2)
+    ii, jj = np.nonzero((d < r[:, None] + r[None] + skin) & (np.arange(n)[:, None] < np.arange(n)[None]))
+    assert got == set(zip(ii.tolist(), jj.tolist(), strict=True))
+    assert np.all(np.diff(colptr) >= 0) and sorted(colidx.tolist()) == list(range(pj.size))
+
+
+def test_contact_history_survives_rebuilds():
+    def run(rebuild_every):
+        a = 40.0
+        walls = Walls(terminus=False, side=False, end=False, floor=True, z_floor=0.0)
+        e = Engine(
+            [a, a],
+            [[0, 0, a / 2], [a + 0.5, 0, a / 2]],
+            shape="cube",
+            buoyancy="off",
+            drag=0.0,
+            beta=0.7,
+            mu_p=1.0,
+            mu_w=0.3,
+            dt=0.02,
+            walls=walls,
+        )
+        e.vel[0, 0] = 0.3
+        e.vel[1, 1] = 0.05
+        for i in range(1500):
+            e.step()
+            if rebuild_every and i % rebuild_every == 0:
+                e.rebuild()
+        return e
+
+    e1, e2 = run(0), run(7)
+    assert e2.counters.builds > 200
+    assert e2.counters.dangerous == 0
+    np.testing.assert_allclose(e1.pos, e2.pos, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(e1.omg, e2.omg, rtol=0, atol=1e-12)
+
+
+def test_sample_and_hold_buoyancy_lag():
+    """The paper's 5 s buoyancy update is long against the 7.9 s heave period of a 17.7 m iceberg:
+    the hold lag leaves a limit cycle, a 0.5 s update comes to rest."""
+    amp = {}
+    for h in (0.5, 5.0):
+        e = Engine(
+            [17.7],
+            [[0, 0, -3.3]],
+            shape="sphere",
+            buoyancy="surrogate",
+            buoyancy_every=int(h / 0.05),
+            drag=0.5,
+            dt=0.05,
+            walls=Walls(**FREE),
+        )
+        e.step(10000)
+        z = np.empty(2000)
+        for i in range(2000):
+            e.step()
+            z[i] = e.pos[0, 2]
+        amp[h] = np.ptp(z)
+    print(f"heave after 500 s: {amp[0.5]:.1e} m at 0.5 s, {amp[5.0]:.2f} m at 5 s")
+    assert amp[0.5] < 1e-3 and amp[5.0] > 0.01
