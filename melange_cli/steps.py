@@ -498,48 +498,43 @@ def run_profile(
              "z0_within": z0_within, "z0_stat": z0_stat, "min_count": min_count,
              "subsample": subsample, "band": band}),
     }
-    if output:
-        records.write_netcdf(output, _profile_dataset(prof, rec), overwrite)
-    if plot:
-        from .io.figures import plot_profile
-
-        plot_profile(prof, plot, title=f"{Path(source).name}", overwrite=overwrite)
+    write_profile_outputs(prof, rec, output, plot, source, overwrite)
     return rec
 
 
-def _profile_dataset(prof, rec: dict):
+def write_profile_outputs(prof, rec: dict, output: str | None, plot: str | None, source: str,
+                          overwrite: bool = False) -> None:
+    """The profile record as netCDF (CF attributes) and, if asked, its density-map figure."""
     import json
 
-    import xarray as xr
+    if output:
+        xc = 0.5 * (prof.distance_edges[:-1] + prof.distance_edges[1:])
+        zc = 0.5 * (prof.elevation_edges[:-1] + prof.elevation_edges[1:])
+        flat = {k: (int(v) if isinstance(v, bool) else v) for k, v in rec.items()
+                if isinstance(v, int | float | str) and v is not None}
+        flat.update(z0_by_bins=json.dumps(prof.z0_by_bins),
+                    terminus_properties=json.dumps(rec["terminus_properties"], default=str),
+                    provenance=json.dumps(rec["provenance"]), Conventions="CF-1.8",
+                    title="melange elevation profile")
+        records.write_netcdf_arrays(
+            output,
+            coords={"distance": (xc, {"long_name": "distance from terminus", "units": "m"}),
+                    "elevation": (zc, {"long_name": "elevation above sea level", "units": "m"})},
+            variables={
+                "density": (("distance", "elevation"), prof.density.astype(np.int32),
+                            {"long_name": "number of pixels per distance and elevation bin",
+                             "units": "1"}),
+                "mode_profile": (("distance",), prof.mode_profile,
+                                 {"long_name": "most common elevation in each distance bin, Z(x)",
+                                  "units": "m"}),
+                "count": (("distance",), prof.counts.astype(np.int64),
+                          {"long_name": "number of pixels per distance bin", "units": "1"}),
+            },
+            attrs=flat, overwrite=overwrite)
+    if plot:
+        from .io.figures import plot_profile
 
-    xc = 0.5 * (prof.distance_edges[:-1] + prof.distance_edges[1:])
-    zc = 0.5 * (prof.elevation_edges[:-1] + prof.elevation_edges[1:])
-    ds = xr.Dataset(
-        {
-            "density": (("distance", "elevation"), prof.density.astype(np.int32),
-                        {"long_name": "number of pixels per distance and elevation bin",
-                         "units": "1"}),
-            "mode_profile": (("distance",), prof.mode_profile,
-                             {"long_name": "most common elevation in each distance bin, Z(x)",
-                              "units": "m"}),
-            "count": (("distance",), prof.counts.astype(np.int64),
-                      {"long_name": "number of pixels per distance bin", "units": "1"}),
-        },
-        coords={
-            "distance": ("distance", xc, {"long_name": "distance from terminus", "units": "m"}),
-            "elevation": ("elevation", zc, {"long_name": "elevation above sea level",
-                                            "units": "m"}),
-        },
-    )
-    flat = {k: v for k, v in rec.items() if isinstance(v, int | float | str) and v is not None}
-    flat = {k: (int(v) if isinstance(v, bool) else v) for k, v in flat.items()}
-    ds.attrs.update(flat)
-    ds.attrs["z0_by_bins"] = json.dumps(prof.z0_by_bins)
-    ds.attrs["terminus_properties"] = json.dumps(rec["terminus_properties"], default=str)
-    ds.attrs["provenance"] = json.dumps(rec["provenance"])
-    ds.attrs["Conventions"] = "CF-1.8"
-    ds.attrs["title"] = "melange elevation profile"
-    return ds
+        plot_profile(prof, plot, title=Path(source).name, overwrite=overwrite)
 
 
 # --------------------------------------------------------------------------- thickness & force

@@ -609,14 +609,9 @@ def run_profile_points(
     for c in chunks:
         run.add(c)
     rec, prof = run.record(chunks)
-    if output:
-        from .steps import _profile_dataset
+    from .steps import write_profile_outputs
 
-        records.write_netcdf(output, _profile_dataset(prof, rec), overwrite)
-    if plot:
-        from .io.figures import plot_profile
-
-        plot_profile(prof, plot, title=f"{Path(source).name}", overwrite=overwrite)
+    write_profile_outputs(prof, rec, output, plot, source, overwrite)
     return rec
 
 

@@ -90,6 +90,39 @@ def write_netcdf(path: str | Path, dataset, overwrite: bool = False) -> None:
         dataset.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
 
 
+def write_netcdf_arrays(path: str | Path, coords: dict, variables: dict, attrs: dict,
+                        overwrite: bool = False) -> None:
+    """Write a small gridded record with netCDF4 directly (no xarray/dask import), atomically.
+
+    Parameters
+    ----------
+    coords : dict
+        ``name -> (values, attrs)``: 1-D coordinate variables, one dimension each.
+    variables : dict
+        ``name -> (dims, values, attrs)``; integer and float arrays, zlib-compressed.
+    attrs : dict
+        Global attributes (str, int or float).
+    """
+    import netCDF4
+    import numpy as np
+
+    with atomic_path(path, overwrite) as tmp:
+        with netCDF4.Dataset(tmp, "w", format="NETCDF4") as ds:
+            for name, (values, a) in coords.items():
+                ds.createDimension(name, len(values))
+                v = ds.createVariable(name, "f8", (name,))
+                v[:] = np.asarray(values, float)
+                v.setncatts(a)
+            for name, (dims, values, a) in variables.items():
+                values = np.asarray(values)
+                fill = np.nan if values.dtype.kind == "f" else None
+                v = ds.createVariable(name, values.dtype, dims, zlib=True, complevel=4,
+                                      fill_value=fill)
+                v[:] = values
+                v.setncatts(a)
+            ds.setncatts(attrs)
+
+
 def read_netcdf_attrs(path: str | Path, required: tuple[str, ...] = (), what: str = "profile"):
     """Global attributes of a netCDF record, checking the ``required`` ones are present."""
     p = Path(path)
