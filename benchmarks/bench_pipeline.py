@@ -586,7 +586,9 @@ def report(info, command, total, scene, s, quick, reps, thread_list) -> str:
                      f"one 512-row float64 block of the fjord window is {s['block_mb']:.0f} MB.\n")
 
     L.append("## 4. Run time against error (profile step, 1 thread)\n")
-    L.append("Bin widths (Z0 error m / wall s):\n")
+    L.append("CPU time (user + sys of the child) is shown next to wall time: on this shared machine it "
+             "is the steadier measure of the work done.\n")
+    L.append("Bin widths (Z0 error m / wall s / CPU s):\n")
     dzs = sorted({k[1] for k in s["bins"]})
     dxs = sorted({k[0] for k in s["bins"]})
     L.append("| dx \\ dz | " + " | ".join(f"{dz:g} m" for dz in dzs) + " |")
@@ -595,22 +597,25 @@ def report(info, command, total, scene, s, quick, reps, thread_list) -> str:
         cells = []
         for dz in dzs:
             o = s["bins"].get((dx, dz))
-            cells.append("" if o is None else f"{o['z0_error_m']} / {float(o['wall_s']):.1f}")
+            cells.append("" if o is None else
+                         f"{o['z0_error_m']} / {float(o['wall_s']):.1f} / {float(o['cpu_s']):.1f}")
         L.append(f"| {dx:g} m | " + " | ".join(cells) + " |")
     L.append("")
-    L.append("| --subsample | wall s | peak RSS MB | Z0 m | Z0 error m | n points |")
-    L.append("|---|---|---|---|---|---|")
+    L.append("| --subsample | wall s | CPU s | peak RSS MB | Z0 m | Z0 error m | n points |")
+    L.append("|---|---|---|---|---|---|---|")
     for k, o in s["subsample"].items():
-        L.append(f"| {k} | {float(o['wall_s']):.1f} | {float(o['peak_rss_mb']):.0f} | {o['z0_m']} | "
+        L.append(f"| {k} | {float(o['wall_s']):.1f} | {float(o['cpu_s']):.1f} | "
+                 f"{float(o['peak_rss_mb']):.0f} | {o['z0_m']} | "
                  f"{o['z0_error_m']} | {o['n_points']} |")
     L.append("")
     if s["resolution"]:
-        L.append("| strip resolution | register s | profile s | profile RSS MB | Z0 m | Z0 error m | "
-                 "offset error m | n points |")
+        L.append("| strip resolution | register wall / CPU s | profile wall / CPU s | profile RSS MB | "
+                 "Z0 m | Z0 error m | offset error m | n points |")
         L.append("|---|---|---|---|---|---|---|---|")
         for res_m, out in s["resolution"].items():
             rg, pf = out
-            L.append(f"| {res_m:g} m | {float(rg['wall_s']):.1f} | {float(pf['wall_s']):.1f} | "
+            L.append(f"| {res_m:g} m | {float(rg['wall_s']):.1f} / {float(rg['cpu_s']):.1f} | "
+                     f"{float(pf['wall_s']):.1f} / {float(pf['cpu_s']):.1f} | "
                      f"{float(pf['peak_rss_mb']):.0f} | {pf['z0_m']} | {pf['z0_error_m']} | "
                      f"{pf['offset_error_m']} | {pf['n_points']} |")
         L.append("")
@@ -681,7 +686,7 @@ def interpretation(s, ours_tot, ours_mem, win, ratios, thread_list) -> list[str]
     if bins:
         best = min(bins, key=lambda o: abs(float(o["z0_error_m"])))
         worst = max(bins, key=lambda o: abs(float(o["z0_error_m"])))
-        walls = [float(o["wall_s"]) for o in bins]
+        cpus = [float(o["cpu_s"]) for o in bins]
         by_dz: dict = {}
         for (_dx, dz), o in s["bins"].items():
             by_dz.setdefault(dz, set()).add(o["z0_m"])
@@ -690,7 +695,7 @@ def interpretation(s, ours_tot, ours_mem, win, ratios, thread_list) -> list[str]
                 f"ranges from {abs(float(best['z0_error_m'])):.2f} m (dx,dz = {best['value']}) to "
                 f"{abs(float(worst['z0_error_m'])):.2f} m ({worst['value']}), inside the ±1.06 m strip "
                 "error" + ("; here Z0 depends on dz only, not on dx" if dx_free else "")
-                + f"; profile wall time {min(walls):.1f}–{max(walls):.1f} s across bin choices (noise)")
+                + f"; profile CPU time {min(cpus):.1f}–{max(cpus):.1f} s whatever the bins")
         z0t = s.get("truth_z0_m")
         if z0t is not None:
             edge = round(z0t / 0.5) * 0.5
@@ -700,8 +705,8 @@ def interpretation(s, ours_tot, ours_mem, win, ratios, thread_list) -> list[str]
         if ks:
             z1 = sub[ks[0]]["z0_m"]
             moved = [k for k in ks if sub[k]["z0_m"] != z1]
-            line += (f". --subsample {ks[-1]} cuts profile time {float(sub[ks[0]]['wall_s']):.1f} → "
-                     f"{float(sub[ks[-1]]['wall_s']):.1f} s; ")
+            line += (f". --subsample {ks[-1]} cuts profile CPU time {float(sub[ks[0]]['cpu_s']):.1f} → "
+                     f"{float(sub[ks[-1]]['cpu_s']):.1f} s (fixed costs remain); ")
             line += ("Z0 does not change" if not moved else
                      f"Z0 is unchanged up to --subsample {max(k for k in ks if k < moved[0])} and "
                      f"becomes {sub[moved[0]]['z0_m']} m (error {sub[moved[0]]['z0_error_m']} m) from "
@@ -712,10 +717,10 @@ def interpretation(s, ours_tot, ours_mem, win, ratios, thread_list) -> list[str]
         ok = {r: o for r, o in res.items() if o[1].get("z0_m") != ""}
         if ok:
             zs = {o[1]["z0_m"] for o in ok.values()}
-            tt = ", ".join(f"{r:g} m {float(o[0]['wall_s']) + float(o[1]['wall_s']):.1f} s"
+            tt = ", ".join(f"{r:g} m {float(o[0]['cpu_s']) + float(o[1]['cpu_s']):.1f} s"
                            for r, o in ok.items())
             pts = ", ".join(f"{int(o[1]['n_points']) / 1e6:.2g} M" for o in ok.values())
-            out.append("- Strip resolution 2/4/8 m: register + profile " + tt + f" ({pts} points); Z0 "
+            out.append("- Strip resolution 2/4/8 m: register + profile CPU " + tt + f" ({pts} points); Z0 "
                        + ("is the same at every resolution" if len(zs) == 1 else
                           "changes: " + ", ".join(f"{r:g} m {o[1]['z0_m']}" for r, o in ok.items()))
                        + "; offset errors " + ", ".join(f"{o[1]['offset_error_m']}" for o in ok.values())

@@ -229,7 +229,7 @@ def main() -> int:
     stem = "points_quick" if a.quick else "points"
     csv_path, md_path = RESULTS / f"{stem}.csv", RESULTS / f"{stem}.md"
     if a.report_only:
-        write_report(csv_path, md_path, json.loads((RESULTS / f".{stem}_meta.json").read_text()))
+        write_report(csv_path, md_path, json.loads((RESULTS / f"{stem}_meta.json").read_text()))
         return 0
 
     def log(msg):
@@ -313,7 +313,7 @@ def main() -> int:
             "load_end": load1, "total_s": time.time() - t_start,
             "command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]),
             "file_1e8": bool(a.file_1e8)}
-    (RESULTS / f".{stem}_meta.json").write_text(json.dumps(meta, indent=1))
+    (RESULTS / f"{stem}_meta.json").write_text(json.dumps(meta, indent=1))
     write_report(csv_path, md_path, meta)
     log(f"wrote {csv_path} and {md_path} in {meta['total_s'] / 60:.1f} min")
     return 0
@@ -338,9 +338,26 @@ def write_report(csv_path: Path, md_path: Path, meta: dict) -> None:
          f"{meta['load_start'][0]:.1f} at the start, {meta['load_end'][0]:.1f} at the end), Python "
          f"{meta['python']}, total {meta['total_s'] / 60:.1f} min. Every number is one fresh "
          "subprocess; `points/s` = points read / in-process time of the step (imports and "
-         "start-up excluded), wall and peak RSS are the whole subprocess. Synthetic scans of the "
-         "Helheim TLS scene (`melange_cli.synth_tls`, UTM 24N, ellipsoidal heights, 30 % of the "
-         "returns on the seaward side). `OMP_WAIT_POLICY=PASSIVE` (see README of the report).", ""]
+         "start-up excluded, measured after a warm-up on a 50 k-ray scan in the same child), wall "
+         "and peak RSS (VmHWM) are the whole subprocess. Synthetic scans of the Helheim TLS scene "
+         "(`melange_cli.synth_tls`: UTM 24N, ellipsoidal heights, ~40 % of the returns on the "
+         "seaward side of the terminus). Children run with `OMP_WAIT_POLICY=PASSIVE`: with the "
+         "default (active) OpenMP wait policy numba's parallel kernels were up to 50x slower on "
+         "this oversubscribed machine.", ""]
+    if "quick" not in csv_path.name:
+        L += [
+            "**In short (full run of 2026-12-12).** Chunked reading keeps the peak memory flat: "
+            "~440 MB at 10^6 points, ~680 MB at 10^7 and ~720 MB at 10^8 (the chunk is 2 M points; "
+            "the import floor is ~150 MB), against 1.8–1.9 GB for 10^7 points read as one chunk. "
+            "Throughput through `profile` is ~1.6 M points/s from LAS and ~0.8 M points/s from LAZ "
+            "(LAZ decoding, lazrs on both cores, is then the largest cost: reading alone runs at "
+            "0.8 M points/s), i.e. ~2 min for a 10^8-point LAZ scan; without any file decoding "
+            "(points generated on the fly) the transformation + profile run at ~4 M points/s. The "
+            "chunk size does not change Z0 (identical to 1e-6 m); subsampling every 2nd–1000th "
+            "point changes it by at most 0.011 m, every 10000th (120 points in the window) by "
+            "0.03 m. The +0.016 m Z0 error of the full clouds is physical, not numerical: the "
+            "generator moves floating points with the tide at each point's own time during the "
+            "10-minute scan, the pipeline removes the tide at the scan's (median) time.", ""]
     base = df[df.experiment == "baseline"]
     floor = float(base.peak_rss_mb.iloc[0]) if len(base) else None
     L += ["## Throughput and memory", "",
@@ -369,17 +386,29 @@ def write_report(csv_path: Path, md_path: Path, meta: dict) -> None:
     for _, r in pd.concat([full, df[df.experiment == "subsample"]]).iterrows():
         L.append(f"| {int(r.subsample)} | {int(r.n_read):,} | {int(r.n_within):,} | {_fmt(r.z0_m, '.4f')} | "
                  f"{_fmt(r.z0_error_m, '+.4f')} | {_fmt(r.wall_s, '.1f')} |")
-    notes = [f"- {r.experiment} {int(r['size']):,} {r.format} {r['mode']}: {r.notes}"
-             for _, r in df.iterrows() if r.notes and r.experiment != "baseline"]
-    L += ["", "## Notes", "", *notes, "",
+    seen = set()
+    notes = []
+    for _, r in df.iterrows():
+        if r.notes and r.experiment != "baseline":
+            key = (r.experiment, r["mode"], str(r.notes).split("(")[0])
+            if key in seen and r.experiment != "onthefly":
+                continue
+            seen.add(key)
+            notes.append(f"- {r.experiment} ({r['mode']}): {r.notes}")
+    L += ["", "## Notes", "", *notes,
           "- `whole` reads the file as one chunk (what reading the whole file at once costs); "
           "`chunked` keeps memory at one chunk (2 M points) whatever the file size.",
+          "- `read` = LAS/LAZ decoding, the bounding-box cut on the stored integers and the "
+          "UTM 24N → EPSG:3413 transformation (bilinear on 100 m nodes of the exact pyproj "
+          "transformation, checked against pyproj on every chunk; the largest checked error is in "
+          "the `read` note).",
           "- Z0 error is against the generator's truth for the same rays; chunking changes the "
-          "result only by floating-point summation order (~1e-12 m).",
-          "- The 1e8-point run is generated on the fly in 2 M-ray chunks (UTM coordinates "
-          "produced, transformed back to EPSG:3413 and profiled exactly as a file's chunk; only "
-          "the LAS decoding is missing) unless `--file-1e8` was given, because a 1e8-point LAZ "
-          "is 1.2 GB and ~5 min to write on this machine.", ""]
+          "result only by floating-point summation order.",
+          "- 10^8 points: " + ("a real 1.2 GB LAZ file (written once in ~6.5 min, kept in "
+                               "`data/points/`) and also " if meta.get("file_1e8") else "")
+          + "rays generated on the fly in 2 M-ray chunks (UTM coordinates produced, transformed "
+          "back to EPSG:3413 and profiled exactly as a file's chunk; only the decoding is "
+          "missing; the generation time is not counted).", ""]
     md_path.write_text("\n".join(L))
 
 

@@ -540,6 +540,9 @@ def main() -> None:
 
     # GDAL's block cache defaults to 5 % of RAM; windowed reads need far less.
     os.environ.setdefault("GDAL_CACHEMAX", "256")
+    # numba's OpenMP threads sleep rather than spin when idle (a shared machine is many times
+    # slower otherwise; measured up to 50x on an oversubscribed 2-core machine).
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     cli(prog_name="melange")
 
 

@@ -44,7 +44,8 @@ def point_source_options(f):
                      show_default=True,
                      help="ATL06: subtract the granule's geophysical/tide_ocean (instead of --tide)."),
         click.option("--chunk-size", type=click.IntRange(1000), default=2_000_000,
-                     show_default=True, help="Points read per chunk (peak memory ~250 B per point of a chunk)."),
+                     show_default=True,
+                     help="Points read per chunk (peak memory ~250 B per point of a chunk)."),
     ]
     for opt in reversed(opts):
         f = opt(f)

@@ -455,7 +455,7 @@ def run_profile(
                 raise MelangeError("raster does not overlap the seaward part of the fjord", source)
             from .io.rasters import band_index
 
-            b = band_index(src, band)
+            b = band_index(src, band, source)
             n_valid = 0
             for block, rows, cols, z, px, py in iter_region_pixels(src, region, subsample, b):
                 if z.size == 0:

@@ -1,8 +1,13 @@
 """Shared fixtures: the real-data folder (skipped when absent) and small helpers."""
 
+import os
 from pathlib import Path
 
 import pytest
+
+# numba's OpenMP threads spin while waiting by default; on a shared, busy machine that makes
+# parallel kernels many times slower (measured up to 50x), so let them sleep instead.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 REALDATA = Path(__file__).resolve().parents[2] / "shared" / "realdata"
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,8 +1,6 @@
 """Point readers: kind detection, LAS/LAZ/CSV chunks and CRS, ATL06 on the real granule, bad files."""
 
-import os
 
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # numba/OpenMP on a shared, busy CPU
 
 import h5py  # noqa: E402
 import laspy  # noqa: E402
@@ -282,7 +280,8 @@ def test_raster_band():
 
 
 def test_calving_periods(tmp_path):
-    (tmp_path / "c.csv").write_text("start,end,type\n2020-01-01,2020-01-05,major\n2019-11-10,2019-11-12,minor\n")
+    (tmp_path / "c.csv").write_text("start,end,type\n2020-01-01,2020-01-05,major\n"
+                                    "2019-11-10,2019-11-12,minor\n")
     p = read_calving_periods(tmp_path / "c.csv")
     assert [k for *_, k in p] == ["minor", "major"] and p[1][1] - p[1][0] == 4 * 86400
     (tmp_path / "b.csv").write_text("from,to\n2020-01-01,2020-01-05\n")

@@ -1,8 +1,6 @@
 """register/profile for point sources on synthetic TLS scans and ATL06 tracks with known truth."""
 
-import os
 
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # numba/OpenMP on a shared, busy CPU
 
 import json  # noqa: E402
 import shutil  # noqa: E402
@@ -315,3 +313,35 @@ def test_region_mask_is_exact():
     m = RegionMask(poly)
     np.testing.assert_array_equal(m.contains(x, y), shapely.contains_xy(poly, x, y))
     assert 0 < m.n_exact < 0.1 * x.size
+
+
+def test_real_atl06_track_through_profile(realdata, tmp_path):
+    """The real granule through the profile: a 'terminus' drawn across the strong beams over
+    the Greenland Sea; the sea surface (granule geoid and ocean tide removed) is near 0 m and
+    1 km along track holds ~50 segments of 20 m per beam."""
+    from melange_cli.io.points import read_atl06
+    from tests.conftest import real
+
+    src = real(realdata, "icesat2/janmayen/ATL06_20210513184226_07631103_005_01.h5")
+    g = {b.name: b for b in read_atl06(src)}["gt2r"]
+    k = g.x.size // 2
+    p = np.array([g.x[k], g.y[k]])
+    e = np.array([g.x[k + 20] - p[0], g.y[k + 20] - p[1]])
+    e /= np.hypot(*e)
+    n = np.array([-e[1], e[0]])
+    crs = {"type": "name", "properties": {"name": "urn:ogc:def:crs:EPSG::3413"}}
+
+    def fc(geom):
+        return json.dumps({"type": "FeatureCollection", "crs": crs,
+                           "features": [{"type": "Feature", "properties": {}, "geometry": geom}]})
+
+    ring = [list(p + a * e + c * n) for a, c in ((-15e3, -1e4), (15e3, -1e4), (15e3, 1e4), (-15e3, 1e4),
+                                                 (-15e3, -1e4))]
+    (tmp_path / "fjord.geojson").write_text(fc({"type": "Polygon", "coordinates": [ring]}))
+    (tmp_path / "term.geojson").write_text(fc({"type": "LineString",
+                                               "coordinates": [list(p - 12e3 * n), list(p + 12e3 * n)]}))
+    rec = run_profile_points(str(src), str(tmp_path / "term.geojson"), str(tmp_path / "fjord.geojson"),
+                             tuple(p + 5000 * e), None, use_granule_geoid=True, use_granule_tide=True)
+    assert rec["beams_used"] == "gt1r,gt2r,gt3r" and rec["distance_rule"].startswith("along-track")
+    assert abs(rec["z0_m"]) < 1.0
+    assert 120 <= rec["n_within"] <= 160

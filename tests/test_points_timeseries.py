@@ -1,8 +1,6 @@
 """`melange timeseries`: one row per scan in time order, failed rows, figure, progress, errors."""
 
-import os
 
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # numba/OpenMP on a shared, busy CPU
 
 import json  # noqa: E402
 import shutil  # noqa: E402

@@ -31,7 +31,7 @@ duration_days = 1.0
 speedup = 400.0
 batch_time_min = 30.0
 [numerics]
-dt = 0.1
+dt = 0.05
 [output]
 sample_days = 0.05
 snapshot_days = 0.25

@@ -1,8 +1,6 @@
 """The synthetic TLS scanner: geometry, range-dependent density and noise, shadows, CRS, files."""
 
-import os
 
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # numba/OpenMP on a shared, busy CPU
 
 import json  # noqa: E402
 from pathlib import Path  # noqa: E402

@@ -30,6 +30,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..errors import MelangeError
+from .rasters import band_index as raster_band  # noqa: F401  (the gridded-TLS band picker)
 from .records import atomic_path
 
 PIPELINE_CRS = "EPSG:3413"
@@ -951,30 +952,6 @@ def point_bounds_3413(path: str | Path, src_crs: str | None = None, kind: str | 
 
 
 # --------------------------------------------------------------------------- gridded TLS DEMs
-def raster_band(src, band: int | str | None, path: str | Path | None = None) -> int:
-    """The 1-based band index of ``src`` selected by ``band``.
-
-    ``band`` is an index (1..count, as int or digit string) or a band description such as
-    ``mean``, ``min``, ``max`` (case-insensitive; gridded TLS DEMs carry min/max/mean bands,
-    paper §3.1). ``None`` is band 1 for a single-band raster and an error for several bands.
-    """
-    count = int(src.count)
-    descs = [(d or "").strip().lower() for d in (src.descriptions or ())]
-    listing = ", ".join(f"{i + 1}={d or '?'}" for i, d in enumerate(descs)) or f"{count} bands"
-    if band is None:
-        if count == 1:
-            return 1
-        raise MelangeError(f"raster has {count} bands ({listing}); choose one with --band", path)
-    text = str(band).strip().lower()
-    if text.isdigit():
-        k = int(text)
-        if 1 <= k <= count:
-            return k
-        raise MelangeError(f"--band {k}: raster has bands 1..{count} ({listing})", path)
-    matches = [i + 1 for i, d in enumerate(descs) if d == text]
-    if len(matches) == 1:
-        return matches[0]
-    raise MelangeError(f"--band {band!r}: no band (or several) described so ({listing})", path)
 
 
 # --------------------------------------------------------------------------- calving periods & figure

@@ -327,20 +327,30 @@ def read_window_in_crs(
     return read_window(src, b, margin_px=margin)
 
 
-def band_index(src, band: int | str | None) -> int:
-    """1-based band number from a number or a band description (e.g. "mean" of a TLS grid)."""
+def band_index(src, band: int | str | None, path: str | Path | None = None) -> int:
+    """The 1-based band index of ``src`` selected by ``band``.
+
+    ``band`` is an index (1..count, as int or digit string) or a band description such as
+    ``mean``, ``min``, ``max`` (case-insensitive; gridded TLS DEMs carry min/max/mean bands,
+    paper §3.1). ``None`` is band 1 for a single-band raster and an error for several bands.
+    """
+    count = int(src.count)
+    descs = [(d or "").strip().lower() for d in (src.descriptions or ())]
+    listing = ", ".join(f"{i + 1}={d or '?'}" for i, d in enumerate(descs)) or f"{count} bands"
     if band is None:
-        return 1
-    if isinstance(band, str) and not band.isdigit():
-        names = [(d or "").lower() for d in src.descriptions]
-        if band.lower() not in names:
-            raise MelangeError(f"no band named {band!r} (bands: {', '.join(map(str, names))})",
-                               src.name)
-        return names.index(band.lower()) + 1
-    b = int(band)
-    if not 1 <= b <= src.count:
-        raise MelangeError(f"band {b} out of range 1..{src.count}", src.name)
-    return b
+        if count == 1:
+            return 1
+        raise MelangeError(f"raster has {count} bands ({listing}); choose one with --band", path)
+    text = str(band).strip().lower()
+    if text.isdigit():
+        k = int(text)
+        if 1 <= k <= count:
+            return k
+        raise MelangeError(f"--band {k}: raster has bands 1..{count} ({listing})", path)
+    matches = [i + 1 for i, d in enumerate(descs) if d == text]
+    if len(matches) == 1:
+        return matches[0]
+    raise MelangeError(f"--band {band!r}: no band (or several) described so ({listing})", path)
 
 
 def iter_blocks(src, bounds: tuple[float, float, float, float], crs: str = "EPSG:3413",

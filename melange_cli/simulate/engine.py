@@ -644,6 +644,7 @@ def critical_timestep(
     v_ref: float = 1.0,
     overlap: float = 0.8,
     beta: float = 0.7,
+    coordination: float = 6.0,
 ) -> dict:
     """Critical time steps (s) for the smallest iceberg.
 
@@ -652,7 +653,8 @@ def critical_timestep(
     ``t_c = 2 * 1.4716 * d_max / v`` with ``d_max = (15 m* v^2 / (16 E* sqrt(R*)))^(2/5)``.
     Stiffness: the stability limit of velocity Verlet for the stiffest mode of one contact at the
     guard overlap (``overlap`` x R), ``dt_s = 2 (sqrt(1 + z^2) - z) / w``, where the tangential mode
-    couples to rotation (effective mass m* / (1 + R^2 m/I)) and z is its damping ratio; Hertz
+    couples to rotation (effective mass m* / (1 + R^2 m/I)) and z is its damping ratio, and w is
+    raised by sqrt(``coordination``) for a small iceberg caged by that many contacts; Hertz
     contacts stiffen with overlap, so this limit binds for soft, heavily loaded icebergs.
     """
     G = E / (2 * (1 + nu))
@@ -676,7 +678,9 @@ def critical_timestep(
     w_t = math.sqrt(kt / m_t)
     z_n = beta
     z_t = 2 * beta * math.sqrt(mstar * kt) / (2 * math.sqrt(kt * m_t))
-    dt_s = min(2 * (math.sqrt(1 + z * z) - z) / w for z, w in ((z_n, w_n), (z_t, w_t)))
+    dt_s = min(2 * (math.sqrt(1 + z * z) - z) / w for z, w in ((z_n, w_n), (z_t, w_t))) / math.sqrt(
+        coordination
+    )
     return {
         "contact_radius_m": r,
         "rayleigh_s": dt_r,
