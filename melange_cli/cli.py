@@ -21,6 +21,7 @@ from .options import (
     output_opt,
     overwrite_opt,
     phi0_opts,
+    point_callback,
     ranged,
     z0_error_opt,
 )
@@ -174,15 +175,6 @@ def register(strip, mosaic, rock, fjord, geoid, geoid_height, tide, tide_height,
 
 
 # --------------------------------------------------------------------------- profile
-def _point(ctx, param, value):
-    from .io.vectors import parse_point
-
-    try:
-        return parse_point(value)
-    except MelangeError as exc:
-        raise click.BadParameter(str(exc)) from None
-
-
 @cli.command()
 @click.argument("source", type=click.Path(dir_okay=False))
 @click.option("--registration", type=click.Path(dir_okay=False),
@@ -194,7 +186,7 @@ def _point(ctx, param, value):
 @click.option("--terminus-where", metavar="FIELD=VALUE",
               help="Pick the terminus line by attribute instead of by date.")
 @click.option("--fjord", required=True, type=click.Path(dir_okay=False), help="Fjord polygon.")
-@click.option("--seaward", required=True, callback=_point, metavar="X,Y",
+@click.option("--seaward", required=True, callback=point_callback, metavar="X,Y",
               help="A point in the melange (EPSG:3413 m) telling which side is seaward.")
 @click.option("--time", "time_", metavar="ISO8601",
               help="Acquisition time if there is no registration record.")

@@ -10,16 +10,7 @@ import sys
 
 import click
 
-from .errors import MelangeError
-
-
-def _point(ctx, param, value):
-    from .io.vectors import parse_point
-
-    try:
-        return parse_point(value)
-    except MelangeError as exc:
-        raise click.BadParameter(str(exc)) from None
+from .options import point_callback
 
 
 def point_source_options(f):
@@ -59,7 +50,7 @@ def point_source_options(f):
                    "each scan's time is used.")
 @click.option("--terminus-where", metavar="FIELD=VALUE", help="Pick the terminus line by attribute.")
 @click.option("--fjord", required=True, type=click.Path(dir_okay=False), help="Fjord polygon.")
-@click.option("--seaward", required=True, callback=_point, metavar="X,Y",
+@click.option("--seaward", required=True, callback=point_callback, metavar="X,Y",
               help="A point in the melange (EPSG:3413 m) telling which side is seaward.")
 @click.option("--pattern", metavar="GLOB",
               help="Scan files to take [default: *.las *.laz *.csv *.xyz *.h5 *.hdf5].")

@@ -6,6 +6,20 @@ import click
 
 from .config import PHI0, RHO_I, RHO_W, Z0_ERROR_M, Ranged
 
+
+def point_callback(ctx, param, value):
+    """Click callback: ``X,Y`` (EPSG:3413 m) as a float pair, or a usage error."""
+    from .errors import MelangeError
+    from .io.vectors import parse_point
+
+    if value is None:
+        return None
+    try:
+        return parse_point(value)
+    except MelangeError as exc:
+        raise click.BadParameter(str(exc)) from None
+
+
 overwrite_opt = click.option("--overwrite", is_flag=True,
                              help="Replace existing output files (refused otherwise).")
 json_opt = click.option("--json", "as_json", is_flag=True,

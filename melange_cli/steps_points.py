@@ -26,6 +26,7 @@ from .config import ICEBERG_MAX_M
 from .errors import MelangeError
 from .io import records
 from .io.points import DEFAULT_CHUNK, detect_kind
+from .steps import _iso, _overlaps
 
 PIPELINE_CRS = "EPSG:3413"
 ROCK_BUFFER_M = 10.0
@@ -41,10 +42,6 @@ TIMESERIES_COLUMNS = (
 
 
 # --------------------------------------------------------------------------- shared helpers
-def _iso(ts: float) -> str:
-    return datetime.fromtimestamp(ts, UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
-
-
 def _check_positive(**values: float) -> None:
     for name, v in values.items():
         if v is None or not np.isfinite(v) or v <= 0:
@@ -137,10 +134,6 @@ def _union_bounds(*boxes):
         return None
     a = np.array(boxes, float)
     return float(a[:, 0].min()), float(a[:, 1].min()), float(a[:, 2].max()), float(a[:, 3].max())
-
-
-def _overlaps(a, b) -> bool:
-    return not (a[2] < b[0] or a[0] > b[2] or a[3] < b[1] or a[1] > b[3])
 
 
 def _check_cloud_overlap(source, kind, src_crs, box, what: str) -> None:
