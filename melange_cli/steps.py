@@ -155,10 +155,6 @@ def geoid_on_block(geo: Grid, block: Grid) -> np.ndarray:
     return geo.bilinear(np.asarray(x), np.asarray(y)).reshape(block.shape)
 
 
-def _ranged(value, low, high) -> Ranged:
-    return Ranged(float(value), float(low), float(high))
-
-
 class _BlockWriter:
     """Writes a corrected DEM over the region's window block by block, atomically."""
 
