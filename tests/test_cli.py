@@ -298,3 +298,13 @@ def test_existing_output_not_overwritten(run, tmp_path):
     assert out.read_text() == "precious"
     assert invoke("thickness", d / "profile.nc", "-o", out, "--overwrite").exit_code == 0
     assert json.loads(out.read_text())["h0_m"] > 0
+
+
+def test_synth_command_writes_a_scene(tmp_path):
+    out = tmp_path / "scene"
+    r = invoke("synth", out, "--seed", "7", "--angle", "55", "--curvature", "0.05")
+    assert r.exit_code == 0, r.output
+    truth = json.loads((out / "truth.json").read_text())
+    assert truth["spec"]["seed"] == 7 and truth["spec"]["fjord_angle_deg"] == 55
+    assert (out / truth["files"]["strip"]).exists()
+    assert_clean_failure(invoke("synth", out, "--seed", "7"), "--overwrite")
