@@ -170,3 +170,21 @@ def test_strip_names():
     assert (s.sensor, s.date) == ("WV01", "2019-06-15")
     assert s.strip_id.endswith("seg1")
     assert parse_strip_name("dem.tif") is None
+
+
+def test_meta_and_mdf_acquisition_times(tmp_path):
+    from melange_cli.io.strips import meta_acquisition_time, meta_path
+
+    strip = tmp_path / "SETSM_s2s041_WV01_20190615_1020010A_1020010B_2m_lsf_seg1_dem.tif"
+    strip.write_bytes(b"")
+    assert meta_path(strip) is None
+    mdf = tmp_path / "SETSM_s2s041_WV01_20190615_1020010A_1020010B_2m_lsf_seg1_mdf.txt"
+    mdf.write_text('  IMAGE_1\n    acqTime = "2019-06-15T14:10:01.5Z";\n  IMAGE_2\n'
+                   '    acqTime = "2019-06-15T14:11:01.5Z";\n')
+    assert meta_path(strip) == mdf
+    assert meta_acquisition_time(mdf).isoformat() == "2019-06-15T14:10:31.500000+00:00"
+    meta = tmp_path / strip.name.replace("_dem.tif", "_meta.txt")
+    meta.write_text("Image_1_Acquisition_time=2019-06-15T14:09:41.000000Z\n"
+                    "Image_2_Acquisition_time=2019-06-15T14:10:41.000000Z\nImage 1=x.tif\n")
+    assert meta_path(strip) == meta  # meta.txt first
+    assert meta_acquisition_time(meta).isoformat() == "2019-06-15T14:10:11+00:00"

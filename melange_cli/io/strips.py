@@ -41,25 +41,35 @@ def parse_strip_name(path: str | Path) -> StripName | None:
 
 
 def meta_path(strip: str | Path) -> Path | None:
-    """The SETSM ``*_meta.txt`` beside a ``*_dem.tif`` strip, if there is one."""
+    """The SETSM ``*_meta.txt`` (or PGC ``*_mdf.txt``) beside a ``*_dem.tif`` strip, if any."""
     p = Path(strip)
     for suffix in ("_dem.tif", "_dem.TIF", ".tif"):
         if p.name.endswith(suffix):
-            cand = p.with_name(p.name[: -len(suffix)] + "_meta.txt")
-            return cand if cand.exists() else None
+            for side in ("_meta.txt", "_mdf.txt"):
+                cand = p.with_name(p.name[: -len(suffix)] + side)
+                if cand.exists():
+                    return cand
+            return None
     return None
 
 
 def meta_acquisition_time(path: str | Path) -> datetime | None:
-    """Mean of the ``Image_1/2_Acquisition_time`` entries of a SETSM meta.txt (UTC), or None."""
+    """Mean of the image acquisition times of a SETSM meta.txt / PGC mdf.txt (UTC), or None.
+
+    Takes every ``KEY=VALUE`` line whose key is ``Image_1_Acquisition_time`` /
+    ``Image_2_Acquisition_time`` (SETSM) or an ``acqTime``-like key (mdf; quotes and a trailing
+    ``;`` are stripped). Unparseable values are skipped.
+    """
     import pandas as pd
 
     times = []
     for line in Path(path).read_text(errors="replace").splitlines():
         key, _, value = line.partition("=")
-        if re.fullmatch(r"\s*Image_[12]_Acquisition_time\s*", key) and value.strip():
+        value = value.strip().rstrip(";").strip().strip('"')
+        if value and re.fullmatch(r"\s*(Image_[12]_Acquisition_time|acq_?time\w*)\s*", key,
+                                  flags=re.IGNORECASE):
             try:
-                times.append(pd.Timestamp(value.strip()))
+                times.append(pd.Timestamp(value))
             except ValueError:
                 continue
     if not times:
