@@ -186,3 +186,35 @@ def test_bitmask_is_applied(tmp_path):
     assert half["bitmask"].endswith("_bitmask.tif") and full["bitmask"] is None
     assert 0 < half["n_fjord_pixels"] < 0.8 * full["n_fjord_pixels"]
     assert half["n_samples"] < full["n_samples"]
+
+
+def test_positions_from_dated_lines_along_a_flowline(tmp_path):
+    """The config's positions_lines + flowline path: dated fronts measured along a flowline."""
+    import shapely
+    from shapely.geometry import LineString, shape
+
+    from melange_cli.catalog import load_positions
+    from melange_cli.classify import classify
+    from melange_cli.config import terminus_config_from_dict
+
+    truth = json.loads((SAMPLE / "truth.json").read_text())
+    fjord = shape(json.loads((SAMPLE / "fjord.geojson").read_text())["features"][0]["geometry"])
+    sea = shapely.Point(truth["seaward_xy"])
+    far = max(shapely.get_coordinates(fjord.exterior), key=lambda c: sea.distance(shapely.Point(c)))
+    flow = tmp_path / "flowline.geojson"
+    flow.write_text(json.dumps({
+        "type": "FeatureCollection",
+        "crs": {"type": "name", "properties": {"name": "urn:ogc:def:crs:EPSG::3413"}},
+        "features": [{"type": "Feature", "properties": {},
+                      "geometry": shapely.geometry.mapping(LineString([far, (sea.x, sea.y)]))}]}))
+    doc = {"id": "x", "fjord": str(SAMPLE / "fjord.geojson"), "seaward": list(truth["seaward_xy"]),
+           "rock": str(SAMPLE / "rock_segments.geojson"), "mosaic": str(SAMPLE / "mosaic_10m.tif"),
+           "terminus": str(SAMPLE / "terminus.geojson"), "geoid_height": 40.0, "tide_height": 0.0,
+           "positions_lines": str(SAMPLE / "terminus.geojson"), "flowline": str(flow)}
+    pos = load_positions(terminus_config_from_dict(doc, tmp_path))
+    assert pos.positions_m.size == 3 and np.all(np.isfinite(pos.positions_m))
+    # dated 04-15 (advanced), 06-15 (true), 08-15 (retreated): positions fall with time
+    assert np.all(np.diff(pos.positions_m) < 0)
+    when = pd.Timestamp(truth["acquisition_time"]).timestamp()
+    assert classify(pos.times_s, pos.positions_m, when, window_days=150).state == "retreat"
+    assert classify(pos.times_s, pos.positions_m, when, window_days=60).state == "unknown"
