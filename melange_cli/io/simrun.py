@@ -24,26 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MelangeError
+from ..simulate.engine import RESTART_ARRAYS as _RESTART_ARRAYS
 from .records import _clean, write_netcdf
-
-_RESTART_ARRAYS = (
-    "size",
-    "pos",
-    "vel",
-    "omg",
-    "quat",
-    "rowptr",
-    "pj",
-    "hist",
-    "whist",
-    "bhist",
-    "bid",
-    "force",
-    "torque",
-    "fb",
-    "tb",
-    "frac",
-)
 
 
 def to_dataset(rec: dict):

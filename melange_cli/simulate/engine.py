@@ -99,6 +99,11 @@ class Counters:
     )
 
 
+# The arrays that make a run restartable bit for bit (positions, velocities, forces, histories).
+RESTART_ARRAYS = ("size", "pos", "vel", "omg", "quat", "rowptr", "pj", "hist", "whist", "bhist",
+                  "bid", "force", "torque", "fb", "tb", "frac")
+
+
 class Engine:
     """Cubic icebergs as rigid bodies with sphere or multi-sphere (clump) contact geometry.
 
@@ -583,25 +588,8 @@ class Engine:
     # ------------------------------------------------------------------ restart
     def state(self) -> dict:
         """Everything needed to continue bit-for-bit from here (arrays copied)."""
-        names = (
-            "size",
-            "pos",
-            "vel",
-            "omg",
-            "quat",
-            "rowptr",
-            "pj",
-            "hist",
-            "whist",
-            "bhist",
-            "bid",
-            "force",
-            "torque",
-            "fb",
-            "tb",
-            "frac",
-        )
-        return {**{k: getattr(self, k).copy() for k in names}, "time": self.time, "x_t": self.x_terminus}
+        arrays = {k: getattr(self, k).copy() for k in RESTART_ARRAYS}
+        return {**arrays, "time": self.time, "x_t": self.x_terminus}
 
     def load_state(self, st: dict) -> None:
         """Restore positions, velocities, forces and contact history written by :meth:`state`.
