@@ -51,10 +51,16 @@ def lattice(n: int, spacing: float) -> np.ndarray:
     return g * spacing + [100.0, 100.0, -spacing * nz]
 
 
+def shape_of(mode: str) -> tuple[str, int]:
+    """Engine shape and clump_per_edge of a benchmark mode: sphere, cube (2x2x2), cube3 (3x3x3 surface)."""
+    return ("sphere", 2) if mode == "sphere" else ("cube", 3 if mode == "cube3" else 2)
+
+
 def worker(mode: str, n: int, steps: int, threads: int) -> dict:
     sys.path.insert(0, str(ROOT))
     from melange_cli.simulate.engine import Engine, Walls
 
+    shape, clump = shape_of(mode)
     spacing = 0.99 * (D if mode == "sphere" else A)
     pos = lattice(n, spacing)
     n = pos.shape[0]
@@ -72,7 +78,8 @@ def worker(mode: str, n: int, steps: int, threads: int) -> dict:
     e = Engine(
         np.full(n, A),
         pos,
-        shape=mode,
+        shape=shape,
+        clump_per_edge=clump,
         buoyancy="surrogate",
         buoyancy_every=50,
         drag=0.5,
@@ -126,8 +133,9 @@ def packing(mode: str, n: int = 400) -> dict:
     e = Engine(
         np.full(n, A),
         pos,
-        random_quaternions(n, rng) if mode == "cube" else None,
-        shape=mode,
+        random_quaternions(n, rng) if mode != "sphere" else None,
+        shape=shape_of(mode)[0],
+        clump_per_edge=shape_of(mode)[1],
         buoyancy="off",
         drag=0.0,
         E=1e8,
@@ -227,7 +235,7 @@ def lammps(n: int, steps: int, ranks: int) -> dict | None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", default="1000,4000,15000")
-    ap.add_argument("--modes", default="sphere,cube")
+    ap.add_argument("--modes", default="sphere,cube,cube3")
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--no-lammps", action="store_true")

@@ -12,7 +12,7 @@ from melange_cli.cli_simulate import simulate
 from melange_cli.errors import MelangeError
 from melange_cli.io.simrun import read_run, write_run
 from melange_cli.simulate.config import SimConfig, load
-from melange_cli.simulate.protocol import Run, timestep_check
+from melange_cli.simulate.protocol import Run, overlap_check, timestep_check
 
 TINY = """
 [run]
@@ -79,6 +79,29 @@ def test_timestep_check_reports_numbers():
     crit = timestep_check(cfg)
     assert crit["rayleigh_s"] == pytest.approx(2.2486, rel=1e-3)  # 35.4 m cube, E = 2.6 MPa
     assert cfg.numerics.dt / crit["critical_s"] < 0.05  # the paper's 0.1 s is 4.4 %
+
+
+def test_soft_contacts_are_refused_with_the_modulus_that_passes(tmp_path):
+    cfg = SimConfig()  # paper thick melange, Table 1 E = 2.6 MPa, sphere contacts
+    with pytest.raises(MelangeError, match="contacts too soft") as err:
+        overlap_check(cfg)
+    est = overlap_check(SimConfig(numerics=type(cfg.numerics)(overlap_check=False)))
+    # phi H = ice volume per area: 10,900 icebergs in 3 km x 1 km
+    a, _ = cfg.size_classes()
+    assert est["ice_volume_per_area_m"] == pytest.approx(np.sum(cfg.class_counts() * a**3) / 3e6)
+    assert f"{est['youngs_modulus_needed_pa']:.2g}" in str(err.value)
+    cfg.contact.youngs_modulus = est["youngs_modulus_needed_pa"] * 1.01
+    assert overlap_check(cfg)["predicted_max_overlap"] < cfg.numerics.max_overlap_fraction
+    # overlap ~ E^(-2/3) (Hertz)
+    cfg.contact.youngs_modulus *= 8
+    assert overlap_check(cfg)["predicted_max_overlap"] == pytest.approx(
+        est["predicted_max_overlap"] * (est["youngs_modulus_needed_pa"] * 8.08 / 2.6e6) ** (-2 / 3)
+    )
+    p = tmp_path / "soft.toml"
+    p.write_text("[particles]\ncount = 10900\n")
+    res = CliRunner().invoke(simulate, [str(p), "-o", str(tmp_path / "x.nc")])
+    assert res.exit_code != 0 and "contacts too soft" in res.output and "Traceback" not in res.output
+    assert not (tmp_path / "x.nc").exists()
 
 
 def test_cli_run_summary_plots_and_resume(tiny, tmp_path):

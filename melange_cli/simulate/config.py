@@ -20,7 +20,7 @@ Sections and keys (units in brackets)::
                  terminus_velocity [m/day], duration_days [d], speedup,
                  speedup_scales_drag
     [numerics]   dt [s], dt_safe_fraction, skin [m], check_every, max_overlap_fraction,
-                 max_speed [m/s], hertz_reference_speed [m/s], guard_every, threads
+                 overlap_check, max_speed [m/s], hertz_reference_speed [m/s], guard_every, threads
     [output]     sample_days [d], settle_sample_s [s], snapshot_days [d], force_every,
                  steady_window [d, d]
 """
@@ -117,6 +117,7 @@ class NumericsSection:
     skin: float = 0.0  # m; 0 = 0.25 x smallest contact radius
     check_every: int = 1
     max_overlap_fraction: float = 0.8
+    overlap_check: bool = True  # refuse a pile whose predicted force-chain overlap exceeds the guard
     max_speed: float = 50.0
     hertz_reference_speed: float = 1.0
     guard_every: int = 50

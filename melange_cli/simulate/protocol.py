@@ -90,6 +90,56 @@ def timestep_check(cfg: SimConfig) -> dict:
     return crit
 
 
+# Largest contact overlap in a settled pile over the mean static Hertz overlap of a smallest iceberg
+# under the pile's load (force chains carry several times the mean force).  Measured: half-size set,
+# 400 m x 800 m, E = 26 MPa, spheres: settled max overlap 0.347 r against a mean estimate of 0.087 r;
+# 2x2x2 clumps at E = 39 MPa reached 0.63 r while the third batch rose (estimate x 4: 0.91 r).
+FORCE_CHAIN_OVERLAP_FACTOR = 4.0
+
+
+def overlap_check(cfg: SimConfig) -> dict:
+    """Predicted contact overlap (fraction of the contact radius) of the settled pile.
+
+    The skeleton stress at sea level is ``P = rho_i (1 - rho_i/rho_w) g phi H`` (paper Eq. 2), and
+    ``phi H`` is the ice volume per fjord area, known before any step.  A smallest iceberg carries
+    ``P a^2`` through one face and one Hertz contact of two equal spheres (clump spheres in cube mode).  Its overlap, times :data:`FORCE_CHAIN_OVERLAP_FACTOR`, is the predicted largest
+    overlap; a prediction beyond ``max_overlap_fraction`` is refused (the run would stop on the
+    overlap guard), with the Young's modulus that would pass.
+    """
+    p, g, c, w, nu = cfg.particles, cfg.geometry, cfg.contact, cfg.water, cfg.numerics
+    a, _ = cfg.size_classes()
+    cnt = cfg.class_counts()
+    amin = float(a[cnt > 0].min())
+    clear = g.width - (2 * g.bulge_thickness if g.walls == "rugged" else 0.0)
+    ice_per_area = float(np.sum(cnt * a**3)) / (g.length * clear)
+    pressure = p.density * (1 - p.density / w.density) * w.gravity * ice_per_area
+    # randomly oriented clumps touch edge to edge: one clump-sphere pair carries the face load
+    r = (3 * amin**3 / (4 * math.pi)) ** (1 / 3) if p.shape == "sphere" else amin / (2 * p.clump_per_edge)
+    estar = c.youngs_modulus / (2 * (1 - c.poisson_ratio**2))
+    force = pressure * amin**2
+    delta = (3 * force / (4 * estar * math.sqrt(r / 2))) ** (2 / 3)
+    predicted = FORCE_CHAIN_OVERLAP_FACTOR * delta / r
+    # overlap ~ E^(-2/3): the modulus that brings the prediction to the guard
+    e_needed = c.youngs_modulus * (predicted / nu.max_overlap_fraction) ** 1.5
+    out = {
+        "ice_volume_per_area_m": ice_per_area,
+        "skeleton_pressure_pa": pressure,
+        "mean_static_overlap": delta / r,
+        "predicted_max_overlap": predicted,
+        "youngs_modulus_needed_pa": e_needed,
+    }
+    if nu.overlap_check and predicted > nu.max_overlap_fraction:
+        raise MelangeError(
+            f"contacts too soft for this pile: E = {c.youngs_modulus:.3g} Pa, {p.shape} contacts of the "
+            f"smallest iceberg ({amin:g} m) under the skeleton pressure {pressure / 1e3:.0f} kPa "
+            f"(ice {ice_per_area:.0f} m per unit area) overlap by about {predicted:.2f} x radius in force "
+            f"chains, beyond max_overlap_fraction {nu.max_overlap_fraction:g}: raise "
+            f"contact.youngs_modulus to >= {e_needed:.2g} Pa (and lower dt), or set "
+            "numerics.overlap_check = false"
+        )
+    return out
+
+
 def draw_sizes(cfg: SimConfig) -> tuple[np.ndarray, np.ndarray]:
     """All iceberg sizes (m) in deposition order and the batch boundaries (indices)."""
     a, _ = cfg.size_classes()
@@ -221,6 +271,7 @@ class Run:
         self.writer = writer
         self.progress = progress
         self.crit = timestep_check(cfg)
+        self.overlap = overlap_check(cfg)
         self.warnings: list[str] = []
         inom = cfg.nominal_inertial_number()
         self.inertial_nominal = inom
@@ -588,6 +639,7 @@ class Run:
             "n_samples_steady": int(sel.sum()),
             "inertial_number_nominal": self.inertial_nominal,
             "timestep": self.crit,
+            "overlap_estimate": self.overlap,
             "initial": self.initial,
             "warnings": self.warnings,
             "wall_time_s": self.wall_time,
@@ -627,12 +679,23 @@ class Run:
         if hasattr(self, "x_edges") and self.profiles["H_x"]:
             hx = np.array(self.profiles["H_x"])
             if sel.any():
-                prof = np.nanmean(hx[sel], axis=0)
-                good = np.isfinite(prof)
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    prof = np.nanmean(hx[sel], axis=0)
+                xc = 0.5 * (self.x_edges[:-1] + self.x_edges[1:])
+                # the seaward thickness gradient over the first 2 km of the melange (or its length)
+                reach = min(2000.0, out.get("length_mean_m", 2000.0))
+                good = np.isfinite(prof) & (xc <= reach)
                 if good.sum() > 3:
-                    xc = 0.5 * (self.x_edges[:-1] + self.x_edges[1:])
                     slope = np.polyfit(xc[good], prof[good], 1)[0]
                     out["thickness_slope_m_per_km"] = float(slope * 1000)
+                    out["thickness_fit_reach_m"] = reach
+                have = np.isfinite(prof)
+                out["thickness_profile_m"] = {
+                    f"{d:g}": float(np.interp(d, xc[have], prof[have]))
+                    for d in (100.0, 500.0, 1000.0, 2000.0, 4000.0)
+                    if have.any() and xc[have].min() <= d <= xc[have].max()
+                }
         if e is not None:
             c = e.counters
             out["ms_per_step"] = 1000 * sum(c.timers.values()) / max(c.steps, 1)

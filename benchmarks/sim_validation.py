@@ -1,0 +1,326 @@
+"""Validation runs of ``melange simulate`` and the studies of its numerical choices (issue #5).
+
+Runs, each a ``melange simulate`` subprocess on a run config from ``config/simulate/`` with overrides:
+
+* ``validation``: the paper-scale thick melange (10,900 icebergs, H_ini ~ 378 m, W = 1 km,
+  L = 3 km), straight and rugged walls; the reduced-scale runs (3,692 half-size icebergs) with sphere
+  and with cube (2x2x2 clump) contacts, straight and rugged;
+* ``study``: the reduced straight run at other speed-ups, a halved dt and a 3x stiffer contact, to
+  measure what each choice does to the steady F/W against the most faithful run.
+
+Usage::
+
+    .venv/bin/python benchmarks/sim_validation.py run [--set validation|study|all] [--jobs 2]
+    .venv/bin/python benchmarks/sim_validation.py report
+
+``run`` writes ``<work>/<name>.toml``, ``<name>.nc``, ``<name>/`` (figures, summary.json, log) and
+skips runs whose run file is complete.  ``report`` writes ``benchmarks/results/simulate_validation.csv``,
+``simulate_validation.md`` and figures ``simulate_fig5a.png``, ``simulate_fig5b.png``,
+``simulate_study.png`` and ``simulate_<name>_views.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import shutil
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from melange_cli.simulate import config as C  # noqa: E402
+from melange_cli.simulate.diagnostics import eq5_force  # noqa: E402
+
+RESULTS = ROOT / "benchmarks" / "results"
+WORK = ROOT / "benchmarks" / "data" / "simulate"
+CFG = ROOT / "config" / "simulate"
+CUBE = {"particles.shape": "cube", "contact.youngs_modulus": 3.9e7, "numerics.dt": 0.022}
+SOFT = {"contact.youngs_modulus": 2.6e7, "numerics.dt": 0.02}  # 10 x Table 1, the study's stiffness
+RED = "reduced_thick_straight.toml"
+
+# name -> (group, base config, overrides)
+RUNS = {
+    "paper_thick_straight": ("validation", "paper_thick_straight.toml", {}),
+    "paper_thick_rugged": ("validation", "paper_thick_rugged.toml", {}),
+    "reduced_thick_straight": ("validation", RED, {}),
+    "reduced_thick_rugged": ("validation", "reduced_thick_rugged.toml", {}),
+    "reduced_cube_straight": ("validation", RED, CUBE),
+    "paper_thick_straight_E78": (
+        "stiffness",
+        "paper_thick_straight.toml",
+        {"contact.youngs_modulus": 7.8e7, "numerics.dt": 0.024},
+    ),
+    "reduced_E26_S100": ("study", RED, SOFT | {"protocol.speedup": 100.0}),
+    "reduced_E26_S200": ("study", RED, SOFT | {"protocol.speedup": 200.0}),
+    "reduced_E26_S400": ("study", RED, SOFT),
+    "reduced_E26_S800": ("study", RED, SOFT | {"protocol.speedup": 800.0}),
+    "reduced_E26_dt0.01": ("study", RED, SOFT | {"numerics.dt": 0.01}),
+}
+# the study's reference: the most faithful of the soft reduced straight runs (slowest terminus)
+STUDY_REFERENCE = "reduced_E26_S100"
+
+
+def write_config(name: str, work: Path) -> Path:
+    _, base, over = RUNS[name]
+    cfg = C.load(CFG / base, overrides=over)
+    cfg.run.name = name
+    path = work / f"{name}.toml"
+    path.write_text(cfg.to_toml())
+    return path
+
+
+def run_one(name: str, work: Path) -> str:
+    from melange_cli.io.simrun import read_run
+
+    nc = work / f"{name}.nc"
+    if nc.exists() and read_run(nc)["status"] == "complete":
+        return f"{name}: complete already"
+    toml = write_config(name, work)
+    t0 = time.perf_counter()
+    res = subprocess.run(
+        [
+            str(ROOT / ".venv" / "bin" / "melange"),
+            "simulate",
+            str(toml),
+            "-o",
+            str(nc),
+            "--plot",
+            str(work / name),
+            "--overwrite",
+        ],
+        capture_output=True,
+        text=True,
+    )
+    (work / f"{name}.log").write_text(res.stdout + res.stderr)
+    return f"{name}: exit {res.returncode} after {time.perf_counter() - t0:.0f} s"
+
+
+def cmd_run(args) -> None:
+    work = Path(args.work)
+    work.mkdir(parents=True, exist_ok=True)
+    names = [n for n, (g, _, _) in RUNS.items() if args.set in ("all", g)]
+    with ThreadPoolExecutor(args.jobs) as ex:
+        for msg in ex.map(lambda n: run_one(n, work), names):
+            print(msg, flush=True)
+
+
+def load_runs(work: Path) -> dict:
+    from melange_cli.io.simrun import read_run
+
+    out = {}
+    for name in RUNS:
+        nc = work / f"{name}.nc"
+        if nc.exists():
+            out[name] = read_run(nc)
+    return out
+
+
+def row_of(name: str, rec: dict) -> dict:
+    s, cfg = rec["summary"], rec["config"]
+    return {
+        "run": name,
+        "group": RUNS[name][0],
+        "status": rec["status"],
+        "n_icebergs": s.get("n_icebergs"),
+        "shape": cfg["particles"]["shape"],
+        "walls": cfg["geometry"]["walls"],
+        "youngs_modulus_pa": cfg["contact"]["youngs_modulus"],
+        "dt_s": cfg["numerics"]["dt"],
+        "speedup": cfg["protocol"]["speedup"],
+        "wall_time_s": round(s.get("wall_time_s", float("nan")), 1),
+        "steps": s.get("steps"),
+        "ms_per_step": s.get("ms_per_step"),
+        "inertial_number_nominal": s.get("inertial_number_nominal"),
+        "inertial_number_mean": s.get("inertial_number_mean"),
+        "max_overlap_settled": s.get("initial", {}).get("max_overlap_settled"),
+        "max_overlap_push": s.get("max_overlap"),
+        "F_W_mean": s.get("F_W_mean"),
+        "F_W_std": s.get("F_W_std"),
+        "F_W_min": s.get("F_W_min"),
+        "F_W_max": s.get("F_W_max"),
+        "F_W_side_mean": s.get("F_W_side_mean"),
+        "F_W_drag_mean": s.get("F_W_drag_mean"),
+        "H0_mean": s.get("H0_mean"),
+        "H0_spatial_min": s.get("H0_spatial_min"),
+        "H0_spatial_max": s.get("H0_spatial_max"),
+        "phi0_mean": s.get("phi0_mean"),
+        "length_mean_m": s.get("length_mean_m"),
+        "F_W_over_eq5": s.get("F_W_over_eq5"),
+        "eq5_phi0_0.5": s.get("eq5_F_W_phi0_0.5"),
+        "eq5_phi0_1.0": s.get("eq5_F_W_phi0_1.0"),
+        "within_eq5_bounds": s.get("within_eq5_bounds"),
+        "thickness_slope_m_per_km": s.get("thickness_slope_m_per_km"),
+        "H_at_0.1km": s.get("thickness_profile_m", {}).get("100"),
+        "H_at_1km": s.get("thickness_profile_m", {}).get("1000"),
+        "H_at_2km": s.get("thickness_profile_m", {}).get("2000"),
+    }
+
+
+def _fmt(v, spec):
+    return "" if v is None or (isinstance(v, float) and not np.isfinite(v)) else format(v, spec)
+
+
+def _mega(v) -> str:
+    """N/m as 10^6 N/m, two decimals ('' when missing)."""
+    return _fmt(v / 1e6 if v is not None else None, ".2f")
+
+
+def cmd_report(args) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from melange_cli.io.simrun import plot_views
+
+    work = Path(args.work)
+    runs = load_runs(work)
+    if not runs:
+        sys.exit(f"{work}: no run files; run `sim_validation.py run` first")
+    rows = [row_of(n, r) for n, r in runs.items()]
+    ref = next((r for r in rows if r["run"] == STUDY_REFERENCE and r["F_W_mean"]), None)
+    for r in rows:
+        r["F_W_vs_reference"] = (
+            r["F_W_mean"] / ref["F_W_mean"] - 1
+            if ref and r["F_W_mean"] and (r["group"] == "study" or r["run"] == "reduced_thick_straight")
+            else None
+        )
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    with open(RESULTS / "simulate_validation.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    head = (
+        "| run | N | shape | walls | E (MPa) | dt (s) | S | wall time | ms/step | F/W (10^6 N/m) "
+        "| H0 (m) | phi0 | F/W / Eq.5 | Eq.5 at phi0 0.5 / 1.0 (10^6 N/m) | dH/dx (m/km) | status |"
+    )
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for r in rows:
+        lines.append(
+            f"| {r['run']} | {r['n_icebergs']} | {r['shape']} | {r['walls']} | "
+            f"{r['youngs_modulus_pa'] / 1e6:g} | {r['dt_s']:g} | {r['speedup']:g} | "
+            f"{_fmt(r['wall_time_s'] / 60, '.1f')} min | {_fmt(r['ms_per_step'], '.2f')} | "
+            f"{_mega(r['F_W_mean'])} ± {_mega(r['F_W_std'])} | {_fmt(r['H0_mean'], '.0f')} | "
+            f"{_fmt(r['phi0_mean'], '.2f')} | {_fmt(r['F_W_over_eq5'], '.2f')} | "
+            f"{_mega(r['eq5_phi0_0.5'])} / {_mega(r['eq5_phi0_1.0'])} | "
+            f"{_fmt(r['thickness_slope_m_per_km'], '.1f')} | {r['status']} |"
+        )
+    study = [r for r in rows if r["F_W_vs_reference"] is not None]
+    if study:
+        lines += [
+            "",
+            f"Study, against `{STUDY_REFERENCE}` (the slowest terminus):",
+            "",
+            "| run | S | dt (s) | E (MPa) | nominal I | wall time | F/W (10^6 N/m) | change in F/W "
+            "| H0 (m) |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for r in sorted(study, key=lambda r: (r["speedup"], r["dt_s"])):
+            lines.append(
+                f"| {r['run']} | {r['speedup']:g} | {r['dt_s']:g} | {r['youngs_modulus_pa'] / 1e6:g} | "
+                f"{_fmt(r['inertial_number_nominal'], '.1e')} | {_fmt(r['wall_time_s'] / 60, '.1f')} min | "
+                f"{_mega(r['F_W_mean'])} ± {_mega(r['F_W_std'])} | {100 * r['F_W_vs_reference']:+.1f} % | "
+                f"{_fmt(r['H0_mean'], '.0f')} |"
+            )
+    (RESULTS / "simulate_validation.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+    # Fig. 5a: F/W(t)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2), sharey=False)
+    for ax, prefix in zip(axes, ("paper_thick", "reduced_"), strict=True):
+        for n, rec in runs.items():
+            if not n.startswith(prefix) or RUNS[n][0] != "validation":
+                continue
+            s = rec["series"]
+            push = np.asarray(s["phase"]) >= 2
+            ax.plot(
+                np.asarray(s["days"])[push],
+                np.asarray(s["F_W"])[push] / 1e6,
+                ls="-" if rec["config"]["geometry"]["walls"] == "rugged" else "--",
+                label=n,
+            )
+        ax.axvspan(5, 15, color="0.9", zorder=0)
+        ax.set_xlabel("terminus-equivalent time (days)")
+        ax.set_ylabel("F/W (10$^6$ N/m)")
+        ax.set_title("paper scale (10,900 icebergs)" if prefix == "paper_thick" else "reduced scale (3,692)")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(RESULTS / "simulate_fig5a.png", dpi=120)
+    plt.close(fig)
+
+    # Fig. 5b: steady F/W against H0 with Eq. 5 at phi0 = 0.5 and 1.0
+    fig, ax = plt.subplots(figsize=(6.5, 4.8))
+    h = np.linspace(0, 1.15 * max((r["H0_mean"] or 0) for r in rows), 100)
+    for phi, ls in ((0.5, ":"), (1.0, "--")):
+        ax.plot(h, eq5_force(phi, h) / 1e6, "k" + ls, label=f"Eq. 5, phi0 = {phi}")
+    for r in rows:
+        if not r["F_W_mean"] or r["group"] != "validation":
+            continue
+        ax.errorbar(
+            r["H0_mean"],
+            r["F_W_mean"] / 1e6,
+            yerr=r["F_W_std"] / 1e6,
+            xerr=[[r["H0_mean"] - r["H0_spatial_min"]], [r["H0_spatial_max"] - r["H0_mean"]]],
+            fmt="^" if r["walls"] == "rugged" else "o",
+            ms=9 if r["run"].startswith("paper") else 6,
+            mfc="none" if r["shape"] == "cube" else None,
+            label=f"{r['run']} (phi0 {r['phi0_mean']:.2f})",
+        )
+    ax.set_xlabel("steady H0 (m)")
+    ax.set_ylabel("steady F/W (10$^6$ N/m)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(RESULTS / "simulate_fig5b.png", dpi=120)
+    plt.close(fig)
+
+    if study:
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for r in study:
+            ax.errorbar(r["speedup"], r["F_W_mean"] / 1e6, yerr=r["F_W_std"] / 1e6, fmt="o", capsize=3)
+            ax.annotate(
+                r["run"].replace("reduced_", ""),
+                (r["speedup"], r["F_W_mean"] / 1e6),
+                fontsize=7,
+                xytext=(4, 4),
+                textcoords="offset points",
+            )
+        ax.set_xscale("log")
+        ax.set_xlabel("speed-up S")
+        ax.set_ylabel("steady F/W (10$^6$ N/m)")
+        ax.set_title("reduced straight run: speed-up, dt and stiffness")
+        fig.tight_layout()
+        fig.savefig(RESULTS / "simulate_study.png", dpi=120)
+        plt.close(fig)
+    for n, rec in runs.items():
+        if RUNS[n][0] == "validation" and rec["snapshots"]:
+            plot_views(rec, RESULTS / f"simulate_{n}_views.png")
+    json.dump(
+        {n: r["summary"] for n, r in runs.items()},
+        open(RESULTS / "simulate_validation.json", "w"),
+        indent=1,
+        default=float,
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("command", choices=("run", "report"))
+    ap.add_argument("--set", default="all", choices=("validation", "stiffness", "study", "all"))
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--work", default=str(WORK))
+    args = ap.parse_args()
+    if shutil.which("melange", path=str(ROOT / ".venv" / "bin")) is None:
+        sys.exit("run `make venv` first")
+    (cmd_run if args.command == "run" else cmd_report)(args)
+
+
+if __name__ == "__main__":
+    main()
