@@ -6,6 +6,7 @@ Heavy imports (numba kernels, xarray, matplotlib) happen inside the command body
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 
 import click
@@ -138,14 +139,25 @@ class _Bar:
         self.total = max(int(round(total_days * 100)), 1)
         self.done = 0
         self.bar = None
-        self.quiet = quiet or not sys.stderr.isatty()
+        self.quiet = quiet
+        self.lines = not sys.stderr.isatty()  # logs: one line per phase and per simulated day
         self.phase = None
+        self.day = 0
+        self.t0 = time.perf_counter()
 
     def update(self, phase: str, days: float, total: float) -> None:
         if self.quiet:
+            return
+        if self.lines:
             if phase != self.phase:
-                click.echo(f"simulate: {phase}", err=True)
+                click.echo(f"simulate: {phase} (wall {time.perf_counter() - self.t0:.0f} s)", err=True)
                 self.phase = phase
+            if phase in ("push", "done") and days >= self.day + 1 - 1e-9:
+                self.day = int(days + 1e-9)
+                click.echo(
+                    f"simulate: day {self.day} of {total:g} (wall {time.perf_counter() - self.t0:.0f} s)",
+                    err=True,
+                )
             return
         if self.bar is None:
             self.bar = click.progressbar(

@@ -111,6 +111,7 @@ def test_cli_run_summary_plots_and_resume(tiny, tmp_path):
         simulate, [str(tiny), "-o", str(out), "--plot", str(figs), "--json", "--speedup", "300"]
     )
     assert res.exit_code == 0, res.output
+    assert "simulate: push" in res.output and "simulate: day 1 of 1" in res.output  # progress in logs
     summary = json.loads(res.output[res.output.index("{") :])
     assert summary["status"] == "complete" and summary["speedup"] == 300
     for k in ("F_W_mean", "F_W_min", "F_W_max", "H0_mean", "phi0_mean", "F_W_over_eq5", "eq5_F_W"):
