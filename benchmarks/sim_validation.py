@@ -3,14 +3,15 @@
 Runs, each a ``melange simulate`` subprocess on a run config from ``config/simulate/`` with overrides:
 
 * ``validation``: the paper-scale thick melange (10,900 icebergs, H_ini ~ 378 m, W = 1 km,
-  L = 3 km), straight and rugged walls; the reduced-scale runs (3,692 half-size icebergs) with sphere
-  and with cube (2x2x2 clump) contacts, straight and rugged;
-* ``study``: the reduced straight run at other speed-ups, a halved dt and a 3x stiffer contact, to
-  measure what each choice does to the steady F/W against the most faithful run.
+  L = 3 km) and the reduced-scale one (3,692 half-size icebergs, 400 m x 800 m), straight and rugged;
+* ``stiffness``: the paper-scale straight run at a third of the contact modulus;
+* ``shape``: sphere against cube (2x2x2 clump) contacts in a thinner reduced-scale pile;
+* ``study``: the reduced straight run with softer contacts (26 MPa) at speed-ups 100-800 and a
+  halved dt, to measure what each choice does to the steady F/W against the slowest terminus.
 
 Usage::
 
-    .venv/bin/python benchmarks/sim_validation.py run [--set validation|study|all] [--jobs 2]
+    .venv/bin/python benchmarks/sim_validation.py run [--set validation|stiffness|shape|study|all] [--jobs 2]
     .venv/bin/python benchmarks/sim_validation.py report
 
 ``run`` writes ``<work>/<name>.toml``, ``<name>.nc``, ``<name>/`` (figures, summary.json, log) and
@@ -42,7 +43,6 @@ from melange_cli.simulate.diagnostics import eq5_force  # noqa: E402
 RESULTS = ROOT / "benchmarks" / "results"
 WORK = ROOT / "benchmarks" / "data" / "simulate"
 CFG = ROOT / "config" / "simulate"
-CUBE = {"particles.shape": "cube", "contact.youngs_modulus": 3.9e7, "numerics.dt": 0.022}
 SOFT = {"contact.youngs_modulus": 2.6e7, "numerics.dt": 0.02}  # 10 x Table 1, the study's stiffness
 RED = "reduced_thick_straight.toml"
 
@@ -52,11 +52,22 @@ RUNS = {
     "paper_thick_rugged": ("validation", "paper_thick_rugged.toml", {}),
     "reduced_thick_straight": ("validation", RED, {}),
     "reduced_thick_rugged": ("validation", "reduced_thick_rugged.toml", {}),
-    "reduced_cube_straight": ("validation", RED, CUBE),
     "paper_thick_straight_E78": (
         "stiffness",
         "paper_thick_straight.toml",
-        {"contact.youngs_modulus": 7.8e7, "numerics.dt": 0.024},
+        {"contact.youngs_modulus": 7.8e7, "numerics.dt": 0.024, "geometry.floor_depth": 1200.0},
+    ),
+    # sphere against cube (2x2x2 clump) contacts in a thinner pile that clumps at 78 MPa can carry
+    "reduced75_sphere": ("shape", RED, {"particles.initial_thickness": 75.0}),
+    "reduced75_cube": (
+        "shape",
+        RED,
+        {
+            "particles.initial_thickness": 75.0,
+            "particles.shape": "cube",
+            "numerics.dt": 0.016,
+            "numerics.threads": 1,
+        },
     ),
     "reduced_E26_S100": ("study", RED, SOFT | {"protocol.speedup": 100.0}),
     "reduced_E26_S200": ("study", RED, SOFT | {"protocol.speedup": 200.0}),
@@ -313,7 +324,7 @@ def cmd_report(args) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("command", choices=("run", "report"))
-    ap.add_argument("--set", default="all", choices=("validation", "stiffness", "study", "all"))
+    ap.add_argument("--set", default="all", choices=("validation", "stiffness", "shape", "study", "all"))
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--work", default=str(WORK))
     args = ap.parse_args()

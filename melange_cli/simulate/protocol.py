@@ -90,6 +90,8 @@ def timestep_check(cfg: SimConfig) -> dict:
     return crit
 
 
+RISING_PILE_PACKING = 0.4
+
 # Largest contact overlap in a settled pile over the mean static Hertz overlap of a smallest iceberg
 # under the pile's load (force chains carry several times the mean force).  Measured: half-size set,
 # 400 m x 800 m, E = 26 MPa, spheres: settled max overlap 0.347 r against a mean estimate of 0.087 r;
@@ -296,13 +298,14 @@ class Run:
                 "to rest)"
             )
         if cfg.protocol.deposit == "rise":
-            # the pile after k batches drafts ~ k/nb of the total; the next batch hangs below it
+            # the pile after k batches drafts ~ k/nb of the total; the next batch hangs below it.  A
+            # pile still loose from the rise packs at ~0.4 (measured: 0.50 after 2 of 3 paper batches)
             a = self.sizes_all
             g = cfg.geometry
             clear = g.width - (2 * g.bulge_thickness if g.walls == "rugged" else 0.0)
             draft_tot = (
                 float(np.sum(a**3))
-                / (cfg.particles.initial_packing * g.length * clear)
+                / (min(cfg.particles.initial_packing, RISING_PILE_PACKING) * g.length * clear)
                 * cfg.particles.density
                 / cfg.water.density
             )
