@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -102,6 +103,14 @@ def test_soft_contacts_are_refused_with_the_modulus_that_passes(tmp_path):
     res = CliRunner().invoke(simulate, [str(p), "-o", str(tmp_path / "x.nc")])
     assert res.exit_code != 0 and "contacts too soft" in res.output and "Traceback" not in res.output
     assert not (tmp_path / "x.nc").exists()
+
+
+def test_a_pile_too_deep_for_the_floor_is_refused_before_depositing():
+    cfg = load(Path(__file__).parents[1] / "config" / "simulate" / "paper_thick_rugged.toml")
+    Run(cfg)  # 1.5 km deep: fits
+    cfg.geometry.floor_depth = 1200.0  # measured: batch 3 hit the floor while rising at 1.2 km
+    with pytest.raises(MelangeError, match="batch 3 of 3 needs .* below sea level"):
+        Run(cfg)
 
 
 def test_cli_run_summary_plots_and_resume(tiny, tmp_path):
