@@ -17,7 +17,7 @@ Usage::
 ``run`` writes ``<work>/<name>.toml``, ``<name>.nc``, ``<name>/`` (figures, summary.json, log) and
 skips runs whose run file is complete.  ``report`` writes ``benchmarks/results/simulate_validation.csv``,
 ``simulate_validation.md`` and figures ``simulate_fig5a.png``, ``simulate_fig5b.png``,
-``simulate_study.png`` and ``simulate_<name>_views.png``.
+``simulate_study.png``, ``simulate_thickness.png`` and ``simulate_<name>_views.png``.
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ import shutil
 import subprocess
 import sys
 import time
+import warnings
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -134,8 +135,35 @@ def load_runs(work: Path) -> dict:
     return out
 
 
+def steady_profile(rec: dict, key: str = "H_x") -> tuple[np.ndarray, np.ndarray]:
+    """Interval centres (m from the terminus) and the steady-window mean of a profile: thickness
+    ``H_x`` (m) or along-fjord speed ``u_x`` (m/s)."""
+    s = rec["series"]
+    w0, w1 = rec["summary"].get("steady_window_days", [5.0, 15.0])
+    days = np.asarray(s["days"])
+    sel = (np.asarray(s["phase"]) == 2) & (days >= w0) & (days <= w1)
+    edges = np.asarray(rec["x_edges"])
+    xc = 0.5 * (edges[:-1] + edges[1:])
+    hx = np.asarray(rec["profiles"][key], float)
+    if not sel.any() or hx.size == 0:
+        return xc, np.full(xc.size, np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return xc, np.nanmean(hx[sel], axis=0)
+
+
 def row_of(name: str, rec: dict) -> dict:
     s, cfg = rec["summary"], rec["config"]
+    xc, hx = steady_profile(rec)
+    have = np.isfinite(hx)
+
+    xu, ux = steady_profile(rec, "u_x")
+    near = np.isfinite(ux) & (xu <= 1000.0)
+    dudx = float(np.polyfit(xu[near], ux[near], 1)[0]) if near.sum() > 3 else None
+
+    def h_at(d):
+        return float(np.interp(d, xc[have], hx[have])) if have.any() and xc[have].max() >= d else None
+
     return {
         "run": name,
         "group": RUNS[name][0],
@@ -169,9 +197,12 @@ def row_of(name: str, rec: dict) -> dict:
         "eq5_phi0_1.0": s.get("eq5_F_W_phi0_1.0"),
         "within_eq5_bounds": s.get("within_eq5_bounds"),
         "thickness_slope_m_per_km": s.get("thickness_slope_m_per_km"),
-        "H_at_0.1km": s.get("thickness_profile_m", {}).get("100"),
-        "H_at_1km": s.get("thickness_profile_m", {}).get("1000"),
-        "H_at_2km": s.get("thickness_profile_m", {}).get("2000"),
+        "dudx_first_km_per_s": dudx,
+        "u_at_terminus_m_day": float(ux[np.isfinite(ux)][0] * 86400) if np.isfinite(ux).any() else None,
+        "H_at_0.1km": h_at(100.0),
+        "H_at_1km": h_at(1000.0),
+        "H_at_2km": h_at(2000.0),
+        "H_at_4km": h_at(4000.0),
     }
 
 
@@ -211,7 +242,8 @@ def cmd_report(args) -> None:
         w.writerows(rows)
     head = (
         "| run | N | shape | walls | E (MPa) | dt (s) | S | wall time | ms/step | F/W (10^6 N/m) "
-        "| H0 (m) | phi0 | F/W / Eq.5 | Eq.5 at phi0 0.5 / 1.0 (10^6 N/m) | dH/dx (m/km) | status |"
+        "| H0 (m) | phi0 | F/W / Eq.5 | Eq.5 at phi0 0.5 / 1.0 (10^6 N/m) | H at 0.1 / 1 / 2 km (m) "
+        "| status |"
     )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in rows:
@@ -222,7 +254,8 @@ def cmd_report(args) -> None:
             f"{_mega(r['F_W_mean'])} ± {_mega(r['F_W_std'])} | {_fmt(r['H0_mean'], '.0f')} | "
             f"{_fmt(r['phi0_mean'], '.2f')} | {_fmt(r['F_W_over_eq5'], '.2f')} | "
             f"{_mega(r['eq5_phi0_0.5'])} / {_mega(r['eq5_phi0_1.0'])} | "
-            f"{_fmt(r['thickness_slope_m_per_km'], '.1f')} | {r['status']} |"
+            f"{_fmt(r['H_at_0.1km'], '.0f')} / {_fmt(r['H_at_1km'], '.0f')} / {_fmt(r['H_at_2km'], '.0f')} | "
+            f"{r['status']} |"
         )
     study = [r for r in rows if r["F_W_vs_reference"] is not None]
     if study:
@@ -231,15 +264,16 @@ def cmd_report(args) -> None:
             f"Study, against `{STUDY_REFERENCE}` (the slowest terminus):",
             "",
             "| run | S | dt (s) | E (MPa) | nominal I | wall time | F/W (10^6 N/m) | change in F/W "
-            "| H0 (m) |",
-            "|---|---|---|---|---|---|---|---|---|",
+            "| H0 (m) | F/W / Eq.5 | du/dx, first km (1/day) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for r in sorted(study, key=lambda r: (r["speedup"], r["dt_s"])):
             lines.append(
                 f"| {r['run']} | {r['speedup']:g} | {r['dt_s']:g} | {r['youngs_modulus_pa'] / 1e6:g} | "
                 f"{_fmt(r['inertial_number_nominal'], '.1e')} | {_fmt(r['wall_time_s'] / 60, '.1f')} min | "
                 f"{_mega(r['F_W_mean'])} ± {_mega(r['F_W_std'])} | {100 * r['F_W_vs_reference']:+.1f} % | "
-                f"{_fmt(r['H0_mean'], '.0f')} |"
+                f"{_fmt(r['H0_mean'], '.0f')} | {_fmt(r['F_W_over_eq5'], '.2f')} | "
+                f"{_fmt(r['dudx_first_km_per_s'] * 86400 if r['dudx_first_km_per_s'] else None, '.3f')} |"
             )
     (RESULTS / "simulate_validation.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
@@ -262,7 +296,8 @@ def cmd_report(args) -> None:
         ax.set_xlabel("terminus-equivalent time (days)")
         ax.set_ylabel("F/W (10$^6$ N/m)")
         ax.set_title("paper scale (10,900 icebergs)" if prefix == "paper_thick" else "reduced scale (3,692)")
-        ax.legend(fontsize=8)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(RESULTS / "simulate_fig5a.png", dpi=120)
     plt.close(fig)
@@ -273,7 +308,7 @@ def cmd_report(args) -> None:
     for phi, ls in ((0.5, ":"), (1.0, "--")):
         ax.plot(h, eq5_force(phi, h) / 1e6, "k" + ls, label=f"Eq. 5, phi0 = {phi}")
     for r in rows:
-        if not r["F_W_mean"] or r["group"] != "validation":
+        if not r["F_W_mean"] or r["group"] == "study":
             continue
         ax.errorbar(
             r["H0_mean"],
@@ -290,6 +325,20 @@ def cmd_report(args) -> None:
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(RESULTS / "simulate_fig5b.png", dpi=120)
+    plt.close(fig)
+
+    # thickness decreasing seaward: steady H(x)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for n, rec in runs.items():
+        if RUNS[n][0] in ("validation", "stiffness", "shape"):
+            xc, hx = steady_profile(rec)
+            ax.plot(xc / 1000, hx, "-" if rec["config"]["geometry"]["walls"] == "rugged" else "--", label=n)
+    ax.set_xlim(0, 6)
+    ax.set_xlabel("distance from the terminus (km)")
+    ax.set_ylabel("steady thickness H(x) (m)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(RESULTS / "simulate_thickness.png", dpi=120)
     plt.close(fig)
 
     if study:
