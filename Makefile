@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 SCENE  := sample_data/scene_small
 DEMO   := demo_output
 
-.PHONY: venv demo test bench bench-campaign campaign catalogs campaign-catalogs lint clean
+.PHONY: venv demo test bench bench-campaign bench-simulate simulate-validation campaign catalogs campaign-catalogs lint clean
 
 # Batch catalogs: one per terminus config, in parallel with `make -j`, then the summary.
 TERMINI  ?= config/termini
@@ -65,6 +65,15 @@ campaign-catalogs: campaign
 
 bench-campaign: $(STAMP)
 	$(BIN)/python benchmarks/bench_campaign.py
+
+# The DEM engine against LAMMPS (pip install '.[bench]' for the reference engine), and the
+# simulator's validation runs (about 2.5 h on 2 cores) with their report.
+bench-simulate: $(STAMP)
+	$(BIN)/python benchmarks/bench_simulate.py
+
+simulate-validation: $(STAMP)
+	$(BIN)/python benchmarks/sim_validation.py run --jobs 2
+	$(BIN)/python benchmarks/sim_validation.py report
 
 lint: $(STAMP)
 	$(BIN)/ruff check melange_cli tests benchmarks

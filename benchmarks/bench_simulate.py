@@ -111,13 +111,46 @@ def worker(mode: str, n: int, steps: int, threads: int) -> dict:
     }
 
 
+def core_packing(e, box: float, mode: str, samples: int = 200_000) -> float:
+    """Solid fraction of the true iceberg shapes (cubes, or the spheres in sphere mode) in the core of
+    a settled box: one iceberg size from the walls and floor, up to the median centre height.
+    Monte Carlo points tested against the nearest centres (oriented cubes via their quaternions)."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(2)
+    zc = float(np.median(e.pos[:, 2]))
+    lo, hi = np.array([A, A, A]), np.array([box - A, box - A, zc])
+    pts = lo + rng.random((samples, 3)) * (hi - lo)
+    tree = cKDTree(e.pos)
+    if mode == "sphere":
+        d, _ = tree.query(pts, k=1)
+        return float(np.mean(d <= e.srad[0]))
+    reach = 0.5 * np.sqrt(3) * A
+    d, idx = tree.query(pts, k=8, distance_upper_bound=reach)
+    ok = np.isfinite(d)
+    idx = np.where(ok, idx, 0)
+    w, x, y, z = e.quat[idx].transpose(2, 0, 1)
+    rot = np.stack(  # rows of R (body -> world); local = R^T (p - c)
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
+    rel = pts[:, None, :] - e.pos[idx]
+    local = np.einsum("nkji,nkj->nki", rot, rel)
+    inside = ok & (np.abs(local).max(-1) <= 0.5 * A)
+    return float(np.mean(inside.any(1)))
+
+
 def packing(mode: str, n: int = 400) -> dict:
-    """Packing density of a box of equal icebergs settled under gravity on a floor (no water)."""
+    """Packing density of a box of equal icebergs settled under weak gravity on a floor (no water)."""
     sys.path.insert(0, str(ROOT))
     from melange_cli.simulate.engine import Engine, Walls, random_quaternions
 
     rng = np.random.default_rng(1)
-    L = 6 * A
+    L = 10 * A
     ext = 1.1 * (D if mode == "sphere" else A * np.sqrt(3))
     per = int(L // ext) ** 2
     nl = int(np.ceil(n / per))
@@ -128,7 +161,7 @@ def packing(mode: str, n: int = 400) -> dict:
         .reshape(3, -1)
         .T[:n]
     )
-    pos = (g + 0.5) * ext + rng.normal(0, 0.02 * ext, (n, 3))
+    pos = (g + 0.5) * ext + rng.uniform(-0.04, 0.04, (n, 3)) * ext  # jitter: no crystal stacking
     walls = Walls(terminus=True, x_t=0.0, end=True, x_e=L, side=True, width=L, floor=True, z_floor=0.0)
     e = Engine(
         np.full(n, A),
@@ -139,26 +172,26 @@ def packing(mode: str, n: int = 400) -> dict:
         buoyancy="off",
         drag=0.0,
         E=1e8,
-        dt=0.01,
+        dt=0.015,
         walls=walls,
         mu_p=0.3,
         mu_w=0.0,
-        g=9.81,
+        g=0.0981,  # g / 100: the pile's weight then leaves overlaps of a few % of r at E = 100 MPa
     )
-    e.set_settling_damping(1.0)
+    e.set_settling_damping(20.0)  # terminal speed g tau = 2 m/s
     t0 = time.perf_counter()
-    for _ in range(80):
+    for _ in range(300):
         e.step(250)
-        if e.health()[1] < 1e-3 and e.time > 20:
+        if e.health()[1] < 1e-3 and e.time > 300:
             break
-    hh = e.half_height()
-    top = np.sort(e.pos[:, 2] + hh)[-int(0.1 * n) :].mean()  # mean of the top 10 %
-    phi = n * A**3 / (L * L * top)
+    phi = core_packing(e, L, mode)
     return {
         "mode": mode,
         "n": n,
         "phi": float(phi),
         "settle_wall_s": time.perf_counter() - t0,
+        "settle_sim_s": e.time,
+        "max_speed_end": e.health()[1],
         "max_overlap": e.max_overlap(),
     }
 
@@ -365,13 +398,15 @@ def main() -> None:
     if pack:
         lines += [
             "",
-            "Packing density of 400 equal icebergs (a = 35.4 m) settled in a 212 m box (no water):",
+            "Packing density of 400 equal icebergs (a = 35.4 m, mu = 0.3) settled under g/100 in a 354 m box "
+            "(no water), measured by Monte Carlo on the true shapes in the core of the box:",
             "",
         ]
         for p in pack:
             lines.append(
-                f"- {p['mode']}: phi = {p['phi']:.3f} (settling {p['settle_wall_s']:.0f} s wall, max overlap "
-                f"{p['max_overlap']:.3f})"
+                f"- {p['mode']}: phi = {p['phi']:.3f} (settling {p['settle_sim_s']:.0f} s simulated, "
+                f"{p['settle_wall_s']:.0f} s wall, max speed at the end {p['max_speed_end']:.1e} m/s, max "
+                f"overlap {p['max_overlap']:.3f})"
             )
     (RESULTS / "simulate_bench.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
