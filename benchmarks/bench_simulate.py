@@ -11,7 +11,7 @@ Usage::
     .venv/bin/python benchmarks/bench_simulate.py                      # full: N = 1k, 4k, 15k
     .venv/bin/python benchmarks/bench_simulate.py --n 1000 --steps 50  # quick
 
-Writes ``benchmarks/results/simulate.csv`` and ``benchmarks/results/simulate_bench.md``.
+Writes ``benchmarks/results/simulate.csv``, ``simulate_bench.md`` and ``simulate_packing.{csv,md}``.
 """
 
 from __future__ import annotations
@@ -265,6 +265,45 @@ def lammps(n: int, steps: int, ranks: int) -> dict | None:
     }
 
 
+def run_packing(modes: list[str]) -> None:
+    """Packing density of each contact mode (one subprocess each); writes simulate_packing.{csv,md}."""
+    pack = []
+    for mode in modes:
+        out = subprocess.run(
+            [sys.executable, __file__, "--packing-worker", mode],
+            capture_output=True,
+            text=True,
+            env=dict(os.environ, NUMBA_NUM_THREADS="1"),
+        )
+        if out.returncode != 0:
+            print(out.stderr[-2000:], file=sys.stderr)
+            continue
+        pack.append(json.loads(out.stdout.strip().splitlines()[-1]))
+        print(f"packing {mode}: phi = {pack[-1]['phi']:.3f}", flush=True)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    with open(RESULTS / "simulate_packing.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(pack[0]))
+        w.writeheader()
+        w.writerows(pack)
+    lines = [
+        f"# packing density of the contact modes ({time.strftime('%Y-%m-%d %H:%M')})",
+        "",
+        "400 equal icebergs (a = 35.4 m, mu = 0.3) settled under g/100 in a 354 m box (no water), "
+        "measured by Monte Carlo on the true shapes (cubes; spheres in sphere mode) in the core of the "
+        "box (one size from walls and floor, up to the median centre height).",
+        "",
+        "| mode | phi | settled after (simulated s) | end max speed (m/s) | max overlap (r) | wall s |",
+        "|---|---|---|---|---|---|",
+    ]
+    for p in pack:
+        lines.append(
+            f"| {p['mode']} | {p['phi']:.3f} | {p['settle_sim_s']:.0f} | {p['max_speed_end']:.1e} | "
+            f"{p['max_overlap']:.3f} | {p['settle_wall_s']:.0f} |"
+        )
+    (RESULTS / "simulate_packing.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", default="1000,4000,15000")
@@ -273,6 +312,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--no-lammps", action="store_true")
     ap.add_argument("--no-packing", action="store_true")
+    ap.add_argument("--packing-only", action="store_true", help="only the packing measurement")
     ap.add_argument("--worker", nargs=4, metavar=("MODE", "N", "STEPS", "THREADS"))
     ap.add_argument("--packing-worker", metavar="MODE")
     args = ap.parse_args()
@@ -282,6 +322,9 @@ def main() -> None:
         return
     if args.packing_worker:
         print(json.dumps(packing(args.packing_worker)))
+        return
+    if args.packing_only:
+        run_packing(args.modes.split(","))
         return
     rows = []
     load0 = os.getloadavg()
@@ -321,18 +364,8 @@ def main() -> None:
                     f"{r['particle_steps_per_s']:10.3g} particle-steps/s",
                     flush=True,
                 )
-    pack = []
     if not args.no_packing:
-        for mode in args.modes.split(","):
-            out = subprocess.run(
-                [sys.executable, __file__, "--packing-worker", mode],
-                capture_output=True,
-                text=True,
-                env=dict(os.environ, NUMBA_NUM_THREADS="1"),
-            )
-            if out.returncode == 0:
-                pack.append(json.loads(out.stdout.strip().splitlines()[-1]))
-                print(f"packing {mode}: phi = {pack[-1]['phi']:.3f}", flush=True)
+        run_packing(args.modes.split(","))
     RESULTS.mkdir(parents=True, exist_ok=True)
     with open(RESULTS / "simulate.csv", "w", newline="") as f:
         w = csv.writer(f)
@@ -394,19 +427,6 @@ def main() -> None:
             lines.append(
                 f"- {r['mode']} N={r['n']} threads={r['threads']}: {t}; pairs {r['pairs']}, "
                 f"contacts {r['contacts']}, builds {r['builds']}"
-            )
-    if pack:
-        lines += [
-            "",
-            "Packing density of 400 equal icebergs (a = 35.4 m, mu = 0.3) settled under g/100 in a 354 m box "
-            "(no water), measured by Monte Carlo on the true shapes in the core of the box:",
-            "",
-        ]
-        for p in pack:
-            lines.append(
-                f"- {p['mode']}: phi = {p['phi']:.3f} (settling {p['settle_sim_s']:.0f} s simulated, "
-                f"{p['settle_wall_s']:.0f} s wall, max speed at the end {p['max_speed_end']:.1e} m/s, max "
-                f"overlap {p['max_overlap']:.3f})"
             )
     (RESULTS / "simulate_bench.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -304,7 +304,7 @@ def cmd_report(args) -> None:
 
     # Fig. 5b: steady F/W against H0 with Eq. 5 at phi0 = 0.5 and 1.0
     fig, ax = plt.subplots(figsize=(6.5, 4.8))
-    h = np.linspace(0, 1.15 * max((r["H0_mean"] or 0) for r in rows), 100)
+    h = np.geomspace(50.0, 1.3 * max((r["H0_mean"] or 0) for r in rows), 100)
     for phi, ls in ((0.5, ":"), (1.0, "--")):
         ax.plot(h, eq5_force(phi, h) / 1e6, "k" + ls, label=f"Eq. 5, phi0 = {phi}")
     for r in rows:
@@ -320,6 +320,8 @@ def cmd_report(args) -> None:
             mfc="none" if r["shape"] == "cube" else None,
             label=f"{r['run']} (phi0 {r['phi0_mean']:.2f})",
         )
+    ax.set_xscale("log")
+    ax.set_yscale("log")
     ax.set_xlabel("steady H0 (m)")
     ax.set_ylabel("steady F/W (10$^6$ N/m)")
     ax.legend(fontsize=7)

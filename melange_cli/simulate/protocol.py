@@ -104,9 +104,10 @@ def overlap_check(cfg: SimConfig) -> dict:
 
     The skeleton stress at sea level is ``P = rho_i (1 - rho_i/rho_w) g phi H`` (paper Eq. 2), and
     ``phi H`` is the ice volume per fjord area, known before any step.  A smallest iceberg carries
-    ``P a^2`` through one face and one Hertz contact of two equal spheres (clump spheres in cube mode).  Its overlap, times :data:`FORCE_CHAIN_OVERLAP_FACTOR`, is the predicted largest
-    overlap; a prediction beyond ``max_overlap_fraction`` is refused (the run would stop on the
-    overlap guard), with the Young's modulus that would pass.
+    ``P a^2`` through one face and one Hertz contact of two equal spheres (clump spheres in cube
+    mode).  Its overlap, times :data:`FORCE_CHAIN_OVERLAP_FACTOR`, is the predicted largest overlap;
+    a prediction beyond ``max_overlap_fraction`` is refused (the run would stop on the overlap
+    guard), with the Young's modulus that would pass.
     """
     p, g, c, w, nu = cfg.particles, cfg.geometry, cfg.contact, cfg.water, cfg.numerics
     a, _ = cfg.size_classes()
