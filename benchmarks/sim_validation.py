@@ -304,7 +304,8 @@ def cmd_report(args) -> None:
 
     # Fig. 5b: steady F/W against H0 with Eq. 5 at phi0 = 0.5 and 1.0
     fig, ax = plt.subplots(figsize=(6.5, 4.8))
-    h = np.geomspace(50.0, 1.3 * max((r["H0_mean"] or 0) for r in rows), 100)
+    h0s = [r["H0_mean"] for r in rows if r["H0_mean"]]
+    h = np.geomspace(0.8 * min(h0s), 1.3 * max(h0s), 100)
     for phi, ls in ((0.5, ":"), (1.0, "--")):
         ax.plot(h, eq5_force(phi, h) / 1e6, "k" + ls, label=f"Eq. 5, phi0 = {phi}")
     for r in rows:
