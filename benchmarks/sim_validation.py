@@ -75,6 +75,14 @@ RUNS = {
     "reduced_E26_S400": ("study", RED, SOFT),
     "reduced_E26_S800": ("study", RED, SOFT | {"protocol.speedup": 800.0}),
     "reduced_E26_dt0.01": ("study", RED, SOFT | {"numerics.dt": 0.01}),
+    # the real (unscaled) drag on every motion: does dividing the horizontal drag by S cause the
+    # dependence on S?
+    "reduced_E26_S200_realdrag": (
+        "study",
+        RED,
+        SOFT | {"protocol.speedup": 200.0, "protocol.speedup_scales_drag": False},
+    ),
+    "reduced_E26_S400_realdrag": ("study", RED, SOFT | {"protocol.speedup_scales_drag": False}),
 }
 # the study's reference: the most faithful of the soft reduced straight runs (slowest terminus)
 STUDY_REFERENCE = "reduced_E26_S100"
