@@ -202,6 +202,18 @@ class SimConfig:
         return int(self.class_counts().sum())
 
     @property
+    def clear_width(self) -> float:
+        """Fjord width between the walls, less the rugged bulges on both sides (m)."""
+        g = self.geometry
+        return g.width - (2 * g.bulge_thickness if g.walls == "rugged" else 0.0)
+
+    @property
+    def smallest_size(self) -> float:
+        """Side (m) of the smallest iceberg class that has icebergs."""
+        a, cnt = self.size_classes()[0], self.class_counts()
+        return float(a[cnt > 0].min()) if np.any(cnt > 0) else float(a.min())
+
+    @property
     def terminus_speed(self) -> float:
         """Imposed terminus speed including the speed-up (m/s)."""
         return self.protocol.terminus_velocity * self.protocol.speedup / 86400.0
@@ -356,7 +368,7 @@ def validate(cfg: SimConfig, path=None) -> None:
     if g.bulge_size >= g.bulge_spacing:
         bad(f"geometry.bulge_size {g.bulge_size:g} m must be below bulge_spacing {g.bulge_spacing:g} m")
     amax = float(a.max())
-    clear = g.width - (2 * g.bulge_thickness if g.walls == "rugged" else 0.0)
+    clear = cfg.clear_width
     if clear <= amax * math.sqrt(3):
         bad(
             f"fjord width {g.width:g} m (clear width {clear:g} m) is narrower than the largest iceberg "

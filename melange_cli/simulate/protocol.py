@@ -59,9 +59,7 @@ def timestep_check(cfg: SimConfig) -> dict:
     dt must be within ``dt_safe_fraction`` of min(Rayleigh, Hertz contact duration) and within the
     Verlet stability limit of a contact at the overlap guard (see :func:`.engine.critical_timestep`).
     """
-    a, _ = cfg.size_classes()
-    cnt = cfg.class_counts()
-    amin = float(a[cnt > 0].min()) if np.any(cnt > 0) else float(a.min())
+    amin = cfg.smallest_size
     nu = cfg.numerics
     crit = critical_timestep(
         amin,
@@ -112,9 +110,8 @@ def overlap_check(cfg: SimConfig) -> dict:
     p, g, c, w, nu = cfg.particles, cfg.geometry, cfg.contact, cfg.water, cfg.numerics
     a, _ = cfg.size_classes()
     cnt = cfg.class_counts()
-    amin = float(a[cnt > 0].min())
-    clear = g.width - (2 * g.bulge_thickness if g.walls == "rugged" else 0.0)
-    ice_per_area = float(np.sum(cnt * a**3)) / (g.length * clear)
+    amin = cfg.smallest_size
+    ice_per_area = float(np.sum(cnt * a**3)) / (g.length * cfg.clear_width)
     pressure = p.density * (1 - p.density / w.density) * w.gravity * ice_per_area
     # randomly oriented clumps touch edge to edge: one clump-sphere pair carries the face load
     r = (3 * amin**3 / (4 * math.pi)) ** (1 / 3) if p.shape == "sphere" else amin / (2 * p.clump_per_edge)
@@ -303,7 +300,7 @@ class Run:
             # pile still loose from the rise packs at ~0.4 (measured: 0.50 after 2 of 3 paper batches)
             a = self.sizes_all
             g = cfg.geometry
-            clear = g.width - (2 * g.bulge_thickness if g.walls == "rugged" else 0.0)
+            clear = cfg.clear_width
             draft_tot = (
                 float(np.sum(a**3))
                 / (min(cfg.particles.initial_packing, RISING_PILE_PACKING) * g.length * clear)
@@ -683,9 +680,7 @@ class Run:
         if hasattr(self, "x_edges") and self.profiles["H_x"]:
             hx = np.array(self.profiles["H_x"])
             if sel.any():
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", RuntimeWarning)
-                    prof = np.nanmean(hx[sel], axis=0)
+                prof = np.nanmean(hx[sel], axis=0)  # make_summary silences empty-bin warnings
                 xc = 0.5 * (self.x_edges[:-1] + self.x_edges[1:])
                 # the seaward thickness gradient over the first 2 km of the melange (or its length)
                 reach = min(2000.0, out.get("length_mean_m", 2000.0))
