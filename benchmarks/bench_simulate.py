@@ -56,7 +56,14 @@ def shape_of(mode: str) -> tuple[str, int]:
     return ("sphere", 2) if mode == "sphere" else ("cube", 3 if mode == "cube3" else 2)
 
 
-def worker(mode: str, n: int, steps: int, threads: int) -> dict:
+def worker(mode: str, n: int, steps: int, threads: int, physics: str = "full") -> dict:
+    """ms per step of our engine on the benchmark lattice.
+
+    ``physics = "full"``: what a melange run computes (gravity, surrogate buoyancy, drag, terminus,
+    side walls and floor; small random offsets and velocities, so the lattice moves and the
+    neighbour list is rebuilt); ``"bare"``: the LAMMPS input's system (contacts only, the exact
+    lattice at rest), for the like-for-like ratio.
+    """
     sys.path.insert(0, str(ROOT))
     from melange_cli.simulate.engine import Engine, Walls
 
@@ -65,29 +72,35 @@ def worker(mode: str, n: int, steps: int, threads: int) -> dict:
     pos = lattice(n, spacing)
     n = pos.shape[0]
     rng = np.random.default_rng(0)
-    pos += rng.normal(0, 0.05, pos.shape)
-    walls = Walls(
-        terminus=True,
-        x_t=0.0,
-        side=True,
-        width=float(pos[:, 1].max() + 200),
-        floor=True,
-        z_floor=float(pos[:, 2].min() - 200),
-        end=False,
-    )
+    full = physics == "full"
+    if full:
+        pos += rng.normal(0, 0.05, pos.shape)
+        walls = Walls(
+            terminus=True,
+            x_t=0.0,
+            side=True,
+            width=float(pos[:, 1].max() + 200),
+            floor=True,
+            z_floor=float(pos[:, 2].min() - 200),
+            end=False,
+        )
+    else:
+        walls = Walls(terminus=False, side=False, floor=False, end=False)
     e = Engine(
         np.full(n, A),
         pos,
         shape=shape,
         clump_per_edge=clump,
-        buoyancy="surrogate",
+        buoyancy="surrogate" if full else "off",
         buoyancy_every=50,
-        drag=0.5,
+        drag=0.5 if full else 0.0,
+        gravity=None if full else (0.0, 0.0, 0.0),
         dt=0.05,
         walls=walls,
         threads=threads,
     )
-    e.vel[:] = rng.normal(0, 0.01, (n, 3))
+    if full:
+        e.vel[:] = rng.normal(0, 0.01, (n, 3))
     e.step(20)
     for k in e.counters.timers:
         e.counters.timers[k] = 0.0
@@ -98,6 +111,7 @@ def worker(mode: str, n: int, steps: int, threads: int) -> dict:
     return {
         "engine": "melange",
         "mode": mode,
+        "physics": physics,
         "n": n,
         "threads": threads,
         "steps": steps,
@@ -313,12 +327,12 @@ def main() -> None:
     ap.add_argument("--no-lammps", action="store_true")
     ap.add_argument("--no-packing", action="store_true")
     ap.add_argument("--packing-only", action="store_true", help="only the packing measurement")
-    ap.add_argument("--worker", nargs=4, metavar=("MODE", "N", "STEPS", "THREADS"))
+    ap.add_argument("--worker", nargs=5, metavar=("MODE", "N", "STEPS", "THREADS", "PHYSICS"))
     ap.add_argument("--packing-worker", metavar="MODE")
     args = ap.parse_args()
     if args.worker:
-        mode, n, steps, threads = args.worker
-        print(json.dumps(worker(mode, int(n), int(steps), int(threads))))
+        mode, n, steps, threads, physics = args.worker
+        print(json.dumps(worker(mode, int(n), int(steps), int(threads), physics)))
         return
     if args.packing_worker:
         print(json.dumps(packing(args.packing_worker)))
@@ -328,42 +342,49 @@ def main() -> None:
         return
     rows = []
     load0 = os.getloadavg()
+    lammps_missing = args.no_lammps
+
+    def ours(mode: str, n: int, th: int, physics: str) -> None:
+        env = dict(os.environ, NUMBA_NUM_THREADS=str(th))
+        out = subprocess.run(
+            [sys.executable, __file__, "--worker", mode, str(n), str(args.steps), str(th), physics],
+            env=env,
+            capture_output=True,
+            text=True,
+        )
+        if out.returncode != 0:
+            print(out.stderr[-2000:], file=sys.stderr)
+            return
+        r = json.loads(out.stdout.strip().splitlines()[-1])
+        rows.append(r)
+        print(
+            f"melange {mode:6s} {physics:4s} N={n:6d} threads={th}: {r['ms_per_step']:8.2f} ms/step "
+            f"{r['particle_steps_per_s']:10.3g} particle-steps/s",
+            flush=True,
+        )
+
+    # the sphere rows and LAMMPS back to back for each N and thread count, so that the ratio
+    # compares runs made in the same minute of this shared machine
     for mode in args.modes.split(","):
         for n in map(int, args.n.split(",")):
             for th in map(int, args.threads.split(",")):
-                env = dict(os.environ, NUMBA_NUM_THREADS=str(th))
-                out = subprocess.run(
-                    [sys.executable, __file__, "--worker", mode, str(n), str(args.steps), str(th)],
-                    env=env,
-                    capture_output=True,
-                    text=True,
-                )
-                if out.returncode != 0:
-                    print(out.stderr[-2000:], file=sys.stderr)
+                for physics in ("bare", "full") if mode == "sphere" else ("full",):
+                    ours(mode, n, th, physics)
+                if mode != "sphere" or lammps_missing:
                     continue
-                r = json.loads(out.stdout.strip().splitlines()[-1])
-                rows.append(r)
-                print(
-                    f"melange {mode:6s} N={n:6d} threads={th}: {r['ms_per_step']:8.2f} ms/step "
-                    f"{r['particle_steps_per_s']:10.3g} particle-steps/s",
-                    flush=True,
-                )
-    if not args.no_lammps:
-        for n in map(int, args.n.split(",")):
-            for ranks in map(int, args.threads.split(",")):
-                r = lammps(n, args.steps * 5, ranks)
+                r = lammps(n, args.steps * 5, th)
                 if r is None:
                     print("LAMMPS not installed (pip install 'lammps[mpi]'); skipped", flush=True)
-                    break
-                if "error" in r:
+                    lammps_missing = True
+                elif "error" in r:
                     print(f"LAMMPS failed: {r['error']}", flush=True)
-                    continue
-                rows.append(r)
-                print(
-                    f"lammps sphere N={r['n']:6d} ranks={ranks}:   {r['ms_per_step']:8.2f} ms/step "
-                    f"{r['particle_steps_per_s']:10.3g} particle-steps/s",
-                    flush=True,
-                )
+                else:
+                    rows.append(r)
+                    print(
+                        f"lammps sphere N={r['n']:6d} ranks={th}:   {r['ms_per_step']:8.2f} ms/step "
+                        f"{r['particle_steps_per_s']:10.3g} particle-steps/s",
+                        flush=True,
+                    )
     if not args.no_packing:
         run_packing(args.modes.split(","))
     RESULTS.mkdir(parents=True, exist_ok=True)
@@ -373,6 +394,7 @@ def main() -> None:
             [
                 "engine",
                 "mode",
+                "physics",
                 "n",
                 "threads_or_ranks",
                 "steps",
@@ -391,6 +413,7 @@ def main() -> None:
                 [
                     r["engine"],
                     r["mode"],
+                    r.get("physics", "bare"),
                     r["n"],
                     r["threads"],
                     r["steps"],
@@ -405,8 +428,13 @@ def main() -> None:
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, load average at "
         f"start {load0[0]:.1f} / end {os.getloadavg()[0]:.1f} (shared machine: other jobs were running)",
         "",
-        "| engine | mode | N | threads/ranks | ms/step | particle-steps/s | vs LAMMPS |",
-        "|---|---|---|---|---|---|---|",
+        "physics: bare = the LAMMPS input's system (Hertz contacts only, the lattice at rest); full =",
+        "what a melange run computes (plus gravity, buoyancy, drag, terminus, side walls, floor; the",
+        "lattice moves and the neighbour list is rebuilt). Each sphere row ran in the same minute as its",
+        "LAMMPS row.",
+        "",
+        "| engine | mode | physics | N | threads/ranks | ms/step | particle-steps/s | vs LAMMPS |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     lam = {(r["n"], r["threads"]): r["ms_per_step"] for r in rows if r["engine"] == "lammps"}
     for r in rows:
@@ -417,7 +445,8 @@ def main() -> None:
             else ""
         )
         lines.append(
-            f"| {r['engine']} | {r['mode']} | {r['n']} | {r['threads']} | {r['ms_per_step']:.2f} | "
+            f"| {r['engine']} | {r['mode']} | {r.get('physics', 'bare')} | {r['n']} | {r['threads']} | "
+            f"{r['ms_per_step']:.2f} | "
             f"{r['particle_steps_per_s']:.3g} | {ratio} |"
         )
     lines += ["", "Timing breakdown (melange, ms/step): "]
@@ -425,7 +454,7 @@ def main() -> None:
         if r["engine"] == "melange":
             t = ", ".join(f"{k} {v:.2f}" for k, v in r["timers_ms_per_step"].items())
             lines.append(
-                f"- {r['mode']} N={r['n']} threads={r['threads']}: {t}; pairs {r['pairs']}, "
+                f"- {r['mode']} {r['physics']} N={r['n']} threads={r['threads']}: {t}; pairs {r['pairs']}, "
                 f"contacts {r['contacts']}, builds {r['builds']}"
             )
     (RESULTS / "simulate_bench.md").write_text("\n".join(lines) + "\n")

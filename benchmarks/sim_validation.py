@@ -6,12 +6,13 @@ Runs, each a ``melange simulate`` subprocess on a run config from ``config/simul
   L = 3 km) and the reduced-scale one (3,692 half-size icebergs, 400 m x 800 m), straight and rugged;
 * ``stiffness``: the paper-scale straight run at a third of the contact modulus;
 * ``shape``: sphere against cube (2x2x2 clump) contacts in a thinner reduced-scale pile;
+* ``cube``: the thick reduced-scale pile with straight walls and cube (2x2x2 clump) contacts;
 * ``study``: the reduced straight run with softer contacts (26 MPa) at speed-ups 100-800 and a
   halved dt, to measure what each choice does to the steady F/W against the slowest terminus.
 
 Usage::
 
-    .venv/bin/python benchmarks/sim_validation.py run [--set validation|stiffness|shape|study|all] [--jobs 2]
+    .venv/bin/python benchmarks/sim_validation.py run [--set GROUP|all] [--jobs 2]
     .venv/bin/python benchmarks/sim_validation.py report
 
 ``run`` writes ``<work>/<name>.toml``, ``<name>.nc``, ``<name>/`` (figures, summary.json, log) and
@@ -46,6 +47,12 @@ WORK = ROOT / "benchmarks" / "data" / "simulate"
 CFG = ROOT / "config" / "simulate"
 SOFT = {"contact.youngs_modulus": 2.6e7, "numerics.dt": 0.02}  # 10 x Table 1, the study's stiffness
 RED = "reduced_thick_straight.toml"
+CUBE = {  # 2x2x2 clump contacts: spheres of a/4, so E is raised to pass the overlap check
+    "particles.shape": "cube",
+    "contact.youngs_modulus": 1.2e8,
+    "numerics.dt": 0.013,
+    "numerics.threads": 1,
+}
 
 # name -> (group, base config, overrides)
 RUNS = {
@@ -70,6 +77,9 @@ RUNS = {
             "numerics.threads": 1,
         },
     ),
+    # cube (2x2x2 clump) contacts in the thick reduced pile: does the contact shape close the
+    # straight-wall shortfall?  Clump spheres are a/4, so E is raised to pass the overlap check.
+    "reduced_cube_straight": ("cube", RED, CUBE),
     "reduced_E26_S100": ("study", RED, SOFT | {"protocol.speedup": 100.0}),
     "reduced_E26_S200": ("study", RED, SOFT | {"protocol.speedup": 200.0}),
     "reduced_E26_S400": ("study", RED, SOFT),
@@ -384,7 +394,8 @@ def cmd_report(args) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("command", choices=("run", "report"))
-    ap.add_argument("--set", default="all", choices=("validation", "stiffness", "shape", "study", "all"))
+    groups = sorted({g for g, _, _ in RUNS.values()})
+    ap.add_argument("--set", default="all", choices=(*groups, "all"))
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--work", default=str(WORK))
     args = ap.parse_args()

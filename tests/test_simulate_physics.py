@@ -335,12 +335,48 @@ def test_neighbour_list_matches_brute_force_with_8_to_1_sizes():
     x = rng.random((n, 3)) * [400, 300, 200]
     body = np.arange(n, dtype=np.int64)
     skin = 1.5
-    rowptr, pj, pi, colptr, colidx, _ = K.build_pairs(x, r, body, 2 * r.min() + skin, skin, 1_000_000)
+    rowptr, pj, pi, _ = K.build_pairs(x, r, body, 2 * r.min() + skin, skin, 1_000_000)
     got = set(zip(pi.tolist(), pj.tolist(), strict=True))
     d = np.linalg.norm(x[:, None] - x[None], axis=2)
     ii, jj = np.nonzero((d < r[:, None] + r[None] + skin) & (np.arange(n)[:, None] < np.arange(n)[None]))
     assert got == set(zip(ii.tolist(), jj.tolist(), strict=True))
-    assert np.all(np.diff(colptr) >= 0) and sorted(colidx.tolist()) == list(range(pj.size))
+    assert np.all(np.diff(rowptr) >= 0) and np.array_equal(pi, np.repeat(np.arange(n), np.diff(rowptr)))
+
+
+def test_pair_forces_obey_newton_and_do_not_depend_on_the_chunks():
+    """The blocked, chunked pair kernel: internal forces and torques cancel (momentum and angular
+    momentum are conserved), and splitting the pairs into 1 or 3 chunks (threads) gives the same
+    forces and springs to rounding."""
+    rng = np.random.default_rng(11)
+    size = rng.choice([17.7, 35.4, 70.7], 400, p=[0.7, 0.25, 0.05])
+    pos = rng.random((400, 3)) * [300, 200, 150]
+    e = Engine(size, pos, random_quaternions(400, rng), shape="cube", buoyancy="off", drag=0.0,
+               gravity=(0, 0, 0), walls=Walls(**FREE), threads=1)  # fmt: skip
+    e.vel[:] = rng.normal(0, 0.5, e.vel.shape)
+    e.omg[:] = rng.normal(0, 0.01, e.omg.shape)
+    hist0 = rng.normal(0, 0.01, e.hist.shape)
+    out = {}
+    for chunks in (1, 3):
+        acc = np.zeros((chunks, e.srad.size, 6))
+        stats = np.zeros((chunks, 3))
+        hist = hist0.copy()
+        K.pair_forces(e.pi, e.pj, e.spos, e.srad, e.sbody, e.pos, e.vel, e.omg, e.mass, hist, e.params,
+                      acc, stats)  # fmt: skip
+        out[chunks] = acc.sum(0), hist, stats
+    f, hist, stats = out[1]
+    assert stats[0, 2] > 200  # many touching pairs
+    assert np.allclose(out[3][0], f, rtol=0, atol=1e-9 * np.abs(f).max())
+    assert np.array_equal(out[3][1], hist)
+    assert out[3][2][:, 2].sum() == stats[0, 2] and out[3][2][:, 0].max() == stats[0, 0]
+    # per body: force and torque about the body centre; internal ones cancel in total
+    body_f = np.zeros((e.size.size, 3))
+    body_t = np.zeros((e.size.size, 3))
+    np.add.at(body_f, e.sbody, f[:, :3])
+    np.add.at(body_t, e.sbody, f[:, 3:])
+    scale = np.abs(body_f).max()
+    assert np.abs(body_f.sum(0)).max() < 1e-9 * scale * e.size.size
+    ang = body_t + np.cross(e.pos, body_f)
+    assert np.abs(ang.sum(0)).max() < 1e-9 * scale * 300 * e.size.size
 
 
 def test_contact_history_survives_rebuilds():

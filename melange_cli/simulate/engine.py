@@ -94,7 +94,7 @@ class Counters:
     cells: int = 0
     timers: dict = field(
         default_factory=lambda: dict.fromkeys(
-            ("integrate", "neighbour", "buoyancy", "pair", "wall+sum", "body"), 0.0
+            ("integrate", "neighbour", "buoyancy", "pair", "body"), 0.0
         )
     )
 
@@ -258,16 +258,16 @@ class Engine:
         self.tb = np.zeros((n, 3))
         self.frac = np.zeros(n)
         self.fdrag = np.zeros(n)
-        self.sf = np.zeros((m, 3))
-        self.st = np.zeros((m, 3))
-        self.swall = np.zeros((m, 3))
-        self.sov = np.zeros(m)
-        self.sen = np.zeros(m)
+        self.bwall = np.zeros((n, 3))
+        self.bov = np.zeros(n)
+        self.ben = np.zeros(n)
         self.d2 = np.zeros(m)
+        self.acc = np.zeros((0, 0, 6))
         grow = m - old_m
         self.whist = np.concatenate(
             [getattr(self, "whist", np.zeros((0, K.NWALL, 3))), np.zeros((grow, K.NWALL, 3))]
         )
+        self.wtouch = np.ones(m, np.uint8)  # 1: may hold wall springs (cleared by the next force call)
         self.bhist = np.concatenate(
             [getattr(self, "bhist", np.zeros((0, K.NBSLOT, 3))), np.zeros((grow, K.NBSLOT, 3))]
         )
@@ -363,24 +363,13 @@ class Engine:
 
     def rebuild(self) -> None:
         """Rebuild the neighbour list, carrying the tangential springs of surviving pairs."""
-        rowptr, pj, pi, colptr, colidx, ncell = K.build_pairs(
+        rowptr, pj, pi, ncell = K.build_pairs(
             self.spos, self.srad, self.sbody, self.cell, self.skin, 4_000_000
         )
         hist = np.zeros((pj.size, 3))
         danger = K.remap_history(self.rowptr, self.pj, self.hist, rowptr, pj, self.spos, self.srad, hist)
-        self.rowptr, self.pj, self.pi, self.colptr, self.colidx, self.hist = (
-            rowptr,
-            pj,
-            pi,
-            colptr,
-            colidx,
-            hist,
-        )
+        self.rowptr, self.pj, self.pi, self.hist = rowptr, pj, pi, hist
         k = pj.size
-        self.pf = np.zeros((k, 3))
-        self.pc = np.zeros((k, 3))
-        self.pov = np.zeros(k)
-        self.pen = np.zeros(k)
         self.spos0 = self.spos.copy()
         c = self.counters
         c.builds += 1
@@ -406,9 +395,14 @@ class Engine:
             self.frac,
         )
 
-    def _forces(self):
+    def _forces(self, half_dt: float = 0.0) -> None:
+        """Contact, wall, body forces (and, with ``half_dt`` > 0, the closing half kick)."""
         t = time.perf_counter
         tm = self.counters.timers
+        chunks = self.threads()
+        if self.acc.shape[:2] != (chunks, self.srad.size):
+            self.acc = np.zeros((chunks, self.srad.size, 6))
+            self.pstats = np.zeros((chunks, 3))
         t0 = t()
         K.pair_forces(
             self.pi,
@@ -422,45 +416,25 @@ class Engine:
             self.mass,
             self.hist,
             self.params,
-            self.pf,
-            self.pc,
-            self.pov,
-            self.pen,
+            self.acc,
+            self.pstats,
         )
         t1 = t()
-        K.sphere_forces(
-            self.rowptr,
-            self.colptr,
-            self.colidx,
-            self.pf,
-            self.pc,
+        K.body_forces(
+            self.bstart,
+            self.acc,
             self.spos,
             self.srad,
-            self.sbody,
             self.pos,
             self.vel,
             self.omg,
             self.mass,
-            self.whist,
-            self.bhist,
-            self.bid,
-            self.params,
-            self.sf,
-            self.st,
-            self.swall,
-            self.sov,
-            self.sen,
-        )
-        t2 = t()
-        K.body_forces(
-            self.bstart,
-            self.sf,
-            self.st,
-            self.mass,
             self.inert,
             self.size,
-            self.vel,
-            self.omg,
+            self.whist,
+            self.wtouch,
+            self.bhist,
+            self.bid,
             self.fb,
             self.tb,
             self.frac,
@@ -469,11 +443,14 @@ class Engine:
             self.force,
             self.torque,
             self.fdrag,
+            self.bwall,
+            self.bov,
+            self.ben,
+            half_dt,
         )
-        t3 = t()
+        t2 = t()
         tm["pair"] += t1 - t0
-        tm["wall+sum"] += t2 - t1
-        tm["body"] += t3 - t2
+        tm["body"] += t2 - t1
 
     def _cd(self):
         if getattr(self, "_cd_cache", None) is None or self._cd_cache.size != self.cdrag.size:
@@ -525,11 +502,8 @@ class Engine:
             if c.steps % self.buoyancy_every == 0:
                 self._buoyancy()
             t3 = t()
-            self._forces()
-            t4 = t()
-            K.kick(self.vel, self.omg, self.force, self.torque, self.mass, self.inert, dt)
-            t5 = t()
-            tm["integrate"] += (t1 - t0) + (t5 - t4)
+            self._forces(0.5 * dt)
+            tm["integrate"] += t1 - t0
             tm["neighbour"] += t2 - t1
             tm["buoyancy"] += t3 - t2
 
@@ -543,7 +517,7 @@ class Engine:
 
     def elastic_energy(self) -> float:
         """Hertz normal elastic energy of all pair and wall contacts (J), as of the last force call."""
-        return float(self.pen.sum() + self.sen.sum())
+        return float(self.pstats[:, 1].sum() + self.ben.sum())
 
     def potential_energy(self) -> float:
         """Gravitational potential energy -m g.x (J); buoyancy excluded."""
@@ -551,19 +525,19 @@ class Engine:
 
     def max_overlap(self) -> float:
         """Largest contact overlap as a fraction of the smaller contact-sphere radius."""
-        a = float(self.pov.max()) if self.pov.size else 0.0
-        return max(a, float(self.sov.max()) if self.sov.size else 0.0)
+        return max(float(self.pstats[:, 0].max()), float(self.bov.max()))
 
     def n_contacts(self) -> int:
-        return int(np.count_nonzero(self.pov > 0))
+        """Touching sphere pairs (wall contacts excluded), as of the last force call."""
+        return int(self.pstats[:, 2].sum())
 
     def terminus_force(self) -> float:
         """Normal (x) force of the melange on the terminus (N, positive = pushing the terminus back)."""
-        return float(self.swall[:, 0].sum())
+        return float(self.bwall[:, 0].sum())
 
     def side_force(self) -> float:
         """x-force of the side walls (and bulges) on the melange (N; negative = resisting)."""
-        return float(self.swall[:, 1].sum())
+        return float(self.bwall[:, 1].sum())
 
     def drag_force(self) -> float:
         """x-force of the water drag on the melange (N)."""

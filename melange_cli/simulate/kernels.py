@@ -17,8 +17,8 @@ in the body frame, ``srad (M)`` the radius, ``spos (M,3)`` the world position.  
 are contiguous: ``bstart (N+1)``.
 
 Pairs (K): a half neighbour list (i < j, different bodies) in CSR form ``rowptr (M+1)``, ``pj (K)``
-with rows sorted, plus ``pi (K)`` and the transposed index ``colptr (M+1)``, ``colidx (K)``.  The
-tangential spring ``hist (K,3)`` travels with a pair across rebuilds.
+with rows sorted, plus ``pi (K)``.  The tangential spring ``hist (K,3)`` travels with a pair across
+rebuilds.  Pair forces are summed onto both spheres in per-thread buffers ``acc (T, M, 6)``.
 
 Walls: terminus (plane x = x_t, normal +x, moving at V), end wall (x = x_e, normal -x, removable),
 side walls y = 0 and y = W, floor z = -D, and for rugged walls a lattice of cuboid bulges on both
@@ -102,62 +102,62 @@ def _rotate(q, vx, vy, vz):
 
 
 @njit(cache=True, inline="always")
-def _contact(nx, ny, nz, delta, rstar, mstar, vrx, vry, vrz, xi, estar, gstar, beta, mu, dt):
+def _contact(nx, ny, nz, delta, rstar, mstar, vrx, vry, vrz, x0, x1, x2, estar, ktc, cnc, ctc, mu, dt):
     """Force on body i of one Hertz-Mindlin contact.
 
     ``n`` points from i towards the other body, ``delta`` > 0 is the overlap (m), ``vr`` the
-    velocity of i relative to the other at the contact point (m/s), ``xi`` the tangential spring
-    (m, updated in place).  Returns the force (N) on i, the normal force magnitude and the elastic
-    normal energy (J).
+    velocity of i relative to the other at the contact point (m/s), ``x`` the tangential spring (m).
+    ``ktc = 8 G*``, ``cnc = 2 beta sqrt(2 E*)`` and ``ctc = 2 beta sqrt(8 G*)`` are the per-call
+    constants of ``kt = ktc sqrt(R* d)``, ``cn = 2 beta sqrt(m* kn) = cnc sqrt(m* sqrt(R* d))`` and
+    the same for ``ct``.  Returns the force (N) on i, the normal force magnitude, the elastic normal
+    energy (J) and the updated spring.  Written without branches (selects only), so that a loop over
+    a block of contacts vectorizes.
     """
     sq = math.sqrt(rstar * delta)
-    kn = 2.0 * estar * sq
+    root = math.sqrt(mstar * sq)  # dashpots: sqrt(m* k) = sqrt(2 E*) or sqrt(8 G*) times this
     vn = vrx * nx + vry * ny + vrz * nz  # > 0: approaching
-    fn = 4.0 / 3.0 * estar * sq * delta + 2.0 * beta * math.sqrt(mstar * kn) * vn
-    if fn < 0.0:
-        fn = 0.0
+    fn = 4.0 / 3.0 * estar * sq * delta + cnc * root * vn
+    fn = fn if fn > 0.0 else 0.0
     # tangential relative velocity
     vtx = vrx - vn * nx
     vty = vry - vn * ny
     vtz = vrz - vn * nz
     # rotate the stored spring into the current tangent plane, keeping its length
-    x0, x1, x2 = xi[0], xi[1], xi[2]
-    old = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+    old2 = x0 * x0 + x1 * x1 + x2 * x2
     dn = x0 * nx + x1 * ny + x2 * nz
     x0 -= dn * nx
     x1 -= dn * ny
     x2 -= dn * nz
-    new = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
-    if new > 0.0:
-        s = old / new
-        x0 *= s
-        x1 *= s
-        x2 *= s
-    x0 += vtx * dt
-    x1 += vty * dt
-    x2 += vtz * dt
-    kt = 8.0 * gstar * sq
-    ct = 2.0 * beta * math.sqrt(mstar * kt)
+    new2 = x0 * x0 + x1 * x1 + x2 * x2
+    s = math.sqrt(old2 / new2) if new2 > 0.0 else 1.0
+    x0 = x0 * s + vtx * dt
+    x1 = x1 * s + vty * dt
+    x2 = x2 * s + vtz * dt
+    kt = ktc * sq
+    ct = ctc * root
     ftx = -kt * x0 - ct * vtx
     fty = -kt * x1 - ct * vty
     ftz = -kt * x2 - ct * vtz
-    ft = math.sqrt(ftx * ftx + fty * fty + ftz * ftz)
+    ft2 = ftx * ftx + fty * fty + ftz * ftz
     cap = mu * fn
-    if ft > cap:
-        if ft > 0.0:
-            s = cap / ft
-            ftx *= s
-            fty *= s
-            ftz *= s
-        if kt > 0.0:
-            x0 = -(ftx + ct * vtx) / kt
-            x1 = -(fty + ct * vty) / kt
-            x2 = -(ftz + ct * vtz) / kt
-    xi[0] = x0
-    xi[1] = x1
-    xi[2] = x2
+    slide = ft2 > cap * cap  # sliding: cap the force and reset the spring to carry exactly the cap
+    s = cap / math.sqrt(ft2) if slide else 1.0
+    ftx *= s
+    fty *= s
+    ftz *= s
+    reset = slide & (kt > 0.0)
+    ikt = 1.0 / kt if reset else 0.0
+    x0 = -(ftx + ct * vtx) * ikt if reset else x0
+    x1 = -(fty + ct * vty) * ikt if reset else x1
+    x2 = -(ftz + ct * vtz) * ikt if reset else x2
     energy = 8.0 / 15.0 * estar * sq * delta * delta
-    return -fn * nx + ftx, -fn * ny + fty, -fn * nz + ftz, fn, energy
+    return -fn * nx + ftx, -fn * ny + fty, -fn * nz + ftz, fn, energy, x0, x1, x2
+
+
+@njit(cache=True, inline="always")
+def _coefficients(estar, gstar, beta):
+    """Per-call constants of :func:`_contact`: ``8 G*``, ``2 beta sqrt(2 E*)``, ``2 beta sqrt(8 G*)``."""
+    return 8.0 * gstar, 2.0 * beta * math.sqrt(2.0 * estar), 2.0 * beta * math.sqrt(8.0 * gstar)
 
 
 # ---------------------------------------------------------------- geometry of the contact spheres
@@ -275,7 +275,7 @@ def _pair_search(spos, srad, sbody, cstart, cidx, lo, h, dims, rmax, skin, rowpt
 def build_pairs(spos, srad, sbody, h, skin, max_cells):
     """Build the CSR half neighbour list (pairs within r_i + r_j + skin).
 
-    Returns ``rowptr, pj, pi, colptr, colidx, ncell``.
+    Returns ``rowptr, pj, pi, ncell``.
     """
     m = spos.shape[0]
     lo = np.empty(3)
@@ -313,20 +313,10 @@ def build_pairs(spos, srad, sbody, h, skin, max_cells):
     pj = np.empty(k, np.int64)
     _pair_search(spos, srad, sbody, cstart, cidx, lo, h, dims, rmax, skin, rowptr, pj, True)
     pi = np.empty(k, np.int64)
-    colptr = np.zeros(m + 1, np.int64)
     for s in range(m):
         for q in range(rowptr[s], rowptr[s + 1]):
             pi[q] = s
-            colptr[pj[q] + 1] += 1
-    for s in range(m):
-        colptr[s + 1] += colptr[s]
-    fillc = colptr[:-1].copy()
-    colidx = np.empty(k, np.int64)
-    for q in range(k):
-        j = pj[q]
-        colidx[fillc[j]] = q
-        fillc[j] += 1
-    return rowptr, pj, pi, colptr, colidx, dims[0] * dims[1] * dims[2]
+    return rowptr, pj, pi, dims[0] * dims[1] * dims[2]
 
 
 @njit(parallel=True, cache=True)
@@ -374,140 +364,182 @@ def remap_history(old_rowptr, old_pj, old_hist, rowptr, pj, spos, srad, hist):
 
 
 # ---------------------------------------------------------------- forces
-@njit(parallel=True, cache=True)
-def pair_forces(pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, pf, pc, pov, pen):
-    """Contact force on sphere i of every pair (stored per pair; no write races)."""
-    dt = params[P_DT]
-    estar = params[P_ESTAR]
-    gstar = params[P_GSTAR]
-    beta = params[P_BETA]
-    mu = params[P_MU_P]
-    for k in prange(pi.shape[0]):
-        i = pi[k]
-        j = pj[k]
-        dx = spos[j, 0] - spos[i, 0]
-        dy = spos[j, 1] - spos[i, 1]
-        dz = spos[j, 2] - spos[i, 2]
-        dist = math.sqrt(dx * dx + dy * dy + dz * dz)
-        ri = srad[i]
-        rj = srad[j]
-        delta = ri + rj - dist
-        if delta <= 0.0 or dist == 0.0:
-            hist[k, 0] = 0.0
-            hist[k, 1] = 0.0
-            hist[k, 2] = 0.0
-            pf[k, 0] = 0.0
-            pf[k, 1] = 0.0
-            pf[k, 2] = 0.0
-            pov[k] = 0.0
-            pen[k] = 0.0
-            continue
-        nx = dx / dist
-        ny = dy / dist
-        nz = dz / dist
-        a = ri - 0.5 * delta
-        cx = spos[i, 0] + nx * a
-        cy = spos[i, 1] + ny * a
-        cz = spos[i, 2] + nz * a
-        bi = sbody[i]
-        bj = sbody[j]
-        rix = cx - pos[bi, 0]
-        riy = cy - pos[bi, 1]
-        riz = cz - pos[bi, 2]
-        rjx = cx - pos[bj, 0]
-        rjy = cy - pos[bj, 1]
-        rjz = cz - pos[bj, 2]
-        wix, wiy, wiz = _cross(omg[bi, 0], omg[bi, 1], omg[bi, 2], rix, riy, riz)
-        wjx, wjy, wjz = _cross(omg[bj, 0], omg[bj, 1], omg[bj, 2], rjx, rjy, rjz)
-        vrx = vel[bi, 0] + wix - vel[bj, 0] - wjx
-        vry = vel[bi, 1] + wiy - vel[bj, 1] - wjy
-        vrz = vel[bi, 2] + wiz - vel[bj, 2] - wjz
-        rstar = ri * rj / (ri + rj)
-        mstar = mass[bi] * mass[bj] / (mass[bi] + mass[bj])
-        fx, fy, fz, fn, en = _contact(
-            nx, ny, nz, delta, rstar, mstar, vrx, vry, vrz, hist[k], estar, gstar, beta, mu, dt
-        )
-        pf[k, 0] = fx
-        pf[k, 1] = fy
-        pf[k, 2] = fz
-        pc[k, 0] = cx
-        pc[k, 1] = cy
-        pc[k, 2] = cz
-        pov[k] = delta / min(ri, rj)
-        pen[k] = en
+PAIR_BLOCK = 128  # pairs gathered into contiguous rows, so that the contact math vectorizes
 
 
 @njit(cache=True, inline="always")
-def _wall(b, px, py, pz, r, nx, ny, nz, delta, vwx, pos, vel, omg, mass, xi, params, mu):
-    """One sphere-wall contact; ``n`` points from the sphere into the wall.
+def _block_contacts(n, D, R, LA, V, W, MS, H, OUT, estar, ktc, cnc, ctc, mu, dt):
+    """Contact law on a gathered block of ``n`` pairs (one pair per column; see :func:`pair_forces`)."""
+    for q in range(n):
+        dx = D[0, q]
+        dy = D[1, q]
+        dz = D[2, q]
+        ri = R[0, q]
+        rj = R[1, q]
+        rs = ri + rj
+        d2 = dx * dx + dy * dy + dz * dz
+        dist = math.sqrt(d2)
+        touch = (dist < rs) & (d2 > 0.0)
+        delta = rs - dist if touch else 0.0
+        inv = 1.0 / dist if touch else 0.0
+        nx = dx * inv
+        ny = dy * inv
+        nz = dz * inv
+        arm = ri - 0.5 * delta
+        # lever arms of the contact point from the two body centres
+        rix = LA[0, q] + nx * arm
+        riy = LA[1, q] + ny * arm
+        riz = LA[2, q] + nz * arm
+        rjx = LA[3, q] - dx + nx * arm
+        rjy = LA[4, q] - dy + ny * arm
+        rjz = LA[5, q] - dz + nz * arm
+        wix, wiy, wiz = _cross(W[0, q], W[1, q], W[2, q], rix, riy, riz)
+        wjx, wjy, wjz = _cross(W[3, q], W[4, q], W[5, q], rjx, rjy, rjz)
+        fx, fy, fz, fn, en, x0, x1, x2 = _contact(
+            nx, ny, nz, delta, ri * rj / rs, MS[q],
+            V[0, q] + wix - wjx, V[1, q] + wiy - wjy, V[2, q] + wiz - wjz,
+            H[0, q], H[1, q], H[2, q], estar, ktc, cnc, ctc, mu, dt,
+        )  # fmt: skip
+        H[0, q] = x0 if touch else 0.0
+        H[1, q] = x1 if touch else 0.0
+        H[2, q] = x2 if touch else 0.0
+        OUT[0, q] = fx
+        OUT[1, q] = fy
+        OUT[2, q] = fz
+        OUT[3, q], OUT[4, q], OUT[5, q] = _cross(rix, riy, riz, fx, fy, fz)
+        OUT[6, q], OUT[7, q], OUT[8, q] = _cross(rjx, rjy, rjz, fx, fy, fz)
+        OUT[9, q] = delta / min(ri, rj)
+        OUT[10, q] = en
+        OUT[11, q] = 1.0 if touch else 0.0
 
-    Returns force (N), torque about the body centre (N m), overlap / radius and elastic energy (J).
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def pair_forces(pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, acc, stats):
+    """Contact forces of every pair, summed onto both contact spheres (Newton's third law).
+
+    The pairs are split into ``acc.shape[0]`` contiguous chunks, one per thread; chunk ``t`` adds
+    force (N) and torque about the body centre (N m) into its own ``acc[t, sphere, 0:6]``, so there
+    are no write races; :func:`body_forces` adds the chunks up and clears them.  Within a chunk, blocks of
+    :data:`PAIR_BLOCK` pairs are gathered into contiguous rows, the contact law runs on the block
+    (vectorized), and the forces are scattered back.  ``stats[t]`` receives the chunk's largest
+    overlap / smaller radius, elastic energy (J) and number of touching pairs.  The result is
+    reproducible for a given thread count.
     """
-    a = r - 0.5 * delta
-    cx = px + nx * a
-    cy = py + ny * a
-    cz = pz + nz * a
-    rx = cx - pos[b, 0]
-    ry = cy - pos[b, 1]
-    rz = cz - pos[b, 2]
+    dt = params[P_DT]
+    estar = params[P_ESTAR]
+    ktc, cnc, ctc = _coefficients(estar, params[P_GSTAR], params[P_BETA])
+    mu = params[P_MU_P]
+    nchunk = acc.shape[0]
+    npair = pi.shape[0]
+    nb = PAIR_BLOCK
+    for t in prange(nchunk):
+        a = acc[t]  # zero on entry: body_forces clears it as it reads it
+        D = np.empty((3, nb))
+        R = np.empty((2, nb))
+        LA = np.empty((6, nb))  # sphere centres from their body centres (lever arms)
+        V = np.empty((3, nb))
+        W = np.empty((6, nb))
+        MS = np.empty(nb)
+        H = np.empty((3, nb))
+        OUT = np.empty((12, nb))
+        omax = 0.0
+        energy = 0.0
+        touching = 0.0
+        k1 = npair * (t + 1) // nchunk
+        for b0 in range(npair * t // nchunk, k1, nb):
+            n = min(nb, k1 - b0)
+            for q in range(n):  # gather
+                k = b0 + q
+                i = pi[k]
+                j = pj[k]
+                bi = sbody[i]
+                bj = sbody[j]
+                for d in range(3):
+                    D[d, q] = spos[j, d] - spos[i, d]
+                    LA[d, q] = spos[i, d] - pos[bi, d]
+                    LA[3 + d, q] = spos[j, d] - pos[bj, d]
+                    V[d, q] = vel[bi, d] - vel[bj, d]
+                    W[d, q] = omg[bi, d]
+                    W[3 + d, q] = omg[bj, d]
+                    H[d, q] = hist[k, d]
+                R[0, q] = srad[i]
+                R[1, q] = srad[j]
+                MS[q] = mass[bi] * mass[bj] / (mass[bi] + mass[bj])
+            _block_contacts(n, D, R, LA, V, W, MS, H, OUT, estar, ktc, cnc, ctc, mu, dt)
+            # scatter; rows are sorted by i, so the i side is summed in registers along a run of
+            # pairs and stored once per run
+            i = pi[b0]
+            f0 = f1 = f2 = t0 = t1 = t2 = 0.0
+            for q in range(n):
+                k = b0 + q
+                if pi[k] != i:
+                    a[i, 0] += f0
+                    a[i, 1] += f1
+                    a[i, 2] += f2
+                    a[i, 3] += t0
+                    a[i, 4] += t1
+                    a[i, 5] += t2
+                    f0 = f1 = f2 = t0 = t1 = t2 = 0.0
+                    i = pi[k]
+                j = pj[k]
+                f0 += OUT[0, q]
+                f1 += OUT[1, q]
+                f2 += OUT[2, q]
+                t0 += OUT[3, q]
+                t1 += OUT[4, q]
+                t2 += OUT[5, q]
+                for d in range(3):
+                    hist[k, d] = H[d, q]
+                    a[j, d] -= OUT[d, q]
+                    a[j, 3 + d] -= OUT[6 + d, q]
+                omax = max(omax, OUT[9, q])
+                energy += OUT[10, q]
+                touching += OUT[11, q]
+            a[i, 0] += f0
+            a[i, 1] += f1
+            a[i, 2] += f2
+            a[i, 3] += t0
+            a[i, 4] += t1
+            a[i, 5] += t2
+        stats[t, 0] = omax
+        stats[t, 1] = energy
+        stats[t, 2] = touching
+
+
+@njit(cache=True, inline="always")
+def _wall(b, px, py, pz, r, nx, ny, nz, delta, vwx, pos, vel, omg, mass, xi, coef, mu, dt):
+    """One sphere-wall contact; ``n`` points from the sphere into the wall, ``xi`` its spring (updated).
+
+    ``coef`` = (E*, 8 G*, 2 beta sqrt(2 E*), 2 beta sqrt(8 G*)) of ice on a rigid wall.  Returns
+    force (N), torque about the body centre (N m), overlap / radius and elastic energy (J).
+    """
+    arm = r - 0.5 * delta
+    rx = px + nx * arm - pos[b, 0]
+    ry = py + ny * arm - pos[b, 1]
+    rz = pz + nz * arm - pos[b, 2]
     wx, wy, wz = _cross(omg[b, 0], omg[b, 1], omg[b, 2], rx, ry, rz)
-    vrx = vel[b, 0] + wx - vwx
-    vry = vel[b, 1] + wy
-    vrz = vel[b, 2] + wz
-    fx, fy, fz, fn, en = _contact(
-        nx,
-        ny,
-        nz,
-        delta,
-        r,
-        mass[b],
-        vrx,
-        vry,
-        vrz,
-        xi,
-        params[P_ESTAR_W],
-        params[P_GSTAR_W],
-        params[P_BETA],
-        mu,
-        params[P_DT],
+    fx, fy, fz, fn, en, x0, x1, x2 = _contact(
+        nx, ny, nz, delta, r, mass[b], vel[b, 0] + wx - vwx, vel[b, 1] + wy, vel[b, 2] + wz,
+        xi[0], xi[1], xi[2], coef[0], coef[1], coef[2], coef[3], mu, dt,
     )
+    xi[0] = x0
+    xi[1] = x1
+    xi[2] = x2
     tx, ty, tz = _cross(rx, ry, rz, fx, fy, fz)
     return fx, fy, fz, tx, ty, tz, delta / r, en
 
 
-@njit(parallel=True, cache=True)
-def sphere_forces(
-    rowptr,
-    colptr,
-    colidx,
-    pf,
-    pc,
-    spos,
-    srad,
-    sbody,
-    pos,
-    vel,
-    omg,
-    mass,
-    whist,
-    bhist,
-    bid,
-    params,
-    sf,
-    st,
-    swall,
-    sov,
-    sen,
-):
-    """Sum the pair forces on each contact sphere and add its wall contacts.
+@njit(cache=True, inline="always")
+def _sphere(s, b, acc, spos, srad, pos, vel, omg, mass, whist, wtouch, bhist, bid, params, coef):
+    """Everything acting on contact sphere ``s`` of body ``b`` except gravity, buoyancy and drag: the
+    pair-force chunks of :func:`pair_forces` and the wall and bulge contacts.
 
-    ``sf``/``st`` receive force (N) and torque about the body centre (N m); ``swall[s, 0]`` the
-    x-force of the terminus on the sphere, ``swall[s, 1]`` the x-force of the side walls and bulges,
-    ``swall[s, 2]`` the x-force of the end wall; ``sov`` the largest wall overlap / radius and
-    ``sen`` the wall elastic energy.
+    Returns force (N), torque about the body centre (N m), the largest wall overlap / radius, the
+    wall elastic energy (J), and the x-forces of the terminus, of the side walls and bulges, and of
+    the end wall on the sphere (N).
     """
-    m = spos.shape[0]
     mu = params[P_MU_W]
+    dt = params[P_DT]
     width = params[P_WIDTH]
     rug = params[P_RUGGED] > 0.5
     sideon = params[P_SIDEON] > 0.5
@@ -516,78 +548,131 @@ def sphere_forces(
     dr = params[P_BSPACE]
     bx0 = params[P_BX0]
     bz0 = params[P_BZ0]
-    for s in prange(m):
-        b = sbody[s]
-        bpx = pos[b, 0]
-        bpy = pos[b, 1]
-        bpz = pos[b, 2]
-        Fx = 0.0
-        Fy = 0.0
-        Fz = 0.0
-        Tx = 0.0
-        Ty = 0.0
-        Tz = 0.0
-        ov = 0.0
-        en = 0.0
-        for q in range(rowptr[s], rowptr[s + 1]):
-            fx = pf[q, 0]
-            fy = pf[q, 1]
-            fz = pf[q, 2]
-            if fx == 0.0 and fy == 0.0 and fz == 0.0:
-                continue
-            tx, ty, tz = _cross(pc[q, 0] - bpx, pc[q, 1] - bpy, pc[q, 2] - bpz, fx, fy, fz)
+    Fx = 0.0
+    Fy = 0.0
+    Fz = 0.0
+    Tx = 0.0
+    Ty = 0.0
+    Tz = 0.0
+    ov = 0.0
+    en = 0.0
+    for t in range(acc.shape[0]):  # the pair-force chunks, cleared for the next step as they are read
+        Fx += acc[t, s, 0]
+        Fy += acc[t, s, 1]
+        Fz += acc[t, s, 2]
+        Tx += acc[t, s, 3]
+        Ty += acc[t, s, 4]
+        Tz += acc[t, s, 5]
+        for c in range(6):
+            acc[t, s, c] = 0.0
+    px = spos[s, 0]
+    py = spos[s, 1]
+    pz = spos[s, 2]
+    r = srad[s]
+    fterm = 0.0
+    fside = 0.0
+    fend = 0.0
+    # most spheres touch no wall and touched none last step (no springs to clear): skip the wall loop
+    near = (
+        (params[P_TERMON] > 0.5 and px - params[P_XT] < r)
+        or (params[P_ENDON] > 0.5 and params[P_XE] - px < r)
+        or (sideon and (py < r or width - py < r))
+        or (params[P_FLOORON] > 0.5 and pz - params[P_ZFLOOR] < r)
+    )
+    touched = 0
+    for w in range(NWALL if near or wtouch[s] else 0):
+        nx = 0.0
+        ny = 0.0
+        nz = 0.0
+        d = 0.0
+        vw = 0.0
+        if w == 0 and params[P_TERMON] > 0.5:  # terminus x = XT, moving at VT
+            d = r - (px - params[P_XT])
+            nx = -1.0
+            vw = params[P_VT]
+        elif w == 1 and params[P_ENDON] > 0.5:  # end wall x = XE
+            d = r - (params[P_XE] - px)
+            nx = 1.0
+        elif w == 2 and sideon:  # side wall y = 0
+            d = r - py
+            ny = -1.0
+        elif w == 3 and sideon:  # side wall y = W
+            d = r - (width - py)
+            ny = 1.0
+        elif w == 4 and params[P_FLOORON] > 0.5:  # floor
+            d = r - (pz - params[P_ZFLOOR])
+            nz = -1.0
+        if d > 0.0:
+            touched = 1
+            fx, fy, fz, tx, ty, tz, o, e = _wall(
+                b, px, py, pz, r, nx, ny, nz, d, vw, pos, vel, omg, mass, whist[s, w], coef, mu, dt
+            )
             Fx += fx
             Fy += fy
             Fz += fz
             Tx += tx
             Ty += ty
             Tz += tz
-        for qq in range(colptr[s], colptr[s + 1]):
-            q = colidx[qq]
-            fx = -pf[q, 0]
-            fy = -pf[q, 1]
-            fz = -pf[q, 2]
-            if fx == 0.0 and fy == 0.0 and fz == 0.0:
+            ov = max(ov, o)
+            en += e
+            if w == 0:
+                fterm = fx
+            elif w == 1:
+                fend = fx
+            elif w == 2 or w == 3:
+                fside += fx
+        else:
+            whist[s, w, 0] = 0.0
+            whist[s, w, 1] = 0.0
+            whist[s, w, 2] = 0.0
+    if wtouch[s] != touched:
+        wtouch[s] = touched
+    # rugged walls: axis-aligned cuboid bulges on both side walls
+    if rug and sideon and (py < hr + r or py > width - hr - r):
+        newid = np.full(NBSLOT, -1, np.int64)
+        newh = np.zeros((NBSLOT, 3))
+        side = 0 if py < 0.5 * width else 1
+        ylo = 0.0 if side == 0 else width - hr
+        yhi = hr if side == 0 else width
+        kc = int(math.floor((px - bx0) / dr + 0.5))
+        mc = int(math.floor((pz - bz0) / dr + 0.5))
+        nslot = 0
+        for kk in range(kc - 1, kc + 2):
+            xc = bx0 + kk * dr
+            if kk < 0 or xc > params[P_BXMAX] or xc - half < params[P_XT] + params[P_BCLEAR]:
                 continue
-            tx, ty, tz = _cross(pc[q, 0] - bpx, pc[q, 1] - bpy, pc[q, 2] - bpz, fx, fy, fz)
-            Fx += fx
-            Fy += fy
-            Fz += fz
-            Tx += tx
-            Ty += ty
-            Tz += tz
-        px = spos[s, 0]
-        py = spos[s, 1]
-        pz = spos[s, 2]
-        r = srad[s]
-        fterm = 0.0
-        fside = 0.0
-        fend = 0.0
-        for w in range(NWALL):
-            nx = 0.0
-            ny = 0.0
-            nz = 0.0
-            d = 0.0
-            vw = 0.0
-            if w == 0 and params[P_TERMON] > 0.5:  # terminus x = XT, moving at VT
-                d = r - (px - params[P_XT])
-                nx = -1.0
-                vw = params[P_VT]
-            elif w == 1 and params[P_ENDON] > 0.5:  # end wall x = XE
-                d = r - (params[P_XE] - px)
-                nx = 1.0
-            elif w == 2 and sideon:  # side wall y = 0
-                d = r - py
-                ny = -1.0
-            elif w == 3 and sideon:  # side wall y = W
-                d = r - (width - py)
-                ny = 1.0
-            elif w == 4 and params[P_FLOORON] > 0.5:  # floor
-                d = r - (pz - params[P_ZFLOOR])
-                nz = -1.0
-            if d > 0.0:
+            for mm in range(mc - 1, mc + 2):
+                zc = bz0 + mm * dr
+                if zc < params[P_BZMIN] or zc > params[P_BZMAX]:
+                    continue
+                qx = min(max(px, xc - half), xc + half)
+                qy = min(max(py, ylo), yhi)
+                qz = min(max(pz, zc - half), zc + half)
+                dx = qx - px
+                dy = qy - py
+                dz = qz - pz
+                dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+                if dist >= r or nslot >= NBSLOT:
+                    continue
+                if dist > 1e-9:
+                    nx = dx / dist
+                    ny = dy / dist
+                    nz = dz / dist
+                    d = r - dist
+                else:  # centre inside the bulge: push out towards the fjord
+                    nx = 0.0
+                    ny = -1.0 if side == 0 else 1.0
+                    nz = 0.0
+                    d = r + (yhi - py if side == 0 else py - ylo)
+                ident = (side * 100000 + kk) * 1000 + (mm + 500)
+                for t in range(NBSLOT):
+                    if bid[s, t] == ident:
+                        newh[nslot, 0] = bhist[s, t, 0]
+                        newh[nslot, 1] = bhist[s, t, 1]
+                        newh[nslot, 2] = bhist[s, t, 2]
+                newid[nslot] = ident
                 fx, fy, fz, tx, ty, tz, o, e = _wall(
-                    b, px, py, pz, r, nx, ny, nz, d, vw, pos, vel, omg, mass, whist[s, w], params, mu
+                    b, px, py, pz, r, nx, ny, nz, d, 0.0, pos, vel, omg, mass, newh[nslot], coef, mu, dt
                 )
                 Fx += fx
                 Fy += fy
@@ -597,92 +682,17 @@ def sphere_forces(
                 Tz += tz
                 ov = max(ov, o)
                 en += e
-                if w == 0:
-                    fterm = fx
-                elif w == 1:
-                    fend = fx
-                elif w == 2 or w == 3:
-                    fside += fx
-            else:
-                whist[s, w, 0] = 0.0
-                whist[s, w, 1] = 0.0
-                whist[s, w, 2] = 0.0
-        # rugged walls: axis-aligned cuboid bulges on both side walls
-        if rug and sideon and (py < hr + r or py > width - hr - r):
-            newid = np.full(NBSLOT, -1, np.int64)
-            newh = np.zeros((NBSLOT, 3))
-            side = 0 if py < 0.5 * width else 1
-            ylo = 0.0 if side == 0 else width - hr
-            yhi = hr if side == 0 else width
-            kc = int(math.floor((px - bx0) / dr + 0.5))
-            mc = int(math.floor((pz - bz0) / dr + 0.5))
-            nslot = 0
-            for kk in range(kc - 1, kc + 2):
-                xc = bx0 + kk * dr
-                if kk < 0 or xc > params[P_BXMAX] or xc - half < params[P_XT] + params[P_BCLEAR]:
-                    continue
-                for mm in range(mc - 1, mc + 2):
-                    zc = bz0 + mm * dr
-                    if zc < params[P_BZMIN] or zc > params[P_BZMAX]:
-                        continue
-                    qx = min(max(px, xc - half), xc + half)
-                    qy = min(max(py, ylo), yhi)
-                    qz = min(max(pz, zc - half), zc + half)
-                    dx = qx - px
-                    dy = qy - py
-                    dz = qz - pz
-                    dist = math.sqrt(dx * dx + dy * dy + dz * dz)
-                    if dist >= r or nslot >= NBSLOT:
-                        continue
-                    if dist > 1e-9:
-                        nx = dx / dist
-                        ny = dy / dist
-                        nz = dz / dist
-                        d = r - dist
-                    else:  # centre inside the bulge: push out towards the fjord
-                        nx = 0.0
-                        ny = -1.0 if side == 0 else 1.0
-                        nz = 0.0
-                        d = r + (yhi - py if side == 0 else py - ylo)
-                    ident = (side * 100000 + kk) * 1000 + (mm + 500)
-                    for t in range(NBSLOT):
-                        if bid[s, t] == ident:
-                            newh[nslot, 0] = bhist[s, t, 0]
-                            newh[nslot, 1] = bhist[s, t, 1]
-                            newh[nslot, 2] = bhist[s, t, 2]
-                    newid[nslot] = ident
-                    fx, fy, fz, tx, ty, tz, o, e = _wall(
-                        b, px, py, pz, r, nx, ny, nz, d, 0.0, pos, vel, omg, mass, newh[nslot], params, mu
-                    )
-                    Fx += fx
-                    Fy += fy
-                    Fz += fz
-                    Tx += tx
-                    Ty += ty
-                    Tz += tz
-                    ov = max(ov, o)
-                    en += e
-                    fside += fx
-                    nslot += 1
-            for t in range(NBSLOT):
-                bid[s, t] = newid[t]
-                bhist[s, t, 0] = newh[t, 0]
-                bhist[s, t, 1] = newh[t, 1]
-                bhist[s, t, 2] = newh[t, 2]
-        elif rug:
-            for t in range(NBSLOT):
-                bid[s, t] = -1
-        sf[s, 0] = Fx
-        sf[s, 1] = Fy
-        sf[s, 2] = Fz
-        st[s, 0] = Tx
-        st[s, 1] = Ty
-        st[s, 2] = Tz
-        swall[s, 0] = fterm
-        swall[s, 1] = fside
-        swall[s, 2] = fend
-        sov[s] = ov
-        sen[s] = en
+                fside += fx
+                nslot += 1
+        for t in range(NBSLOT):
+            bid[s, t] = newid[t]
+            bhist[s, t, 0] = newh[t, 0]
+            bhist[s, t, 1] = newh[t, 1]
+            bhist[s, t, 2] = newh[t, 2]
+    elif rug and bid[s, 0] >= 0:  # slots fill from 0: slot 0 free means all are
+        for t in range(NBSLOT):
+            bid[s, t] = -1
+    return Fx, Fy, Fz, Tx, Ty, Tz, ov, en, fterm, fside, fend
 
 
 # ---------------------------------------------------------------- buoyancy
@@ -821,8 +831,13 @@ def kick_drift(pos, vel, omg, quat, force, torque, mass, inert, dt):
         w = math.sqrt(wx * wx + wy * wy + wz * wz)
         if w > 0.0:
             ang = 0.5 * w * dt
-            c = math.cos(ang)
-            s = math.sin(ang) / w
+            if ang < 1e-3:  # series of cos and sin(ang)/w, exact to rounding here and cheaper
+                a2 = ang * ang
+                c = 1.0 - a2 * (0.5 - a2 / 24.0)
+                s = 0.5 * dt * (1.0 - a2 * (1.0 / 6.0 - a2 / 120.0))
+            else:
+                c = math.cos(ang)
+                s = math.sin(ang) / w
             dw = c
             dx = s * wx
             dy = s * wy
@@ -832,28 +847,60 @@ def kick_drift(pos, vel, omg, quat, force, torque, mass, inert, dt):
             n1 = dw * q1 + dx * q0 + dy * q3 - dz * q2
             n2 = dw * q2 - dx * q3 + dy * q0 + dz * q1
             n3 = dw * q3 + dx * q2 - dy * q1 + dz * q0
-            nn = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2 + n3 * n3)
-            quat[b, 0] = n0 / nn
-            quat[b, 1] = n1 / nn
-            quat[b, 2] = n2 / nn
-            quat[b, 3] = n3 / nn
+            inn = 1.0 / math.sqrt(n0 * n0 + n1 * n1 + n2 * n2 + n3 * n3)
+            quat[b, 0] = n0 * inn
+            quat[b, 1] = n1 * inn
+            quat[b, 2] = n2 * inn
+            quat[b, 3] = n3 * inn
 
 
 @njit(parallel=True, cache=True)
 def body_forces(
-    bstart, sf, st, mass, inert, size, vel, omg, fb, tb, frac, cdrag, params, force, torque, fdrag
+    bstart,
+    acc,
+    spos,
+    srad,
+    pos,
+    vel,
+    omg,
+    mass,
+    inert,
+    size,
+    whist,
+    wtouch,
+    bhist,
+    bid,
+    fb,
+    tb,
+    frac,
+    cdrag,
+    params,
+    force,
+    torque,
+    fdrag,
+    bwall,
+    bov,
+    ben,
+    hdt,
 ):
-    """Total force and torque on each body: contacts + gravity + buoyancy + drag (+ settling damping).
+    """Total force and torque on each body, then the closing half kick of velocity Verlet.
 
-    Drag is linear in velocity, ``-Cw * 2 sqrt(m rho_w g a^2) * f_im * v`` (Cw = fraction of the
-    critical damping of free heave, f_im = immersed volume fraction); the same time constant damps
-    rotation.  ``fdrag`` receives the drag x-force (N).
+    Sums what acts on the body's contact spheres (:func:`_sphere`: pair chunks, walls, bulges) and
+    adds gravity, buoyancy, drag and the settling damping; then kicks over ``hdt`` = dt/2 (s; 0 = no
+    kick).  Drag is linear in velocity, ``-Cw * 2 sqrt(m rho_w g a^2) * f_im * v`` (Cw = fraction of
+    the critical damping of free heave, f_im = immersed volume fraction); the same time constant
+    damps rotation.  ``fdrag`` receives the drag x-force (N); ``bwall`` the x-forces of the terminus,
+    the side walls and bulges, and the end wall on the body (N); ``bov`` the largest wall overlap /
+    radius and ``ben`` the wall elastic energy (J).
     """
     gx = params[P_GX]
     gy = params[P_GY]
     gz = params[P_GZ]
     dragon = params[P_DRAG]
     settle = params[P_SETTLE]
+    ew = params[P_ESTAR_W]
+    ktc, cnc, ctc = _coefficients(ew, params[P_GSTAR_W], params[P_BETA])
+    coef = (ew, ktc, cnc, ctc)
     for b in prange(mass.shape[0]):
         fx = 0.0
         fy = 0.0
@@ -861,13 +908,31 @@ def body_forces(
         tx = 0.0
         ty = 0.0
         tz = 0.0
+        ov = 0.0
+        en = 0.0
+        wt = 0.0
+        ws = 0.0
+        we = 0.0
         for s in range(bstart[b], bstart[b + 1]):
-            fx += sf[s, 0]
-            fy += sf[s, 1]
-            fz += sf[s, 2]
-            tx += st[s, 0]
-            ty += st[s, 1]
-            tz += st[s, 2]
+            f0, f1, f2, t0, t1, t2, o, e, w0, w1, w2 = _sphere(
+                s, b, acc, spos, srad, pos, vel, omg, mass, whist, wtouch, bhist, bid, params, coef
+            )
+            fx += f0
+            fy += f1
+            fz += f2
+            tx += t0
+            ty += t1
+            tz += t2
+            ov = max(ov, o)
+            en += e
+            wt += w0
+            ws += w1
+            we += w2
+        bwall[b, 0] = wt
+        bwall[b, 1] = ws
+        bwall[b, 2] = we
+        bov[b] = ov
+        ben[b] = en
         m = mass[b]
         c = dragon * cdrag[b] * frac[b]
         ct = c * size[b] * size[b] / 6.0
@@ -881,17 +946,12 @@ def body_forces(
         torque[b, 0] = tx + tb[b, 0] - (ct + cst) * omg[b, 0]
         torque[b, 1] = ty + tb[b, 1] - (ct + cst) * omg[b, 1]
         torque[b, 2] = tz + tb[b, 2] - (ct + cst) * omg[b, 2]
-
-
-@njit(parallel=True, cache=True)
-def kick(vel, omg, force, torque, mass, inert, dt):
-    """Second half kick of velocity Verlet."""
-    for b in prange(vel.shape[0]):
-        im = 0.5 * dt / mass[b]
-        ii = 0.5 * dt / inert[b]
-        for d in range(3):
-            vel[b, d] += im * force[b, d]
-            omg[b, d] += ii * torque[b, d]
+        if hdt > 0.0:
+            im = hdt / m
+            ii = hdt / inert[b]
+            for d in range(3):
+                vel[b, d] += im * force[b, d]
+                omg[b, d] += ii * torque[b, d]
 
 
 @njit(parallel=True, cache=True)
