@@ -351,7 +351,7 @@ def cmd_report(args) -> None:
     # thickness decreasing seaward: steady H(x)
     fig, ax = plt.subplots(figsize=(7, 4))
     for n, rec in runs.items():
-        if RUNS[n][0] in ("validation", "stiffness", "shape"):
+        if RUNS[n][0] in ("validation", "stiffness", "shape", "cube"):
             xc, hx = steady_profile(rec)
             ax.plot(xc / 1000, hx, "-" if rec["config"]["geometry"]["walls"] == "rugged" else "--", label=n)
     ax.set_xlim(0, 6)
@@ -381,7 +381,7 @@ def cmd_report(args) -> None:
         fig.savefig(RESULTS / "simulate_study.png", dpi=120)
         plt.close(fig)
     for n, rec in runs.items():
-        if RUNS[n][0] == "validation" and rec["snapshots"]:
+        if RUNS[n][0] in ("validation", "cube") and rec["snapshots"]:
             plot_views(rec, RESULTS / f"simulate_{n}_views.png")
     json.dump(
         {n: r["summary"] for n, r in runs.items()},

@@ -221,12 +221,13 @@ def bin_cells(spos, lo, h, dims):
 
 
 @njit(parallel=True, cache=True)
-def _pair_search(spos, srad, sbody, cstart, cidx, lo, h, dims, rmax, skin, rowptr, pj, fill):
-    """Count (fill=False) or write (fill=True) the half neighbour list.
+def _pair_search(spos, srad, sbody, cstart, cidx, lo, h, dims, skin, offset, lowj, highj, fill):
+    """Count (fill=False) or write (fill=True) the pairs each sphere finds.
 
-    Each sphere searches a stencil whose half-width ceil((r_i + r_max + skin)/h) is its own, so a
-    small sphere in cells sized for the small spheres looks at few cells while a big one reaches
-    far enough: this copes with any size ratio without cells sized for the largest sphere.
+    A pair is found once, by its larger sphere (ties: the higher index), which searches the cells
+    within ``2 r_i + skin``.  With cells sized for the smallest sphere, the many small spheres look
+    at 27 cells and only the few large ones reach further, so any size ratio costs little.  Sphere i
+    writes its pairs, as (lower, higher) index, from ``offset[i]``.
     """
     m = spos.shape[0]
     nx, ny, nz = dims[0], dims[1], dims[2]
@@ -237,43 +238,50 @@ def _pair_search(spos, srad, sbody, cstart, cidx, lo, h, dims, rmax, skin, rowpt
         zi = spos[i, 2]
         ri = srad[i]
         bi = sbody[i]
-        k = int(math.ceil((ri + rmax + skin) / h))
+        k = int(math.ceil((2.0 * ri + skin) / h))
         cx = min(max(int((xi - lo[0]) / h), 0), nx - 1)
         cy = min(max(int((yi - lo[1]) / h), 0), ny - 1)
         cz = min(max(int((zi - lo[2]) / h), 0), nz - 1)
         n = 0
-        base = rowptr[i] if fill else 0
+        base = offset[i] if fill else 0
         for zz in range(max(cz - k, 0), min(cz + k, nz - 1) + 1):
             for yy in range(max(cy - k, 0), min(cy + k, ny - 1) + 1):
                 for xx in range(max(cx - k, 0), min(cx + k, nx - 1) + 1):
                     c = (zz * ny + yy) * nx + xx
                     for q in range(cstart[c], cstart[c + 1]):
                         j = cidx[q]
-                        if j <= i or sbody[j] == bi:
+                        rj = srad[j]
+                        if rj > ri or (rj == ri and j >= i) or sbody[j] == bi:
                             continue
                         dx = spos[j, 0] - xi
                         dy = spos[j, 1] - yi
                         dz = spos[j, 2] - zi
-                        cut = ri + srad[j] + skin
+                        cut = ri + rj + skin
                         if dx * dx + dy * dy + dz * dz < cut * cut:
                             if fill:
-                                pj[base + n] = j
+                                lowj[base + n] = min(i, j)
+                                highj[base + n] = max(i, j)
                             n += 1
         counts[i] = n
-        if fill and n > 1:  # insertion sort of the row (rows are short)
-            for a in range(base + 1, base + n):
-                v = pj[a]
-                b = a - 1
-                while b >= base and pj[b] > v:
-                    pj[b + 1] = pj[b]
-                    b -= 1
-                pj[b + 1] = v
     return counts
+
+
+@njit(parallel=True, cache=True)
+def _sort_rows(rowptr, pj):
+    """Insertion sort of each CSR row (rows are short)."""
+    for i in prange(rowptr.shape[0] - 1):
+        for a in range(rowptr[i] + 1, rowptr[i + 1]):
+            v = pj[a]
+            b = a - 1
+            while b >= rowptr[i] and pj[b] > v:
+                pj[b + 1] = pj[b]
+                b -= 1
+            pj[b + 1] = v
 
 
 @njit(cache=True)
 def build_pairs(spos, srad, sbody, h, skin, max_cells):
-    """Build the CSR half neighbour list (pairs within r_i + r_j + skin).
+    """Build the CSR half neighbour list (pairs within r_i + r_j + skin), rows sorted.
 
     Returns ``rowptr, pj, pi, ncell``.
     """
@@ -297,25 +305,31 @@ def build_pairs(spos, srad, sbody, h, skin, max_cells):
         if dims[0] * dims[1] * dims[2] <= max_cells:
             break
         h *= 1.25
-    rmax = 0.0
-    for s in range(m):
-        rmax = max(rmax, srad[s])
     cstart, cidx = bin_cells(spos, lo, h, dims)
-    dummy_row = np.zeros(1, np.int64)
-    dummy_pj = np.zeros(1, np.int64)
-    counts = _pair_search(
-        spos, srad, sbody, cstart, cidx, lo, h, dims, rmax, skin, dummy_row, dummy_pj, False
-    )
+    none = np.zeros(1, np.int64)
+    counts = _pair_search(spos, srad, sbody, cstart, cidx, lo, h, dims, skin, none, none, none, False)
+    offset = np.zeros(m + 1, np.int64)
+    for s in range(m):
+        offset[s + 1] = offset[s] + counts[s]
+    k = offset[m]
+    lowj = np.empty(k, np.int64)
+    highj = np.empty(k, np.int64)
+    _pair_search(spos, srad, sbody, cstart, cidx, lo, h, dims, skin, offset, lowj, highj, True)
+    # counting sort by the lower index into CSR rows
     rowptr = np.zeros(m + 1, np.int64)
+    for q in range(k):
+        rowptr[lowj[q] + 1] += 1
     for s in range(m):
-        rowptr[s + 1] = rowptr[s] + counts[s]
-    k = rowptr[m]
+        rowptr[s + 1] += rowptr[s]
+    fill = rowptr[:-1].copy()
     pj = np.empty(k, np.int64)
-    _pair_search(spos, srad, sbody, cstart, cidx, lo, h, dims, rmax, skin, rowptr, pj, True)
     pi = np.empty(k, np.int64)
-    for s in range(m):
-        for q in range(rowptr[s], rowptr[s + 1]):
-            pi[q] = s
+    for q in range(k):
+        i = lowj[q]
+        pj[fill[i]] = highj[q]
+        pi[fill[i]] = i
+        fill[i] += 1
+    _sort_rows(rowptr, pj)
     return rowptr, pj, pi, dims[0] * dims[1] * dims[2]
 
 
