@@ -433,10 +433,10 @@ def pair_forces(pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, ac
 
     The pairs are split into ``acc.shape[0]`` contiguous chunks, one per thread; chunk ``t`` adds
     force (N) and torque about the body centre (N m) into its own ``acc[t, sphere, 0:6]``, so there
-    are no write races; :func:`body_forces` adds the chunks up and clears them.  Within a chunk, blocks of
-    :data:`PAIR_BLOCK` pairs are gathered into contiguous rows, the contact law runs on the block
-    (vectorized), and the forces are scattered back.  ``stats[t]`` receives the chunk's largest
-    overlap / smaller radius, elastic energy (J) and number of touching pairs.  The result is
+    are no write races; :func:`body_forces` adds the chunks up and clears them.  Within a chunk, the
+    touching pairs are gathered in blocks of :data:`PAIR_BLOCK` into contiguous rows, the contact
+    law runs on the block (vectorized), and the forces are scattered back.  ``stats[t]`` receives
+    the chunk's largest overlap / smaller radius, elastic energy (J) and number of touching pairs.  The result is
     reproducible for a given thread count.
     """
     dt = params[P_DT]
@@ -459,17 +459,33 @@ def pair_forces(pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, ac
         omax = 0.0
         energy = 0.0
         touching = 0.0
+        KK = np.empty(nb, np.int64)
         k1 = npair * (t + 1) // nchunk
-        for b0 in range(npair * t // nchunk, k1, nb):
-            n = min(nb, k1 - b0)
-            for q in range(n):  # gather
-                k = b0 + q
+        k = npair * t // nchunk
+        while k < k1:
+            n = 0
+            while k < k1 and n < nb:  # gather the touching pairs; a pair out of touch loses its spring
                 i = pi[k]
                 j = pj[k]
+                dx = spos[j, 0] - spos[i, 0]
+                dy = spos[j, 1] - spos[i, 1]
+                dz = spos[j, 2] - spos[i, 2]
+                d2 = dx * dx + dy * dy + dz * dz
+                rs = srad[i] + srad[j]
+                if d2 >= rs * rs or d2 == 0.0:
+                    hist[k, 0] = 0.0
+                    hist[k, 1] = 0.0
+                    hist[k, 2] = 0.0
+                    k += 1
+                    continue
+                q = n
+                KK[q] = k
                 bi = sbody[i]
                 bj = sbody[j]
+                D[0, q] = dx
+                D[1, q] = dy
+                D[2, q] = dz
                 for d in range(3):
-                    D[d, q] = spos[j, d] - spos[i, d]
                     LA[d, q] = spos[i, d] - pos[bi, d]
                     LA[3 + d, q] = spos[j, d] - pos[bj, d]
                     V[d, q] = vel[bi, d] - vel[bj, d]
@@ -479,14 +495,18 @@ def pair_forces(pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, ac
                 R[0, q] = srad[i]
                 R[1, q] = srad[j]
                 MS[q] = mass[bi] * mass[bj] / (mass[bi] + mass[bj])
+                n += 1
+                k += 1
+            if n == 0:
+                continue
             _block_contacts(n, D, R, LA, V, W, MS, H, OUT, estar, ktc, cnc, ctc, mu, dt)
             # scatter; rows are sorted by i, so the i side is summed in registers along a run of
             # pairs and stored once per run
-            i = pi[b0]
+            i = pi[KK[0]]
             f0 = f1 = f2 = t0 = t1 = t2 = 0.0
             for q in range(n):
-                k = b0 + q
-                if pi[k] != i:
+                kq = KK[q]
+                if pi[kq] != i:
                     a[i, 0] += f0
                     a[i, 1] += f1
                     a[i, 2] += f2
@@ -494,8 +514,8 @@ def pair_forces(pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, ac
                     a[i, 4] += t1
                     a[i, 5] += t2
                     f0 = f1 = f2 = t0 = t1 = t2 = 0.0
-                    i = pi[k]
-                j = pj[k]
+                    i = pi[kq]
+                j = pj[kq]
                 f0 += OUT[0, q]
                 f1 += OUT[1, q]
                 f2 += OUT[2, q]
@@ -503,7 +523,7 @@ def pair_forces(pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, ac
                 t1 += OUT[4, q]
                 t2 += OUT[5, q]
                 for d in range(3):
-                    hist[k, d] = H[d, q]
+                    hist[kq, d] = H[d, q]
                     a[j, d] -= OUT[d, q]
                     a[j, 3 + d] -= OUT[6 + d, q]
                 omax = max(omax, OUT[9, q])
