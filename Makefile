@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 SCENE  := sample_data/scene_small
 DEMO   := demo_output
 
-.PHONY: venv demo test bench bench-campaign bench-simulate simulate-validation campaign catalogs campaign-catalogs lint clean
+.PHONY: venv demo test bench bench-campaign bench-simulate bench-simulate-piles simulate-validation campaign catalogs campaign-catalogs lint clean
 
 # Batch catalogs: one per terminus config, in parallel with `make -j`, then the summary.
 TERMINI  ?= config/termini
@@ -70,6 +70,10 @@ bench-campaign: $(STAMP)
 # simulator's validation runs (about 2.5 h on 2 cores) with their report.
 bench-simulate: $(STAMP)
 	$(BIN)/python benchmarks/bench_simulate.py
+
+# ms/step on the validation runs' own piles (needs their run files; TREE=<checkout> to compare)
+bench-simulate-piles: $(STAMP)
+	$(BIN)/python benchmarks/bench_simulate_piles.py $(if $(TREE),--tree $(TREE))
 
 simulate-validation: $(STAMP)
 	$(BIN)/python benchmarks/sim_validation.py run --jobs 2
