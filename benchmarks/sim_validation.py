@@ -6,7 +6,7 @@ Runs, each a ``melange simulate`` subprocess on a run config from ``config/simul
   L = 3 km) and the reduced-scale one (3,692 half-size icebergs, 400 m x 800 m), straight and rugged;
 * ``stiffness``: the paper-scale straight run at a third of the contact modulus;
 * ``shape``: sphere against cube (2x2x2 clump) contacts in a thinner reduced-scale pile;
-* ``cube``: the thick reduced-scale pile with straight walls and cube (2x2x2 clump) contacts;
+* ``cube``: the thick reduced-scale pile, straight and rugged, with cube (2x2x2 clump) contacts;
 * ``study``: the reduced straight run with softer contacts (26 MPa) at speed-ups 100-800 and a
   halved dt, to measure what each choice does to the steady F/W against the slowest terminus.
 
@@ -80,6 +80,7 @@ RUNS = {
     # cube (2x2x2 clump) contacts in the thick reduced pile: does the contact shape close the
     # straight-wall shortfall?  Clump spheres are a/4, so E is raised to pass the overlap check.
     "reduced_cube_straight": ("cube", RED, CUBE),
+    "reduced_cube_rugged": ("cube", "reduced_thick_rugged.toml", CUBE),
     "reduced_E26_S100": ("study", RED, SOFT | {"protocol.speedup": 100.0}),
     "reduced_E26_S200": ("study", RED, SOFT | {"protocol.speedup": 200.0}),
     "reduced_E26_S400": ("study", RED, SOFT),

@@ -436,8 +436,8 @@ def pair_forces(pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, ac
     are no write races; :func:`body_forces` adds the chunks up and clears them.  Within a chunk, the
     touching pairs are gathered in blocks of :data:`PAIR_BLOCK` into contiguous rows, the contact
     law runs on the block (vectorized), and the forces are scattered back.  ``stats[t]`` receives
-    the chunk's largest overlap / smaller radius, elastic energy (J) and number of touching pairs.  The result is
-    reproducible for a given thread count.
+    the chunk's largest overlap / smaller radius, elastic energy (J) and number of touching pairs.
+    The result is reproducible for a given thread count.
     """
     dt = params[P_DT]
     estar = params[P_ESTAR]
