@@ -1,9 +1,11 @@
 """Benchmark of the ``melange simulate`` DEM engine, with LAMMPS as the reference engine.
 
-Measures ms per step and particle-steps per second against N for the sphere and cube (2x2x2 clump)
-contact modes on 1 and 2 threads (NUMBA_NUM_THREADS, one subprocess each), and the same sphere
-system with LAMMPS ``pair gran/hertz/history`` on 1 and 2 MPI ranks when ``lmp``/``mpirun`` from
-``pip install 'lammps[mpi]'`` are present (an optional benchmark extra, never a runtime dependency).
+Measures ms per step and particle-steps per second against N for the sphere and cube (2x2x2 and
+3x3x3 clump) contact modes on 1 and 2 threads (NUMBA_NUM_THREADS, one subprocess each), and the same
+sphere system with LAMMPS ``pair gran/hertz/history`` on 1 and 2 MPI ranks when ``lmp``/``mpirun``
+from ``pip install 'lammps[mpi]'`` are present (an optional benchmark extra, never a runtime
+dependency).  The sphere mode runs twice: "bare" (the LAMMPS input's system, like for like) and
+"full" (with gravity, buoyancy, drag and walls, as a run computes), each back to back with LAMMPS.
 The packing density of the two contact modes (a settled box) is measured too.
 
 Usage::
