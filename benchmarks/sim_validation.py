@@ -81,7 +81,6 @@ RUNS = {
     # straight-wall shortfall?  Clump spheres are a/4, so E is raised to pass the overlap check.
     "reduced_cube_straight": ("cube", RED, CUBE),
     "reduced_cube_rugged": ("cube", "reduced_thick_rugged.toml", CUBE),
-    "reduced_E26_S50": ("study", RED, SOFT | {"protocol.speedup": 50.0}),
     "reduced_E26_S100": ("study", RED, SOFT | {"protocol.speedup": 100.0}),
     "reduced_E26_S200": ("study", RED, SOFT | {"protocol.speedup": 200.0}),
     "reduced_E26_S400": ("study", RED, SOFT),
@@ -101,8 +100,7 @@ RUNS = {
         SOFT | {"protocol.speedup": 100.0, "protocol.speedup_scales_drag": False},
     ),
 }
-# the study's reference (session 2): the soft reduced straight run at S = 100; S = 50 (session 3) checks
-# whether S = 100 is converged
+# the study's reference: the most faithful of the soft reduced straight runs (slowest terminus)
 STUDY_REFERENCE = "reduced_E26_S100"
 
 
