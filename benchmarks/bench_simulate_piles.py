@@ -52,12 +52,17 @@ def worker(tree: str, nc: str, steps: int) -> dict:
     t0 = time.perf_counter()
     e.step(steps)
     wall = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    for _ in range(5):
+        e.rebuild()
+    build_ms = 1e3 * (time.perf_counter() - t1) / 5
     return {
         "icebergs": int(e.size.size),
         "contact_spheres": int(e.srad.size),
         "shape": e.shape,
         "ms_per_step": 1e3 * wall / steps,
-        "builds": e.counters.builds - b0,
+        "builds": e.counters.builds - b0 - 5,
+        "build_ms": build_ms,
         "sections_ms": {k: round(1e3 * v / steps, 3) for k, v in e.counters.timers.items() if v > 0},
     }
 
@@ -101,10 +106,11 @@ def main() -> None:
     RESULTS.mkdir(parents=True, exist_ok=True)
     with open(RESULTS / "simulate_piles.csv", "w", newline="") as f:
         w = csv.writer(f)
-        cols = ["icebergs", "contact_spheres", "shape", "ms_per_step", "builds", "sections_ms"]
+        cols = ["icebergs", "contact_spheres", "shape", "ms_per_step", "builds", "build_ms", "sections_ms"]
         w.writerow(["pile", "code", *cols])
         for (pile, label), r in best.items():
-            row = {**r, "ms_per_step": f"{r['ms_per_step']:.4f}", "sections_ms": json.dumps(r["sections_ms"])}
+            row = {**r, "ms_per_step": f"{r['ms_per_step']:.4f}", "build_ms": f"{r['build_ms']:.2f}",
+                   "sections_ms": json.dumps(r["sections_ms"])}  # fmt: skip
             w.writerow([pile, label, *(row[c] for c in cols)])
     lines = [
         f"# engine on real piles ({time.strftime('%Y-%m-%d %H:%M')}), 1 thread, {args.steps} steps, "
@@ -112,14 +118,14 @@ def main() -> None:
         "",
         f"code: this = {ROOT}" + (f"; other = {trees['other']}" if args.tree else ""),
         "",
-        "| pile | icebergs | contact spheres | code | ms/step | builds | ms/step by section |",
-        "|---|---|---|---|---|---|---|",
+        "| pile | icebergs | contact spheres | code | ms/step | builds | ms per build | ms/step by section |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for (pile, label), r in best.items():
         sec = ", ".join(f"{k} {v:.2f}" for k, v in r["sections_ms"].items())
         lines.append(
             f"| {pile} | {r['icebergs']} | {r['contact_spheres']} | {label} | {r['ms_per_step']:.2f} | "
-            f"{r['builds']} | {sec} |"
+            f"{r['builds']} | {r['build_ms']:.1f} | {sec} |"
         )
     if args.tree:
         lines += ["", "| pile | speed-up of this over other |", "|---|---|"]
