@@ -7,12 +7,14 @@ Runs, each a ``melange simulate`` subprocess on a run config from ``config/simul
 * ``stiffness``: the paper-scale straight run at a third of the contact modulus;
 * ``shape``: sphere against cube (2x2x2 clump) contacts in a thinner reduced-scale pile;
 * ``cube``: the thick reduced-scale pile, straight and rugged, with cube (2x2x2 clump) contacts;
+* ``local``: the thick runs with PFC-style local damping (alpha = 0.7) added;
+* ``slow``: the paper-scale thick runs, straight and rugged, at speed-up 100 instead of 400;
 * ``study``: the reduced straight run with softer contacts (26 MPa) at speed-ups 100-800 and a
   halved dt, to measure what each choice does to the steady F/W against the slowest terminus.
 
 Usage::
 
-    .venv/bin/python benchmarks/sim_validation.py run [--set GROUP|all] [--jobs 2]
+    .venv/bin/python benchmarks/sim_validation.py run [--set GROUP|all] [--names A,B] [--jobs 2]
     .venv/bin/python benchmarks/sim_validation.py report
 
 ``run`` writes ``<work>/<name>.toml``, ``<name>.nc``, ``<name>/`` (figures, summary.json, log) and
@@ -81,6 +83,23 @@ RUNS = {
     # straight-wall shortfall?  Clump spheres are a/4, so E is raised to pass the overlap check.
     "reduced_cube_straight": ("cube", RED, CUBE),
     "reduced_cube_rugged": ("cube", "reduced_thick_rugged.toml", CUBE),
+    # PFC-style local damping (rate-independent, so the speed-up does not weaken it the way it weakens
+    # the drag): does it stop the heap's inertial run-out and the straight-wall shortfall?
+    "reduced_straight_local": ("local", RED, {"contact.local_damping": 0.7}),
+    "reduced_rugged_local": ("local", "reduced_thick_rugged.toml", {"contact.local_damping": 0.7}),
+    "paper_straight_local": ("local", "paper_thick_straight.toml", {"contact.local_damping": 0.7}),
+    "paper_rugged_local": ("local", "paper_thick_rugged.toml", {"contact.local_damping": 0.7}),
+    # the paper-scale runs with a 4x slower terminus: does F/W / Eq. 5 hold at paper scale?
+    "paper_thick_straight_S100": (
+        "slow",
+        "paper_thick_straight.toml",
+        {"protocol.speedup": 100.0, "numerics.threads": 1},
+    ),
+    "paper_thick_rugged_S100": (
+        "slow",
+        "paper_thick_rugged.toml",
+        {"protocol.speedup": 100.0, "numerics.threads": 1},
+    ),
     "reduced_E26_S100": ("study", RED, SOFT | {"protocol.speedup": 100.0}),
     "reduced_E26_S200": ("study", RED, SOFT | {"protocol.speedup": 200.0}),
     "reduced_E26_S400": ("study", RED, SOFT),
@@ -143,6 +162,8 @@ def cmd_run(args) -> None:
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
     names = [n for n, (g, _, _) in RUNS.items() if args.set in ("all", g)]
+    if args.names:
+        names = [n for n in names if n in args.names.split(",")]
     with ThreadPoolExecutor(args.jobs) as ex:
         for msg in ex.map(lambda n: run_one(n, work), names):
             print(msg, flush=True)
@@ -198,6 +219,7 @@ def row_of(name: str, rec: dict) -> dict:
         "youngs_modulus_pa": cfg["contact"]["youngs_modulus"],
         "dt_s": cfg["numerics"]["dt"],
         "speedup": cfg["protocol"]["speedup"],
+        "local_damping": cfg["contact"].get("local_damping", 0.0),
         "wall_time_s": round(s.get("wall_time_s", float("nan")), 1),
         "steps": s.get("steps"),
         "ms_per_step": s.get("ms_per_step"),
@@ -265,21 +287,21 @@ def cmd_report(args) -> None:
         w.writeheader()
         w.writerows(rows)
     head = (
-        "| run | N | shape | walls | E (MPa) | dt (s) | S | wall time | ms/step | F/W (10^6 N/m) "
-        "| H0 (m) | phi0 | F/W / Eq.5 | Eq.5 at phi0 0.5 / 1.0 (10^6 N/m) | H at 0.1 / 1 / 2 km (m) "
-        "| status |"
+        "| run | N | shape | walls | E (MPa) | dt (s) | S | local damping | wall time | ms/step "
+        "| F/W (10^6 N/m) | H0 (m) | phi0 | F/W / Eq.5 | Eq.5 at phi0 0.5 / 1.0 (10^6 N/m) "
+        "| H at 0.1 / 1 / 2 km (m) | length (km) | status |"
     )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in rows:
         lines.append(
             f"| {r['run']} | {r['n_icebergs']} | {r['shape']} | {r['walls']} | "
-            f"{r['youngs_modulus_pa'] / 1e6:g} | {r['dt_s']:g} | {r['speedup']:g} | "
+            f"{r['youngs_modulus_pa'] / 1e6:g} | {r['dt_s']:g} | {r['speedup']:g} | {r['local_damping']:g} | "
             f"{_fmt(r['wall_time_s'] / 60, '.1f')} min | {_fmt(r['ms_per_step'], '.2f')} | "
             f"{_mega(r['F_W_mean'])} ± {_mega(r['F_W_std'])} | {_fmt(r['H0_mean'], '.0f')} | "
             f"{_fmt(r['phi0_mean'], '.2f')} | {_fmt(r['F_W_over_eq5'], '.2f')} | "
             f"{_mega(r['eq5_phi0_0.5'])} / {_mega(r['eq5_phi0_1.0'])} | "
             f"{_fmt(r['H_at_0.1km'], '.0f')} / {_fmt(r['H_at_1km'], '.0f')} / {_fmt(r['H_at_2km'], '.0f')} | "
-            f"{r['status']} |"
+            f"{_fmt(r['length_mean_m'] / 1e3 if r['length_mean_m'] else None, '.1f')} | {r['status']} |"
         )
     study = [r for r in rows if r["F_W_vs_reference"] is not None]
     if study:
@@ -403,6 +425,7 @@ def main() -> None:
     groups = sorted({g for g, _, _ in RUNS.values()})
     ap.add_argument("--set", default="all", choices=(*groups, "all"))
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--names", help="comma-separated run names: only these (within --set)")
     ap.add_argument("--work", default=str(WORK))
     args = ap.parse_args()
     if shutil.which("melange", path=str(ROOT / ".venv" / "bin")) is None:

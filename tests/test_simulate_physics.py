@@ -301,6 +301,21 @@ def test_momentum_conserved_in_free_collision_of_cubes():
     assert np.allclose(l1, l0, rtol=0, atol=1e-8 * np.abs(l0).max())
 
 
+def test_local_damping_scales_the_driving_force_by_one_minus_alpha():
+    """PFC-style local damping: a body the force accelerates feels (1 - alpha) F, one it decelerates
+    (1 + alpha) F; here gravity on a body falling from rest and on one thrown upwards at 10 m/s."""
+    alpha, dt = 0.7, 0.001
+    e = Engine(np.array([50.0, 50.0]), np.array([[0.0, 0, 0], [500.0, 0, 0]]), buoyancy="off", drag=0.0,
+               dt=dt, walls=Walls(**FREE), local_damping=alpha)  # fmt: skip
+    e.vel[1, 2] = 10.0
+    e.step(1000)
+    t_top = 10.0 / ((1 + alpha) * G)
+    expect = np.array([-(1 - alpha) * G * 1.0, -(1 - alpha) * G * (1.0 - t_top)])
+    print(f"v_z = {e.vel[:, 2]}, closed form {expect}")
+    assert np.allclose(e.vel[:, 2], expect, rtol=0, atol=0.02)
+    assert np.allclose(e.vel[:, :2], 0.0)
+
+
 def test_settled_box_of_icebergs_stays_at_rest():
     rng = np.random.default_rng(2)
     n = 48

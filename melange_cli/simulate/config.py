@@ -11,7 +11,8 @@ Sections and keys (units in brackets)::
                  density [kg/m3], shape ("sphere" | "cube"), clump_per_edge, random_orientation
     [geometry]   width [m], length [m], walls ("straight" | "rugged"), bulge_size [m],
                  bulge_thickness [m], bulge_spacing [m], floor_depth [m], fjord_length [m]
-    [contact]    youngs_modulus [Pa], poisson_ratio, friction_particle, friction_wall, damping_ratio
+    [contact]    youngs_modulus [Pa], poisson_ratio, friction_particle, friction_wall, damping_ratio,
+                 local_damping
     [water]      density [kg/m3], gravity [m/s2], buoyancy ("surrogate" | "exact"),
                  buoyancy_interval [s], drag_coefficient
     [protocol]   batches, deposit ("rise" | "drop"), deposit_height [m], batch_time_max [s],
@@ -83,6 +84,7 @@ class ContactSection:
     friction_particle: float = 1.0
     friction_wall: float = 0.3
     damping_ratio: float = 0.7
+    local_damping: float = 0.0  # PFC-style non-viscous damping of every body's force, 0 = off
 
 
 @dataclass
@@ -408,6 +410,8 @@ def validate(cfg: SimConfig, path=None) -> None:
         bad("numerics.dt_safe_fraction must be in (0, 1]")
     if nu.skin < 0 or nu.check_every < 1 or nu.guard_every < 1:
         bad("numerics.skin >= 0, check_every >= 1 and guard_every >= 1 are required")
+    if not 0 <= cfg.contact.local_damping < 1:
+        bad("contact.local_damping must be in [0, 1)")
     if not 0 < nu.max_overlap_fraction <= 2:
         bad("numerics.max_overlap_fraction must be in (0, 2]")
     if o.sample_days <= 0 or o.snapshot_days <= 0 or o.force_every < 1 or o.settle_sample_s <= 0:

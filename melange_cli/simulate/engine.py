@@ -144,6 +144,10 @@ class Engine:
         Container.
     check_every : int
         Steps between neighbour-list displacement checks.
+    local_damping : float
+        PFC-style local damping coefficient alpha in [0, 1): every force and torque component loses
+        ``alpha |F|`` against the motion.  Rate-independent, so the terminus speed-up leaves it
+        unchanged; 0 (default) = off.
     """
 
     def __init__(
@@ -173,6 +177,7 @@ class Engine:
         vel=None,
         omg=None,
         threads=None,
+        local_damping=0.0,
     ):
         size = np.ascontiguousarray(size, float)
         n = size.size
@@ -184,6 +189,7 @@ class Engine:
         self.buoyancy_mode = buoyancy
         self.buoyancy_every = max(int(buoyancy_every), 1)
         self.drag = float(drag)
+        self.local_damping = float(local_damping)
         self.dt = float(dt)
         self.check_every = max(int(check_every), 1)
         self.walls = walls if walls is not None else Walls()
@@ -321,6 +327,7 @@ class Engine:
         p[K.P_BZMIN] = w.bulge_zmin
         p[K.P_BZMAX] = w.bulge_zmax
         p[K.P_DRAGH] = getattr(self, "_dragh", 1.0)
+        p[K.P_LOCAL] = self.local_damping
         # the terminus overrides the bulges it reaches: none closer than the largest contact diameter, so
         # no iceberg is ever crushed between the terminus and a bulge face parallel to it
         p[K.P_BCLEAR] = (

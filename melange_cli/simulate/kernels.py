@@ -77,7 +77,8 @@ P_BZMIN = 31  # bulges exist for centre z in [BZMIN, BZMAX] (m)
 P_BZMAX = 32
 P_BCLEAR = 33  # a bulge is dropped once its upstream face is closer than this to the terminus (m)
 P_DRAGH = 34  # factor on the horizontal drag (1/speedup while pushing; heave drag unchanged)
-NPARAM = 35
+P_LOCAL = 35  # local (non-viscous) damping coefficient alpha, 0 = off
+NPARAM = 36
 
 NWALL = 5  # wall slots: 0 terminus, 1 end wall, 2 side y=0, 3 side y=W, 4 floor
 NBSLOT = 4  # bulge contact slots per sub-sphere
@@ -925,13 +926,16 @@ def body_forces(
     the critical damping of free heave, f_im = immersed volume fraction); the same time constant
     damps rotation.  ``fdrag`` receives the drag x-force (N); ``bwall`` the x-forces of the terminus,
     the side walls and bulges, and the end wall on the body (N); ``bov`` the largest wall overlap /
-    radius and ``ben`` the wall elastic energy (J).
+    radius and ``ben`` the wall elastic energy (J).  With a local damping coefficient alpha > 0
+    (PFC's non-viscous "local damping"), each component of the total force and torque loses
+    ``alpha |F|`` against the body's velocity: ``F - alpha |F| sign(v)``.
     """
     gx = params[P_GX]
     gy = params[P_GY]
     gz = params[P_GZ]
     dragon = params[P_DRAG]
     settle = params[P_SETTLE]
+    local = params[P_LOCAL]
     ew = params[P_ESTAR_W]
     ktc, cnc, ctc = _coefficients(ew, params[P_GSTAR_W], params[P_BETA])
     coef = (ew, ktc, cnc, ctc)
@@ -980,6 +984,10 @@ def body_forces(
         torque[b, 0] = tx + tb[b, 0] - (ct + cst) * omg[b, 0]
         torque[b, 1] = ty + tb[b, 1] - (ct + cst) * omg[b, 1]
         torque[b, 2] = tz + tb[b, 2] - (ct + cst) * omg[b, 2]
+        if local > 0.0:
+            for d in range(3):
+                force[b, d] -= local * abs(force[b, d]) * np.sign(vel[b, d])
+                torque[b, d] -= local * abs(torque[b, d]) * np.sign(omg[b, d])
         if hdt > 0.0:
             im = hdt / m
             ii = hdt / inert[b]

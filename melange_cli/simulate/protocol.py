@@ -250,6 +250,7 @@ def make_engine(cfg: SimConfig, sizes, pos, quat=None, walls: Walls | None = Non
         walls=walls or make_walls(cfg),
         check_every=n.check_every,
         threads=n.threads or None,
+        local_damping=c.local_damping,
     )
 
 
