@@ -43,7 +43,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from melange_cli.simulate import config as C  # noqa: E402
-from melange_cli.simulate.diagnostics import eq5_force  # noqa: E402
+from melange_cli.simulate import kernels as K  # noqa: E402
+from melange_cli.simulate.diagnostics import (  # noqa: E402
+    eq5_force,
+    glaciostatic_force,
+    side_wall_stress_ratio,
+)
 
 RESULTS = ROOT / "benchmarks" / "results"
 WORK = ROOT / "benchmarks" / "data" / "simulate"
@@ -202,6 +207,34 @@ def steady_profile(rec: dict, key: str = "H_x") -> tuple[np.ndarray, np.ndarray]
         return xc, np.nanmean(hx[sel], axis=0)
 
 
+def steady_glacio(rec: dict) -> float | None:
+    """Mean glaciostatic force per width within 200 m of the terminus (N/m) over the particle
+    snapshots in the steady window, with the engine's own buoyancy of each snapshot's icebergs."""
+    s, cfg = rec["summary"], rec["config"]
+    if "steady_window_days" not in s:
+        return None
+    w0, w1 = s["steady_window_days"]
+    ser = {k: np.asarray(v) for k, v in rec["series"].items()}
+    push = ser["phase"] == 2
+    size = np.asarray(rec["size"], float)
+    rho_i, rho_w, g = cfg["particles"]["density"], cfg["water"]["density"], cfg["water"]["gravity"]
+    params = np.zeros(K.NPARAM)
+    params[K.P_RHOW], params[K.P_G] = rho_w, g
+    mode = 0 if cfg["water"]["buoyancy"] == "surrogate" else 1
+    vals = []
+    for sn in rec["snapshots"]:
+        if sn["phase"] < 2 or not w0 <= sn["days"] <= w1:
+            continue
+        pos = np.ascontiguousarray(sn["pos"], float)
+        quat = np.ascontiguousarray(sn["quat"], float)
+        fb, tb, frac = np.zeros_like(pos), np.zeros_like(pos), np.zeros(size.size)
+        K.buoyancy(pos, quat, size, mode, params, fb, tb, frac)
+        x_t = float(np.interp(sn["time_s"], ser["time_s"][push], ser["x_terminus"][push]))
+        net = rho_i * size**3 * g - fb[:, 2]
+        vals.append(glaciostatic_force(pos[:, 0], pos[:, 2], net, x_t, cfg["geometry"]["width"]))
+    return float(np.nanmean(vals)) if vals else None
+
+
 def row_of(name: str, rec: dict) -> dict:
     s, cfg = rec["summary"], rec["config"]
     xc, hx = steady_profile(rec)
@@ -210,6 +243,18 @@ def row_of(name: str, rec: dict) -> dict:
     xu, ux = steady_profile(rec, "u_x")
     near = np.isfinite(ux) & (xu <= 1000.0)
     dudx = float(np.polyfit(xu[near], ux[near], 1)[0]) if near.sum() > 3 else None
+
+    k_wall = l_eff = None
+    dens = (cfg["particles"]["density"], cfg["water"]["density"], cfg["water"]["gravity"])
+    if np.isfinite(s.get("F_W_side_mean") or np.nan) and np.isfinite(s.get("H0_mean") or np.nan):
+        _, phx = steady_profile(rec, "phi_x")
+        width = cfg["geometry"]["width"]
+        k_wall, integral = side_wall_stress_ratio(
+            rec["x_edges"], hx, phx, s["F_W_side_mean"] * width, cfg["contact"]["friction_wall"],
+            *dens,
+        )  # fmt: skip
+        l_eff = integral / eq5_force(s["phi0_mean"], s["H0_mean"], *dens)
+    glacio = steady_glacio(rec) if np.isfinite(s.get("H0_mean") or np.nan) else None
 
     def h_at(d):
         return float(np.interp(d, xc[have], hx[have])) if have.any() and xc[have].max() >= d else None
@@ -225,6 +270,9 @@ def row_of(name: str, rec: dict) -> dict:
         "dt_s": cfg["numerics"]["dt"],
         "speedup": cfg["protocol"]["speedup"],
         "local_damping": cfg["contact"].get("local_damping", 0.0),
+        "friction_particle": cfg["contact"]["friction_particle"],
+        "friction_wall": cfg["contact"]["friction_wall"],
+        "width_m": cfg["geometry"]["width"],
         "wall_time_s": round(s.get("wall_time_s", float("nan")), 1),
         "steps": s.get("steps"),
         "ms_per_step": s.get("ms_per_step"),
@@ -248,6 +296,11 @@ def row_of(name: str, rec: dict) -> dict:
         "eq5_phi0_1.0": s.get("eq5_F_W_phi0_1.0"),
         "within_eq5_bounds": s.get("within_eq5_bounds"),
         "thickness_slope_m_per_km": s.get("thickness_slope_m_per_km"),
+        "F_W_glacio_snapshots": glacio,
+        "terminus_stress_ratio": s["F_W_mean"] / glacio if glacio else None,
+        "glacio_over_eq5": glacio / eq5_force(s["phi0_mean"], s["H0_mean"], *dens) if glacio else None,
+        "side_wall_stress_ratio": k_wall,
+        "glaciostatic_length_m": l_eff,
         "dudx_first_km_per_s": dudx,
         "u_at_terminus_m_day": float(ux[np.isfinite(ux)][0] * 86400) if np.isfinite(ux).any() else None,
         "H_at_0.1km": h_at(100.0),
@@ -308,6 +361,30 @@ def cmd_report(args) -> None:
             f"{_fmt(r['H_at_0.1km'], '.0f')} / {_fmt(r['H_at_1km'], '.0f')} / {_fmt(r['H_at_2km'], '.0f')} | "
             f"{_fmt(r['length_mean_m'] / 1e3 if r['length_mean_m'] else None, '.1f')} | {r['status']} |"
         )
+    bal = [r for r in rows if np.isfinite(r["side_wall_stress_ratio"] or np.nan) and r["F_W_mean"]]
+    if bal:
+        lines += [
+            "",
+            "What sets F/W / Eq. 5: with I = integral of Eq. 5 (phi(x), H(x)) dx along the fjord and "
+            "L = I / Eq. 5 (phi0, H0), the walls' friction is 2 mu K I, so F/W / Eq. 5 = "
+            "(F / F_side) x K x 2 mu L / W. K is the side walls' normal stress over the glaciostatic "
+            "stress (for rugged walls it includes the bulges' resistance). G is Eq. 5 on the particles "
+            "(the glaciostatic force of the icebergs within 200 m, from the steady snapshots), so "
+            "F/W / Eq. 5 = (F/G) x (G / Eq. 5): the terminus's lateral stress ratio times what the "
+            "(H0, phi0) convention makes of the glaciostatic force.",
+            "",
+            "| run | walls | F/W / Eq.5 | F/G | G / Eq.5 | F_side / F | 2 mu L / W | K |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for r in bal:
+            two_mu_l = 2 * r["friction_wall"] * r["glaciostatic_length_m"] / r["width_m"]
+            side = abs(r["F_W_side_mean"]) / r["F_W_mean"] if r["F_W_mean"] else None
+            lines.append(
+                f"| {r['run']} | {r['walls']} | {r['F_W_over_eq5']:.2f} | "
+                f"{_fmt(r['terminus_stress_ratio'], '.2f')} | {_fmt(r['glacio_over_eq5'], '.2f')} | "
+                f"{_fmt(side, '.2f')} | "
+                f"{two_mu_l:.2f} | {r['side_wall_stress_ratio']:.2f} |"
+            )
     study = [r for r in rows if r["F_W_vs_reference"] is not None]
     if study:
         lines += [

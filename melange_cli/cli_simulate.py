@@ -125,7 +125,9 @@ def simulate(ctx, run_toml, output, plot_dir, resume, speedup, overwrite, as_jso
             click.echo(
                 f"{out}: steady F/W = {summary['F_W_mean']:.3e} N/m "
                 f"[{summary['F_W_min']:.3e}, {summary['F_W_max']:.3e}], H0 = {summary['H0_mean']:.1f} m, "
-                f"phi0 = {summary['phi0_mean']:.2f}, F/W / Eq.5 = {summary['F_W_over_eq5']:.2f}",
+                f"phi0 = {summary['phi0_mean']:.2f}, F/W / Eq.5 = {summary['F_W_over_eq5']:.2f} "
+                f"(terminus stress ratio F/G {summary['terminus_stress_ratio']:.2f}, "
+                f"glaciostatic G / Eq.5 {summary['glacio_over_eq5']:.2f})",
                 err=True,
             )
     except MelangeError as exc:

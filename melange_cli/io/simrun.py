@@ -4,7 +4,8 @@ Layout of ``run.nc``:
 
 * time series on ``time``: ``time_s`` (s), ``days`` (terminus-equivalent days since the push
   started), ``phase`` (0 deposit, 1 settle, 2 push, 3 done), ``F_W`` (N/m, mean over the sampling
-  interval), ``F_W_inst``, ``F_W_side``, ``F_W_drag``, ``H0``/``H0_min``/``H0_max`` (m), ``phi0``,
+  interval), ``F_W_inst``, ``F_W_side``, ``F_W_drag``, ``F_W_glacio`` (the glaciostatic force of the
+  icebergs within 200 m, Eq. 5 on the particles), ``H0``/``H0_min``/``H0_max`` (m), ``phi0``,
   ``length`` (m), ``ke`` (J), ``max_overlap`` (fraction of radius), ``inertial_number``,
   ``n_contacts``, ``max_speed`` (m/s), ``x_terminus`` (m);
 * profiles on ``(time, xbin)``: ``phi_x``, ``H_x`` (m), ``u_x`` (m/s), with ``x_edges`` (m from the
@@ -95,6 +96,7 @@ def to_dataset(rec: dict):
         "F_W_inst": "N m-1",
         "F_W_side": "N m-1",
         "F_W_drag": "N m-1",
+        "F_W_glacio": "N m-1",
         "H0": "m",
         "H0_min": "m",
         "H0_max": "m",
@@ -119,6 +121,11 @@ def to_dataset(rec: dict):
     for k, u in units.items():
         ds[k].attrs["units"] = u
     ds["F_W"].attrs["long_name"] = "normal force of the melange on the terminus per fjord width"
+    if "F_W_glacio" in ds:
+        ds["F_W_glacio"].attrs["long_name"] = (
+            "glaciostatic force per width of the icebergs within 200 m of the terminus: "
+            "sum(net weight x height) / area"
+        )
     ds["days"].attrs["long_name"] = "terminus-equivalent days since the push started (time x speedup)"
     ds["phi_x"].attrs["long_name"] = "packing density on 67 m intervals from the terminus"
     return ds

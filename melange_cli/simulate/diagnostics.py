@@ -149,3 +149,51 @@ def inertial_number(strain_rate: float, d: float, pressure: float, rho_i: float)
     if not pressure > 0:
         return float("nan")
     return strain_rate * d / math.sqrt(pressure / rho_i)
+
+
+def side_wall_stress_ratio(
+    x_edges, h_x, phi_x, side_force: float, mu_wall: float, rho_i: float = 910.0, rho_w: float = 1028.0,
+    g: float = 9.81,
+) -> tuple[float, float]:  # fmt: skip
+    """Lateral stress ratio K of the side walls and the glaciostatic force integral along the fjord.
+
+    Both walls' friction on a melange sliding along them is ``2 mu_wall K I``, with
+    ``I = integral of Eq. 5 (phi(x), H(x)) dx`` (N): K is the walls' normal stress over the
+    glaciostatic (isotropic) stress that Eq. 5 assumes.  So at the terminus
+    ``F/W / Eq. 5 = (F/F_side) K 2 mu_wall (I / Eq. 5(phi0, H0)) / W``.
+
+    Parameters
+    ----------
+    x_edges : (n + 1,) bin edges along the fjord (m); h_x, phi_x : (n,) thickness (m) and packing
+        density per bin, NaN where no ice; side_force : x-force magnitude of both side walls (N);
+        mu_wall : particle-wall friction coefficient.
+
+    Returns
+    -------
+    K (dimensionless; NaN without ice or wall friction) and I (N).
+    """
+    dx = np.diff(np.asarray(x_edges, float))
+    phi = np.nan_to_num(np.asarray(phi_x, float))
+    f5 = eq5_force(phi, np.nan_to_num(np.asarray(h_x, float)), rho_i, rho_w, g)
+    integral = float(np.sum(f5 * dx))
+    if not (integral > 0 and mu_wall > 0):
+        return float("nan"), integral
+    return abs(side_force) / (2.0 * mu_wall * integral), integral
+
+
+def glaciostatic_force(x, z, net_weight, x_t: float, width: float, zone: float = 200.0) -> float:
+    """Eq. 5 evaluated on the particles: the glaciostatic force per width near the terminus (N/m).
+
+    ``sum(w_i z_i) / (zone width)`` over the icebergs with ``x_t <= x < x_t + zone``, where
+    ``w_i`` = weight - buoyancy (N) and ``z_i`` the height of the centre above sea level (m).  For
+    floating columns (sum of w = 0) this is the depth integral of the vertical stress, the force an
+    isotropic stress state (the fluid-like state Eq. 5 assumes) would put on the terminus; for a
+    layer of uniform packing phi and thickness H it is exactly 1/2 rho_i (1 - rho_i/rho_w) g phi H^2,
+    without the choices of H0 and phi0.  The measured F/W over it is the terminus's lateral stress
+    ratio.  NaN where no iceberg is in the zone.
+    """
+    x = np.asarray(x, float)
+    sel = (x >= x_t) & (x < x_t + zone)
+    if not sel.any():
+        return float("nan")
+    return float(np.sum(np.asarray(net_weight, float)[sel] * np.asarray(z, float)[sel]) / (zone * width))

@@ -36,6 +36,7 @@ SERIES = (
     "F_W_inst",
     "F_W_side",
     "F_W_drag",
+    "F_W_glacio",
     "H0",
     "H0_min",
     "H0_max",
@@ -446,6 +447,9 @@ class Run:
             "F_W_inst": inst_force / W,
             "F_W_side": fw[1] / W,
             "F_W_drag": fw[2] / W,
+            "F_W_glacio": D.glaciostatic_force(
+                e.pos[:, 0], e.pos[:, 2], e.mass * cfg.water.gravity - e.fb[:, 2], e.x_terminus, W
+            ),
             "H0": dg.H0,
             "H0_min": dg.H0_min,
             "H0_max": dg.H0_max,
@@ -667,6 +671,7 @@ class Run:
                     "length_mean_m": float(np.nanmean(s["length"][sel])),
                     "F_W_side_mean": float(np.mean(s["F_W_side"][sel])),
                     "F_W_drag_mean": float(np.mean(s["F_W_drag"][sel])),
+                    "F_W_glacio_mean": float(np.nanmean(s["F_W_glacio"][sel])),
                     "inertial_number_mean": float(np.nanmean(s["inertial_number"][sel])),
                     "max_overlap": float(np.nanmax(s["max_overlap"][sel])),
                     "eq5_F_W": eq5,
@@ -675,6 +680,10 @@ class Run:
                     "eq5_F_W_phi0_1.0": D.eq5_force(1.0, h0m, rho_i, rho_w, g),
                 }
             )
+            # the terminus's lateral stress ratio, and how Eq. 5 at (phi0, H0) compares with the
+            # glaciostatic force of the particles themselves
+            out["terminus_stress_ratio"] = out["F_W_mean"] / out["F_W_glacio_mean"]
+            out["glacio_over_eq5"] = out["F_W_glacio_mean"] / eq5 if eq5 > 0 else float("nan")
             out["within_eq5_bounds"] = bool(
                 out["eq5_F_W_phi0_0.5"] <= out["F_W_mean"] <= out["eq5_F_W_phi0_1.0"]
             )
@@ -801,7 +810,9 @@ class Run:
         t_r = float(rs["time"])
         ser = rec["series"]
         keep = np.asarray(ser["time_s"]) <= t_r + 1e-9
-        run.series = {k: list(np.asarray(ser[k])[keep]) for k in SERIES}
+        # series added since the run file was written are NaN up to the restart
+        nan = np.full(keep.size, np.nan)
+        run.series = {k: list(np.asarray(ser.get(k, nan))[keep]) for k in SERIES}
         run.profiles = {k: [np.asarray(x) for x in np.asarray(v)[keep]] for k, v in rec["profiles"].items()}
         run.x_edges = np.asarray(rec["x_edges"])
         run.snapshots = [s for s in rec["snapshots"] if s["time_s"] <= t_r + 1e-9]
