@@ -284,7 +284,7 @@ class Engine:
         self.cell = 2.0 * float(self.srad.min()) + self.skin
         if not hasattr(self, "rowptr"):
             self.rowptr = np.zeros(m + 1, np.int64)
-            self.pj = np.zeros(0, np.int64)
+            self.pj = np.zeros(0, np.int32)
             self.hist = np.zeros((0, 3))
         else:  # pad the old CSR with empty rows for the new spheres
             self.rowptr = np.concatenate([self.rowptr, np.full(grow, self.rowptr[-1], np.int64)])
@@ -594,7 +594,7 @@ class Engine:
         ):
             getattr(self, k)[:] = st[k]
         self.rowptr = np.ascontiguousarray(st["rowptr"], np.int64)
-        self.pj = np.ascontiguousarray(st["pj"], np.int64)
+        self.pj = np.ascontiguousarray(st["pj"], np.int32)
         self.hist = np.ascontiguousarray(st["hist"], float)
         self.time = float(st["time"])
         self.x_terminus = float(st["x_t"])

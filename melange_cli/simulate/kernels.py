@@ -323,8 +323,8 @@ def build_pairs(spos, srad, sbody, h, skin, max_cells):
     for s in range(m):
         rowptr[s + 1] += rowptr[s]
     fill = rowptr[:-1].copy()
-    pj = np.empty(k, np.int64)
-    pi = np.empty(k, np.int64)
+    pj = np.empty(k, np.int32)  # int32 halves the index traffic of the pair kernel
+    pi = np.empty(k, np.int32)
     for q in range(k):
         i = lowj[q]
         pj[fill[i]] = highj[q]
@@ -447,11 +447,12 @@ def pair_forces(pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, ac
     nchunk = acc.shape[0]
     npair = pi.shape[0]
     nb = PAIR_BLOCK
+    single = spos.shape[0] == pos.shape[0]  # sphere mode (or 1-sphere clumps): sbody is the identity
     for t in prange(nchunk):
         a = acc[t]  # zero on entry: body_forces clears it as it reads it
         D = np.empty((3, nb))
         R = np.empty((2, nb))
-        LA = np.empty((6, nb))  # sphere centres from their body centres (lever arms)
+        LA = np.zeros((6, nb))  # sphere centres from their body centres (lever arms)
         V = np.empty((3, nb))
         W = np.empty((6, nb))
         MS = np.empty(nb)
@@ -481,14 +482,19 @@ def pair_forces(pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, ac
                     continue
                 q = n
                 KK[q] = k
-                bi = sbody[i]
-                bj = sbody[j]
+                if single:  # one sphere per body, at its centre: no lever arms to gather
+                    bi = i
+                    bj = j
+                else:
+                    bi = sbody[i]
+                    bj = sbody[j]
+                    for d in range(3):
+                        LA[d, q] = spos[i, d] - pos[bi, d]
+                        LA[3 + d, q] = spos[j, d] - pos[bj, d]
                 D[0, q] = dx
                 D[1, q] = dy
                 D[2, q] = dz
                 for d in range(3):
-                    LA[d, q] = spos[i, d] - pos[bi, d]
-                    LA[3 + d, q] = spos[j, d] - pos[bj, d]
                     V[d, q] = vel[bi, d] - vel[bj, d]
                     W[d, q] = omg[bi, d]
                     W[3 + d, q] = omg[bj, d]
