@@ -123,9 +123,13 @@ def test_cli_run_summary_plots_and_resume(tiny, tmp_path):
     assert "simulate: push" in res.output and "simulate: day 1 of 1" in res.output  # progress in logs
     summary = json.loads(res.output[res.output.index("{") :])
     assert summary["status"] == "complete" and summary["speedup"] == 300
-    for k in ("F_W_mean", "F_W_min", "F_W_max", "H0_mean", "phi0_mean", "F_W_over_eq5", "eq5_F_W"):
+    for k in ("F_W_mean", "F_W_min", "F_W_max", "H0_mean", "phi0_mean", "F_W_over_eq5", "eq5_F_W",
+              "F_W_glacio_mean", "terminus_stress_ratio", "glacio_over_eq5"):  # fmt: skip
         assert np.isfinite(summary[k]), k
     assert summary["F_W_mean"] > 0
+    # the particles' glaciostatic force: >= 0, and below Eq. 5 at (phi0, H0) for this near-monolayer
+    # (an iceberg floating alone carries no glaciostatic stress to its neighbours)
+    assert 0.0 <= summary["glacio_over_eq5"] < 0.5
     assert (figs / "force.png").stat().st_size > 1000 and (figs / "views.png").stat().st_size > 1000
     rec = read_run(out)
     assert rec["config"]["protocol"]["speedup"] == 300

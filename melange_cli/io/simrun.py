@@ -207,6 +207,9 @@ def plot_force(rec: dict, path: str | Path, label: str | None = None) -> None:
     summ = rec.get("summary") or {}
     fig, ax = plt.subplots(figsize=(7, 4))
     ax.plot(s["days"][push], s["F_W"][push], "-", lw=1.2, label=label or summ.get("walls", "F/W"))
+    if "F_W_glacio" in s and np.isfinite(s["F_W_glacio"][push]).any():
+        ax.plot(s["days"][push], s["F_W_glacio"][push], "-", color="0.5", lw=0.8,
+                label="glaciostatic force of the icebergs within 200 m")  # fmt: skip
     if "eq5_F_W_phi0_0.5" in summ:
         for k, ls in (("eq5_F_W_phi0_0.5", ":"), ("eq5_F_W_phi0_1.0", "--")):
             ax.axhline(

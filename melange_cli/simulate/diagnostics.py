@@ -189,8 +189,11 @@ def glaciostatic_force(x, z, net_weight, x_t: float, width: float, zone: float =
     floating columns (sum of w = 0) this is the depth integral of the vertical stress, the force an
     isotropic stress state (the fluid-like state Eq. 5 assumes) would put on the terminus; for a
     layer of uniform packing phi and thickness H it is exactly 1/2 rho_i (1 - rho_i/rho_w) g phi H^2,
-    without the choices of H0 and phi0.  The measured F/W over it is the terminus's lateral stress
-    ratio.  NaN where no iceberg is in the zone.
+    without the choices of H0 and phi0, up to the waterline layer's own moment, of relative size
+    (a/H)^2 for icebergs of size a.  The model applies weight and buoyancy at each iceberg's centre,
+    so an iceberg floating alone carries no glaciostatic stress to its neighbours and adds nothing:
+    G is the stress the icebergs pass on to each other and to the terminus.  The measured F/W over
+    it is the terminus's lateral stress ratio.  NaN where no iceberg is in the zone.
     """
     x = np.asarray(x, float)
     sel = (x >= x_t) & (x < x_t + zone)
