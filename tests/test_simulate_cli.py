@@ -130,6 +130,8 @@ def test_cli_run_summary_plots_and_resume(tiny, tmp_path):
     # the particles' glaciostatic force: >= 0, and below Eq. 5 at (phi0, H0) for this near-monolayer
     # (an iceberg floating alone carries no glaciostatic stress to its neighbours)
     assert 0.0 <= summary["glacio_over_eq5"] < 0.5
+    ini = summary["initial"]
+    assert ini["F_W_settled"] >= 0 and np.isfinite(ini["F_W_glacio_settled"])
     assert (figs / "force.png").stat().st_size > 1000 and (figs / "views.png").stat().st_size > 1000
     rec = read_run(out)
     assert rec["config"]["protocol"]["speedup"] == 300

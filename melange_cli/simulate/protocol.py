@@ -585,6 +585,12 @@ class Run:
             "H0_settled_m": dg.H0,
             "phi0_settled": dg.phi0,
             "max_overlap_settled": e.max_overlap(),
+            # the settled pile at rest between terminus and end wall: its lateral stress ratio
+            "F_W_settled": self.series["F_W_inst"][-1],
+            "F_W_glacio_settled": self.series["F_W_glacio"][-1],
+            "stress_ratio_settled": self.series["F_W_inst"][-1] / self.series["F_W_glacio"][-1]
+            if self.series["F_W_glacio"][-1] > 0
+            else float("nan"),
         }
         log.info(
             "settled after %.0f s of undamped settling (max speed %.3g m/s); H_ini = %.1f m",
