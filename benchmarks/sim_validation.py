@@ -7,7 +7,7 @@ Runs, each a ``melange simulate`` subprocess on a run config from ``config/simul
 * ``stiffness``: the paper-scale straight run at a third of the contact modulus;
 * ``shape``: sphere against cube (2x2x2 clump) contacts in a thinner reduced-scale pile;
 * ``cube``: the thick reduced-scale pile, straight and rugged, with cube (2x2x2 clump) contacts;
-* ``local``: the thick reduced runs with PFC-style local damping (alpha = 0.7) added;
+* ``local``: the thick runs with PFC-style local damping (alpha = 0.7) added;
 * ``friction``: the reduced straight run with lower particle-particle friction (0.1, 0.3);
 * ``slow``: the paper-scale thick runs, straight and rugged, at speed-up 100 instead of 400;
 * ``study``: the reduced straight run with softer contacts (26 MPa) at speed-ups 100-800 and a
@@ -93,6 +93,8 @@ RUNS = {
     # the drag): does it stop the heap's inertial run-out and the straight-wall shortfall?
     "reduced_straight_local": ("local", RED, {"contact.local_damping": 0.7}),
     "reduced_rugged_local": ("local", "reduced_thick_rugged.toml", {"contact.local_damping": 0.7}),
+    "paper_straight_local": ("local", "paper_thick_straight.toml", {"contact.local_damping": 0.7}),
+    "paper_rugged_local": ("local", "paper_thick_rugged.toml", {"contact.local_damping": 0.7}),
     # lower particle friction: is the straight-wall F/W / Eq. 5 the granular lateral stress ratio
     # K0 ~ 1 - sin(friction angle) of the heap?
     "reduced_straight_mup0.1": ("friction", RED, {"contact.friction_particle": 0.1}),
