@@ -58,6 +58,18 @@ def shape_of(mode: str) -> tuple[str, int]:
     return ("sphere", 2) if mode == "sphere" else ("cube", 3 if mode == "cube3" else 2)
 
 
+def timed_steps(e, warmup: int, steps: int) -> tuple[float, int]:
+    """Run ``warmup`` steps (compiling the kernels), zero the section timers, then time ``steps``
+    steps of engine ``e``; returns the wall time (s) and the neighbour-list builds among them."""
+    e.step(warmup)
+    for k in e.counters.timers:
+        e.counters.timers[k] = 0.0
+    b0 = e.counters.builds
+    t0 = time.perf_counter()
+    e.step(steps)
+    return time.perf_counter() - t0, e.counters.builds - b0
+
+
 def worker(mode: str, n: int, steps: int, threads: int, physics: str = "full") -> dict:
     """ms per step of our engine on the benchmark lattice.
 
@@ -103,13 +115,7 @@ def worker(mode: str, n: int, steps: int, threads: int, physics: str = "full") -
     )
     if full:
         e.vel[:] = rng.normal(0, 0.01, (n, 3))
-    e.step(20)
-    for k in e.counters.timers:
-        e.counters.timers[k] = 0.0
-    b0 = e.counters.builds
-    t0 = time.perf_counter()
-    e.step(steps)
-    wall = time.perf_counter() - t0
+    wall, builds = timed_steps(e, 20, steps)
     return {
         "engine": "melange",
         "mode": mode,
@@ -122,7 +128,7 @@ def worker(mode: str, n: int, steps: int, threads: int, physics: str = "full") -
         "contact_spheres": int(e.srad.size),
         "pairs": int(e.pj.size),
         "contacts": e.n_contacts(),
-        "builds": e.counters.builds - b0,
+        "builds": builds,
         "timers_ms_per_step": {k: 1000 * v / steps for k, v in e.counters.timers.items()},
     }
 

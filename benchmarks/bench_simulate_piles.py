@@ -37,6 +37,7 @@ def worker(tree: str, nc: str, steps: int) -> dict:
     """Continue the run file's last snapshot for ``steps`` steps on one thread (code from ``tree``)."""
     sys.path.insert(0, tree)
     import numba
+    from bench_simulate import timed_steps
 
     from melange_cli.io.simrun import read_run
     from melange_cli.simulate.protocol import Run
@@ -45,13 +46,7 @@ def worker(tree: str, nc: str, steps: int) -> dict:
     run = Run.from_record(read_run(nc))
     e = run.engine
     e.threads_cfg = 1
-    e.step(50)  # compile and warm up
-    for k in e.counters.timers:
-        e.counters.timers[k] = 0.0
-    b0 = e.counters.builds
-    t0 = time.perf_counter()
-    e.step(steps)
-    wall = time.perf_counter() - t0
+    wall, builds = timed_steps(e, 50, steps)
     t1 = time.perf_counter()
     for _ in range(5):
         e.rebuild()
@@ -61,7 +56,7 @@ def worker(tree: str, nc: str, steps: int) -> dict:
         "contact_spheres": int(e.srad.size),
         "shape": e.shape,
         "ms_per_step": 1e3 * wall / steps,
-        "builds": e.counters.builds - b0 - 5,
+        "builds": builds,
         "build_ms": build_ms,
         "sections_ms": {k: round(1e3 * v / steps, 3) for k, v in e.counters.timers.items() if v > 0},
     }
