@@ -60,6 +60,7 @@ def tiny(tmp_path):
         ("[geometry]\nwidth = 200.0\n", "narrower than the largest iceberg"),
         ("[particles]\ncount = 200000\n", "do not fit"),
         ("[numerics]\ndt = 2.0\n", "is not safe"),
+        ("[contact]\nlocal_damping = 1.5\n", "contact.local_damping must be in"),
     ],
 )
 def test_bad_input_is_refused_before_any_step(tmp_path, extra, message):
