@@ -155,6 +155,36 @@ def test_atomic_write_leaves_nothing_on_failure(tmp_path):
     assert json.loads(out.read_text()) == {"c": 1}
 
 
+_THREADED_RECORDS = """
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+import numpy as np
+from melange_cli.io import records
+
+def one(i):
+    p = Path(sys.argv[1]) / f"r{i}.nc"
+    records.write_netcdf_arrays(p, {"x": (np.arange(500.0), {})},
+                                {"z": (("x",), np.full(500, float(i)), {})}, {"i": i})
+    return int(records.read_netcdf_attrs(p, ("i",))["i"])
+
+with ThreadPoolExecutor(2) as ex:
+    assert list(ex.map(one, range(400))) == list(range(400))
+"""
+
+
+def test_netcdf_records_from_two_threads_at_once(tmp_path):
+    # what Dask's threaded workers do; without io's netCDF lock this crashes the interpreter
+    # (segmentation fault in 5 of 5 runs of this script), so it runs in a child process
+    import subprocess
+    import sys
+
+    res = subprocess.run([sys.executable, "-c", _THREADED_RECORDS, str(tmp_path)],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert len(list(tmp_path.glob("r*.nc"))) == 400
+
+
 def test_read_json_checks(tmp_path):
     p = tmp_path / "x.json"
     p.write_text("{bad")

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MelangeError
-from .records import atomic_path
+from .records import NETCDF_LOCK, atomic_path
 
 GEOID_VARIABLES = ("geoid", "geoid_h", "N", "undulation", "geoid_height")
 
@@ -254,7 +254,7 @@ def _has_lonlat_axes(path: str) -> bool:
     try:
         import netCDF4
 
-        with netCDF4.Dataset(path) as ds:
+        with NETCDF_LOCK, netCDF4.Dataset(path) as ds:
             dims = set(ds.dimensions)
     except OSError:
         return False

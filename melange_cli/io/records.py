@@ -7,12 +7,19 @@ import math
 import os
 import sys
 import tempfile
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from datetime import UTC, datetime
 from pathlib import Path
 
 from ..errors import MelangeError
+
+# The netCDF-C library (bundled in the netCDF4 wheels) is not thread-safe and netCDF4-python releases
+# the GIL, so two threads in netCDF calls at once crash the process (measured: a segmentation fault
+# in 3 of 3 runs writing records from two threads).  Dask workers run tasks on threads, so every
+# direct netCDF4 call in io/ holds this lock.
+NETCDF_LOCK = threading.RLock()
 
 
 def check_output(path: str | Path | None, overwrite: bool) -> None:
@@ -86,7 +93,7 @@ def read_json(path: str | Path, required: tuple[str, ...] = (), what: str = "rec
 def write_netcdf(path: str | Path, dataset, overwrite: bool = False) -> None:
     """Write an xarray Dataset to netCDF4 atomically (zlib-compressed data variables)."""
     encoding = {v: {"zlib": True, "complevel": 4} for v in dataset.data_vars}
-    with atomic_path(path, overwrite) as tmp:
+    with atomic_path(path, overwrite) as tmp, NETCDF_LOCK:
         dataset.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
 
 
@@ -106,7 +113,7 @@ def write_netcdf_arrays(path: str | Path, coords: dict, variables: dict, attrs: 
     import netCDF4
     import numpy as np
 
-    with atomic_path(path, overwrite) as tmp:
+    with atomic_path(path, overwrite) as tmp, NETCDF_LOCK:
         with netCDF4.Dataset(tmp, "w", format="NETCDF4") as ds:
             for name, (values, a) in coords.items():
                 ds.createDimension(name, len(values))
@@ -131,7 +138,7 @@ def read_netcdf_attrs(path: str | Path, required: tuple[str, ...] = (), what: st
     try:
         import netCDF4
 
-        with netCDF4.Dataset(p) as ds:
+        with NETCDF_LOCK, netCDF4.Dataset(p) as ds:
             attrs = {k: ds.getncattr(k) for k in ds.ncattrs()}
     except OSError as exc:
         raise MelangeError(f"not a readable netCDF {what}: {exc}", p) from None

@@ -33,6 +33,7 @@ import numpy as np
 
 from ..errors import MelangeError
 from ..synth import CRS, NODATA, Scene, SceneSpec, StripStats, make_scene
+from .records import NETCDF_LOCK
 
 __all__ = ["write_scene", "main"]
 
@@ -158,7 +159,7 @@ def _write_geoid_nc(scene: Scene, path: Path) -> None:
     g = scene.geoid_xy_grid
     wkt = ProjCRS.from_epsg(3413).to_wkt()
     vals = scene.geoid_xy_values()
-    with netCDF4.Dataset(path, "w", format="NETCDF4") as ds:
+    with NETCDF_LOCK, netCDF4.Dataset(path, "w", format="NETCDF4") as ds:
         ds.setncatts(
             {
                 "Conventions": "CF-1.7",
