@@ -9,17 +9,26 @@ import numpy as np
 from .records import atomic_path
 
 
+def _figure(figsize: tuple[float, float]):
+    """A figure outside pyplot's global state, so strips plotted on Dask's threads do not race."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize, layout="constrained")
+    return fig, fig.subplots()
+
+
+def _save(fig, path: str | Path, overwrite: bool) -> None:
+    with atomic_path(path, overwrite) as tmp:
+        fig.savefig(tmp, dpi=120, format=Path(path).suffix.lstrip(".") or "png")
+
+
 def plot_profile(prof, path: str | Path, title: str = "", overwrite: bool = False) -> None:
     """Density map (log colour) of elevation against distance from the terminus, Z(x) and Z0."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from matplotlib.colors import LogNorm
 
     xe, ze = prof.distance_edges, prof.elevation_edges
     dens = np.where(prof.density > 0, prof.density, np.nan).T
-    fig, ax = plt.subplots(figsize=(8, 4.2), constrained_layout=True)
+    fig, ax = _figure((8, 4.2))
     vmax = np.nanmax(dens) if np.isfinite(dens).any() else 1
     mesh = ax.pcolormesh(xe / 1000, ze, dens, cmap="viridis", norm=LogNorm(1, max(vmax, 2)),
                          shading="flat")
@@ -33,18 +42,12 @@ def plot_profile(prof, path: str | Path, title: str = "", overwrite: bool = Fals
     ax.set_title(title or "melange elevation profile", fontsize=9)
     ax.legend(loc="upper right", fontsize=8)
     fig.colorbar(mesh, ax=ax, label="number of pixels")
-    with atomic_path(path, overwrite) as tmp:
-        fig.savefig(tmp, dpi=120, format=Path(path).suffix.lstrip(".") or "png")
-    plt.close(fig)
+    _save(fig, path, overwrite)
 
 
 def plot_summary(catalog, path: str | Path, overwrite: bool = False) -> None:
     """Paper Fig. 7b: Z0 of every usable strip against its date, advance vs retreat, with
     secondary axes for H0 and F/W (central densities and φ0)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import pandas as pd
 
     from .. import physics
@@ -52,7 +55,7 @@ def plot_summary(catalog, path: str | Path, overwrite: bool = False) -> None:
     from ..summary import usable
 
     use = usable(catalog)
-    fig, ax = plt.subplots(figsize=(8, 5), constrained_layout=True)
+    fig, ax = _figure((8, 5))
     styles = {"advance": dict(marker="^", color="tab:red", label="terminus advancing"),
               "retreat": dict(marker="o", color="black", mfc="none", label="terminus retreating")}
     for state, st in styles.items():
@@ -75,6 +78,4 @@ def plot_summary(catalog, path: str | Path, overwrite: bool = False) -> None:
     ax.legend(loc="best", fontsize=8)
     fig.suptitle(f"{len(use)} strips ({(use['state'] == 'advance').sum()} advance, "
                  f"{(use['state'] == 'retreat').sum()} retreat)", fontsize=9)
-    with atomic_path(path, overwrite) as tmp:
-        fig.savefig(tmp, dpi=120, format=Path(path).suffix.lstrip(".") or "png")
-    plt.close(fig)
+    _save(fig, path, overwrite)
