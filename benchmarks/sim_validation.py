@@ -95,6 +95,32 @@ RUNS = {
     "reduced_rugged_local": ("local", "reduced_thick_rugged.toml", {"contact.local_damping": 0.7}),
     "paper_straight_local": ("local", "paper_thick_straight.toml", {"contact.local_damping": 0.7}),
     "paper_rugged_local": ("local", "paper_thick_rugged.toml", {"contact.local_damping": 0.7}),
+    # local damping with the 4x slower terminus: is the paper-scale local-damping answer converged in S?
+    "paper_straight_local_S100": (
+        "local",
+        "paper_thick_straight.toml",
+        {"contact.local_damping": 0.7, "protocol.speedup": 100.0, "numerics.threads": 1},
+    ),
+    "paper_rugged_local_S100": (
+        "local",
+        "paper_thick_rugged.toml",
+        {"contact.local_damping": 0.7, "protocol.speedup": 100.0, "numerics.threads": 1},
+    ),
+    # how the straight-wall answer depends on the damping coefficient (PFC's default is 0.7)
+    "paper_straight_local0.3": ("local", "paper_thick_straight.toml", {"contact.local_damping": 0.3}),
+    "paper_straight_local0.9": ("local", "paper_thick_straight.toml", {"contact.local_damping": 0.9}),
+    # softer contacts (one third of the modulus) with local damping: does the stiffness that point
+    # contacts need make the rugged walls' bulges hold the heap harder than the paper's soft cubes?
+    "paper_straight_local_E78": (
+        "local",
+        "paper_thick_straight.toml",
+        {"contact.local_damping": 0.7, "contact.youngs_modulus": 7.8e7, "numerics.dt": 0.024},
+    ),
+    "paper_rugged_local_E78": (
+        "local",
+        "paper_thick_rugged.toml",
+        {"contact.local_damping": 0.7, "contact.youngs_modulus": 7.8e7, "numerics.dt": 0.021},
+    ),
     # lower particle friction: is the straight-wall F/W / Eq. 5 the granular lateral stress ratio
     # K0 ~ 1 - sin(friction angle) of the heap?
     "reduced_straight_mup0.1": ("friction", RED, {"contact.friction_particle": 0.1}),
@@ -430,30 +456,45 @@ def cmd_report(args) -> None:
     fig.savefig(RESULTS / "simulate_fig5a.png", dpi=120)
     plt.close(fig)
 
-    # Fig. 5b: steady F/W against H0 with Eq. 5 at phi0 = 0.5 and 1.0
-    fig, ax = plt.subplots(figsize=(6.5, 4.8))
-    h0s = [r["H0_mean"] for r in rows if r["H0_mean"]]
-    h = np.geomspace(0.8 * min(h0s), 1.3 * max(h0s), 100)
-    for phi, ls in ((0.5, ":"), (1.0, "--")):
-        ax.plot(h, eq5_force(phi, h) / 1e6, "k" + ls, label=f"Eq. 5, phi0 = {phi}")
-    for r in rows:
-        if not r["F_W_mean"] or r["group"] == "study":
-            continue
-        ax.errorbar(
-            r["H0_mean"],
-            r["F_W_mean"] / 1e6,
-            yerr=r["F_W_std"] / 1e6,
-            xerr=[[r["H0_mean"] - r["H0_spatial_min"]], [r["H0_spatial_max"] - r["H0_mean"]]],
-            fmt="^" if r["walls"] == "rugged" else "o",
-            ms=9 if r["run"].startswith("paper") else 6,
-            mfc="none" if r["shape"] == "cube" else None,
-            label=f"{r['run']} (phi0 {r['phi0_mean']:.2f})",
-        )
+    # Fig. 5b: steady F/W against H0 with Eq. 5 at phi0 = 0.5 and 1.0; all runs (log axes) and the
+    # paper-scale runs (linear axes, labelled in place)
+    fig, (ax, zoom) = plt.subplots(1, 2, figsize=(13, 5.6), gridspec_kw={"width_ratios": [1, 1.15]})
+    shown = [r for r in rows if r["F_W_mean"] and r["group"] != "study"]
+    colours = plt.cm.tab20(np.linspace(0, 1, 20))
+    paper = [r for r in shown if r["run"].startswith("paper")]
+    for panel, sel in ((ax, shown), (zoom, paper)):
+        h0s = [r["H0_mean"] for r in sel]
+        h = np.linspace(0.95 * min(h0s), 1.05 * max(h0s), 100) if panel is zoom else (
+            np.geomspace(0.8 * min(h0s), 1.3 * max(h0s), 100))
+        for phi, ls in ((0.5, ":"), (1.0, "--")):
+            panel.plot(h, eq5_force(phi, h) / 1e6, "k" + ls, label=f"Eq. 5, phi0 = {phi}")
+        for i, r in enumerate(sel):
+            panel.errorbar(
+                r["H0_mean"],
+                r["F_W_mean"] / 1e6,
+                yerr=r["F_W_std"] / 1e6,
+                xerr=[[r["H0_mean"] - r["H0_spatial_min"]], [r["H0_spatial_max"] - r["H0_mean"]]],
+                fmt="^" if r["walls"] == "rugged" else "o",
+                color=colours[shown.index(r) % 20],
+                ms=8 if r["run"].startswith("paper") else 6,
+                mfc="none" if r["shape"] == "cube" else None,
+                elinewidth=0.6,
+                label=f"{r['run']} (phi0 {r['phi0_mean']:.2f})" if panel is ax else None,
+            )
+            if panel is zoom:
+                panel.annotate(r["run"].replace("paper_", "").replace("thick_", ""),
+                               (r["H0_mean"], r["F_W_mean"] / 1e6), fontsize=6.5,
+                               xytext=(4, 3 - 7 * (i % 2)), textcoords="offset points")
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("steady H0 (m)")
-    ax.set_ylabel("steady F/W (10$^6$ N/m)")
-    ax.legend(fontsize=7)
+    ax.set_ylim(bottom=0.1)  # the monolayer pair (near zero) sits below the axis
+    ax.legend(fontsize=6.5, ncol=1, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    ax.set_title("all runs (circles straight, triangles rugged)", fontsize=9)
+    zoom.set_xlabel("steady H0 (m)")
+    zoom.set_title("paper scale (10,900 icebergs)", fontsize=9)
+    for panel in (ax, zoom):
+        panel.set_xlabel("steady H0 (m)")
+        panel.set_ylabel("steady F/W (10$^6$ N/m)")
     fig.tight_layout()
     fig.savefig(RESULTS / "simulate_fig5b.png", dpi=120)
     plt.close(fig)
