@@ -109,6 +109,7 @@ RUNS = {
     # how the straight-wall answer depends on the damping coefficient (PFC's default is 0.7)
     "paper_straight_local0.3": ("local", "paper_thick_straight.toml", {"contact.local_damping": 0.3}),
     "paper_straight_local0.9": ("local", "paper_thick_straight.toml", {"contact.local_damping": 0.9}),
+    "paper_rugged_local0.9": ("local", "paper_thick_rugged.toml", {"contact.local_damping": 0.9}),
     # softer contacts (one third of the modulus) with local damping: does the stiffness that point
     # contacts need make the rugged walls' bulges hold the heap harder than the paper's soft cubes?
     "paper_straight_local_E78": (

@@ -26,7 +26,7 @@ import numpy as np
 
 from ..errors import MelangeError
 from ..simulate.engine import RESTART_ARRAYS as _RESTART_ARRAYS
-from .records import _clean, write_netcdf
+from .records import NETCDF_LOCK, _clean, write_netcdf
 
 
 def to_dataset(rec: dict):
@@ -144,7 +144,8 @@ def read_run(path: str | Path) -> dict:
     if not p.exists():
         raise MelangeError("run file not found", p)
     try:
-        ds = xr.load_dataset(p, engine="netcdf4")
+        with NETCDF_LOCK:
+            ds = xr.load_dataset(p, engine="netcdf4")
     except (OSError, ValueError) as exc:
         raise MelangeError(f"not a readable netCDF run file: {exc}", p) from None
     if "config_json" not in ds.attrs:
