@@ -17,8 +17,8 @@ from ..errors import MelangeError
 
 # The netCDF-C library (bundled in the netCDF4 wheels) is not thread-safe and netCDF4-python releases
 # the GIL, so two threads in netCDF calls at once crash the process (measured: a segmentation fault
-# in 3 of 3 runs writing records from two threads).  Dask workers run tasks on threads, so every
-# direct netCDF4 call in io/ holds this lock.
+# in 5 of 5 runs writing 400 records from two threads; tests/test_io.py).  Dask workers run tasks on
+# threads, so every netCDF call in io/, direct or through xarray, holds this lock.
 NETCDF_LOCK = threading.RLock()
 
 
