@@ -55,6 +55,8 @@ WORK = ROOT / "benchmarks" / "data" / "simulate"
 CFG = ROOT / "config" / "simulate"
 SOFT = {"contact.youngs_modulus": 2.6e7, "numerics.dt": 0.02}  # 10 x Table 1, the study's stiffness
 RED = "reduced_thick_straight.toml"
+LOCAL = {"contact.local_damping": 0.7}  # PFC-style local damping at PFC's usual coefficient
+SLOW = {"protocol.speedup": 100.0, "numerics.threads": 1}  # 4x slower terminus, one core per run
 CUBE = {  # 2x2x2 clump contacts: spheres of a/4, so E is raised to pass the overlap check
     "particles.shape": "cube",
     "contact.youngs_modulus": 1.2e8,
@@ -91,21 +93,13 @@ RUNS = {
     "reduced_cube_rugged": ("cube", "reduced_thick_rugged.toml", CUBE),
     # PFC-style local damping (rate-independent, so the speed-up does not weaken it the way it weakens
     # the drag): does it stop the heap's inertial run-out and the straight-wall shortfall?
-    "reduced_straight_local": ("local", RED, {"contact.local_damping": 0.7}),
-    "reduced_rugged_local": ("local", "reduced_thick_rugged.toml", {"contact.local_damping": 0.7}),
-    "paper_straight_local": ("local", "paper_thick_straight.toml", {"contact.local_damping": 0.7}),
-    "paper_rugged_local": ("local", "paper_thick_rugged.toml", {"contact.local_damping": 0.7}),
+    "reduced_straight_local": ("local", RED, LOCAL),
+    "reduced_rugged_local": ("local", "reduced_thick_rugged.toml", LOCAL),
+    "paper_straight_local": ("local", "paper_thick_straight.toml", LOCAL),
+    "paper_rugged_local": ("local", "paper_thick_rugged.toml", LOCAL),
     # local damping with the 4x slower terminus: is the paper-scale local-damping answer converged in S?
-    "paper_straight_local_S100": (
-        "local",
-        "paper_thick_straight.toml",
-        {"contact.local_damping": 0.7, "protocol.speedup": 100.0, "numerics.threads": 1},
-    ),
-    "paper_rugged_local_S100": (
-        "local",
-        "paper_thick_rugged.toml",
-        {"contact.local_damping": 0.7, "protocol.speedup": 100.0, "numerics.threads": 1},
-    ),
+    "paper_straight_local_S100": ("local", "paper_thick_straight.toml", LOCAL | SLOW),
+    "paper_rugged_local_S100": ("local", "paper_thick_rugged.toml", LOCAL | SLOW),
     # how the straight-wall answer depends on the damping coefficient (PFC's default is 0.7)
     "paper_straight_local0.3": ("local", "paper_thick_straight.toml", {"contact.local_damping": 0.3}),
     "paper_straight_local0.9": ("local", "paper_thick_straight.toml", {"contact.local_damping": 0.9}),
@@ -115,28 +109,20 @@ RUNS = {
     "paper_straight_local_E78": (
         "local",
         "paper_thick_straight.toml",
-        {"contact.local_damping": 0.7, "contact.youngs_modulus": 7.8e7, "numerics.dt": 0.024},
+        LOCAL | {"contact.youngs_modulus": 7.8e7, "numerics.dt": 0.024},
     ),
     "paper_rugged_local_E78": (
         "local",
         "paper_thick_rugged.toml",
-        {"contact.local_damping": 0.7, "contact.youngs_modulus": 7.8e7, "numerics.dt": 0.021},
+        LOCAL | {"contact.youngs_modulus": 7.8e7, "numerics.dt": 0.021},
     ),
     # lower particle friction: is the straight-wall F/W / Eq. 5 the granular lateral stress ratio
     # K0 ~ 1 - sin(friction angle) of the heap?
     "reduced_straight_mup0.1": ("friction", RED, {"contact.friction_particle": 0.1}),
     "reduced_straight_mup0.3": ("friction", RED, {"contact.friction_particle": 0.3}),
     # the paper-scale runs with a 4x slower terminus: does F/W / Eq. 5 hold at paper scale?
-    "paper_thick_straight_S100": (
-        "slow",
-        "paper_thick_straight.toml",
-        {"protocol.speedup": 100.0, "numerics.threads": 1},
-    ),
-    "paper_thick_rugged_S100": (
-        "slow",
-        "paper_thick_rugged.toml",
-        {"protocol.speedup": 100.0, "numerics.threads": 1},
-    ),
+    "paper_thick_straight_S100": ("slow", "paper_thick_straight.toml", SLOW),
+    "paper_thick_rugged_S100": ("slow", "paper_thick_rugged.toml", SLOW),
     "reduced_E26_S100": ("study", RED, SOFT | {"protocol.speedup": 100.0}),
     "reduced_E26_S200": ("study", RED, SOFT | {"protocol.speedup": 200.0}),
     "reduced_E26_S400": ("study", RED, SOFT),
@@ -491,7 +477,6 @@ def cmd_report(args) -> None:
     ax.set_ylim(bottom=0.1)  # the monolayer pair (near zero) sits below the axis
     ax.legend(fontsize=6.5, ncol=1, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     ax.set_title("all runs (circles straight, triangles rugged)", fontsize=9)
-    zoom.set_xlabel("steady H0 (m)")
     zoom.set_title("paper scale (10,900 icebergs)", fontsize=9)
     for panel in (ax, zoom):
         panel.set_xlabel("steady H0 (m)")
