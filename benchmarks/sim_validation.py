@@ -100,6 +100,13 @@ RUNS = {
     # local damping with the 4x slower terminus: is the paper-scale local-damping answer converged in S?
     "paper_straight_local_S100": ("local", "paper_thick_straight.toml", LOCAL | SLOW),
     "paper_rugged_local_S100": ("local", "paper_thick_rugged.toml", LOCAL | SLOW),
+    # and 8x slower: does the convergence in S hold one more halving down?
+    "paper_straight_local_S50": (
+        "local",
+        "paper_thick_straight.toml",
+        LOCAL | SLOW | {"protocol.speedup": 50.0},
+    ),
+    "paper_rugged_local_S50": ("local", "paper_thick_rugged.toml", LOCAL | SLOW | {"protocol.speedup": 50.0}),
     # how the straight-wall answer depends on the damping coefficient (PFC's default is 0.7)
     "paper_straight_local0.3": ("local", "paper_thick_straight.toml", {"contact.local_damping": 0.3}),
     "paper_straight_local0.9": ("local", "paper_thick_straight.toml", {"contact.local_damping": 0.9}),
@@ -451,8 +458,11 @@ def cmd_report(args) -> None:
     paper = [r for r in shown if r["run"].startswith("paper")]
     for panel, sel in ((ax, shown), (zoom, paper)):
         h0s = [r["H0_mean"] for r in sel]
-        h = np.linspace(0.95 * min(h0s), 1.05 * max(h0s), 100) if panel is zoom else (
-            np.geomspace(0.8 * min(h0s), 1.3 * max(h0s), 100))
+        h = (
+            np.linspace(0.95 * min(h0s), 1.05 * max(h0s), 100)
+            if panel is zoom
+            else (np.geomspace(0.8 * min(h0s), 1.3 * max(h0s), 100))
+        )
         for phi, ls in ((0.5, ":"), (1.0, "--")):
             panel.plot(h, eq5_force(phi, h) / 1e6, "k" + ls, label=f"Eq. 5, phi0 = {phi}")
         for i, r in enumerate(sel):
@@ -469,9 +479,13 @@ def cmd_report(args) -> None:
                 label=f"{r['run']} (phi0 {r['phi0_mean']:.2f})" if panel is ax else None,
             )
             if panel is zoom:
-                panel.annotate(r["run"].replace("paper_", "").replace("thick_", ""),
-                               (r["H0_mean"], r["F_W_mean"] / 1e6), fontsize=6.5,
-                               xytext=(4, 3 - 7 * (i % 2)), textcoords="offset points")
+                panel.annotate(
+                    r["run"].replace("paper_", "").replace("thick_", ""),
+                    (r["H0_mean"], r["F_W_mean"] / 1e6),
+                    fontsize=6.5,
+                    xytext=(4, 3 - 7 * (i % 2)),
+                    textcoords="offset points",
+                )
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_ylim(bottom=0.1)  # the monolayer pair (near zero) sits below the axis

@@ -172,15 +172,23 @@ def test_hertz_collision_damped_matches_ode():
 
 
 # ----------------------------------------------------------------------------- friction
-def _block_on_floor(tan_theta, mu=0.3, t_end=60.0):
+def _block_on_floor(tan_theta, mu=0.3, t_end=60.0, bulge=False):
     # a stiff block (E = 1 GPa): the closed form does not depend on E, and at 2.6 MPa a 40 m cube
-    # sinks 5 m into the floor, so its elastic creep would mask the onset of sliding
-    a = 40.0
+    # sinks 5 m into the floor, so its elastic creep would mask the onset of sliding.  With
+    # ``bulge``, a 16 m block rests on the top face (z = 30 m, x 45-105 m, y 0-20 m) of a side-wall
+    # bulge instead: its contacts and their springs live in the bulge slots
     th = math.atan(tan_theta)
-    walls = Walls(terminus=False, side=False, end=False, floor=True, z_floor=0.0)
+    if bulge:
+        a, centre = 16.0, [55.0, 10.0, 30.0 + 8.0 - 0.01]
+        walls = Walls(
+            terminus=False, end=False, floor=False, side=True, rugged=True, bulge_zmin=-1.0, bulge_zmax=1.0
+        )
+    else:
+        a, centre = 40.0, [0.0, 0.0, 40.0 / 2 - 0.01]
+        walls = Walls(terminus=False, side=False, end=False, floor=True, z_floor=0.0)
     e = Engine(
         [a],
-        [[0.0, 0.0, a / 2 - 0.01]],
+        [centre],
         shape="cube",
         clump_per_edge=2,
         buoyancy="off",
@@ -206,16 +214,21 @@ def _block_on_floor(tan_theta, mu=0.3, t_end=60.0):
     return t, xs - x0, e
 
 
-def test_block_sliding_on_wall_starts_at_mu():
+@pytest.mark.parametrize("bulge", [False, True], ids=["floor", "bulge"])
+def test_block_sliding_on_wall_starts_at_mu(bulge):
     mu = 0.3
-    t, dx, e = _block_on_floor(0.9 * mu, mu)
+    t, dx, e = _block_on_floor(0.9 * mu, mu, bulge=bulge)
     # the sudden tilt costs a few cm of micro-slip on the unloaded contacts; then the block sticks
     creep = dx[-1] - dx[np.searchsorted(t, 10.0)]
     print(f"tan(theta) = 0.9 mu: initial shift {dx[-1]:.3f} m, then {creep:.1e} m in {t[-1] - 10:.0f} s")
     assert abs(dx[-1]) < 0.3 and abs(creep) < 1e-4 and np.abs(e.vel).max() < 1e-6
+    if bulge:
+        # the four lower clump spheres rest on the bulge, one slot each
+        assert (e.bid[:, 0] >= 0).sum() == 4 and (e.bid[:, 1:] < 0).all()
     th = math.atan(1.1 * mu)
-    t, dx, e = _block_on_floor(1.1 * mu, mu)
-    late = t > 10.0
+    # on the 60 m bulge the block has room for about 14 s of sliding
+    t, dx, e = _block_on_floor(1.1 * mu, mu, t_end=12.0 if bulge else 60.0, bulge=bulge)
+    late = t > (3.0 if bulge else 10.0)
     acc = 2 * np.polyfit(t[late], dx[late], 2)[0]
     acc_exact = G * (math.sin(th) - mu * math.cos(th))
     print(f"tan(theta) = 1.1 mu: acceleration {acc:.5f} vs g(sin - mu cos) = {acc_exact:.5f} m/s2")
