@@ -306,6 +306,7 @@ def row_of(name: str, rec: dict) -> dict:
         "F_W_max": s.get("F_W_max"),
         "F_W_side_mean": s.get("F_W_side_mean"),
         "F_W_drag_mean": s.get("F_W_drag_mean"),
+        "F_W_bulge_mean": s.get("F_W_bulge_mean"),
         "H0_mean": s.get("H0_mean"),
         "H0_spatial_min": s.get("H0_spatial_min"),
         "H0_spatial_max": s.get("H0_spatial_max"),
@@ -393,16 +394,18 @@ def cmd_report(args) -> None:
             "F/W / Eq. 5 = (F/G) x (G / Eq. 5): the terminus's lateral stress ratio times what the "
             "(H0, phi0) convention makes of the glaciostatic force.",
             "",
-            "| run | walls | F/W / Eq.5 | F/G | G / Eq.5 | F_side / F | 2 mu L / W | K |",
-            "|---|---|---|---|---|---|---|---|",
+            "| run | walls | F/W / Eq.5 | F/G | G / Eq.5 | F_side / F | bulges / F_side | 2 mu L / W | K |",
+            "|---|---|---|---|---|---|---|---|---|",
         ]
         for r in bal:
             two_mu_l = 2 * r["friction_wall"] * r["glaciostatic_length_m"] / r["width_m"]
             side = abs(r["F_W_side_mean"]) / r["F_W_mean"] if r["F_W_mean"] else None
+            bulge = r.get("F_W_bulge_mean")
+            bulge = bulge / r["F_W_side_mean"] if bulge is not None and r["F_W_side_mean"] else None
             lines.append(
                 f"| {r['run']} | {r['walls']} | {r['F_W_over_eq5']:.2f} | "
                 f"{_fmt(r['terminus_stress_ratio'], '.2f')} | {_fmt(r['glacio_over_eq5'], '.2f')} | "
-                f"{_fmt(side, '.2f')} | "
+                f"{_fmt(side, '.2f')} | {_fmt(bulge, '.2f')} | "
                 f"{two_mu_l:.2f} | {r['side_wall_stress_ratio']:.2f} |"
             )
     study = [r for r in rows if r["F_W_vs_reference"] is not None]

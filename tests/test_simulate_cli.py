@@ -125,7 +125,7 @@ def test_cli_run_summary_plots_and_resume(tiny, tmp_path):
     summary = json.loads(res.output[res.output.index("{") :])
     assert summary["status"] == "complete" and summary["speedup"] == 300
     for k in ("F_W_mean", "F_W_min", "F_W_max", "H0_mean", "phi0_mean", "F_W_over_eq5", "eq5_F_W",
-              "F_W_glacio_mean", "terminus_stress_ratio", "glacio_over_eq5"):  # fmt: skip
+              "F_W_glacio_mean", "terminus_stress_ratio", "glacio_over_eq5", "F_W_bulge_mean"):  # fmt: skip
         assert np.isfinite(summary[k]), k
     assert summary["F_W_mean"] > 0
     # the particles' glaciostatic force: >= 0, and below Eq. 5 at (phi0, H0) for this near-monolayer
@@ -139,6 +139,7 @@ def test_cli_run_summary_plots_and_resume(tiny, tmp_path):
     assert "dangerous builds" in rec["log"] and "neighbour" in rec["log"]
     s = rec["series"]
     assert len(s["F_W"]) > 10 and np.nanmax(s["days"]) == pytest.approx(1.0, abs=0.06)
+    assert len(s["F_W_bulge"]) == len(s["F_W"])
     assert len(rec["snapshots"]) >= 5
     # refusing to overwrite
     res = CliRunner().invoke(simulate, [str(tiny), "-o", str(out)])

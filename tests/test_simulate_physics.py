@@ -223,8 +223,12 @@ def test_block_sliding_on_wall_starts_at_mu(bulge):
     print(f"tan(theta) = 0.9 mu: initial shift {dx[-1]:.3f} m, then {creep:.1e} m in {t[-1] - 10:.0f} s")
     assert abs(dx[-1]) < 0.3 and abs(creep) < 1e-4 and np.abs(e.vel).max() < 1e-6
     if bulge:
-        # the four lower clump spheres rest on the bulge, one slot each
+        # the four lower clump spheres rest on the bulge, one slot each, and the bulge holds the
+        # block against the downslope pull of gravity
         assert (e.bid[:, 0] >= 0).sum() == 4 and (e.bid[:, 1:] < 0).all()
+        pull = e.mass.sum() * e.gravity[0]
+        assert e.bulge_force() == pytest.approx(e.side_force(), rel=1e-12)
+        assert e.bulge_force() == pytest.approx(-pull, rel=1e-6)
     th = math.atan(1.1 * mu)
     # on the 60 m bulge the block has room for about 14 s of sliding
     t, dx, e = _block_on_floor(1.1 * mu, mu, t_end=12.0 if bulge else 60.0, bulge=bulge)

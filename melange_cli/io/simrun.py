@@ -4,7 +4,8 @@ Layout of ``run.nc``:
 
 * time series on ``time``: ``time_s`` (s), ``days`` (terminus-equivalent days since the push
   started), ``phase`` (0 deposit, 1 settle, 2 push, 3 done), ``F_W`` (N/m, mean over the sampling
-  interval), ``F_W_inst``, ``F_W_side``, ``F_W_drag``, ``F_W_glacio`` (the glaciostatic force of the
+  interval), ``F_W_inst``, ``F_W_side`` (side walls and bulges), ``F_W_bulge`` (the bulges' part of
+  it), ``F_W_drag``, ``F_W_glacio`` (the glaciostatic force of the
   icebergs within 200 m, Eq. 5 on the particles), ``H0``/``H0_min``/``H0_max`` (m), ``phi0``,
   ``length`` (m), ``ke`` (J), ``max_overlap`` (fraction of radius), ``inertial_number``,
   ``n_contacts``, ``max_speed`` (m/s), ``x_terminus`` (m);
@@ -96,6 +97,7 @@ def to_dataset(rec: dict):
         "F_W_inst": "N m-1",
         "F_W_side": "N m-1",
         "F_W_drag": "N m-1",
+        "F_W_bulge": "N m-1",
         "F_W_glacio": "N m-1",
         "H0": "m",
         "H0_min": "m",

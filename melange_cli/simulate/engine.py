@@ -264,7 +264,7 @@ class Engine:
         self.tb = np.zeros((n, 3))
         self.frac = np.zeros(n)
         self.fdrag = np.zeros(n)
-        self.bwall = np.zeros((n, 3))
+        self.bwall = np.zeros((n, 4))
         self.bov = np.zeros(n)
         self.ben = np.zeros(n)
         self.d2 = np.zeros(m)
@@ -545,6 +545,10 @@ class Engine:
     def side_force(self) -> float:
         """x-force of the side walls (and bulges) on the melange (N; negative = resisting)."""
         return float(self.bwall[:, 1].sum())
+
+    def bulge_force(self) -> float:
+        """The part of :meth:`side_force` from the rugged walls' bulges (N)."""
+        return float(self.bwall[:, 3].sum())
 
     def drag_force(self) -> float:
         """x-force of the water drag on the melange (N)."""

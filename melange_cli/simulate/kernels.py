@@ -601,8 +601,8 @@ def _sphere_walls(s, b, spos, srad, pos, vel, omg, mass, whist, wtouch, bhist, b
     """The wall and bulge contacts of contact sphere ``s`` of body ``b``.
 
     Returns force (N), torque about the body centre (N m), the largest wall overlap / radius, the
-    wall elastic energy (J), and the x-forces of the terminus, of the side walls and bulges, and of
-    the end wall on the sphere (N).
+    wall elastic energy (J), and the x-forces on the sphere (N) of the terminus, of the side walls
+    and bulges, of the end wall, and of the bulges alone.
     """
     mu = params[P_MU_W]
     dt = params[P_DT]
@@ -629,6 +629,7 @@ def _sphere_walls(s, b, spos, srad, pos, vel, omg, mass, whist, wtouch, bhist, b
     fterm = 0.0
     fside = 0.0
     fend = 0.0
+    fbulge = 0.0
     touched = 0
     for w in range(NWALL):
         nx = 0.0
@@ -740,6 +741,7 @@ def _sphere_walls(s, b, spos, srad, pos, vel, omg, mass, whist, wtouch, bhist, b
                 ov = max(ov, o)
                 en += e
                 fside += fx
+                fbulge += fx
                 nslot += 1
         for t in range(nslot, NBSLOT):
             bid[s, t] = -1
@@ -749,7 +751,7 @@ def _sphere_walls(s, b, spos, srad, pos, vel, omg, mass, whist, wtouch, bhist, b
     elif rug and bid[s, 0] >= 0:  # slots fill from 0: slot 0 free means all are
         for t in range(NBSLOT):
             bid[s, t] = -1
-    return Fx, Fy, Fz, Tx, Ty, Tz, ov, en, fterm, fside, fend
+    return Fx, Fy, Fz, Tx, Ty, Tz, ov, en, fterm, fside, fend, fbulge
 
 
 # ---------------------------------------------------------------- buoyancy
@@ -980,11 +982,11 @@ def body_forces(
     damping; then kicks over ``hdt`` = dt/2 (s; 0 = no kick).  Drag is linear in velocity,
     ``-Cw * 2 sqrt(m rho_w g a^2) * f_im * v`` (Cw = fraction of the critical damping of free heave,
     f_im = immersed volume fraction); the same time constant damps rotation.  ``fdrag`` receives the
-    drag x-force (N); ``bwall`` the x-forces of the terminus, the side walls and bulges, and the end
-    wall on the body (N); ``bov`` the largest wall overlap / radius and ``ben`` the wall elastic
-    energy (J).  With a local damping coefficient alpha > 0 (PFC's non-viscous "local damping"),
-    each component of the total force and torque loses ``alpha |F|`` against the body's velocity:
-    ``F - alpha |F| sign(v)``.
+    drag x-force (N); ``bwall`` the x-forces on the body (N) of the terminus, the side walls and
+    bulges, the end wall, and the bulges alone; ``bov`` the largest wall overlap / radius and
+    ``ben`` the wall elastic energy (J).  With a local damping coefficient alpha > 0 (PFC's
+    non-viscous "local damping"), each component of the total force and torque loses ``alpha |F|``
+    against the body's velocity: ``F - alpha |F| sign(v)``.
 
     Two passes: the first sums the chunks and finishes every body none of whose spheres is near a
     wall (most of them); the second adds the wall contacts of the rest and finishes them.  Keeping
@@ -1026,6 +1028,7 @@ def body_forces(
             bwall[b, 0] = 0.0
             bwall[b, 1] = 0.0
             bwall[b, 2] = 0.0
+            bwall[b, 3] = 0.0
             bov[b] = 0.0
             ben[b] = 0.0
             _finish_body(
@@ -1046,8 +1049,9 @@ def body_forces(
         wt = 0.0
         ws = 0.0
         we = 0.0
+        wb = 0.0
         for s in range(bstart[b], bstart[b + 1]):
-            f0, f1, f2, t0, t1, t2, o, e, w0, w1, w2 = _sphere_walls(
+            f0, f1, f2, t0, t1, t2, o, e, w0, w1, w2, w3 = _sphere_walls(
                 s, b, spos, srad, pos, vel, omg, mass, whist, wtouch, bhist, bid, params, coef
             )
             fx += f0
@@ -1061,9 +1065,11 @@ def body_forces(
             wt += w0
             ws += w1
             we += w2
+            wb += w3
         bwall[b, 0] = wt
         bwall[b, 1] = ws
         bwall[b, 2] = we
+        bwall[b, 3] = wb
         bov[b] = ov
         ben[b] = en
         _finish_body(

@@ -36,6 +36,7 @@ SERIES = (
     "F_W_inst",
     "F_W_side",
     "F_W_drag",
+    "F_W_bulge",
     "F_W_glacio",
     "H0",
     "H0_min",
@@ -447,6 +448,7 @@ class Run:
             "F_W_inst": inst_force / W,
             "F_W_side": fw[1] / W,
             "F_W_drag": fw[2] / W,
+            "F_W_bulge": fw[3] / W,
             "F_W_glacio": D.glaciostatic_force(
                 e.pos[:, 0], e.pos[:, 2], e.mass * cfg.water.gravity - e.fb[:, 2], e.x_terminus, W
             ),
@@ -511,7 +513,7 @@ class Run:
             while self.st["phase"] != "done":
                 e.step(fe)
                 steps_since_guard += fe
-                self._facc += (e.terminus_force(), e.side_force(), e.drag_force(), 0.0)
+                self._facc += (e.terminus_force(), e.side_force(), e.drag_force(), e.bulge_force())
                 self._nacc += 1
                 phase = self.st["phase"]
                 if steps_since_guard >= nu.guard_every:
@@ -677,6 +679,7 @@ class Run:
                     "length_mean_m": float(np.nanmean(s["length"][sel])),
                     "F_W_side_mean": float(np.mean(s["F_W_side"][sel])),
                     "F_W_drag_mean": float(np.mean(s["F_W_drag"][sel])),
+                    "F_W_bulge_mean": float(np.mean(s["F_W_bulge"][sel])),
                     "F_W_glacio_mean": float(np.nanmean(s["F_W_glacio"][sel])),
                     "inertial_number_mean": float(np.nanmean(s["inertial_number"][sel])),
                     "max_overlap": float(np.nanmax(s["max_overlap"][sel])),
