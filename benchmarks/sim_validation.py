@@ -17,11 +17,14 @@ Usage::
 
     .venv/bin/python benchmarks/sim_validation.py run [--set GROUP|all] [--names A,B] [--jobs 2]
     .venv/bin/python benchmarks/sim_validation.py report
+    .venv/bin/python benchmarks/sim_validation.py walls [--names A,B]
 
 ``run`` writes ``<work>/<name>.toml``, ``<name>.nc``, ``<name>/`` (figures, summary.json, log) and
 skips runs whose run file is complete.  ``report`` writes ``benchmarks/results/simulate_validation.csv``,
 ``simulate_validation.md`` and figures ``simulate_fig5a.png``, ``simulate_fig5b.png``,
-``simulate_study.png``, ``simulate_thickness.png`` and ``simulate_<name>_views.png``.
+``simulate_study.png``, ``simulate_thickness.png`` and ``simulate_<name>_views.png``.  ``walls``
+writes ``simulate_wall_forces.{md,csv}``: where along the fjord the bulges and side walls hold the
+melange, from each complete paper-scale run's last snapshot.
 """
 
 from __future__ import annotations
@@ -545,9 +548,82 @@ def cmd_report(args) -> None:
     )
 
 
+WALL_BINS = (0.0, 175.0, 325.0, 500.0, 1000.0, 1500.0, 2000.0, 3000.0, 6000.0)  # m from the terminus
+
+
+def wall_forces(rec: dict) -> dict:
+    """Where the walls hold the melange: from the run's last snapshot (one step), the x-force of the
+    bulges and of the plain side walls on the icebergs, per distance from the terminus, as fractions
+    of the terminus force.  A body counts as on a bulge if any of its spheres touches one."""
+    from melange_cli.simulate.protocol import Run
+
+    e = Run.from_record(rec).engine
+    e.step(1)
+    x = e.pos[:, 0] - e.x_terminus
+    f_terminus = e.terminus_force()
+    bulge = e.bwall[:, 3]
+    plain = e.bwall[:, 1] - bulge
+    edges = np.asarray(WALL_BINS)
+    k = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, edges.size - 2)
+
+    def per_bin(f):
+        return (np.bincount(k, weights=f, minlength=edges.size - 1) / f_terminus).tolist()
+
+    return {
+        "days": float(rec["series"]["days"][-1]),
+        "F_W": f_terminus / e.walls.width,
+        "bulges": per_bin(bulge),
+        "side_walls": per_bin(plain),
+        "drag": float(e.fdrag.sum() / f_terminus),
+    }
+
+
+def cmd_walls(args) -> None:
+    """Tabulate :func:`wall_forces` for the complete paper-scale runs (``--names`` to choose)."""
+    runs = load_runs(Path(args.work))
+    names = args.names.split(",") if args.names else [n for n in runs if n.startswith("paper_")]
+    bands = [f"{a:g}-{b:g}" for a, b in zip(WALL_BINS[:-1], WALL_BINS[1:], strict=True)]
+    lines = [
+        "# Where the walls hold the melange (`benchmarks/sim_validation.py walls`)",
+        "",
+        "From each run's last snapshot (day 16), one step: the x-force of the bulges and of the plain "
+        "side walls on the icebergs in each distance band from the terminus (m), as a fraction of the "
+        "terminus force (negative = resisting the push). The bands' sum plus the drag is -1 in a "
+        "steady state.",
+        "",
+        f"| run | F/W (1e6 N/m) | force | {' | '.join(bands)} | all | drag |",
+        "|---|---|---|" + "---|" * len(bands) + "---|---|",
+    ]
+    rows = []
+    for n in names:
+        if n not in runs or runs[n]["status"] != "complete":
+            continue
+        w = wall_forces(runs[n])
+        for part in ("bulges", "side_walls"):
+            if part == "bulges" and not any(w["bulges"]):
+                continue
+            vals = w[part]
+            lines.append(
+                f"| {n} | {w['F_W'] / 1e6:.1f} | {part.replace('_', ' ')} | "
+                + " | ".join(f"{v:+.3f}" for v in vals)
+                + f" | {sum(vals):+.3f} | {w['drag']:+.3f} |"
+            )
+            rows.append(
+                {"run": n, "force": part, "F_W": w["F_W"], "drag": w["drag"]}
+                | dict(zip(bands, vals, strict=True))
+            )
+    (RESULTS / "simulate_wall_forces.md").write_text("\n".join(lines) + "\n")
+    with open(RESULTS / "simulate_wall_forces.csv", "w", newline="") as f:
+        if rows:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+    print("\n".join(lines))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("command", choices=("run", "report"))
+    ap.add_argument("command", choices=("run", "report", "walls"))
     groups = sorted({g for g, _, _ in RUNS.values()})
     ap.add_argument("--set", default="all", choices=(*groups, "all"))
     ap.add_argument("--jobs", type=int, default=2)
@@ -556,7 +632,7 @@ def main() -> None:
     args = ap.parse_args()
     if shutil.which("melange", path=str(ROOT / ".venv" / "bin")) is None:
         sys.exit("run `make venv` first")
-    (cmd_run if args.command == "run" else cmd_report)(args)
+    {"run": cmd_run, "report": cmd_report, "walls": cmd_walls}[args.command](args)
 
 
 if __name__ == "__main__":
