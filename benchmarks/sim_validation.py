@@ -59,12 +59,11 @@ CFG = ROOT / "config" / "simulate"
 SOFT = {"contact.youngs_modulus": 2.6e7, "numerics.dt": 0.02}  # 10 x Table 1, the study's stiffness
 RED = "reduced_thick_straight.toml"
 LOCAL = {"contact.local_damping": 0.7}  # PFC-style local damping at PFC's usual coefficient
-SLOW = {"protocol.speedup": 100.0, "numerics.threads": 1}  # 4x slower terminus, one core per run
+SLOW = {"protocol.speedup": 100.0}  # 4x slower terminus
 CUBE = {  # 2x2x2 clump contacts: spheres of a/4, so E is raised to pass the overlap check
     "particles.shape": "cube",
     "contact.youngs_modulus": 1.2e8,
     "numerics.dt": 0.013,
-    "numerics.threads": 1,
 }
 
 # name -> (group, base config, overrides)
@@ -87,7 +86,6 @@ RUNS = {
             "particles.initial_thickness": 75.0,
             "particles.shape": "cube",
             "numerics.dt": 0.016,
-            "numerics.threads": 1,
         },
     ),
     # cube (2x2x2 clump) contacts in the thick reduced pile: does the contact shape close the
@@ -160,6 +158,7 @@ def write_config(name: str, work: Path) -> Path:
     _, base, over = RUNS[name]
     cfg = C.load(CFG / base, overrides=over)
     cfg.run.name = name
+    cfg.numerics.threads = 1  # the runs share the cores (--jobs)
     path = work / f"{name}.toml"
     path.write_text(cfg.to_toml())
     return path

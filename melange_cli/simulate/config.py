@@ -123,7 +123,7 @@ class NumericsSection:
     max_speed: float = 50.0
     hertz_reference_speed: float = 1.0
     guard_every: int = 50
-    threads: int = 0  # 0 = automatic (1 below 20,000 contact spheres)
+    threads: int = 0  # 0 = every core the process may use; 1 for runs that share the cores
 
 
 @dataclass
