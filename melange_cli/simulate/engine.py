@@ -483,38 +483,58 @@ class Engine:
         self.params[K.P_DRAGH] = self._dragh
 
     def step(self, nsteps: int = 1) -> None:
-        """Advance ``nsteps`` velocity-Verlet steps."""
+        """Advance ``nsteps`` velocity-Verlet steps.
+
+        The steps run inside one compiled loop (:func:`kernels.advance`), which hands back to Python
+        only when the neighbour list must be rebuilt; the section timers split the loop's wall time
+        by its time-stamp-counter ticks."""
         import numba
 
-        numba.set_num_threads(self.threads())
+        chunks = self.threads()
+        numba.set_num_threads(chunks)
+        if self.acc.shape[:2] != (chunks, self.srad.size):
+            self.acc = np.zeros((chunks, self.srad.size, 6))
+            self.pstats = np.zeros((chunks, 3))
         t = time.perf_counter
         tm = self.counters.timers
+        c = self.counters
         dt = self.dt
-        for _ in range(nsteps):
+        mode = {"off": -1, "surrogate": 0}.get(self.buoyancy_mode, 1)
+        move = bool(self.walls.terminus and self.walls.v_t != 0.0)
+        cycles = np.zeros(len(K.SECTIONS), np.int64)
+        left = int(nsteps)
+        while left > 0:
+            cycles[:] = 0
             t0 = t()
-            K.kick_drift(
-                self.pos, self.vel, self.omg, self.quat, self.force, self.torque, self.mass, self.inert, dt
-            )
-            self._update_spheres()
-            if self.walls.terminus and self.walls.v_t != 0.0:
-                self.x_terminus = self.x_terminus + self.walls.v_t * dt
-            t1 = t()
-            c = self.counters
-            c.steps += 1
-            self.time += dt
-            if c.steps % self.check_every == 0:
-                d1, d2 = K.displacement_top2(self.spos, self.spos0, self.d2)
-                if d1 + d2 > self.skin:
-                    self.rebuild()
-            c.pairs_sum += c.pairs_last
-            t2 = t()
-            if c.steps % self.buoyancy_every == 0:
-                self._buoyancy()
-            t3 = t()
-            self._forces(0.5 * dt)
-            tm["integrate"] += t1 - t0
-            tm["neighbour"] += t2 - t1
-            tm["buoyancy"] += t3 - t2
+            done, rebuild = K.advance(
+                left, c.steps, self.check_every, self.buoyancy_every, mode, self.skin, move,
+                self.pos, self.vel, self.omg, self.quat, self.force, self.torque, self.mass, self.inert,
+                self.size, self.sbody, self.soff, self.spos, self.spos0, self.d2,
+                self.pi, self.pj, self.srad, self.hist, self.acc, self.pstats, self.bstart,
+                self.whist, self.wtouch, self.bhist, self.bid, self.fb, self.tb, self.frac, self._cd(),
+                self.params, self.fdrag, self.bwall, self.bov, self.ben, cycles,
+            )  # fmt: skip
+            wall = t() - t0
+            ticks = int(cycles.sum())
+            for name, n in zip(K.SECTIONS, cycles, strict=True):
+                tm[name] += wall * n / ticks if ticks else 0.0
+            for _ in range(done):  # the same rounding as one step at a time
+                self.time += dt
+            c.steps += done
+            c.pairs_sum += (done - 1) * c.pairs_last if rebuild else done * c.pairs_last
+            left -= done
+            if rebuild:  # finish the step the loop stopped in, after its drift
+                t1 = t()
+                self.rebuild()
+                c.pairs_sum += c.pairs_last
+                t2 = t()
+                if c.steps % self.buoyancy_every == 0:
+                    self._buoyancy()
+                t3 = t()
+                self._forces(0.5 * dt)
+                tm["neighbour"] += t2 - t1
+                tm["buoyancy"] += t3 - t2
+        self.walls.x_t = float(self.params[K.P_XT])
 
     # ------------------------------------------------------------------ measurements
     def kinetic_energy(self) -> float:

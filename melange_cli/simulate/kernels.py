@@ -39,7 +39,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from llvmlite import ir
+from numba import njit, prange, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 # ---------------------------------------------------------------- parameter vector indices
 P_DT = 0
@@ -1094,3 +1097,71 @@ def health(pos, vel, omg, mass, inert):
             if not (math.isfinite(pos[b, d]) and math.isfinite(vel[b, d]) and math.isfinite(omg[b, d])):
                 bad[b] = 1
     return ke.sum(), sp.max(), bad.sum() == 0
+
+
+# ---------------------------------------------------------------- the step loop
+@intrinsic
+def _cycles(typingctx):
+    """The CPU's time-stamp counter (LLVM ``readcyclecounter``), to split a loop's time by section."""
+
+    def codegen(context, builder, signature, args):
+        fnty = ir.FunctionType(ir.IntType(64), [])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.readcyclecounter")
+        return builder.call(fn, [])
+
+    return types.int64(), codegen
+
+
+SECTIONS = ("integrate", "neighbour", "buoyancy", "pair", "body")  # the slots of ``advance``'s cycles
+
+
+@njit(cache=True)
+def advance(
+    nsteps, steps0, check_every, buoyancy_every, buoyancy_mode, skin, move_terminus,
+    pos, vel, omg, quat, force, torque, mass, inert, size, sbody, soff, spos, spos0, d2,
+    pi, pj, srad, hist, acc, pstats, bstart, whist, wtouch, bhist, bid, fb, tb, frac, cdrag, params,
+    fdrag, bwall, bov, ben, cycles,
+):  # fmt: skip
+    """Up to ``nsteps`` velocity-Verlet steps in one call, so that Python dispatches no kernel per step.
+
+    Each step is :func:`kick_drift` (and :func:`update_subspheres` for clumps), the terminus move,
+    the displacement check every ``check_every`` steps (counted from ``steps0``), :func:`buoyancy`
+    every ``buoyancy_every`` steps (``buoyancy_mode`` -1 = off), :func:`pair_forces` and
+    :func:`body_forces` with the closing half kick.  Returns the steps done and whether the last of
+    them stopped after its drift because the neighbour list must be rebuilt (the caller rebuilds and
+    finishes that step).  ``cycles[k]`` accumulates the time-stamp-counter ticks of section
+    :data:`SECTIONS` [k].
+    """
+    dt = params[P_DT]
+    single = spos.shape[0] == pos.shape[0]
+    for k in range(nsteps):
+        c0 = _cycles()
+        kick_drift(pos, vel, omg, quat, force, torque, mass, inert, dt)
+        if not single:
+            update_subspheres(pos, quat, sbody, soff, spos)
+        if move_terminus:
+            params[P_XT] = params[P_XT] + params[P_VT] * dt
+        c1 = _cycles()
+        cycles[0] += c1 - c0
+        step = steps0 + k + 1
+        if step % check_every == 0:
+            a, b = displacement_top2(spos, spos0, d2)
+            c0 = _cycles()
+            cycles[1] += c0 - c1
+            c1 = c0
+            if a + b > skin:
+                return k + 1, True
+        if buoyancy_mode >= 0 and step % buoyancy_every == 0:
+            buoyancy(pos, quat, size, buoyancy_mode, params, fb, tb, frac)
+            c0 = _cycles()
+            cycles[2] += c0 - c1
+            c1 = c0
+        pair_forces(pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, acc, pstats)
+        c0 = _cycles()
+        cycles[3] += c0 - c1
+        body_forces(
+            bstart, acc, spos, srad, pos, vel, omg, mass, inert, size, whist, wtouch, bhist, bid, fb, tb,
+            frac, cdrag, params, force, torque, fdrag, bwall, bov, ben, 0.5 * dt,
+        )  # fmt: skip
+        cycles[4] += _cycles() - c0
+    return nsteps, False
