@@ -112,6 +112,13 @@ RUNS = {
     "paper_straight_local0.3": ("local", "paper_thick_straight.toml", {"contact.local_damping": 0.3}),
     "paper_straight_local0.9": ("local", "paper_thick_straight.toml", {"contact.local_damping": 0.9}),
     "paper_rugged_local0.9": ("local", "paper_thick_rugged.toml", {"contact.local_damping": 0.9}),
+    # bulges kept twice as far from the terminus (350 m): does the bulge column nearest the
+    # terminus (10-21 % of the resistance, `walls`) set the rugged overshoot?
+    "paper_rugged_local_clear350": (
+        "local",
+        "paper_thick_rugged.toml",
+        LOCAL | {"geometry.bulge_clearance": 350.0},
+    ),
     # softer contacts (one third of the modulus) with local damping: does the stiffness that point
     # contacts need make the rugged walls' bulges hold the heap harder than the paper's soft cubes?
     "paper_straight_local_E78": (

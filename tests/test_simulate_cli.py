@@ -12,8 +12,9 @@ from click.testing import CliRunner
 from melange_cli.cli_simulate import simulate
 from melange_cli.errors import MelangeError
 from melange_cli.io.simrun import read_run, write_run
+from melange_cli.simulate import kernels as K
 from melange_cli.simulate.config import SimConfig, load
-from melange_cli.simulate.protocol import Run, overlap_check, timestep_check
+from melange_cli.simulate.protocol import Run, make_engine, make_walls, overlap_check, timestep_check
 
 TINY = """
 [run]
@@ -61,6 +62,7 @@ def tiny(tmp_path):
         ("[particles]\ncount = 200000\n", "do not fit"),
         ("[numerics]\ndt = 2.0\n", "is not safe"),
         ("[contact]\nlocal_damping = 1.5\n", "contact.local_damping must be in"),
+        ("[geometry]\nwidth = 1000.0\nbulge_clearance = -10.0\n", "geometry.bulge_clearance must be >= 0"),
     ],
 )
 def test_bad_input_is_refused_before_any_step(tmp_path, extra, message):
@@ -176,3 +178,14 @@ def test_resume_continues_exactly(tiny, tmp_path):
     assert json.loads(res.output[res.output.index("{") :])["F_W_mean"] == pytest.approx(
         ref["F_W_mean"], rel=1e-9
     )
+
+
+def test_bulge_clearance_is_at_least_the_largest_contact_diameter(tiny):
+    cfg = load(tiny)
+    sizes = np.array([20.0, 40.0])
+    pos = np.array([[100.0, 100.0, -5.0], [200.0, 100.0, -5.0]])
+    diameter = 2 * (3 * 40.0**3 / (4 * np.pi)) ** (1 / 3)  # volume-equivalent sphere of the 40 m cube
+    for asked, used in ((0.0, diameter), (10.0, diameter), (350.0, 350.0)):
+        cfg.geometry.bulge_clearance = asked
+        e = make_engine(cfg, sizes, pos, walls=make_walls(cfg))
+        assert e.params[K.P_BCLEAR] == pytest.approx(used)

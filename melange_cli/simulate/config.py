@@ -10,7 +10,8 @@ Sections and keys (units in brackets)::
                  exponent, a_min [m], n_classes, count, initial_thickness [m], initial_packing,
                  density [kg/m3], shape ("sphere" | "cube"), clump_per_edge, random_orientation
     [geometry]   width [m], length [m], walls ("straight" | "rugged"), bulge_size [m],
-                 bulge_thickness [m], bulge_spacing [m], floor_depth [m], fjord_length [m]
+                 bulge_thickness [m], bulge_spacing [m], floor_depth [m], fjord_length [m],
+                 bulge_clearance [m]
     [contact]    youngs_modulus [Pa], poisson_ratio, friction_particle, friction_wall, damping_ratio,
                  local_damping
     [water]      density [kg/m3], gravity [m/s2], buoyancy ("surrogate" | "exact"),
@@ -75,6 +76,9 @@ class GeometrySection:
     bulge_spacing: float = 150.0
     floor_depth: float = 800.0
     fjord_length: float = 0.0  # m; side-wall (bulge) extent in x, 0 = 4 x length
+    # m; bulges closer than this to the terminus are dropped; at least the largest contact diameter
+    # (the default, 0), so that no iceberg is crushed between the terminus and a bulge face
+    bulge_clearance: float = 0.0
 
 
 @dataclass
@@ -367,6 +371,8 @@ def validate(cfg: SimConfig, path=None) -> None:
             bad(f"geometry.{name} must be positive, got {getattr(g, name)}")
     if g.walls not in ("straight", "rugged"):
         bad(f"geometry.walls must be 'straight' or 'rugged', got {g.walls!r}")
+    if g.bulge_clearance < 0:
+        bad(f"geometry.bulge_clearance must be >= 0, got {g.bulge_clearance:g}")
     if g.bulge_size >= g.bulge_spacing:
         bad(f"geometry.bulge_size {g.bulge_size:g} m must be below bulge_spacing {g.bulge_spacing:g} m")
     amax = float(a.max())

@@ -80,6 +80,7 @@ class Walls:
     bulge_xmax: float = 12000.0
     bulge_zmin: float = -800.0
     bulge_zmax: float = 150.0
+    bulge_clearance: float = 0.0  # m; at least the largest contact diameter (0 = that)
 
 
 @dataclass
@@ -331,9 +332,8 @@ class Engine:
         p[K.P_LOCAL] = self.local_damping
         # the terminus overrides the bulges it reaches: none closer than the largest contact diameter, so
         # no iceberg is ever crushed between the terminus and a bulge face parallel to it
-        p[K.P_BCLEAR] = (
-            2.0 * float(self.srad.max() + np.abs(self.soff).max() * math.sqrt(3.0)) if self.srad.size else 0.0
-        )
+        reach = float(self.srad.max() + np.abs(self.soff).max() * math.sqrt(3.0)) if self.srad.size else 0.0
+        p[K.P_BCLEAR] = max(2.0 * reach, w.bulge_clearance)
         return p
 
     # ------------------------------------------------------------------ knobs used by the protocol

@@ -223,6 +223,7 @@ def make_walls(cfg: SimConfig) -> Walls:
         bulge_xmax=fl,
         bulge_zmin=-g.floor_depth,
         bulge_zmax=g.bulge_spacing,
+        bulge_clearance=g.bulge_clearance,
     )
 
 
