@@ -403,14 +403,19 @@ class Engine:
             self.frac,
         )
 
-    def _forces(self, half_dt: float = 0.0) -> None:
-        """Contact, wall, body forces (and, with ``half_dt`` > 0, the closing half kick)."""
-        t = time.perf_counter
-        tm = self.counters.timers
+    def _chunk_buffers(self) -> int:
+        """Size the per-thread pair-force buffers for the thread count; returns that count."""
         chunks = self.threads()
         if self.acc.shape[:2] != (chunks, self.srad.size):
             self.acc = np.zeros((chunks, self.srad.size, 6))
             self.pstats = np.zeros((chunks, 3))
+        return chunks
+
+    def _forces(self, half_dt: float = 0.0) -> None:
+        """Contact, wall, body forces (and, with ``half_dt`` > 0, the closing half kick)."""
+        t = time.perf_counter
+        tm = self.counters.timers
+        self._chunk_buffers()
         t0 = t()
         K.pair_forces(
             self.pi,
@@ -490,11 +495,7 @@ class Engine:
         by its time-stamp-counter ticks."""
         import numba
 
-        chunks = self.threads()
-        numba.set_num_threads(chunks)
-        if self.acc.shape[:2] != (chunks, self.srad.size):
-            self.acc = np.zeros((chunks, self.srad.size, 6))
-            self.pstats = np.zeros((chunks, 3))
+        numba.set_num_threads(self._chunk_buffers())
         t = time.perf_counter
         tm = self.counters.timers
         c = self.counters
