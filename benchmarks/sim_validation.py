@@ -559,8 +559,8 @@ WALL_BINS = (0.0, 175.0, 325.0, 500.0, 1000.0, 1500.0, 2000.0, 3000.0, 6000.0)  
 
 def wall_forces(rec: dict) -> dict:
     """Where the walls hold the melange: from the run's last snapshot (one step), the x-force of the
-    bulges and of the plain side walls on the icebergs, per distance from the terminus, as fractions
-    of the terminus force.  A body counts as on a bulge if any of its spheres touches one."""
+    bulges and of the plain side walls on the icebergs, binned by the icebergs' distance from the
+    terminus (:data:`WALL_BINS`), as fractions of the terminus force."""
     from melange_cli.simulate.protocol import Run
 
     e = Run.from_record(rec).engine
@@ -576,7 +576,6 @@ def wall_forces(rec: dict) -> dict:
         return (np.bincount(k, weights=f, minlength=edges.size - 1) / f_terminus).tolist()
 
     return {
-        "days": float(rec["series"]["days"][-1]),
         "F_W": f_terminus / e.walls.width,
         "bulges": per_bin(bulge),
         "side_walls": per_bin(plain),
@@ -621,9 +620,9 @@ def cmd_walls(args) -> None:
     (RESULTS / "simulate_wall_forces.md").write_text("\n".join(lines) + "\n")
     with open(RESULTS / "simulate_wall_forces.csv", "w", newline="") as f:
         if rows:
-            w = csv.DictWriter(f, fieldnames=list(rows[0]))
-            w.writeheader()
-            w.writerows(rows)
+            out = csv.DictWriter(f, fieldnames=list(rows[0]))
+            out.writeheader()
+            out.writerows(rows)
     print("\n".join(lines))
 
 
