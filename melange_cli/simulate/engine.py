@@ -386,8 +386,13 @@ class Engine:
         c.pairs_max = max(c.pairs_max, k)
         c.cells = int(ncell)
 
+    @property
+    def _buoyancy_code(self) -> int:
+        """The buoyancy mode as the kernels take it: -1 off, 0 surrogate sphere, 1 exact cube."""
+        return {"off": -1, "surrogate": 0}.get(self.buoyancy_mode, 1)
+
     def _buoyancy(self):
-        if self.buoyancy_mode == "off":
+        if self._buoyancy_code < 0:
             self.fb[:] = 0.0
             self.tb[:] = 0.0
             self.frac[:] = 0.0
@@ -396,7 +401,7 @@ class Engine:
             self.pos,
             self.quat,
             self.size,
-            0 if self.buoyancy_mode == "surrogate" else 1,
+            self._buoyancy_code,
             self.params,
             self.fb,
             self.tb,
@@ -500,7 +505,6 @@ class Engine:
         tm = self.counters.timers
         c = self.counters
         dt = self.dt
-        mode = {"off": -1, "surrogate": 0}.get(self.buoyancy_mode, 1)
         move = bool(self.walls.terminus and self.walls.v_t != 0.0)
         cycles = np.zeros(len(K.SECTIONS), np.int64)
         left = int(nsteps)
@@ -508,7 +512,7 @@ class Engine:
             cycles[:] = 0
             t0 = t()
             done, rebuild = K.advance(
-                left, c.steps, self.check_every, self.buoyancy_every, mode, self.skin, move,
+                left, c.steps, self.check_every, self.buoyancy_every, self._buoyancy_code, self.skin, move,
                 self.pos, self.vel, self.omg, self.quat, self.force, self.torque, self.mass, self.inert,
                 self.size, self.sbody, self.soff, self.spos, self.spos0, self.d2,
                 self.pi, self.pj, self.srad, self.hist, self.acc, self.pstats, self.bstart,
