@@ -54,8 +54,11 @@ def lattice(n: int, spacing: float) -> np.ndarray:
 
 
 def shape_of(mode: str) -> tuple[str, int]:
-    """Engine shape and clump_per_edge of a benchmark mode: sphere, cube (2x2x2), cube3 (3x3x3 surface)."""
-    return ("sphere", 2) if mode == "sphere" else ("cube", 3 if mode == "cube3" else 2)
+    """Engine shape and clump_per_edge of a benchmark mode: sphere, cube (2x2x2 clump), cube3 (3x3x3
+    surface clump), box (oriented-box true cubes)."""
+    if mode in ("sphere", "box"):
+        return mode, 2
+    return "cube", 3 if mode == "cube3" else 2
 
 
 def timed_steps(e, warmup: int, steps: int) -> tuple[float, int]:
@@ -329,7 +332,8 @@ def run_packing(modes: list[str]) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", default="1000,4000,15000")
-    ap.add_argument("--modes", default="sphere,cube,cube3")
+    ap.add_argument("--modes", default="sphere,cube,cube3,box")
+    ap.add_argument("--tag", default="", help="suffix of the result files (simulate{TAG}.csv, ...)")
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--no-lammps", action="store_true")
@@ -396,7 +400,7 @@ def main() -> None:
     if not args.no_packing:
         run_packing(args.modes.split(","))
     RESULTS.mkdir(parents=True, exist_ok=True)
-    with open(RESULTS / "simulate.csv", "w", newline="") as f:
+    with open(RESULTS / f"simulate{args.tag}.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(
             [
@@ -465,7 +469,7 @@ def main() -> None:
                 f"- {r['mode']} {r['physics']} N={r['n']} threads={r['threads']}: {t}; pairs {r['pairs']}, "
                 f"contacts {r['contacts']}, builds {r['builds']}"
             )
-    (RESULTS / "simulate_bench.md").write_text("\n".join(lines) + "\n")
+    (RESULTS / f"simulate_bench{args.tag}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 

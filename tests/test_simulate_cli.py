@@ -148,8 +148,13 @@ def test_cli_run_summary_plots_and_resume(tiny, tmp_path):
     assert res.exit_code != 0 and "--overwrite" in res.output
 
 
-def test_resume_continues_exactly(tiny, tmp_path):
+@pytest.mark.parametrize("shape", ["sphere", "box"])
+def test_resume_continues_exactly(tiny, tmp_path, shape):
+    """A run stopped mid-push and resumed from its file gives the uninterrupted run's series; with
+    ``shape = "box"`` this is also the true-cube contacts' whole protocol on rugged walls."""
+    tiny.write_text(TINY.replace("count = 36", f'count = 36\nshape = "{shape}"'))
     cfg = load(tiny)
+    assert cfg.particles.shape == shape
     full = Run(cfg)
     ref = full.run()
 
@@ -175,9 +180,9 @@ def test_resume_continues_exactly(tiny, tmp_path):
     a, b = np.asarray(full.series["F_W"]), np.asarray(rec2["series"]["F_W"])
     assert a.size == b.size
     np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-6)
-    assert json.loads(res.output[res.output.index("{") :])["F_W_mean"] == pytest.approx(
-        ref["F_W_mean"], rel=1e-9
-    )
+    summary = json.loads(res.output[res.output.index("{") :])
+    assert summary["F_W_mean"] == pytest.approx(ref["F_W_mean"], rel=1e-9)
+    assert summary["F_W_mean"] > 0 and np.isfinite(summary["F_W_bulge_mean"])
 
 
 def test_bulge_clearance_is_at_least_the_largest_contact_diameter(tiny):

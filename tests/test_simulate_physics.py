@@ -172,7 +172,7 @@ def test_hertz_collision_damped_matches_ode():
 
 
 # ----------------------------------------------------------------------------- friction
-def _block_on_floor(tan_theta, mu=0.3, t_end=60.0, bulge=False):
+def _block_on_floor(tan_theta, mu=0.3, t_end=60.0, bulge=False, shape="cube"):
     # a stiff block (E = 1 GPa): the closed form does not depend on E, and at 2.6 MPa a 40 m cube
     # sinks 5 m into the floor, so its elastic creep would mask the onset of sliding.  With
     # ``bulge``, a 16 m block rests on the top face (z = 30 m, x 45-105 m, y 0-20 m) of a side-wall
@@ -189,7 +189,7 @@ def _block_on_floor(tan_theta, mu=0.3, t_end=60.0, bulge=False):
     e = Engine(
         [a],
         [centre],
-        shape="cube",
+        shape=shape,
         clump_per_edge=2,
         buoyancy="off",
         drag=0.0,
@@ -214,30 +214,34 @@ def _block_on_floor(tan_theta, mu=0.3, t_end=60.0, bulge=False):
     return t, xs - x0, e
 
 
+@pytest.mark.parametrize("shape", ["cube", "box"])
 @pytest.mark.parametrize("bulge", [False, True], ids=["floor", "bulge"])
-def test_block_sliding_on_wall_starts_at_mu(bulge):
+def test_block_sliding_on_wall_starts_at_mu(bulge, shape):
     mu = 0.3
-    t, dx, e = _block_on_floor(0.9 * mu, mu, bulge=bulge)
-    # the sudden tilt costs a few cm of micro-slip on the unloaded contacts; then the block sticks
+    t, dx, e = _block_on_floor(0.9 * mu, mu, bulge=bulge, shape=shape)
+    # the sudden tilt costs some slip while the springs load (a box has one contact, whose dashpot
+    # takes up most of the Coulomb cap meanwhile: 0.4 m against 0.14 m for the clump); then the
+    # block sticks
     creep = dx[-1] - dx[np.searchsorted(t, 10.0)]
     print(f"tan(theta) = 0.9 mu: initial shift {dx[-1]:.3f} m, then {creep:.1e} m in {t[-1] - 10:.0f} s")
-    assert abs(dx[-1]) < 0.3 and abs(creep) < 1e-4 and np.abs(e.vel).max() < 1e-6
+    assert abs(dx[-1]) < 0.5 and abs(creep) < 1e-4 and np.abs(e.vel).max() < 1e-6
     if bulge:
-        # the four lower clump spheres rest on the bulge, one slot each, and the bulge holds the
-        # block against the downslope pull of gravity
-        assert (e.bid[:, 0] >= 0).sum() == 4 and (e.bid[:, 1:] < 0).all()
+        # the four lower clump spheres rest on the bulge, one slot each (a box: one contact), and
+        # the bulge holds the block against the downslope pull of gravity
+        assert (e.bid[:, 0] >= 0).sum() == (4 if shape == "cube" else 1) and (e.bid[:, 1:] < 0).all()
         pull = e.mass.sum() * e.gravity[0]
         assert e.bulge_force() == pytest.approx(e.side_force(), rel=1e-12)
         assert e.bulge_force() == pytest.approx(-pull, rel=1e-6)
     th = math.atan(1.1 * mu)
     # on the 60 m bulge the block has room for about 14 s of sliding
-    t, dx, e = _block_on_floor(1.1 * mu, mu, t_end=12.0 if bulge else 60.0, bulge=bulge)
+    t, dx, e = _block_on_floor(1.1 * mu, mu, t_end=12.0 if bulge else 60.0, bulge=bulge, shape=shape)
     late = t > (3.0 if bulge else 10.0)
     acc = 2 * np.polyfit(t[late], dx[late], 2)[0]
     acc_exact = G * (math.sin(th) - mu * math.cos(th))
     print(f"tan(theta) = 1.1 mu: acceleration {acc:.5f} vs g(sin - mu cos) = {acc_exact:.5f} m/s2")
     assert acc == pytest.approx(acc_exact, rel=0.03)
-    assert np.abs(e.omg).max() < 1e-3  # slides, does not tip
+    tilt = 2 * math.asin(min(np.linalg.norm(e.quat[0, 1:]), 1.0))
+    assert tilt < math.radians(0.5)  # slides, does not tip (a box rocks a little on its one contact)
 
 
 # ----------------------------------------------------------------------------- conservation
@@ -276,7 +280,8 @@ def test_energy_conserved_without_damping_and_drag():
     assert worst < 2e-3
 
 
-def test_momentum_conserved_in_free_collision_of_cubes():
+@pytest.mark.parametrize("shape", ["cube", "box"])
+def test_momentum_conserved_in_free_collision_of_cubes(shape):
     a = np.array([50.0, 35.4])
     pos = np.array([[0.0, 0.0, 0.0], [46.0, 12.0, 7.0]])
     q = random_quaternions(2, np.random.default_rng(1))
@@ -284,7 +289,7 @@ def test_momentum_conserved_in_free_collision_of_cubes():
         a,
         pos,
         q,
-        shape="cube",
+        shape=shape,
         clump_per_edge=3,
         buoyancy="off",
         drag=0.0,
@@ -333,7 +338,8 @@ def test_local_damping_scales_the_driving_force_by_one_minus_alpha():
     assert np.allclose(e.vel[:, :2], 0.0)
 
 
-def test_settled_box_of_icebergs_stays_at_rest():
+@pytest.mark.parametrize("shape", ["sphere", "box"])
+def test_settled_box_of_icebergs_stays_at_rest(shape):
     rng = np.random.default_rng(2)
     n = 48
     a = rng.choice([35.4, 50.0], n)
@@ -342,13 +348,18 @@ def test_settled_box_of_icebergs_stays_at_rest():
     )
     gx, gy, gz = np.meshgrid(np.arange(6), np.arange(4), np.arange(2), indexing="ij")
     pos = np.stack([35 + gx.ravel() * 46.0, 30 + gy.ravel() * 46.0, 10 + gz.ravel() * 50.0], 1)
-    e = Engine(a, pos, shape="sphere", buoyancy="surrogate", buoyancy_every=1, drag=0.5, dt=0.1, walls=walls)
+    # boxes at Table 1's 2.6 MPa overlap by 0.57 a/2 at corners and creep (4 mm/s after 400 s);
+    # at 26 MPa (0.10 a/2) they come to rest like the spheres
+    E_, dt = (2.6e6, 0.1) if shape == "sphere" else (2.6e7, 0.05)
+    e = Engine(a, pos, shape=shape, buoyancy="surrogate", buoyancy_every=1, drag=0.5, dt=dt, walls=walls,
+               E=E_)  # fmt: skip
+    k = int(round(0.1 / dt))
     e.set_settling_damping(2.0)
-    e.step(4000)
+    e.step(4000 * k)
     e.set_settling_damping(0.0)
-    e.step(2000)
+    e.step(2000 * k)
     p0 = e.pos.copy()
-    e.step(2000)
+    e.step(2000 * k)
     ke, vmax, ok = e.health()
     disp = np.linalg.norm(e.pos - p0, axis=1).max()
     print(
@@ -465,3 +476,107 @@ def test_sample_and_hold_buoyancy_lag():
         amp[h] = np.ptp(z)
     print(f"heave after 500 s: {amp[0.5]:.1e} m at 0.5 s, {amp[5.0]:.2f} m at 5 s")
     assert amp[0.5] < 1e-3 and amp[5.0] > 0.01
+
+
+# ----------------------------------------------------------------------------- true cubes (boxes)
+def test_box_face_collision_matches_hertz_with_the_inscribed_radius():
+    """Two aligned 35.4 m cubes meet face to face: four vertices in contact, each a Hertz contact
+    of radius R/16, together one contact of R* = a/4 (inscribed spheres a/2): the closed form."""
+    a, v = 35.4, 1.0
+    e = Engine([a, a], [[0, 0, 0], [a + 0.05, 0, 0]], shape="box", buoyancy="off", drag=0.0,
+               gravity=(0, 0, 0), beta=0.0, dt=0.005, walls=Walls(**FREE), E=E, nu=NU)  # fmt: skip
+    e.vel[0, 0], e.vel[1, 0] = v / 2, -v / 2
+    t_in = None
+    while True:
+        e.step()
+        if e.n_contacts() and t_in is None:
+            t_in = e.time - e.dt
+        if t_in is not None and not e.n_contacts():
+            break
+    tc = e.time - e.dt - t_in
+    estar = effective_moduli(E, NU)[0]
+    dmax = (15 * (RHO_I * a**3 / 2) * v**2 / (16 * estar * math.sqrt(a / 4))) ** 0.4
+    tc_exact = 2 * quad(lambda x: 1 / math.sqrt(1 - x**2.5), 0, 1)[0] * dmax / v
+    print(f"box face collision: t_c {tc:.4f} s vs {tc_exact:.4f} s")
+    assert tc == pytest.approx(tc_exact, rel=2e-3)
+    assert e.vel[1, 0] - e.vel[0, 0] == pytest.approx(v, abs=1e-4)
+    assert np.abs(e.omg).max() < 1e-12  # a centred face contact exerts no torque
+    assert critical_timestep(a, RHO_I, E, NU, "box")["hertz_contact_s"] == pytest.approx(tc_exact, rel=1e-4)
+
+
+def _total_energy(e):
+    return e.kinetic_energy() + e.elastic_energy() + e.potential_energy()
+
+
+def test_box_rests_flat_at_the_hertz_overlap_and_drops_without_losing_energy():
+    a, Ew = 20.0, 1e8
+    floor = Walls(terminus=False, end=False, side=False, floor=True, z_floor=0.0)
+    e = Engine([a], [[0, 0, a / 2 - 0.01]], shape="box", buoyancy="off", drag=0.0, dt=0.005,
+               walls=floor, E=Ew)  # fmt: skip
+    e.set_settling_damping(1.0)
+    e.step(4000)
+    # m g = 4/3 E*_wall sqrt(a/2 d) d, E*_wall = E / (1 - nu^2)
+    ew = effective_moduli(Ew, NU)[2]
+    d = (3 * RHO_I * a**3 * G / (4 * ew * math.sqrt(a / 2))) ** (2 / 3)
+    assert a / 2 - e.pos[0, 2] == pytest.approx(d, rel=1e-6)
+    assert np.abs(e.pos[0, :2]).max() < 1e-9 and np.abs(e.omg).max() < 1e-12
+    # a tumbling drop onto the floor, no damping or friction: plane contacts conserve energy
+    rng = np.random.default_rng(3)
+    for q in random_quaternions(3, rng):
+        e = Engine([a], [[0, 0, 25.0]], q[None], shape="box", buoyancy="off", drag=0.0, beta=0.0,
+                   mu_w=0.0, dt=0.002, walls=floor, E=2.6e8)  # fmt: skip
+        e.omg[0] = rng.normal(0, 0.05, 3)
+        e0, worst, hits = _total_energy(e), 0.0, 0
+        for _ in range(300):
+            e.step(50)
+            worst = max(worst, abs(_total_energy(e) - e0))
+            hits += e.bov[0] > 0
+        print(f"tumbling drop: energy error {worst / e.mass[0] / G / 25.0:.1e} of m g h")
+        assert hits > 0 and worst < 1e-3 * e.mass[0] * G * 25.0
+
+
+@pytest.mark.parametrize("deg, tips", [(30.0, False), (44.0, False), (46.0, True)])
+def test_box_cube_tips_over_at_45_degrees(deg, tips):
+    """On a rough slope (mu = 2, no sliding) a true cube stands until its centre passes over the
+    downhill edge, tan(theta) = 1; the 2x2x2 clump already tips at tan(theta) = 1/2 (26.6 deg)."""
+    a, th = 20.0, math.radians(deg)
+    floor = Walls(terminus=False, end=False, side=False, floor=True, z_floor=0.0)
+    gravity = (G * math.sin(th), 0.0, -G * math.cos(th))
+    out = {}
+    for shape in ("box", "cube"):
+        e = Engine([a], [[0, 0, a / 2 - 0.01]], shape=shape, buoyancy="off", drag=0.0, dt=0.002,
+                   walls=floor, E=1e9, mu_w=2.0, gravity=gravity)  # fmt: skip
+        e.set_settling_damping(0.5)
+        e.step(15000)
+        out[shape] = abs(e.pos[0, 0]) > 2.0  # rolled away
+    print(f"{deg} deg: box tipped {out['box']}, clump tipped {out['cube']}")
+    assert out["box"] == tips
+    assert out["cube"]
+
+
+def test_box_pair_forces_obey_newton_and_do_not_depend_on_the_chunks():
+    rng = np.random.default_rng(12)
+    n = 300
+    size = rng.choice([17.7, 35.4, 70.7], n, p=[0.7, 0.25, 0.05])
+    pos = rng.random((n, 3)) * [260, 180, 130]
+    e = Engine(size, pos, random_quaternions(n, rng), shape="box", buoyancy="off", drag=0.0,
+               gravity=(0, 0, 0), walls=Walls(**FREE), threads=1)  # fmt: skip
+    e.vel[:] = rng.normal(0, 0.5, e.vel.shape)
+    e.omg[:] = rng.normal(0, 0.01, e.omg.shape)
+    hist0 = rng.normal(0, 0.01, e.hist.shape)
+    out = {}
+    for chunks in (1, 3):
+        acc = np.zeros((chunks, n, 6))
+        stats = np.zeros((chunks, 3))
+        hist = hist0.copy()
+        K.box_pair_forces(e.pi, e.pj, e.pos, e.rot, e.size, e.vel, e.omg, e.mass, hist, e.params, acc,
+                          stats)  # fmt: skip
+        out[chunks] = acc.sum(0), hist, stats
+    f, hist, stats = out[1]
+    assert stats[0, 2] > 100
+    assert np.allclose(out[3][0], f, rtol=0, atol=1e-9 * np.abs(f).max())
+    assert np.array_equal(out[3][1], hist)
+    scale = np.abs(f[:, :3]).max()
+    assert np.abs(f[:, :3].sum(0)).max() < 1e-9 * scale * n
+    ang = f[:, 3:] + np.cross(e.pos, f[:, :3])
+    assert np.abs(ang.sum(0)).max() < 1e-9 * scale * 300 * n

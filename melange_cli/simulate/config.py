@@ -8,7 +8,7 @@ Sections and keys (units in brackets)::
     [run]        name, seed
     [particles]  distribution ("paper" | "half" | "powerlaw" | "custom"), sizes [m], ratios,
                  exponent, a_min [m], n_classes, count, initial_thickness [m], initial_packing,
-                 density [kg/m3], shape ("sphere" | "cube"), clump_per_edge, random_orientation
+                 density [kg/m3], shape ("sphere" | "cube" | "box"), clump_per_edge, random_orientation
     [geometry]   width [m], length [m], walls ("straight" | "rugged"), bulge_size [m],
                  bulge_thickness [m], bulge_spacing [m], floor_depth [m], fjord_length [m],
                  bulge_clearance [m]
@@ -339,8 +339,8 @@ def validate(cfg: SimConfig, path=None) -> None:
 
     if p.distribution not in ("paper", "half", "powerlaw", "custom"):
         bad(f"particles.distribution must be paper, half, powerlaw or custom, got {p.distribution!r}")
-    if p.shape not in ("sphere", "cube"):
-        bad(f"particles.shape must be 'sphere' or 'cube', got {p.shape!r}")
+    if p.shape not in ("sphere", "cube", "box"):
+        bad(f"particles.shape must be 'sphere', 'cube' or 'box', got {p.shape!r}")
     if p.clump_per_edge < 2 or p.clump_per_edge > 4:
         bad(f"particles.clump_per_edge must be 2, 3 or 4, got {p.clump_per_edge}")
     if p.distribution == "custom":

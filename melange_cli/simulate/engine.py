@@ -42,6 +42,14 @@ def clump_offsets(n: int) -> tuple[np.ndarray, float]:
     return g, 0.5 / n
 
 
+def contact_radius(shape: str, a, clump_per_edge: int = 2):
+    """Hertz radius (m) of one contact of an iceberg of side ``a`` (m): the volume-equivalent sphere
+    (``sphere``), a clump sphere a/(2n) (``cube``), or the inscribed sphere a/2 (``box``)."""
+    if shape == "sphere":
+        return (3.0 * np.asarray(a) ** 3 / (4.0 * np.pi)) ** (1.0 / 3.0)
+    return np.asarray(a) / (2.0 * clump_per_edge) if shape == "cube" else 0.5 * np.asarray(a)
+
+
 def random_quaternions(n: int, rng: np.random.Generator) -> np.ndarray:
     """Uniformly random unit quaternions (Shoemake)."""
     u1, u2, u3 = rng.random((3, n))
@@ -117,9 +125,10 @@ class Engine:
         Centre positions (m); z = 0 is sea level.
     quat : (N, 4) array, optional
         Orientations (w, x, y, z); identity if omitted.
-    shape : {"sphere", "cube"}
+    shape : {"sphere", "cube", "box"}
         "sphere": one volume-equivalent sphere, r = (3 a^3 / 4 pi)^(1/3); "cube": an n^3 clump of
-        spheres of radius a/(2n) inscribed in the cube (``clump_per_edge`` = n).
+        spheres of radius a/(2n) inscribed in the cube (``clump_per_edge`` = n); "box": the true
+        cube, oriented-box contacts (:mod:`.boxgeom`) with the Hertz radius of its inscribed sphere.
     density : float
         Ice density (kg/m3); mass = rho a^3, inertia = rho a^5 / 6 (true cube values).
     E, nu : float
@@ -246,9 +255,10 @@ class Engine:
         self.inert = self.mass * a**2 / 6.0
         # drag: Cw x critical damping of free heave, 2 sqrt(m * rho_w g a^2)
         self.cdrag = 2.0 * np.sqrt(self.mass * self.rho_w * self.g * a**2)
-        if self.shape == "sphere":
+        if self.shape in ("sphere", "box"):
+            # box: the lists hold each cube's bounding sphere; the contacts are oriented boxes
             self.soff = np.zeros((n, 3))
-            self.srad = (3.0 * a**3 / (4.0 * np.pi)) ** (1.0 / 3.0)
+            self.srad = contact_radius(self.shape, a) if self.shape == "sphere" else 0.5 * math.sqrt(3.0) * a
             self.sbody = np.arange(n, dtype=np.int64)
             self.bstart = np.arange(n + 1, dtype=np.int64)
         else:
@@ -259,7 +269,8 @@ class Engine:
             self.sbody = np.repeat(np.arange(n, dtype=np.int64), ns)
             self.bstart = np.arange(n + 1, dtype=np.int64) * ns
         m = self.srad.size
-        self.spos = self.pos if self.shape == "sphere" else np.zeros((m, 3))
+        self.spos = self.pos if self.shape != "cube" else np.zeros((m, 3))
+        self.rot = np.zeros((n, 3, 3))
         self.force = np.zeros((n, 3))
         self.torque = np.zeros((n, 3))
         self.fb = np.zeros((n, 3))
@@ -330,6 +341,7 @@ class Engine:
         p[K.P_BZMAX] = w.bulge_zmax
         p[K.P_DRAGH] = getattr(self, "_dragh", 1.0)
         p[K.P_LOCAL] = self.local_damping
+        p[K.P_BOX] = float(self.shape == "box")
         # the terminus overrides the bulges it reaches: none closer than the largest contact diameter, so
         # no iceberg is ever crushed between the terminus and a bulge face parallel to it
         reach = float(self.srad.max() + np.abs(self.soff).max() * math.sqrt(3.0)) if self.srad.size else 0.0
@@ -366,8 +378,10 @@ class Engine:
 
     # ------------------------------------------------------------------ the step
     def _update_spheres(self):
-        if self.shape != "sphere":
+        if self.shape == "cube":
             K.update_subspheres(self.pos, self.quat, self.sbody, self.soff, self.spos)
+        elif self.shape == "box":
+            K.box_frames(self.quat, self.rot)
 
     def rebuild(self) -> None:
         """Rebuild the neighbour list, carrying the tangential springs of surviving pairs."""
@@ -422,27 +436,23 @@ class Engine:
         tm = self.counters.timers
         self._chunk_buffers()
         t0 = t()
-        K.pair_forces(
-            self.pi,
-            self.pj,
-            self.spos,
-            self.srad,
-            self.sbody,
-            self.pos,
-            self.vel,
-            self.omg,
-            self.mass,
-            self.hist,
-            self.params,
-            self.acc,
-            self.pstats,
-        )
+        if self.shape == "box":
+            K.box_pair_forces(
+                self.pi, self.pj, self.pos, self.rot, self.size, self.vel, self.omg, self.mass, self.hist,
+                self.params, self.acc, self.pstats,
+            )  # fmt: skip
+        else:
+            K.pair_forces(
+                self.pi, self.pj, self.spos, self.srad, self.sbody, self.pos, self.vel, self.omg,
+                self.mass, self.hist, self.params, self.acc, self.pstats,
+            )  # fmt: skip
         t1 = t()
         K.body_forces(
             self.bstart,
             self.acc,
             self.spos,
             self.srad,
+            self.rot,
             self.pos,
             self.vel,
             self.omg,
@@ -513,8 +523,8 @@ class Engine:
             t0 = t()
             done, rebuild = K.advance(
                 left, c.steps, self.check_every, self.buoyancy_every, self._buoyancy_code, self.skin, move,
-                self.pos, self.vel, self.omg, self.quat, self.force, self.torque, self.mass, self.inert,
-                self.size, self.sbody, self.soff, self.spos, self.spos0, self.d2,
+                self.pos, self.vel, self.omg, self.quat, self.rot, self.force, self.torque, self.mass,
+                self.inert, self.size, self.sbody, self.soff, self.spos, self.spos0, self.d2,
                 self.pi, self.pj, self.srad, self.hist, self.acc, self.pstats, self.bstart,
                 self.whist, self.wtouch, self.bhist, self.bid, self.fb, self.tb, self.frac, self._cd(),
                 self.params, self.fdrag, self.bwall, self.bov, self.ben, cycles,
@@ -558,7 +568,7 @@ class Engine:
         return float(-np.sum(self.mass[:, None] * self.pos * self.gravity[None, :]))
 
     def max_overlap(self) -> float:
-        """Largest contact overlap as a fraction of the smaller contact-sphere radius."""
+        """Largest contact overlap as a fraction of the smaller contact radius (box: a/2)."""
         return max(float(self.pstats[:, 0].max()), float(self.bov.max()))
 
     def n_contacts(self) -> int:
@@ -658,10 +668,7 @@ def critical_timestep(
     contacts stiffen with overlap, so this limit binds for soft, heavily loaded icebergs.
     """
     G = E / (2 * (1 + nu))
-    if shape == "sphere":
-        r = (3 * size_min**3 / (4 * math.pi)) ** (1 / 3)
-    else:
-        r = size_min / (2 * clump_per_edge)
+    r = float(contact_radius(shape, size_min, clump_per_edge))
     dt_r = math.pi * r * math.sqrt(density / G) / (0.1631 * nu + 0.8766)
     m = density * size_min**3
     mstar = m / 2

@@ -44,6 +44,8 @@ from numba import njit, prange, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
+from .boxgeom import box_box, box_plane, hertz_overlap, quat_matrix
+
 # ---------------------------------------------------------------- parameter vector indices
 P_DT = 0
 P_ESTAR = 1  # particle-particle effective modulus E* (Pa)
@@ -81,7 +83,8 @@ P_BZMAX = 32
 P_BCLEAR = 33  # a bulge is dropped once its upstream face is closer than this to the terminus (m)
 P_DRAGH = 34  # factor on the horizontal drag (1/speedup while pushing; heave drag unchanged)
 P_LOCAL = 35  # local (non-viscous) damping coefficient alpha, 0 = off
-NPARAM = 36
+P_BOX = 36  # 1: oriented-box (true cube) contacts, one bounding sphere per body in the lists
+NPARAM = 37
 
 # the step's kernels let LLVM fuse a*b + c into one FMA instruction (rounding differs from separate
 # multiply and add; results stay reproducible): 7-10 % off the pair kernel, measured
@@ -554,26 +557,127 @@ def pair_forces(pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, ac
         stats[t, 2] = touching
 
 
+@njit(parallel=True, cache=True)
+def box_frames(quat, rot):
+    """Rotation matrices (columns = body axes, world frame) of every body, for box contacts."""
+    for b in prange(quat.shape[0]):
+        quat_matrix(quat[b], rot[b])
+
+
+@njit(parallel=True, cache=True, error_model="numpy", fastmath=FMA)
+def box_pair_forces(pi, pj, pos, rot, size, vel, omg, mass, hist, params, acc, stats):
+    """Contact forces of every pair of oriented boxes (true cubes, ``shape = "box"``).
+
+    The lists hold bodies (their bounding spheres); a pair whose bounding spheres overlap is tested
+    with :func:`.boxgeom.box_box`.  The contact law is :func:`_contact` at the contact point, with
+    the Hertz radius ``R* = r_i r_j / (r_i + r_j)`` of the cubes' inscribed spheres (r = a/2).
+    Forces and torques go to ``acc`` per chunk as in :func:`pair_forces`; ``stats`` receives the
+    largest overlap / smaller inscribed radius, the elastic energy (J) and the touching pairs.
+    """
+    dt = params[P_DT]
+    estar = params[P_ESTAR]
+    ktc, cnc, ctc = _coefficients(estar, params[P_GSTAR], params[P_BETA])
+    mu = params[P_MU_P]
+    nchunk = acc.shape[0]
+    npair = pi.shape[0]
+    bound = 0.5 * math.sqrt(3.0)
+    for t in prange(nchunk):
+        a = acc[t]
+        omax = 0.0
+        energy = 0.0
+        touching = 0.0
+        for k in range(npair * t // nchunk, npair * (t + 1) // nchunk):
+            i = pi[k]
+            j = pj[k]
+            dx = pos[j, 0] - pos[i, 0]
+            dy = pos[j, 1] - pos[i, 1]
+            dz = pos[j, 2] - pos[i, 2]
+            reach = bound * (size[i] + size[j])
+            touch = False
+            if dx * dx + dy * dy + dz * dz < reach * reach:
+                hi = 0.5 * size[i]
+                hj = 0.5 * size[j]
+                touch, nx, ny, nz, delta, cx, cy, cz, s15, s25 = box_box(
+                    pos[i], rot[i], (hi, hi, hi), pos[j], rot[j], (hj, hj, hj)
+                )
+            if not touch:
+                hist[k, 0] = 0.0
+                hist[k, 1] = 0.0
+                hist[k, 2] = 0.0
+                continue
+            rix = cx - pos[i, 0]
+            riy = cy - pos[i, 1]
+            riz = cz - pos[i, 2]
+            rjx = cx - pos[j, 0]
+            rjy = cy - pos[j, 1]
+            rjz = cz - pos[j, 2]
+            wix, wiy, wiz = _cross(omg[i, 0], omg[i, 1], omg[i, 2], rix, riy, riz)
+            wjx, wjy, wjz = _cross(omg[j, 0], omg[j, 1], omg[j, 2], rjx, rjy, rjz)
+            rstar = hi * hj / (hi + hj)
+            d_eff, e_fac = hertz_overlap(s15, s25)
+            fx, fy, fz, fn, en, x0, x1, x2 = _contact(
+                nx, ny, nz, d_eff, rstar, mass[i] * mass[j] / (mass[i] + mass[j]),
+                vel[i, 0] + wix - vel[j, 0] - wjx, vel[i, 1] + wiy - vel[j, 1] - wjy,
+                vel[i, 2] + wiz - vel[j, 2] - wjz,
+                hist[k, 0], hist[k, 1], hist[k, 2], estar, ktc, cnc, ctc, mu, dt,
+            )  # fmt: skip
+            hist[k, 0] = x0
+            hist[k, 1] = x1
+            hist[k, 2] = x2
+            tix, tiy, tiz = _cross(rix, riy, riz, fx, fy, fz)
+            tjx, tjy, tjz = _cross(rjx, rjy, rjz, fx, fy, fz)
+            a[i, 0] += fx
+            a[i, 1] += fy
+            a[i, 2] += fz
+            a[i, 3] += tix
+            a[i, 4] += tiy
+            a[i, 5] += tiz
+            a[j, 0] -= fx
+            a[j, 1] -= fy
+            a[j, 2] -= fz
+            a[j, 3] -= tjx
+            a[j, 4] -= tjy
+            a[j, 5] -= tjz
+            omax = max(omax, delta / min(hi, hj))
+            energy += 8.0 / 15.0 * estar * math.sqrt(rstar) * e_fac
+            touching += 1.0
+        stats[t, 0] = omax
+        stats[t, 1] = energy
+        stats[t, 2] = touching
+
+
 @njit(cache=True, inline="always")
-def _wall(b, px, py, pz, r, nx, ny, nz, delta, vwx, pos, vel, omg, mass, xi, coef, mu, dt):
-    """One sphere-wall contact; ``n`` points from the sphere into the wall, ``xi`` its spring (updated).
+def _wall_at(b, cx, cy, cz, nx, ny, nz, delta, rstar, vwx, pos, vel, omg, mass, xi, coef, mu, dt):
+    """One contact of body ``b`` with a rigid wall at the point ``c``; ``n`` points from the body
+    into the wall, ``rstar`` is the Hertz radius (m), ``xi`` the spring (updated).
 
     ``coef`` = (E*, 8 G*, 2 beta sqrt(2 E*), 2 beta sqrt(8 G*)) of ice on a rigid wall.  Returns
-    force (N), torque about the body centre (N m), overlap / radius and elastic energy (J).
+    force (N), torque about the body centre (N m) and elastic energy (J).
     """
-    arm = r - 0.5 * delta
-    rx = px + nx * arm - pos[b, 0]
-    ry = py + ny * arm - pos[b, 1]
-    rz = pz + nz * arm - pos[b, 2]
+    rx = cx - pos[b, 0]
+    ry = cy - pos[b, 1]
+    rz = cz - pos[b, 2]
     wx, wy, wz = _cross(omg[b, 0], omg[b, 1], omg[b, 2], rx, ry, rz)
     fx, fy, fz, fn, en, x0, x1, x2 = _contact(
-        nx, ny, nz, delta, r, mass[b], vel[b, 0] + wx - vwx, vel[b, 1] + wy, vel[b, 2] + wz,
+        nx, ny, nz, delta, rstar, mass[b], vel[b, 0] + wx - vwx, vel[b, 1] + wy, vel[b, 2] + wz,
         xi[0], xi[1], xi[2], coef[0], coef[1], coef[2], coef[3], mu, dt,
     )
     xi[0] = x0
     xi[1] = x1
     xi[2] = x2
     tx, ty, tz = _cross(rx, ry, rz, fx, fy, fz)
+    return fx, fy, fz, tx, ty, tz, en
+
+
+@njit(cache=True, inline="always")
+def _wall(b, px, py, pz, r, nx, ny, nz, delta, vwx, pos, vel, omg, mass, xi, coef, mu, dt):
+    """One sphere-wall contact (sphere centre ``p``, radius ``r``): :func:`_wall_at` at the middle
+    of the overlap.  Returns force (N), torque (N m), overlap / radius and elastic energy (J)."""
+    arm = r - 0.5 * delta
+    fx, fy, fz, tx, ty, tz, en = _wall_at(
+        b, px + nx * arm, py + ny * arm, pz + nz * arm, nx, ny, nz, delta, r, vwx, pos, vel, omg, mass,
+        xi, coef, mu, dt,
+    )  # fmt: skip
     return fx, fy, fz, tx, ty, tz, delta / r, en
 
 
@@ -754,6 +858,145 @@ def _sphere_walls(s, b, spos, srad, pos, vel, omg, mass, whist, wtouch, bhist, b
     elif rug and bid[s, 0] >= 0:  # slots fill from 0: slot 0 free means all are
         for t in range(NBSLOT):
             bid[s, t] = -1
+    return Fx, Fy, Fz, Tx, Ty, Tz, ov, en, fterm, fside, fend, fbulge
+
+
+_IDENTITY = np.eye(3)
+
+
+@njit(cache=True, inline="always")
+def _box_walls(b, pos, rot, size, vel, omg, mass, whist, wtouch, bhist, bid, params, coef):
+    """The wall and bulge contacts of box body ``b`` (``shape = "box"``); returns what
+    :func:`_sphere_walls` returns.
+
+    Each plane is one contact (:func:`.boxgeom.box_plane`: at the depth-weighted centre of the
+    vertices beyond it, so a face flat on a wall is held at its centre); each bulge is an axis-aligned
+    box (:func:`.boxgeom.box_box`).  The Hertz radius is the inscribed sphere's, a/2, and overlaps
+    are reported as fractions of it.
+    """
+    mu = params[P_MU_W]
+    dt = params[P_DT]
+    width = params[P_WIDTH]
+    h = 0.5 * size[b]
+    e = (h, h, h)
+    c = pos[b]
+    R = rot[b]
+    Fx = Fy = Fz = Tx = Ty = Tz = 0.0
+    ov = 0.0
+    en = 0.0
+    fterm = fside = fend = fbulge = 0.0
+    touched = 0
+    for w in range(NWALL):
+        on = (
+            (w == 0 and params[P_TERMON] > 0.5)
+            or (w == 1 and params[P_ENDON] > 0.5)
+            or ((w == 2 or w == 3) and params[P_SIDEON] > 0.5)
+            or (w == 4 and params[P_FLOORON] > 0.5)
+        )
+        # the wall as the half-space x . n > offset, n pointing into it
+        nx = -1.0 if w == 0 else (1.0 if w == 1 else 0.0)
+        ny = -1.0 if w == 2 else (1.0 if w == 3 else 0.0)
+        nz = -1.0 if w == 4 else 0.0
+        offset = (
+            -params[P_XT] if w == 0 else params[P_XE] if w == 1 else 0.0 if w == 2 else width if w == 3
+            else -params[P_ZFLOOR]
+        )  # fmt: skip
+        d, cx, cy, cz, s15, s25 = box_plane(c, R, e, nx, ny, nz, offset)
+        if on and d > 0.0:
+            touched = 1
+            d_eff, e_fac = hertz_overlap(s15, s25)
+            fx, fy, fz, tx, ty, tz, eng = _wall_at(
+                b, cx, cy, cz, nx, ny, nz, d_eff, h, params[P_VT] if w == 0 else 0.0, pos, vel, omg, mass,
+                whist[b, w], coef, mu, dt,
+            )  # fmt: skip
+            eng = 8.0 / 15.0 * coef[0] * math.sqrt(h) * e_fac
+            Fx += fx
+            Fy += fy
+            Fz += fz
+            Tx += tx
+            Ty += ty
+            Tz += tz
+            ov = max(ov, d / h)
+            en += eng
+            if w == 0:
+                fterm = fx
+            elif w == 1:
+                fend = fx
+            elif w == 2 or w == 3:
+                fside += fx
+        else:
+            whist[b, w, 0] = 0.0
+            whist[b, w, 1] = 0.0
+            whist[b, w, 2] = 0.0
+    if wtouch[b] != touched:
+        wtouch[b] = touched
+    hr = params[P_BTHICK]
+    reach = math.sqrt(3.0) * h
+    py = c[1]
+    if params[P_RUGGED] > 0.5 and params[P_SIDEON] > 0.5 and (py < hr + reach or py > width - hr - reach):
+        oid = (bid[b, 0], bid[b, 1], bid[b, 2], bid[b, 3])
+        ox = (bhist[b, 0, 0], bhist[b, 1, 0], bhist[b, 2, 0], bhist[b, 3, 0])
+        oy = (bhist[b, 0, 1], bhist[b, 1, 1], bhist[b, 2, 1], bhist[b, 3, 1])
+        oz = (bhist[b, 0, 2], bhist[b, 1, 2], bhist[b, 2, 2], bhist[b, 3, 2])
+        half = 0.5 * params[P_BSIZE]
+        dr = params[P_BSPACE]
+        bx0 = params[P_BX0]
+        bz0 = params[P_BZ0]
+        side = 0 if py < 0.5 * width else 1
+        eb = (half, 0.5 * hr, half)
+        yc = 0.5 * hr if side == 0 else width - 0.5 * hr
+        span = half + reach
+        nslot = 0
+        k0 = int(math.floor((c[0] - span - bx0) / dr))
+        m0 = int(math.floor((c[2] - span - bz0) / dr))
+        for kk in range(k0, int(math.ceil((c[0] + span - bx0) / dr)) + 1):
+            xc = bx0 + kk * dr
+            if kk < 0 or xc > params[P_BXMAX] or xc - half < params[P_XT] + params[P_BCLEAR]:
+                continue
+            for mm in range(m0, int(math.ceil((c[2] + span - bz0) / dr)) + 1):
+                zc = bz0 + mm * dr
+                if zc < params[P_BZMIN] or zc > params[P_BZMAX] or nslot >= NBSLOT:
+                    continue
+                touch, nx, ny, nz, d, cx, cy, cz, s15, s25 = box_box((xc, yc, zc), _IDENTITY, eb, c, R, e)
+                if not touch:
+                    continue
+                d_eff, e_fac = hertz_overlap(s15, s25)
+                ident = (side * 100000 + kk) * 1000 + (mm + 500)
+                hx = hy = hz = 0.0
+                for t in range(NBSLOT):
+                    if oid[t] == ident:
+                        hx = ox[t]
+                        hy = oy[t]
+                        hz = oz[t]
+                bid[b, nslot] = ident
+                bhist[b, nslot, 0] = hx
+                bhist[b, nslot, 1] = hy
+                bhist[b, nslot, 2] = hz
+                # box_box's normal points from the bulge to the body; the wall's, into the bulge
+                fx, fy, fz, tx, ty, tz, eng = _wall_at(
+                    b, cx, cy, cz, -nx, -ny, -nz, d_eff, h, 0.0, pos, vel, omg, mass, bhist[b, nslot], coef,
+                    mu, dt,
+                )  # fmt: skip
+                eng = 8.0 / 15.0 * coef[0] * math.sqrt(h) * e_fac
+                Fx += fx
+                Fy += fy
+                Fz += fz
+                Tx += tx
+                Ty += ty
+                Tz += tz
+                ov = max(ov, d / h)
+                en += eng
+                fside += fx
+                fbulge += fx
+                nslot += 1
+        for t in range(nslot, NBSLOT):
+            bid[b, t] = -1
+            bhist[b, t, 0] = 0.0
+            bhist[b, t, 1] = 0.0
+            bhist[b, t, 2] = 0.0
+    elif params[P_RUGGED] > 0.5 and bid[b, 0] >= 0:
+        for t in range(NBSLOT):
+            bid[b, t] = -1
     return Fx, Fy, Fz, Tx, Ty, Tz, ov, en, fterm, fside, fend, fbulge
 
 
@@ -955,6 +1198,7 @@ def body_forces(
     acc,
     spos,
     srad,
+    rot,
     pos,
     vel,
     omg,
@@ -998,6 +1242,7 @@ def body_forces(
     ew = params[P_ESTAR_W]
     ktc, cnc, ctc = _coefficients(ew, params[P_GSTAR_W], params[P_BETA])
     coef = (ew, ktc, cnc, ctc)
+    box = params[P_BOX] > 0.5  # one bounding sphere per body: s == b
     nb = mass.shape[0]
     walled = np.zeros(nb, np.bool_)
     for b in prange(nb):
@@ -1054,9 +1299,14 @@ def body_forces(
         we = 0.0
         wb = 0.0
         for s in range(bstart[b], bstart[b + 1]):
-            f0, f1, f2, t0, t1, t2, o, e, w0, w1, w2, w3 = _sphere_walls(
-                s, b, spos, srad, pos, vel, omg, mass, whist, wtouch, bhist, bid, params, coef
-            )
+            if box:
+                f0, f1, f2, t0, t1, t2, o, e, w0, w1, w2, w3 = _box_walls(
+                    b, pos, rot, size, vel, omg, mass, whist, wtouch, bhist, bid, params, coef
+                )
+            else:
+                f0, f1, f2, t0, t1, t2, o, e, w0, w1, w2, w3 = _sphere_walls(
+                    s, b, spos, srad, pos, vel, omg, mass, whist, wtouch, bhist, bid, params, coef
+                )
             fx += f0
             fy += f1
             fz += f2
@@ -1118,7 +1368,7 @@ SECTIONS = ("integrate", "neighbour", "buoyancy", "pair", "body")  # the slots o
 @njit(cache=True)
 def advance(
     nsteps, steps0, check_every, buoyancy_every, buoyancy_mode, skin, move_terminus,
-    pos, vel, omg, quat, force, torque, mass, inert, size, sbody, soff, spos, spos0, d2,
+    pos, vel, omg, quat, rot, force, torque, mass, inert, size, sbody, soff, spos, spos0, d2,
     pi, pj, srad, hist, acc, pstats, bstart, whist, wtouch, bhist, bid, fb, tb, frac, cdrag, params,
     fdrag, bwall, bov, ben, cycles,
 ):  # fmt: skip
@@ -1134,10 +1384,13 @@ def advance(
     """
     dt = params[P_DT]
     single = spos.shape[0] == pos.shape[0]
+    box = params[P_BOX] > 0.5
     for k in range(nsteps):
         c0 = _cycles()
         kick_drift(pos, vel, omg, quat, force, torque, mass, inert, dt)
-        if not single:
+        if box:
+            box_frames(quat, rot)
+        elif not single:
             update_subspheres(pos, quat, sbody, soff, spos)
         if move_terminus:
             params[P_XT] = params[P_XT] + params[P_VT] * dt
@@ -1156,11 +1409,14 @@ def advance(
             c0 = _cycles()
             cycles[2] += c0 - c1
             c1 = c0
-        pair_forces(pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, acc, pstats)
+        if box:
+            box_pair_forces(pi, pj, pos, rot, size, vel, omg, mass, hist, params, acc, pstats)
+        else:
+            pair_forces(pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, acc, pstats)
         c0 = _cycles()
         cycles[3] += c0 - c1
         body_forces(
-            bstart, acc, spos, srad, pos, vel, omg, mass, inert, size, whist, wtouch, bhist, bid, fb, tb,
+            bstart, acc, spos, srad, rot, pos, vel, omg, mass, inert, size, whist, wtouch, bhist, bid, fb, tb,
             frac, cdrag, params, force, torque, fdrag, bwall, bov, ben, 0.5 * dt,
         )  # fmt: skip
         cycles[4] += _cycles() - c0

@@ -22,7 +22,7 @@ from .. import __version__
 from ..errors import MelangeError
 from . import diagnostics as D
 from .config import SimConfig, from_dict
-from .engine import Engine, Walls, critical_timestep, random_quaternions
+from .engine import Engine, Walls, contact_radius, critical_timestep, random_quaternions
 
 log = logging.getLogger("melange_cli.simulate")
 
@@ -104,10 +104,11 @@ def overlap_check(cfg: SimConfig) -> dict:
 
     The skeleton stress at sea level is ``P = rho_i (1 - rho_i/rho_w) g phi H`` (paper Eq. 2), and
     ``phi H`` is the ice volume per fjord area, known before any step.  A smallest iceberg carries
-    ``P a^2`` through one face and one Hertz contact of two equal spheres (clump spheres in cube
-    mode).  Its overlap, times :data:`FORCE_CHAIN_OVERLAP_FACTOR`, is the predicted largest overlap;
-    a prediction beyond ``max_overlap_fraction`` is refused (the run would stop on the overlap
-    guard), with the Young's modulus that would pass.
+    ``P a^2`` through one face and one Hertz contact of two equal spheres of the contact radius
+    (clump spheres in cube mode, the inscribed sphere in box mode).  Its overlap, times
+    :data:`FORCE_CHAIN_OVERLAP_FACTOR`, is the predicted largest overlap; a prediction beyond
+    ``max_overlap_fraction`` is refused (the run would stop on the overlap guard), with the Young's
+    modulus that would pass.
     """
     p, g, c, w, nu = cfg.particles, cfg.geometry, cfg.contact, cfg.water, cfg.numerics
     a, _ = cfg.size_classes()
@@ -116,7 +117,7 @@ def overlap_check(cfg: SimConfig) -> dict:
     ice_per_area = float(np.sum(cnt * a**3)) / (g.length * cfg.clear_width)
     pressure = p.density * (1 - p.density / w.density) * w.gravity * ice_per_area
     # randomly oriented clumps touch edge to edge: one clump-sphere pair carries the face load
-    r = (3 * amin**3 / (4 * math.pi)) ** (1 / 3) if p.shape == "sphere" else amin / (2 * p.clump_per_edge)
+    r = float(contact_radius(p.shape, amin, p.clump_per_edge))
     estar = c.youngs_modulus / (2 * (1 - c.poisson_ratio**2))
     force = pressure * amin**2
     delta = (3 * force / (4 * estar * math.sqrt(r / 2))) ** (2 / 3)
@@ -157,7 +158,9 @@ def draw_sizes(cfg: SimConfig) -> tuple[np.ndarray, np.ndarray]:
 def contact_extent(cfg: SimConfig, a: np.ndarray) -> np.ndarray:
     """Diameter (m) of the sphere bounding an iceberg's contact geometry."""
     if cfg.particles.shape == "sphere":
-        return 2.0 * (3.0 * a**3 / (4.0 * np.pi)) ** (1.0 / 3.0)
+        return 2.0 * contact_radius("sphere", a)
+    if cfg.particles.shape == "box":
+        return math.sqrt(3.0) * a
     n = cfg.particles.clump_per_edge
     return math.sqrt(3.0) * a * (1 - 1 / n) + a / n
 
@@ -377,7 +380,7 @@ class Run:
             )
         quat = (
             random_quaternions(sizes.size, rng)
-            if (self.cfg.particles.random_orientation and self.cfg.particles.shape == "cube")
+            if (self.cfg.particles.random_orientation and self.cfg.particles.shape != "sphere")
             else None
         )
         if e is None:
