@@ -7,6 +7,7 @@ Runs, each a ``melange simulate`` subprocess on a run config from ``config/simul
 * ``stiffness``: the paper-scale straight run at a third of the contact modulus;
 * ``shape``: sphere against cube (2x2x2 clump) contacts in a thinner reduced-scale pile;
 * ``cube``: the thick reduced-scale pile, straight and rugged, with cube (2x2x2 clump) contacts;
+* ``box``: the same with true-cube (oriented-box) contacts;
 * ``local``: the thick runs with PFC-style local damping (alpha = 0.7) added;
 * ``friction``: the reduced straight run with lower particle-particle friction (0.1, 0.3);
 * ``slow``: the paper-scale thick runs, straight and rugged, at speed-up 100 instead of 400;
@@ -92,6 +93,11 @@ RUNS = {
     # straight-wall shortfall?  Clump spheres are a/4, so E is raised to pass the overlap check.
     "reduced_cube_straight": ("cube", RED, CUBE),
     "reduced_cube_rugged": ("cube", "reduced_thick_rugged.toml", CUBE),
+    # true-cube (oriented-box) contacts, session 7: the same pile and stiffness as the sphere run
+    "reduced_box_straight": ("box", RED, {"particles.shape": "box", "geometry.floor_depth": 1000.0}),
+    "reduced_box_rugged": (
+        "box", "reduced_thick_rugged.toml", {"particles.shape": "box", "geometry.floor_depth": 1000.0}
+    ),
     # PFC-style local damping (rate-independent, so the speed-up does not weaken it the way it weakens
     # the drag): does it stop the heap's inertial run-out and the straight-wall shortfall?
     "reduced_straight_local": ("local", RED, LOCAL),

@@ -1,5 +1,6 @@
 """Oriented-box contact geometry (melange_cli.simulate.boxgeom) against independent references:
-the penetration over all directions, the centre of a face overlap, a plane, two crossing edges."""
+the penetration over all directions, the centre of a face overlap, a plane, two crossing edges,
+and the face dashpots' torque."""
 
 from __future__ import annotations
 
@@ -77,12 +78,14 @@ def test_face_contact_point_is_the_centre_of_the_overlap():
     of the overlap rectangle, half the overlap below the lower cube's top face."""
     eye = np.eye(3)
     big, small = np.full(3, 20.0), np.full(3, 10.0)
-    touch, nx, ny, nz, delta, px, py, pz, s15, s25 = B.box_box(
+    touch, nx, ny, nz, delta, px, py, pz, s15, s25, l2 = B.box_box(
         np.zeros(3), eye, big, np.array([25.0, 3.0, 29.0]), eye, small
     )
     assert touch and (nx, ny, nz) == (0.0, 0.0, 1.0) and delta == pytest.approx(1.0)
     assert (px, py, pz) == pytest.approx((17.5, 3.0, 19.5))
     assert s15 == pytest.approx(4.0) and s25 == pytest.approx(4.0)  # 4 vertices 1 m deep
+    # their mean squared distance from the point: corners at x 15, 20 and y -7, 13
+    assert l2 == pytest.approx(2.5**2 + 10.0**2)
     # the same with the roles swapped: the larger box still gives the reference face
     out = B.box_box(np.array([25.0, 3.0, 29.0]), eye, small, np.zeros(3), eye, big)
     assert out[1:4] == (0.0, 0.0, -1.0) and out[5:8] == pytest.approx((17.5, 3.0, 19.5))
@@ -92,7 +95,7 @@ def test_plane_contact_depth_point_and_vertex_sums():
     R = matrix([math.cos(math.radians(10) / 2), 0, math.sin(math.radians(10) / 2), 0])  # tilt about y
     e = np.full(3, 10.0)
     c = np.array([0.0, 0.0, 10.5])
-    delta, px, py, pz, s15, s25 = B.box_plane(c, R, e, 0.0, 0.0, -1.0, 0.0)  # floor z < 0
+    delta, px, py, pz, s15, s25, l2 = B.box_plane(c, R, e, 0.0, 0.0, -1.0, 0.0)  # floor z < 0
     v = c + (np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T * e) @ R.T
     d = np.clip(-v[:, 2], 0, None)
     assert delta == pytest.approx(d.max())
@@ -100,6 +103,8 @@ def test_plane_contact_depth_point_and_vertex_sums():
     assert (px, py) == pytest.approx(tuple((w @ v[:, :2]) / w.sum()))
     assert pz == pytest.approx(-0.5 * delta)
     assert (s15, s25) == pytest.approx((w.sum(), (w * d).sum()))
+    centre = (w @ v) / w.sum()
+    assert l2 == pytest.approx((w @ np.sum((v - centre) ** 2, 1)) / w.sum())
     assert B.box_plane(c + [0, 0, 5.0], R, e, 0.0, 0.0, -1.0, 0.0)[0] < 0
 
 
@@ -118,7 +123,20 @@ def test_crossing_edges_meet_at_their_midpoint():
     Rb = matrix([math.cos(h), 0, math.sin(h), 0])
     e = np.full(3, 10.0)
     gap = 2 * 10.0 * math.sqrt(2) - 0.4
-    touch, nx, ny, nz, delta, px, py, pz, s15, _ = B.box_box(np.zeros(3), Ra, e, np.array([0, 0, gap]), Rb, e)
+    touch, nx, ny, nz, delta, px, py, pz, s15, _, l2 = B.box_box(
+        np.zeros(3), Ra, e, np.array([0, 0, gap]), Rb, e
+    )
     assert touch and (nx, ny, nz) == pytest.approx((0, 0, 1)) and delta == pytest.approx(0.4)
     assert (px, py, pz) == pytest.approx((0.0, 0.0, 0.5 * gap))
-    assert s15 == pytest.approx(0.4**1.5)
+    assert s15 == pytest.approx(0.4**1.5) and l2 == 0.0  # one point: no rocking or twisting dashpot
+
+
+def test_patch_damping_resists_rocking_and_twisting_and_only_dissipates():
+    n = np.array([0.0, 0.0, 1.0])
+    tx, ty, tz = B.patch_damping(0.3, -0.2, 0.5, *n, 8.0, 2.0, 3.0)
+    assert (tx, ty, tz) == pytest.approx((-0.5 * 2.0 * 8.0 * 0.3, 0.5 * 2.0 * 8.0 * 0.2, -3.0 * 8.0 * 0.5))
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        w, m = rng.normal(size=3), rng.normal(size=3)
+        m /= np.linalg.norm(m)
+        assert np.dot(B.patch_damping(*w, *m, 5.0, 1.0, 2.0), w) <= 0.0

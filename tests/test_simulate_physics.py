@@ -348,9 +348,12 @@ def test_settled_box_of_icebergs_stays_at_rest(shape):
     )
     gx, gy, gz = np.meshgrid(np.arange(6), np.arange(4), np.arange(2), indexing="ij")
     pos = np.stack([35 + gx.ravel() * 46.0, 30 + gy.ravel() * 46.0, 10 + gz.ravel() * 50.0], 1)
-    # boxes at Table 1's 2.6 MPa overlap by 0.57 a/2 at corners and creep (4 mm/s after 400 s);
-    # at 26 MPa (0.10 a/2) they come to rest like the spheres
-    E_, dt = (2.6e6, 0.1) if shape == "sphere" else (2.6e7, 0.05)
+    # boxes at Table 1's 2.6 MPa overlap by 0.57 a/2 at corners and creep (4 mm/s after 400 s); at
+    # 26 MPa (0.10 a/2) they come to rest like the spheres, at a dt the time-step check allows (at
+    # 0.05 s, beyond it, the faces' rocking and twisting dashpots go unstable: 6 cm/s after 800 s)
+    E_, dt = (2.6e6, 0.1) if shape == "sphere" else (2.6e7, 0.02)
+    if shape == "box":
+        assert critical_timestep(35.4, RHO_I, E_, NU, "box", overlap=0.8)["stiffness_limit_s"] < 0.05
     e = Engine(a, pos, shape=shape, buoyancy="surrogate", buoyancy_every=1, drag=0.5, dt=dt, walls=walls,
                E=E_)  # fmt: skip
     k = int(round(0.1 / dt))

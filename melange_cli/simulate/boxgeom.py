@@ -7,9 +7,11 @@ and the overlap (m).  The contact point is
 
 - face contact: the incident box's vertices below the reference face, each clipped to the face's
   rectangle, averaged with their Hertz forces (depth^1.5) as weights, half the overlap below the
-  face; every vertex is a Hertz contact of its own (:func:`hertz_overlap`).  A face pressed flat on a face
-  therefore pushes at the centre of its footprint, and a tilted one at its deeper side, which gives
-  a flat face its resistance to rocking; a cube on a slope tips over at 45 degrees;
+  face; every vertex is a Hertz contact of its own (:func:`hertz_overlap`), and the points'
+  dashpots resist rocking and twisting about the contact point (:func:`patch_damping`).  A face
+  pressed flat on a face therefore pushes at the centre of its footprint, and a tilted one at its
+  deeper side, which gives a flat face its resistance to rocking; a cube on a slope tips over at
+  45 degrees;
 - edge contact: the midpoint of the closest points of the two edges.
 
 Boxes are given by centre ``c (3)``, axes as the columns of ``R (3, 3)`` (world frame) and half
@@ -60,6 +62,22 @@ def hertz_overlap(s15, s25):
 
 
 @njit(cache=True, inline="always")
+def patch_damping(wx, wy, wz, nx, ny, nz, l2, cn, ct):
+    """Torque (N m) of the dashpots of a contact's points against the relative angular velocity
+    ``w`` (rad/s) of the body: rocking (w normal to n) with the normal dashpot ``cn`` (N s/m) over the
+    points' second moment about each in-plane axis, ``l2 / 2``, and twisting (w along n) with the
+    tangential dashpot ``ct`` over the polar moment ``l2`` (m^2).  A single point (l2 = 0) has none."""
+    wn = wx * nx + wy * ny + wz * nz
+    cr = 0.5 * cn * l2
+    tw = ct * l2 * wn
+    return (
+        -cr * (wx - wn * nx) - tw * nx,
+        -cr * (wy - wn * ny) - tw * ny,
+        -cr * (wz - wn * nz) - tw * nz,
+    )
+
+
+@njit(cache=True, inline="always")
 def _face_point(cr, Rr, er, k, sgn, ci, Ri, ei, delta):
     """Contact point of a face contact: reference box (cr, Rr, er), its face ``k`` on side ``sgn``;
     incident box (ci, Ri, ei).  The point lies half the overlap inside the reference face, midway
@@ -73,6 +91,7 @@ def _face_point(cr, Rr, er, k, sgn, ci, Ri, ei, delta):
     e25 = 0.0
     t1 = 0.0
     t2 = 0.0
+    q2 = 0.0
     for v in range(8):
         s0 = 1.0 if (v & 1) else -1.0
         s1 = 1.0 if (v & 2) else -1.0
@@ -89,16 +108,21 @@ def _face_point(cr, Rr, er, k, sgn, ci, Ri, ei, delta):
             w = d * math.sqrt(d)  # the vertex's Hertz force, ~ d^1.5
             wsum += w
             e25 += w * d
-            t1 += w * min(max(a1, -er[m1]), er[m1])
-            t2 += w * min(max(a2, -er[m2]), er[m2])
+            a1 = min(max(a1, -er[m1]), er[m1])
+            a2 = min(max(a2, -er[m2]), er[m2])
+            t1 += w * a1
+            t2 += w * a2
+            q2 += w * (a1 * a1 + a2 * a2)
+    l2 = 0.0
     if wsum > 0.0:
         t1 /= wsum
         t2 /= wsum
+        l2 = max(q2 / wsum - t1 * t1 - t2 * t2, 0.0)
     px = cr[0] + nx * er[k] + t1 * Rr[0, m1] + t2 * Rr[0, m2]
     py = cr[1] + ny * er[k] + t1 * Rr[1, m1] + t2 * Rr[1, m2]
     pz = cr[2] + nz * er[k] + t1 * Rr[2, m1] + t2 * Rr[2, m2]
     h = 0.5 * delta
-    return px - h * nx, py - h * ny, pz - h * nz, wsum, e25
+    return px - h * nx, py - h * ny, pz - h * nz, wsum, e25, l2
 
 
 @njit(cache=True, inline="always")
@@ -144,10 +168,11 @@ def _segments_midpoint(p1x, p1y, p1z, d1x, d1y, d1z, h1, p2x, p2y, p2z, d2x, d2y
 def box_box(ca, Ra, ea, cb, Rb, eb):
     """Contact of box a and box b.
 
-    Returns ``(touch, nx, ny, nz, delta, px, py, pz, s15, s25)``: whether they overlap, the unit
+    Returns ``(touch, nx, ny, nz, delta, px, py, pz, s15, s25, l2)``: whether they overlap, the unit
     normal from a towards b, the overlap (m, the least penetration over the 15 separating axes), the
-    contact point (m), and the sums of depth^1.5 and depth^2.5 over the contact's points (the
-    vertices below the reference face, or the crossing of two edges; see :func:`hertz_overlap`).
+    contact point (m), the sums of depth^1.5 and depth^2.5 over the contact's points (the vertices
+    below the reference face, or the crossing of two edges; see :func:`hertz_overlap`), and the
+    points' force-weighted mean squared distance from the contact point (m^2; 0 for one point).
     """
     tx = cb[0] - ca[0]
     ty = cb[1] - ca[1]
@@ -185,7 +210,7 @@ def box_box(ca, Ra, ea, cb, Rb, eb):
         rb = eb[0] * A[k][0] + eb[1] * A[k][1] + eb[2] * A[k][2]
         pen = ea[k] + rb - abs(T[k])
         if pen < 0.0:
-            return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+            return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
         if pen < best:
             best = pen
             kind = 0
@@ -196,7 +221,7 @@ def box_box(ca, Ra, ea, cb, Rb, eb):
         tb = T[0] * C[0][m] + T[1] * C[1][m] + T[2] * C[2][m]
         pen = ra + eb[m] - abs(tb)
         if pen < 0.0:
-            return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+            return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
         # near-ties: the larger box gives the reference face (the smaller one's vertices lie on it)
         if pen < best * (1.0 - 1e-9) or (pen <= best * (1.0 + 1e-9) and vol_b > vol_a):
             best = pen
@@ -219,7 +244,7 @@ def box_box(ca, Ra, ea, cb, Rb, eb):
             inv = 1.0 / math.sqrt(n2)
             pen = (ra + rb - abs(s)) * inv
             if pen < 0.0:
-                return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+                return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
             if pen < EDGE_BIAS * face_best and pen < best:
                 best = pen
                 kind = 2
@@ -231,13 +256,13 @@ def box_box(ca, Ra, ea, cb, Rb, eb):
         nx = sgn * Ra[0, ax_k]
         ny = sgn * Ra[1, ax_k]
         nz = sgn * Ra[2, ax_k]
-        px, py, pz, s15, s25 = _face_point(ca, Ra, ea, ax_k, sgn, cb, Rb, eb, delta)
+        px, py, pz, s15, s25, l2 = _face_point(ca, Ra, ea, ax_k, sgn, cb, Rb, eb, delta)
     elif kind == 1:
         nx = sgn * Rb[0, ax_k]
         ny = sgn * Rb[1, ax_k]
         nz = sgn * Rb[2, ax_k]
         # b's reference face looks at a: its outward normal is -n
-        px, py, pz, s15, s25 = _face_point(cb, Rb, eb, ax_k, -sgn, ca, Ra, ea, delta)
+        px, py, pz, s15, s25, l2 = _face_point(cb, Rb, eb, ax_k, -sgn, ca, Ra, ea, delta)
     else:
         # n = a_k x b_l (world), oriented from a to b
         axx, axy, axz = Ra[0, ax_k], Ra[1, ax_k], Ra[2, ax_k]
@@ -258,26 +283,29 @@ def box_box(ca, Ra, ea, cb, Rb, eb):
         )
         s15 = delta * math.sqrt(delta)  # edges crossing: one point, like a vertex
         s25 = s15 * delta
-    return True, nx, ny, nz, delta, px, py, pz, s15, s25
+        l2 = 0.0
+    return True, nx, ny, nz, delta, px, py, pz, s15, s25, l2
 
 
 @njit(cache=True, inline="always")
 def box_plane(c, R, e, nx, ny, nz, offset):
     """Contact of a box with the half-space ``x . n > offset`` (``n`` points into the wall).
 
-    Returns ``(delta, px, py, pz, s15, s25)``: the overlap (m, depth of the deepest vertex; <= 0 =
-    apart), the contact point (the vertices beyond the plane averaged with their Hertz forces,
-    depth^1.5, as weights, on the plane and half the overlap into the wall), and the sums of
-    depth^1.5 and depth^2.5 over those vertices.
+    Returns ``(delta, px, py, pz, s15, s25, l2)``: the overlap (m, depth of the deepest vertex; <= 0
+    = apart), the contact point (the vertices beyond the plane averaged with their Hertz forces,
+    depth^1.5, as weights, on the plane and half the overlap into the wall), the sums of depth^1.5
+    and depth^2.5 over those vertices, and their force-weighted mean squared distance from the
+    point (m^2).
     """
     ext = e[0] * abs(R[0, 0] * nx + R[1, 0] * ny + R[2, 0] * nz)
     ext += e[1] * abs(R[0, 1] * nx + R[1, 1] * ny + R[2, 1] * nz)
     ext += e[2] * abs(R[0, 2] * nx + R[1, 2] * ny + R[2, 2] * nz)
     delta = c[0] * nx + c[1] * ny + c[2] * nz + ext - offset
     if delta <= 0.0:
-        return delta, 0.0, 0.0, 0.0, 0.0, 0.0
+        return delta, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     wsum = 0.0
     e25 = 0.0
+    r2 = 0.0
     ax = 0.0
     ay = 0.0
     az = 0.0
@@ -296,8 +324,11 @@ def box_plane(c, R, e, nx, ny, nz, offset):
             ax += w * vx
             ay += w * vy
             az += w * vz
+            r2 += w * (vx * vx + vy * vy + vz * vz)
     ax /= wsum
     ay /= wsum
     az /= wsum
+    # in-plane spread of the points (the depth differences along n are negligible next to it)
+    l2 = max(r2 / wsum - ax * ax - ay * ay - az * az, 0.0)
     back = ax * nx + ay * ny + az * nz - offset - 0.5 * delta  # onto the plane, then delta/2 in
-    return delta, ax - back * nx, ay - back * ny, az - back * nz, wsum, e25
+    return delta, ax - back * nx, ay - back * ny, az - back * nz, wsum, e25, l2

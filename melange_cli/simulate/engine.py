@@ -665,7 +665,8 @@ def critical_timestep(
     guard overlap (``overlap`` x R), ``dt_s = 2 (sqrt(1 + z^2) - z) / w``, where the tangential mode
     couples to rotation (effective mass m* / (1 + R^2 m/I)) and z is its damping ratio, and w is
     raised by sqrt(``coordination``) for a small iceberg caged by that many contacts; Hertz
-    contacts stiffen with overlap, so this limit binds for soft, heavily loaded icebergs.
+    contacts stiffen with overlap, so this limit binds for soft, heavily loaded icebergs.  Box
+    contacts add the damping limit of their faces' rocking and twisting dashpots.
     """
     G = E / (2 * (1 + nu))
     r = float(contact_radius(shape, size_min, clump_per_edge))
@@ -688,6 +689,12 @@ def critical_timestep(
     dt_s = min(2 * (math.sqrt(1 + z * z) - z) / w for z, w in ((z_n, w_n), (z_t, w_t))) / math.sqrt(
         coordination
     )
+    if shape == "box":
+        # a face's point dashpots against rocking (rate 1.5 cn / m) and twisting (3 ct / m) are
+        # explicit damping: stable while the rate summed over the contacts, times dt, stays below 2
+        cn = 2 * beta * math.sqrt(mstar * 2 * estar * sq)
+        ct = 2 * beta * math.sqrt(mstar * kt)
+        dt_s = min(dt_s, 2 / (coordination * max(1.5 * cn, 3 * ct) / m))
     return {
         "contact_radius_m": r,
         "rayleigh_s": dt_r,

@@ -44,7 +44,7 @@ from numba import njit, prange, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from .boxgeom import box_box, box_plane, hertz_overlap, quat_matrix
+from .boxgeom import box_box, box_plane, hertz_overlap, patch_damping, quat_matrix
 
 # ---------------------------------------------------------------- parameter vector indices
 P_DT = 0
@@ -597,7 +597,7 @@ def box_pair_forces(pi, pj, pos, rot, size, vel, omg, mass, hist, params, acc, s
             if dx * dx + dy * dy + dz * dz < reach * reach:
                 hi = 0.5 * size[i]
                 hj = 0.5 * size[j]
-                touch, nx, ny, nz, delta, cx, cy, cz, s15, s25 = box_box(
+                touch, nx, ny, nz, delta, cx, cy, cz, s15, s25, l2 = box_box(
                     pos[i], rot[i], (hi, hi, hi), pos[j], rot[j], (hj, hj, hj)
                 )
             if not touch:
@@ -614,9 +614,10 @@ def box_pair_forces(pi, pj, pos, rot, size, vel, omg, mass, hist, params, acc, s
             wix, wiy, wiz = _cross(omg[i, 0], omg[i, 1], omg[i, 2], rix, riy, riz)
             wjx, wjy, wjz = _cross(omg[j, 0], omg[j, 1], omg[j, 2], rjx, rjy, rjz)
             rstar = hi * hj / (hi + hj)
+            mstar = mass[i] * mass[j] / (mass[i] + mass[j])
             d_eff, e_fac = hertz_overlap(s15, s25)
             fx, fy, fz, fn, en, x0, x1, x2 = _contact(
-                nx, ny, nz, d_eff, rstar, mass[i] * mass[j] / (mass[i] + mass[j]),
+                nx, ny, nz, d_eff, rstar, mstar,
                 vel[i, 0] + wix - vel[j, 0] - wjx, vel[i, 1] + wiy - vel[j, 1] - wjy,
                 vel[i, 2] + wiz - vel[j, 2] - wjz,
                 hist[k, 0], hist[k, 1], hist[k, 2], estar, ktc, cnc, ctc, mu, dt,
@@ -626,6 +627,18 @@ def box_pair_forces(pi, pj, pos, rot, size, vel, omg, mass, hist, params, acc, s
             hist[k, 2] = x2
             tix, tiy, tiz = _cross(rix, riy, riz, fx, fy, fz)
             tjx, tjy, tjz = _cross(rjx, rjy, rjz, fx, fy, fz)
+            if l2 > 0.0:  # a face: its points' dashpots resist rocking and twisting (equal, opposite)
+                root = math.sqrt(mstar * math.sqrt(rstar * d_eff))
+                px_, py_, pz_ = patch_damping(
+                    omg[i, 0] - omg[j, 0], omg[i, 1] - omg[j, 1], omg[i, 2] - omg[j, 2], nx, ny, nz, l2,
+                    cnc * root, ctc * root,
+                )  # fmt: skip
+                tix += px_
+                tiy += py_
+                tiz += pz_
+                tjx += px_
+                tjy += py_
+                tjz += pz_
             a[i, 0] += fx
             a[i, 1] += fy
             a[i, 2] += fz
@@ -865,6 +878,26 @@ _IDENTITY = np.eye(3)
 
 
 @njit(cache=True, inline="always")
+def _box_wall_contact(b, cx, cy, cz, nx, ny, nz, h, s15, s25, l2, vwx, pos, vel, omg, mass, xi, coef, mu, dt):
+    """A box's contact with a wall or bulge at point ``c`` (``n`` into the wall): its points' Hertz
+    forces as one contact (:func:`.boxgeom.hertz_overlap`, radius h = a/2) and their dashpots'
+    resistance to rocking and twisting.  Returns force (N), torque (N m) and elastic energy (J)."""
+    d_eff, e_fac = hertz_overlap(s15, s25)
+    fx, fy, fz, tx, ty, tz, _ = _wall_at(
+        b, cx, cy, cz, nx, ny, nz, d_eff, h, vwx, pos, vel, omg, mass, xi, coef, mu, dt
+    )
+    if l2 > 0.0:
+        root = math.sqrt(mass[b] * math.sqrt(h * d_eff))
+        px, py, pz = patch_damping(
+            omg[b, 0], omg[b, 1], omg[b, 2], nx, ny, nz, l2, coef[2] * root, coef[3] * root
+        )
+        tx += px
+        ty += py
+        tz += pz
+    return fx, fy, fz, tx, ty, tz, 8.0 / 15.0 * coef[0] * math.sqrt(h) * e_fac
+
+
+@njit(cache=True, inline="always")
 def _box_walls(b, pos, rot, size, vel, omg, mass, whist, wtouch, bhist, bid, params, coef):
     """The wall and bulge contacts of box body ``b`` (``shape = "box"``); returns what
     :func:`_sphere_walls` returns.
@@ -901,15 +934,13 @@ def _box_walls(b, pos, rot, size, vel, omg, mass, whist, wtouch, bhist, bid, par
             -params[P_XT] if w == 0 else params[P_XE] if w == 1 else 0.0 if w == 2 else width if w == 3
             else -params[P_ZFLOOR]
         )  # fmt: skip
-        d, cx, cy, cz, s15, s25 = box_plane(c, R, e, nx, ny, nz, offset)
+        d, cx, cy, cz, s15, s25, l2 = box_plane(c, R, e, nx, ny, nz, offset)
         if on and d > 0.0:
             touched = 1
-            d_eff, e_fac = hertz_overlap(s15, s25)
-            fx, fy, fz, tx, ty, tz, eng = _wall_at(
-                b, cx, cy, cz, nx, ny, nz, d_eff, h, params[P_VT] if w == 0 else 0.0, pos, vel, omg, mass,
-                whist[b, w], coef, mu, dt,
+            fx, fy, fz, tx, ty, tz, eng = _box_wall_contact(
+                b, cx, cy, cz, nx, ny, nz, h, s15, s25, l2, params[P_VT] if w == 0 else 0.0, pos, vel, omg,
+                mass, whist[b, w], coef, mu, dt,
             )  # fmt: skip
-            eng = 8.0 / 15.0 * coef[0] * math.sqrt(h) * e_fac
             Fx += fx
             Fy += fy
             Fz += fz
@@ -957,10 +988,9 @@ def _box_walls(b, pos, rot, size, vel, omg, mass, whist, wtouch, bhist, bid, par
                 zc = bz0 + mm * dr
                 if zc < params[P_BZMIN] or zc > params[P_BZMAX] or nslot >= NBSLOT:
                     continue
-                touch, nx, ny, nz, d, cx, cy, cz, s15, s25 = box_box((xc, yc, zc), _IDENTITY, eb, c, R, e)
+                touch, nx, ny, nz, d, cx, cy, cz, s15, s25, l2 = box_box((xc, yc, zc), _IDENTITY, eb, c, R, e)
                 if not touch:
                     continue
-                d_eff, e_fac = hertz_overlap(s15, s25)
                 ident = (side * 100000 + kk) * 1000 + (mm + 500)
                 hx = hy = hz = 0.0
                 for t in range(NBSLOT):
@@ -973,11 +1003,10 @@ def _box_walls(b, pos, rot, size, vel, omg, mass, whist, wtouch, bhist, bid, par
                 bhist[b, nslot, 1] = hy
                 bhist[b, nslot, 2] = hz
                 # box_box's normal points from the bulge to the body; the wall's, into the bulge
-                fx, fy, fz, tx, ty, tz, eng = _wall_at(
-                    b, cx, cy, cz, -nx, -ny, -nz, d_eff, h, 0.0, pos, vel, omg, mass, bhist[b, nslot], coef,
-                    mu, dt,
+                fx, fy, fz, tx, ty, tz, eng = _box_wall_contact(
+                    b, cx, cy, cz, -nx, -ny, -nz, h, s15, s25, l2, 0.0, pos, vel, omg, mass, bhist[b, nslot],
+                    coef, mu, dt,
                 )  # fmt: skip
-                eng = 8.0 / 15.0 * coef[0] * math.sqrt(h) * e_fac
                 Fx += fx
                 Fy += fy
                 Fz += fz
