@@ -205,7 +205,7 @@ def packing(mode: str, n: int = 400) -> dict:
     )
     e.set_settling_damping(20.0)  # terminal speed g tau = 2 m/s
     t0 = time.perf_counter()
-    for _ in range(300):
+    for _ in range(1200):  # true cubes (box) take about 3,000 s to come to rest from the tall lattice
         e.step(250)
         if e.health()[1] < 1e-3 and e.time > 300:
             break

@@ -66,6 +66,12 @@ CUBE = {  # 2x2x2 clump contacts: spheres of a/4, so E is raised to pass the ove
     "contact.youngs_modulus": 1.2e8,
     "numerics.dt": 0.013,
 }
+BOX = {  # true cubes; the loose deposit lattice is spaced by the bounding sphere, so a deeper floor
+    "particles.shape": "box",
+    "contact.youngs_modulus": 1.5e8,
+    "numerics.dt": 0.009,
+    "geometry.floor_depth": 1000.0,
+}
 
 # name -> (group, base config, overrides)
 RUNS = {
@@ -93,10 +99,16 @@ RUNS = {
     # straight-wall shortfall?  Clump spheres are a/4, so E is raised to pass the overlap check.
     "reduced_cube_straight": ("cube", RED, CUBE),
     "reduced_cube_rugged": ("cube", "reduced_thick_rugged.toml", CUBE),
-    # true-cube (oriented-box) contacts, session 7: the same pile and stiffness as the sphere run
-    "reduced_box_straight": ("box", RED, {"particles.shape": "box", "geometry.floor_depth": 1000.0}),
-    "reduced_box_rugged": (
-        "box", "reduced_thick_rugged.toml", {"particles.shape": "box", "geometry.floor_depth": 1000.0}
+    # true-cube (oriented-box) contacts, session 7: the same piles; a corner pressed into a face is
+    # one of a face's four points (a quarter of its force at the same overlap), so E is raised to
+    # pass the overlap check (at 78 MPa the straight run stopped on the guard while settling)
+    "reduced_box_straight": ("box", RED, BOX),
+    "reduced_box_rugged": ("box", "reduced_thick_rugged.toml", BOX),
+    # at 150 MPa the rugged run stopped on the guard at day 2 (0.80 a/2, corners into bulges): 3x E
+    "reduced_box_rugged_E450": (
+        "box",
+        "reduced_thick_rugged.toml",
+        BOX | {"contact.youngs_modulus": 4.5e8, "numerics.dt": 0.005},
     ),
     # PFC-style local damping (rate-independent, so the speed-up does not weaken it the way it weakens
     # the drag): does it stop the heap's inertial run-out and the straight-wall shortfall?

@@ -389,14 +389,15 @@ def test_neighbour_list_matches_brute_force_with_8_to_1_sizes():
     assert np.all(np.diff(rowptr) >= 0) and np.array_equal(pi, np.repeat(np.arange(n), np.diff(rowptr)))
 
 
-def test_pair_forces_obey_newton_and_do_not_depend_on_the_chunks():
-    """The blocked, chunked pair kernel: internal forces and torques cancel (momentum and angular
-    momentum are conserved), and splitting the pairs into 1 or 3 chunks (threads) gives the same
-    forces and springs to rounding."""
+@pytest.mark.parametrize("shape", ["cube", "box"])
+def test_pair_forces_obey_newton_and_do_not_depend_on_the_chunks(shape):
+    """The chunked pair kernels (blocked clump spheres; oriented boxes): internal forces and torques
+    cancel (momentum and angular momentum are conserved), and splitting the pairs into 1 or 3
+    chunks (threads) gives the same forces and springs to rounding."""
     rng = np.random.default_rng(11)
     size = rng.choice([17.7, 35.4, 70.7], 400, p=[0.7, 0.25, 0.05])
     pos = rng.random((400, 3)) * [300, 200, 150]
-    e = Engine(size, pos, random_quaternions(400, rng), shape="cube", buoyancy="off", drag=0.0,
+    e = Engine(size, pos, random_quaternions(400, rng), shape=shape, buoyancy="off", drag=0.0,
                gravity=(0, 0, 0), walls=Walls(**FREE), threads=1)  # fmt: skip
     e.vel[:] = rng.normal(0, 0.5, e.vel.shape)
     e.omg[:] = rng.normal(0, 0.01, e.omg.shape)
@@ -406,11 +407,15 @@ def test_pair_forces_obey_newton_and_do_not_depend_on_the_chunks():
         acc = np.zeros((chunks, e.srad.size, 6))
         stats = np.zeros((chunks, 3))
         hist = hist0.copy()
-        K.pair_forces(e.pi, e.pj, e.spos, e.srad, e.sbody, e.pos, e.vel, e.omg, e.mass, hist, e.params,
-                      acc, stats)  # fmt: skip
+        if shape == "box":
+            K.box_pair_forces(e.pi, e.pj, e.pos, e.rot, e.size, e.vel, e.omg, e.mass, hist, e.params,
+                              acc, stats)  # fmt: skip
+        else:
+            K.pair_forces(e.pi, e.pj, e.spos, e.srad, e.sbody, e.pos, e.vel, e.omg, e.mass, hist,
+                          e.params, acc, stats)  # fmt: skip
         out[chunks] = acc.sum(0), hist, stats
     f, hist, stats = out[1]
-    assert stats[0, 2] > 200  # many touching pairs
+    assert stats[0, 2] > (100 if shape == "box" else 200)  # many touching pairs
     assert np.allclose(out[3][0], f, rtol=0, atol=1e-9 * np.abs(f).max())
     assert np.array_equal(out[3][1], hist)
     assert out[3][2][:, 2].sum() == stats[0, 2] and out[3][2][:, 0].max() == stats[0, 0]
@@ -555,31 +560,3 @@ def test_box_cube_tips_over_at_45_degrees(deg, tips):
     print(f"{deg} deg: box tipped {out['box']}, clump tipped {out['cube']}")
     assert out["box"] == tips
     assert out["cube"]
-
-
-def test_box_pair_forces_obey_newton_and_do_not_depend_on_the_chunks():
-    rng = np.random.default_rng(12)
-    n = 300
-    size = rng.choice([17.7, 35.4, 70.7], n, p=[0.7, 0.25, 0.05])
-    pos = rng.random((n, 3)) * [260, 180, 130]
-    e = Engine(size, pos, random_quaternions(n, rng), shape="box", buoyancy="off", drag=0.0,
-               gravity=(0, 0, 0), walls=Walls(**FREE), threads=1)  # fmt: skip
-    e.vel[:] = rng.normal(0, 0.5, e.vel.shape)
-    e.omg[:] = rng.normal(0, 0.01, e.omg.shape)
-    hist0 = rng.normal(0, 0.01, e.hist.shape)
-    out = {}
-    for chunks in (1, 3):
-        acc = np.zeros((chunks, n, 6))
-        stats = np.zeros((chunks, 3))
-        hist = hist0.copy()
-        K.box_pair_forces(e.pi, e.pj, e.pos, e.rot, e.size, e.vel, e.omg, e.mass, hist, e.params, acc,
-                          stats)  # fmt: skip
-        out[chunks] = acc.sum(0), hist, stats
-    f, hist, stats = out[1]
-    assert stats[0, 2] > 100
-    assert np.allclose(out[3][0], f, rtol=0, atol=1e-9 * np.abs(f).max())
-    assert np.array_equal(out[3][1], hist)
-    scale = np.abs(f[:, :3]).max()
-    assert np.abs(f[:, :3].sum(0)).max() < 1e-9 * scale * n
-    ang = f[:, 3:] + np.cross(e.pos, f[:, :3])
-    assert np.abs(ang.sum(0)).max() < 1e-9 * scale * 300 * n

@@ -78,6 +78,19 @@ def patch_damping(wx, wy, wz, nx, ny, nz, l2, cn, ct):
 
 
 @njit(cache=True, inline="always")
+def _vertex(c, R, e, v):
+    """Vertex ``v`` (0-7; bits = signs along the three axes) of box (c, R, e), world frame (m)."""
+    s0 = e[0] if (v & 1) else -e[0]
+    s1 = e[1] if (v & 2) else -e[1]
+    s2 = e[2] if (v & 4) else -e[2]
+    return (
+        c[0] + s0 * R[0, 0] + s1 * R[0, 1] + s2 * R[0, 2],
+        c[1] + s0 * R[1, 0] + s1 * R[1, 1] + s2 * R[1, 2],
+        c[2] + s0 * R[2, 0] + s1 * R[2, 1] + s2 * R[2, 2],
+    )
+
+
+@njit(cache=True, inline="always")
 def _face_point(cr, Rr, er, k, sgn, ci, Ri, ei, delta):
     """Contact point of a face contact: reference box (cr, Rr, er), its face ``k`` on side ``sgn``;
     incident box (ci, Ri, ei).  The point lies half the overlap inside the reference face, midway
@@ -93,13 +106,10 @@ def _face_point(cr, Rr, er, k, sgn, ci, Ri, ei, delta):
     t2 = 0.0
     q2 = 0.0
     for v in range(8):
-        s0 = 1.0 if (v & 1) else -1.0
-        s1 = 1.0 if (v & 2) else -1.0
-        s2 = 1.0 if (v & 4) else -1.0
-        # the vertex relative to the reference centre
-        ux = ci[0] - cr[0] + s0 * ei[0] * Ri[0, 0] + s1 * ei[1] * Ri[0, 1] + s2 * ei[2] * Ri[0, 2]
-        uy = ci[1] - cr[1] + s0 * ei[0] * Ri[1, 0] + s1 * ei[1] * Ri[1, 1] + s2 * ei[2] * Ri[1, 2]
-        uz = ci[2] - cr[2] + s0 * ei[0] * Ri[2, 0] + s1 * ei[1] * Ri[2, 1] + s2 * ei[2] * Ri[2, 2]
+        vx, vy, vz = _vertex(ci, Ri, ei, v)
+        ux = vx - cr[0]  # relative to the reference centre
+        uy = vy - cr[1]
+        uz = vz - cr[2]
         d = er[k] - (ux * nx + uy * ny + uz * nz)  # depth below the reference face
         if d > 0.0:
             # its position on the face, clipped to the face's rectangle
@@ -310,12 +320,7 @@ def box_plane(c, R, e, nx, ny, nz, offset):
     ay = 0.0
     az = 0.0
     for v in range(8):
-        s0 = 1.0 if (v & 1) else -1.0
-        s1 = 1.0 if (v & 2) else -1.0
-        s2 = 1.0 if (v & 4) else -1.0
-        vx = c[0] + s0 * e[0] * R[0, 0] + s1 * e[1] * R[0, 1] + s2 * e[2] * R[0, 2]
-        vy = c[1] + s0 * e[0] * R[1, 0] + s1 * e[1] * R[1, 1] + s2 * e[2] * R[1, 2]
-        vz = c[2] + s0 * e[0] * R[2, 0] + s1 * e[1] * R[2, 1] + s2 * e[2] * R[2, 2]
+        vx, vy, vz = _vertex(c, R, e, v)
         d = vx * nx + vy * ny + vz * nz - offset
         if d > 0.0:
             w = d * math.sqrt(d)

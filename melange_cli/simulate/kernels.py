@@ -91,7 +91,7 @@ NPARAM = 37
 FMA = {"contract"}
 
 NWALL = 5  # wall slots: 0 terminus, 1 end wall, 2 side y=0, 3 side y=W, 4 floor
-NBSLOT = 4  # bulge contact slots per sub-sphere (_sphere_walls reads the four old slots as tuples)
+NBSLOT = 4  # bulge contact slots per sub-sphere or box (_old_ids / _old_springs read the four as tuples)
 
 
 # ---------------------------------------------------------------- small helpers
@@ -717,6 +717,62 @@ def _needs_walls(s, spos, srad, wtouch, bid, params):
 
 
 @njit(cache=True, inline="always")
+def _old_ids(s, bid):
+    """The bulge ids of slot holder ``s``, read once (with :func:`_old_springs`): the new contacts
+    are written over the slots in place (no allocation)."""
+    return bid[s, 0], bid[s, 1], bid[s, 2], bid[s, 3]
+
+
+@njit(cache=True, inline="always")
+def _old_springs(s, d, bhist):
+    """Component ``d`` of the four bulge springs of ``s``."""
+    return bhist[s, 0, d], bhist[s, 1, d], bhist[s, 2, d], bhist[s, 3, d]
+
+
+@njit(cache=True, inline="always")
+def _take_slot(s, nslot, ident, oid, ox, oy, oz, bid, bhist):
+    """Put bulge ``ident`` in slot ``nslot`` of ``s``, with its spring if an old slot held it."""
+    hx = hy = hz = 0.0
+    for t in range(NBSLOT):
+        if oid[t] == ident:
+            hx = ox[t]
+            hy = oy[t]
+            hz = oz[t]
+    bid[s, nslot] = ident
+    bhist[s, nslot, 0] = hx
+    bhist[s, nslot, 1] = hy
+    bhist[s, nslot, 2] = hz
+
+
+@njit(cache=True, inline="always")
+def _free_slots(s, nslot, bid, bhist):
+    """Clear the bulge slots of ``s`` from ``nslot`` on."""
+    for t in range(nslot, NBSLOT):
+        bid[s, t] = -1
+        bhist[s, t, 0] = 0.0
+        bhist[s, t, 1] = 0.0
+        bhist[s, t, 2] = 0.0
+
+
+@njit(cache=True, inline="always")
+def _bulge_id(side, kk, mm):
+    """The key of bulge (kk, mm) on side wall ``side`` (0: y = 0, 1: y = W)."""
+    return (side * 100000 + kk) * 1000 + (mm + 500)
+
+
+@njit(cache=True, inline="always")
+def _wall_x_forces(w, fx, fterm, fside, fend):
+    """Book the x-force ``fx`` of wall ``w`` (0 terminus, 1 end, 2-3 sides, 4 floor)."""
+    if w == 0:
+        fterm = fx
+    elif w == 1:
+        fend = fx
+    elif w == 2 or w == 3:
+        fside += fx
+    return fterm, fside, fend
+
+
+@njit(cache=True, inline="always")
 def _sphere_walls(s, b, spos, srad, pos, vel, omg, mass, whist, wtouch, bhist, bid, params, coef):
     """The wall and bulge contacts of contact sphere ``s`` of body ``b``.
 
@@ -786,12 +842,7 @@ def _sphere_walls(s, b, spos, srad, pos, vel, omg, mass, whist, wtouch, bhist, b
             Tz += tz
             ov = max(ov, o)
             en += e
-            if w == 0:
-                fterm = fx
-            elif w == 1:
-                fend = fx
-            elif w == 2 or w == 3:
-                fside += fx
+            fterm, fside, fend = _wall_x_forces(w, fx, fterm, fside, fend)
         else:
             whist[s, w, 0] = 0.0
             whist[s, w, 1] = 0.0
@@ -800,11 +851,10 @@ def _sphere_walls(s, b, spos, srad, pos, vel, omg, mass, whist, wtouch, bhist, b
         wtouch[s] = touched
     # rugged walls: axis-aligned cuboid bulges on both side walls
     if rug and sideon and (py < hr + r or py > width - hr - r):
-        # the old slots, read once: the new contacts are written over them in place (no allocation)
-        oid = (bid[s, 0], bid[s, 1], bid[s, 2], bid[s, 3])
-        ox = (bhist[s, 0, 0], bhist[s, 1, 0], bhist[s, 2, 0], bhist[s, 3, 0])
-        oy = (bhist[s, 0, 1], bhist[s, 1, 1], bhist[s, 2, 1], bhist[s, 3, 1])
-        oz = (bhist[s, 0, 2], bhist[s, 1, 2], bhist[s, 2, 2], bhist[s, 3, 2])
+        oid = _old_ids(s, bid)
+        ox = _old_springs(s, 0, bhist)
+        oy = _old_springs(s, 1, bhist)
+        oz = _old_springs(s, 2, bhist)
         side = 0 if py < 0.5 * width else 1
         ylo = 0.0 if side == 0 else width - hr
         yhi = hr if side == 0 else width
@@ -838,17 +888,7 @@ def _sphere_walls(s, b, spos, srad, pos, vel, omg, mass, whist, wtouch, bhist, b
                     ny = -1.0 if side == 0 else 1.0
                     nz = 0.0
                     d = r + (yhi - py if side == 0 else py - ylo)
-                ident = (side * 100000 + kk) * 1000 + (mm + 500)
-                hx = hy = hz = 0.0
-                for t in range(NBSLOT):
-                    if oid[t] == ident:
-                        hx = ox[t]
-                        hy = oy[t]
-                        hz = oz[t]
-                bid[s, nslot] = ident
-                bhist[s, nslot, 0] = hx
-                bhist[s, nslot, 1] = hy
-                bhist[s, nslot, 2] = hz
+                _take_slot(s, nslot, _bulge_id(side, kk, mm), oid, ox, oy, oz, bid, bhist)
                 fx, fy, fz, tx, ty, tz, o, e = _wall(
                     b, px, py, pz, r, nx, ny, nz, d, 0.0, pos, vel, omg, mass, bhist[s, nslot], coef, mu, dt
                 )
@@ -863,14 +903,9 @@ def _sphere_walls(s, b, spos, srad, pos, vel, omg, mass, whist, wtouch, bhist, b
                 fside += fx
                 fbulge += fx
                 nslot += 1
-        for t in range(nslot, NBSLOT):
-            bid[s, t] = -1
-            bhist[s, t, 0] = 0.0
-            bhist[s, t, 1] = 0.0
-            bhist[s, t, 2] = 0.0
+        _free_slots(s, nslot, bid, bhist)
     elif rug and bid[s, 0] >= 0:  # slots fill from 0: slot 0 free means all are
-        for t in range(NBSLOT):
-            bid[s, t] = -1
+        _free_slots(s, 0, bid, bhist)
     return Fx, Fy, Fz, Tx, Ty, Tz, ov, en, fterm, fside, fend, fbulge
 
 
@@ -949,12 +984,7 @@ def _box_walls(b, pos, rot, size, vel, omg, mass, whist, wtouch, bhist, bid, par
             Tz += tz
             ov = max(ov, d / h)
             en += eng
-            if w == 0:
-                fterm = fx
-            elif w == 1:
-                fend = fx
-            elif w == 2 or w == 3:
-                fside += fx
+            fterm, fside, fend = _wall_x_forces(w, fx, fterm, fside, fend)
         else:
             whist[b, w, 0] = 0.0
             whist[b, w, 1] = 0.0
@@ -965,10 +995,10 @@ def _box_walls(b, pos, rot, size, vel, omg, mass, whist, wtouch, bhist, bid, par
     reach = math.sqrt(3.0) * h
     py = c[1]
     if params[P_RUGGED] > 0.5 and params[P_SIDEON] > 0.5 and (py < hr + reach or py > width - hr - reach):
-        oid = (bid[b, 0], bid[b, 1], bid[b, 2], bid[b, 3])
-        ox = (bhist[b, 0, 0], bhist[b, 1, 0], bhist[b, 2, 0], bhist[b, 3, 0])
-        oy = (bhist[b, 0, 1], bhist[b, 1, 1], bhist[b, 2, 1], bhist[b, 3, 1])
-        oz = (bhist[b, 0, 2], bhist[b, 1, 2], bhist[b, 2, 2], bhist[b, 3, 2])
+        oid = _old_ids(b, bid)
+        ox = _old_springs(b, 0, bhist)
+        oy = _old_springs(b, 1, bhist)
+        oz = _old_springs(b, 2, bhist)
         half = 0.5 * params[P_BSIZE]
         dr = params[P_BSPACE]
         bx0 = params[P_BX0]
@@ -991,17 +1021,7 @@ def _box_walls(b, pos, rot, size, vel, omg, mass, whist, wtouch, bhist, bid, par
                 touch, nx, ny, nz, d, cx, cy, cz, s15, s25, l2 = box_box((xc, yc, zc), _IDENTITY, eb, c, R, e)
                 if not touch:
                     continue
-                ident = (side * 100000 + kk) * 1000 + (mm + 500)
-                hx = hy = hz = 0.0
-                for t in range(NBSLOT):
-                    if oid[t] == ident:
-                        hx = ox[t]
-                        hy = oy[t]
-                        hz = oz[t]
-                bid[b, nslot] = ident
-                bhist[b, nslot, 0] = hx
-                bhist[b, nslot, 1] = hy
-                bhist[b, nslot, 2] = hz
+                _take_slot(b, nslot, _bulge_id(side, kk, mm), oid, ox, oy, oz, bid, bhist)
                 # box_box's normal points from the bulge to the body; the wall's, into the bulge
                 fx, fy, fz, tx, ty, tz, eng = _box_wall_contact(
                     b, cx, cy, cz, -nx, -ny, -nz, h, s15, s25, l2, 0.0, pos, vel, omg, mass, bhist[b, nslot],
@@ -1018,14 +1038,9 @@ def _box_walls(b, pos, rot, size, vel, omg, mass, whist, wtouch, bhist, bid, par
                 fside += fx
                 fbulge += fx
                 nslot += 1
-        for t in range(nslot, NBSLOT):
-            bid[b, t] = -1
-            bhist[b, t, 0] = 0.0
-            bhist[b, t, 1] = 0.0
-            bhist[b, t, 2] = 0.0
+        _free_slots(b, nslot, bid, bhist)
     elif params[P_RUGGED] > 0.5 and bid[b, 0] >= 0:
-        for t in range(NBSLOT):
-            bid[b, t] = -1
+        _free_slots(b, 0, bid, bhist)
     return Fx, Fy, Fz, Tx, Ty, Tz, ov, en, fterm, fside, fend, fbulge
 
 

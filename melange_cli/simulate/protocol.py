@@ -21,6 +21,7 @@ import numpy as np
 from .. import __version__
 from ..errors import MelangeError
 from . import diagnostics as D
+from .boxgeom import VERTEX_SHARE
 from .config import SimConfig, from_dict
 from .engine import Engine, Walls, contact_radius, critical_timestep, random_quaternions
 
@@ -105,7 +106,8 @@ def overlap_check(cfg: SimConfig) -> dict:
     The skeleton stress at sea level is ``P = rho_i (1 - rho_i/rho_w) g phi H`` (paper Eq. 2), and
     ``phi H`` is the ice volume per fjord area, known before any step.  A smallest iceberg carries
     ``P a^2`` through one face and one Hertz contact of two equal spheres of the contact radius
-    (clump spheres in cube mode, the inscribed sphere in box mode).  Its overlap, times
+    (clump spheres in cube mode; in box mode a corner against a face, one point of radius a/32).
+    Its overlap, as a fraction of the contact radius (box: a/2), times
     :data:`FORCE_CHAIN_OVERLAP_FACTOR`, is the predicted largest overlap; a prediction beyond
     ``max_overlap_fraction`` is refused (the run would stop on the overlap guard), with the Young's
     modulus that would pass.
@@ -118,9 +120,11 @@ def overlap_check(cfg: SimConfig) -> dict:
     pressure = p.density * (1 - p.density / w.density) * w.gravity * ice_per_area
     # randomly oriented clumps touch edge to edge: one clump-sphere pair carries the face load
     r = float(contact_radius(p.shape, amin, p.clump_per_edge))
+    # a true cube's corner pressed into a face is one of a face's four points: radius R/16
+    r_hertz = r * VERTEX_SHARE**2 if p.shape == "box" else r
     estar = c.youngs_modulus / (2 * (1 - c.poisson_ratio**2))
     force = pressure * amin**2
-    delta = (3 * force / (4 * estar * math.sqrt(r / 2))) ** (2 / 3)
+    delta = (3 * force / (4 * estar * math.sqrt(r_hertz / 2))) ** (2 / 3)
     predicted = FORCE_CHAIN_OVERLAP_FACTOR * delta / r
     # overlap ~ E^(-2/3): the modulus that brings the prediction to the guard
     e_needed = c.youngs_modulus * (predicted / nu.max_overlap_fraction) ** 1.5
