@@ -104,6 +104,13 @@ RUNS = {
     # pass the overlap check (at 78 MPa the straight run stopped on the guard while settling)
     "reduced_box_straight": ("box", RED, BOX),
     "reduced_box_rugged": ("box", "reduced_thick_rugged.toml", BOX),
+    # true cubes at paper scale with local damping (the overlap check asks for 241 MPa)
+    "paper_straight_local_box": (
+        "box",
+        "paper_thick_straight.toml",
+        LOCAL | {"particles.shape": "box", "contact.youngs_modulus": 3.6e8, "numerics.dt": 0.012,
+                 "geometry.floor_depth": 2000.0},
+    ),
     # at 150 MPa the rugged run stopped on the guard at day 2 (0.80 a/2, corners into bulges): 3x E
     "reduced_box_rugged_E450": (
         "box",
@@ -562,7 +569,7 @@ def cmd_report(args) -> None:
         fig.savefig(RESULTS / "simulate_study.png", dpi=120)
         plt.close(fig)
     for n, rec in runs.items():
-        if RUNS[n][0] in ("validation", "cube") and rec["snapshots"]:
+        if RUNS[n][0] in ("validation", "cube", "box") and rec["snapshots"] and rec["status"] == "complete":
             plot_views(rec, RESULTS / f"simulate_{n}_views.png")
     json.dump(
         {n: r["summary"] for n, r in runs.items()},
