@@ -14,7 +14,9 @@ Sub-spheres (M): the contact geometry.  In sphere mode there is one sphere per b
 volume-equivalent radius); in clump mode each cube carries ``n^3`` (n = 2) or ``n^3 - (n-2)^3`` (n >= 3,
 surface only) spheres of radius a/(2n).  ``sbody (M)`` is the owning body, ``soff (M,3)`` the offset
 in the body frame, ``srad (M)`` the radius, ``spos (M,3)`` the world position.  Sub-spheres of a body
-are contiguous: ``bstart (N+1)``.
+are contiguous: ``bstart (N+1)``.  In box mode (true cubes) the lists hold one bounding sphere per
+body (M = N, radius sqrt(3) a/2) and the contacts are oriented boxes (:mod:`.boxgeom`), with the
+body axes in ``rot (N,3,3)``.
 
 Pairs (K): a half neighbour list (i < j, different bodies) in CSR form ``rowptr (M+1)``, ``pj (K)``
 with rows sorted, plus ``pi (K)``.  The tangential spring ``hist (K,3)`` travels with a pair across
