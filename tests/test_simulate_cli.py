@@ -63,6 +63,7 @@ def tiny(tmp_path):
         ("[numerics]\ndt = 2.0\n", "is not safe"),
         ("[contact]\nlocal_damping = 1.5\n", "contact.local_damping must be in"),
         ("[geometry]\nwidth = 1000.0\nbulge_clearance = -10.0\n", "geometry.bulge_clearance must be >= 0"),
+        ("[particles]\nshape = 'disk'\n", "particles.shape must be 'sphere', 'cube' or 'box'"),
     ],
 )
 def test_bad_input_is_refused_before_any_step(tmp_path, extra, message):
