@@ -912,6 +912,7 @@ def _sphere_walls(s, b, spos, srad, pos, vel, omg, mass, whist, wtouch, bhist, b
 
 
 _IDENTITY = np.eye(3)
+_APART_PLANE = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # what box_plane returns for a wall that is off
 
 
 @njit(cache=True, inline="always")
@@ -971,8 +972,8 @@ def _box_walls(b, pos, rot, size, vel, omg, mass, whist, wtouch, bhist, bid, par
             -params[P_XT] if w == 0 else params[P_XE] if w == 1 else 0.0 if w == 2 else width if w == 3
             else -params[P_ZFLOOR]
         )  # fmt: skip
-        d, cx, cy, cz, s15, s25, l2 = box_plane(c, R, e, nx, ny, nz, offset)
-        if on and d > 0.0:
+        d, cx, cy, cz, s15, s25, l2 = box_plane(c, R, e, nx, ny, nz, offset) if on else _APART_PLANE
+        if d > 0.0:
             touched = 1
             fx, fy, fz, tx, ty, tz, eng = _box_wall_contact(
                 b, cx, cy, cz, nx, ny, nz, h, s15, s25, l2, params[P_VT] if w == 0 else 0.0, pos, vel, omg,
