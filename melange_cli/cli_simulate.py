@@ -40,10 +40,19 @@ from .errors import MelangeError
     help="Terminus speed-up factor (overrides [protocol] speedup); the summary reports the "
     "inertial number and warns beyond 1e-3.",
 )
+@click.option(
+    "--set",
+    "settings",
+    multiple=True,
+    metavar="SECTION.KEY=VALUE",
+    help="Override one configuration key (repeatable), e.g. --set protocol.duration_days=20.  "
+    "On --resume it changes the run from its last snapshot on (not [run], [particles], "
+    "[geometry]); the run file records the new value.",
+)
 @click.option("--overwrite", is_flag=True, help="Replace an existing output file (refused otherwise).")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
 @click.pass_context
-def simulate(ctx, run_toml, output, plot_dir, resume, speedup, overwrite, as_json):
+def simulate(ctx, run_toml, output, plot_dir, resume, speedup, settings, overwrite, as_json):
     """3-D DEM of cubic icebergs pushed by an advancing terminus (paper §1.4, §3.4-3.5).
 
     \b
@@ -69,7 +78,7 @@ def simulate(ctx, run_toml, output, plot_dir, resume, speedup, overwrite, as_jso
     """
     from .io.records import check_output, dumps, write_json
     from .io.simrun import plot_force, plot_views, read_run, write_run
-    from .simulate.config import load
+    from .simulate.config import load, parse_settings
     from .simulate.protocol import Run
 
     quiet = bool(ctx.obj and ctx.obj.get("quiet", 0) > 0) if isinstance(ctx.obj, dict) else False
@@ -84,9 +93,11 @@ def simulate(ctx, run_toml, output, plot_dir, resume, speedup, overwrite, as_jso
             out = Path(output or resume)
             if output:
                 check_output(out, overwrite)
+            over = parse_settings(settings, resuming=True)
             rec = read_run(resume)
-            bar = _Bar(rec["config"]["protocol"]["duration_days"], quiet)
-            run = Run.from_record(rec, writer=lambda r: write_run(out, r), progress=bar.update)
+            run = Run.from_record(rec, writer=lambda r: write_run(out, r), overrides=over)
+            bar = _Bar(run.cfg.protocol.duration_days, quiet)
+            run.progress = bar.update
         else:
             if not output:
                 raise MelangeError("give the run file to write with -o/--output")
@@ -94,7 +105,10 @@ def simulate(ctx, run_toml, output, plot_dir, resume, speedup, overwrite, as_jso
             check_output(out, overwrite)
             if plot_dir and Path(plot_dir).exists() and not Path(plot_dir).is_dir():
                 raise MelangeError("--plot must be a directory", plot_dir)
-            cfg = load(run_toml, {"protocol.speedup": speedup} if speedup is not None else None)
+            over = parse_settings(settings)
+            if speedup is not None:
+                over["protocol.speedup"] = speedup
+            cfg = load(run_toml, over)
             bar = _Bar(cfg.protocol.duration_days, quiet)
             first = [True]
 

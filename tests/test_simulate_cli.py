@@ -195,3 +195,73 @@ def test_bulge_clearance_is_at_least_the_largest_contact_diameter(tiny):
         cfg.geometry.bulge_clearance = asked
         e = make_engine(cfg, sizes, pos, walls=make_walls(cfg))
         assert e.params[K.P_BCLEAR] == pytest.approx(used)
+
+
+@pytest.mark.parametrize("shape", ["sphere", "box"])
+def test_worst_contact_names_the_icebergs_or_the_wall(tiny, shape):
+    cfg = load(tiny)
+    cfg.particles.shape = shape
+    cfg.numerics.overlap_check = False
+    z_floor = -cfg.geometry.floor_depth
+    # a 20 m iceberg 1 m into the floor, two 30 m icebergs 3 m into each other mid-fjord
+    sizes = np.array([20.0, 30.0, 30.0])
+    r = 0.5 * sizes if shape == "box" else (3 * sizes**3 / (4 * np.pi)) ** (1 / 3)
+    pos = np.array(
+        [[60.0, 125.0, z_floor + r[0] - 1.0], [150.0, 125.0, -50.0], [150.0 + 2 * r[1] - 3.0, 125.0, -50.0]]
+    )
+    e = make_engine(cfg, sizes, pos, walls=make_walls(cfg))
+    e.step(1)
+    overlap, where = e.worst_contact()
+    assert overlap == pytest.approx(3.0 / r[1], rel=0.01) == e.max_overlap()
+    assert where.startswith("between icebergs 1 (30.0 m, at x 150 y 125 z -50) and 2 (30.0 m"), where
+    e.pos[2, 0] += 2.5  # the pair is now 0.5 m apart, the floor contact 1 m deep
+    e.step(1)
+    overlap, where = e.worst_contact()
+    assert overlap == pytest.approx(1.0 / r[0], rel=0.03) == e.max_overlap()  # it rose over 2 steps
+    assert where.startswith("between iceberg 0 (20.0 m") and where.endswith("and the floor"), where
+
+
+def test_a_tripped_guard_names_the_contact_and_keeps_the_last_snapshot(tiny, tmp_path):
+    """The guard stops with one line that names the contact, the run file keeps its last good
+    snapshot, and ``--resume --set`` continues from it with changed settings (here the guard and a
+    longer push)."""
+    part = tmp_path / "part.nc"
+
+    class Stop(Exception):
+        pass
+
+    def stop(phase, days, total):
+        if phase == "push" and days > 0.3:
+            raise Stop
+
+    run = Run(load(tiny), writer=lambda r: write_run(part, r), progress=stop)
+    with pytest.raises(Stop):
+        run.run()
+    t_restart = read_run(part)["restart"]["time"]
+    strict = ["--set", "numerics.max_overlap_fraction=1e-4", "--set", "numerics.overlap_check=false"]
+    res = CliRunner().invoke(simulate, ["--resume", str(part), *strict])
+    assert res.exit_code == 1 and "Traceback" not in res.output
+    errors = [line for line in res.output.splitlines() if line.startswith("Error")]
+    assert len(errors) == 1 and "contact overlap" in errors[0] and "between iceberg" in errors[0], res.output
+    rec = read_run(part)
+    assert rec["status"].startswith("failed: contact overlap") and rec["restart"]["time"] == t_restart
+    assert rec["config"]["numerics"]["max_overlap_fraction"] == 1e-4
+
+    more = ["--set", "numerics.max_overlap_fraction=0.8", "--set", "numerics.overlap_check=true"]
+    more += ["--set", "protocol.duration_days=1.25"]
+    res = CliRunner().invoke(simulate, ["--resume", str(part), *more, "--json"])
+    assert res.exit_code == 0, res.output
+    rec = read_run(part)
+    assert rec["status"] == "complete" and rec["config"]["protocol"]["duration_days"] == 1.25
+    assert np.nanmax(rec["series"]["days"]) == pytest.approx(1.25, abs=0.06)
+    # a finished run continues when its push is made longer
+    res = CliRunner().invoke(simulate, ["--resume", str(part), "--set", "protocol.duration_days=1.5"])
+    assert res.exit_code == 0, res.output
+    assert np.nanmax(read_run(part)["series"]["days"]) == pytest.approx(1.5, abs=0.06)
+    for bad, message in (
+        ("particles.count=5", "[particles] cannot change in a resumed run"),
+        ("protocol.duration_days", "expected SECTION.KEY=VALUE"),
+        ("protocol.colour=1", "unknown key 'colour' in [protocol]"),
+    ):
+        res = CliRunner().invoke(simulate, ["--resume", str(part), "--set", bad])
+        assert res.exit_code != 0 and message in res.output and "Traceback" not in res.output, res.output

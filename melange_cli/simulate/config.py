@@ -32,6 +32,7 @@ from __future__ import annotations
 import copy
 import math
 import tomllib
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
@@ -304,6 +305,32 @@ def _coerce(v, default, name: str, path):
             raise MelangeError(f"{name} must be a list of numbers, got {v!r}", path)
         return [float(x) for x in v]
     return v
+
+
+# sections that fix the pile itself: a resumed run cannot change them
+RESUME_FIXED = ("run", "particles", "geometry")
+
+
+def parse_settings(items: Sequence[str], resuming: bool = False) -> dict:
+    """``["protocol.duration_days=20", ...]`` -> ``{"protocol.duration_days": 20.0}``.
+
+    A value is read as TOML (number, boolean, quoted string, array), else taken as a plain string.
+    Unknown keys are left to :func:`from_dict`; ``resuming`` refuses the sections that fix the pile.
+    """
+    out = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        sec, dot, name = key.partition(".")
+        if not sep or not dot or not sec or not name:
+            raise MelangeError(f"--set {item!r}: expected SECTION.KEY=VALUE")
+        if resuming and sec in RESUME_FIXED:
+            raise MelangeError(f"--set {key}: [{sec}] cannot change in a resumed run (it fixes the pile)")
+        try:
+            out[key] = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key] = text.strip()
+    return out
 
 
 def load(path: str | Path, overrides: dict | None = None) -> SimConfig:

@@ -103,15 +103,32 @@ class Counters:
     pairs_sum: float = 0.0
     cells: int = 0
     timers: dict = field(
-        default_factory=lambda: dict.fromkeys(
-            ("integrate", "neighbour", "buoyancy", "pair", "body"), 0.0
-        )
+        default_factory=lambda: dict.fromkeys(("integrate", "neighbour", "buoyancy", "pair", "body"), 0.0)
     )
 
 
 # The arrays that make a run restartable bit for bit (positions, velocities, forces, histories).
-RESTART_ARRAYS = ("size", "pos", "vel", "omg", "quat", "rowptr", "pj", "hist", "whist", "bhist",
-                  "bid", "force", "torque", "fb", "tb", "frac")
+# the planes, in the order of kernels.NWALL's wall slots, as guard messages name them
+WALL_NAMES = ("the terminus", "the end wall", "the side wall y = 0", "the side wall y = W", "the floor")
+
+RESTART_ARRAYS = (
+    "size",
+    "pos",
+    "vel",
+    "omg",
+    "quat",
+    "rowptr",
+    "pj",
+    "hist",
+    "whist",
+    "bhist",
+    "bid",
+    "force",
+    "torque",
+    "fb",
+    "tb",
+    "frac",
+)
 
 
 class Engine:
@@ -570,6 +587,42 @@ class Engine:
     def max_overlap(self) -> float:
         """Largest contact overlap as a fraction of the smaller contact radius (box: a/2)."""
         return max(float(self.pstats[:, 0].max()), float(self.bov.max()))
+
+    def worst_contact(self) -> tuple[float, str]:
+        """The largest overlap (as :meth:`max_overlap`) and where it is, for guard messages: the two
+        icebergs, or the iceberg and the walls or bulges it touches, with sizes and places (m)."""
+        ov = K.pair_overlaps(
+            self.pi, self.pj, self.spos, self.srad, self.pos, self.rot, self.size, self.shape == "box"
+        )
+        k = int(np.argmax(ov)) if ov.size else -1
+        b = int(np.argmax(self.bov))
+
+        def where(i: int) -> str:
+            x, y, z = self.pos[i]
+            return f"{i} ({self.size[i]:.1f} m, at x {x:.0f} y {y:.0f} z {z:.0f})"
+
+        if k >= 0 and ov[k] >= self.bov[b]:
+            i, j = self.sbody[self.pi[k]], self.sbody[self.pj[k]]
+            return float(ov[k]), f"between icebergs {where(i)} and {where(j)}"
+        s0, s1 = self.bstart[b], self.bstart[b + 1]
+        w = self.walls
+        if self.shape == "box":  # the cube's half extent along x, y, z
+            ext = 0.5 * self.size[b] * np.abs(self.rot[b]).sum(1)
+            lo, hi = self.pos[b] - ext, self.pos[b] + ext
+        else:
+            lo = (self.spos[s0:s1] - self.srad[s0:s1, None]).min(0)
+            hi = (self.spos[s0:s1] + self.srad[s0:s1, None]).max(0)
+        beyond = (
+            w.terminus and lo[0] < w.x_t,
+            w.end and hi[0] > w.x_e,
+            w.side and lo[1] < 0.0,
+            w.side and hi[1] > w.width,
+            w.floor and lo[2] < w.z_floor,
+        )
+        walls = [name for name, on in zip(WALL_NAMES, beyond, strict=True) if on]
+        sides = sorted({int(i) // 100_000_000 for i in self.bid[s0:s1].ravel() if i >= 0})
+        walls += [f"a bulge on the side wall y = {w.width * s:g} m" for s in sides]
+        return float(self.bov[b]), f"between iceberg {where(b)} and {' and '.join(walls) or 'a wall'}"
 
     def n_contacts(self) -> int:
         """Touching sphere pairs (wall contacts excluded), as of the last force call."""

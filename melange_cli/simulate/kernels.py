@@ -661,6 +661,32 @@ def box_pair_forces(pi, pj, pos, rot, size, vel, omg, mass, hist, params, acc, s
         stats[t, 2] = touching
 
 
+@njit(cache=True)
+def pair_overlaps(pi, pj, spos, srad, pos, rot, size, box):
+    """Overlap / smaller radius of every listed pair (0 apart), as the pair kernels measure it: the
+    contact spheres' (``box`` False) or the oriented cubes' (inscribed radius a/2).  Serial; for
+    guard messages, not for the time step."""
+    out = np.zeros(pi.shape[0])
+    for k in range(pi.shape[0]):
+        i = pi[k]
+        j = pj[k]
+        dx = spos[j, 0] - spos[i, 0]
+        dy = spos[j, 1] - spos[i, 1]
+        dz = spos[j, 2] - spos[i, 2]
+        d = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if d >= srad[i] + srad[j]:
+            continue
+        if box:
+            hi = 0.5 * size[i]
+            hj = 0.5 * size[j]
+            res = box_box(pos[i], rot[i], (hi, hi, hi), pos[j], rot[j], (hj, hj, hj))
+            if res[0]:
+                out[k] = res[4] / min(hi, hj)
+        else:
+            out[k] = (srad[i] + srad[j] - d) / min(srad[i], srad[j])
+    return out
+
+
 @njit(cache=True, inline="always")
 def _wall_at(b, cx, cy, cz, nx, ny, nz, delta, rstar, vwx, pos, vel, omg, mass, xi, coef, mu, dt):
     """One contact of body ``b`` with a rigid wall at the point ``c``; ``n`` points from the body
@@ -674,8 +700,24 @@ def _wall_at(b, cx, cy, cz, nx, ny, nz, delta, rstar, vwx, pos, vel, omg, mass, 
     rz = cz - pos[b, 2]
     wx, wy, wz = _cross(omg[b, 0], omg[b, 1], omg[b, 2], rx, ry, rz)
     fx, fy, fz, fn, en, x0, x1, x2 = _contact(
-        nx, ny, nz, delta, rstar, mass[b], vel[b, 0] + wx - vwx, vel[b, 1] + wy, vel[b, 2] + wz,
-        xi[0], xi[1], xi[2], coef[0], coef[1], coef[2], coef[3], mu, dt,
+        nx,
+        ny,
+        nz,
+        delta,
+        rstar,
+        mass[b],
+        vel[b, 0] + wx - vwx,
+        vel[b, 1] + wy,
+        vel[b, 2] + wz,
+        xi[0],
+        xi[1],
+        xi[2],
+        coef[0],
+        coef[1],
+        coef[2],
+        coef[3],
+        mu,
+        dt,
     )
     xi[0] = x0
     xi[1] = x1

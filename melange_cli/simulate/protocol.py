@@ -418,7 +418,7 @@ class Run:
         ov = e.max_overlap()
         if ov > n.max_overlap_fraction:
             raise GuardTripped(
-                f"contact overlap {ov:.2f} x radius > max_overlap_fraction "
+                f"contact overlap {ov:.2f} x radius {e.worst_contact()[1]} > max_overlap_fraction "
                 f"{n.max_overlap_fraction:g} at t = {e.time:.1f} s (contacts too soft or dt too large)"
             )
         return vmax
@@ -797,7 +797,7 @@ class Run:
         cfgd = rec["config"]
         for key, val in (overrides or {}).items():
             sec, k = key.split(".")
-            cfgd[sec][k] = val
+            cfgd.setdefault(sec, {})[k] = val
         cfg = from_dict(cfgd)
         run = cls(cfg, writer=writer, progress=progress)
         rs = rec["restart"]
@@ -811,6 +811,8 @@ class Run:
         run._facc = np.asarray(st.get("facc", [0.0] * 4), float)
         run._nacc = int(st.get("nacc", 0))
         run.st["status"] = "running"
+        if st["phase"] == "done" and run.days < cfg.protocol.duration_days - 1e-9:
+            st["phase"] = "push"  # a longer protocol.duration_days extends a finished run
         cnt = json.loads(rs["counters"])
         for k, v in cnt.items():
             if k == "timers":
