@@ -265,3 +265,14 @@ def test_a_tripped_guard_names_the_contact_and_keeps_the_last_snapshot(tiny, tmp
     ):
         res = CliRunner().invoke(simulate, ["--resume", str(part), "--set", bad])
         assert res.exit_code != 0 and message in res.output and "Traceback" not in res.output, res.output
+
+
+@pytest.mark.parametrize("moving, hint", [(0.5, "batch 1 was still moving at 0.5 m/s"), (0.0, "; deepen")])
+def test_a_batch_below_the_floor_says_whether_the_last_one_had_settled(tiny, moving, hint):
+    run = Run(load(tiny))
+    run._place_next_batch()
+    run.engine.pos[:, 2] -= 250.0  # batch 1 still deep (rising) near the 300 m floor
+    run.st["moving"] = moving
+    with pytest.raises(MelangeError, match="batch 2 does not fit above the floor") as err:
+        run._place_next_batch()
+    assert hint in str(err.value)

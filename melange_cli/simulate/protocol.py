@@ -378,9 +378,17 @@ class Run:
                 z0 = min(z0, float(np.min(e.pos[:, 2] - e.half_height())) - pr.deposit_height)
         pos = place_batch(self.cfg, sizes, z0, rng, downward=pr.deposit == "rise")
         if pos[:, 2].min() - 0.55 * contact_extent(self.cfg, sizes).max() < -self.cfg.geometry.floor_depth:
+            moving = self.st.get("moving", 0.0)
+            hint = (
+                f"batch {k} was still moving at {moving:.2g} m/s when protocol.batch_time_max "
+                f"({pr.batch_time_max:g} s) ran out: raise it (on --resume: --set "
+                "protocol.batch_time_max=...) or deepen geometry.floor_depth"
+                if moving >= pr.settle_speed
+                else "deepen geometry.floor_depth"
+            )
             raise MelangeError(
                 f"batch {k + 1} does not fit above the floor ({self.cfg.geometry.floor_depth:g} m "
-                f"deep) when deposited from z = {z0:.0f} m; deepen geometry.floor_depth"
+                f"deep) when deposited from z = {z0:.0f} m; {hint}"
             )
         quat = (
             random_quaternions(sizes.size, rng)
@@ -536,6 +544,12 @@ class Run:
                                 tph,
                                 vmax,
                             )
+                            self.st["moving"] = vmax
+                            if vmax >= pr.settle_speed:
+                                self.warnings.append(
+                                    f"batch {self.st['placed']} still moved at {vmax:.2g} m/s when "
+                                    f"protocol.batch_time_max ({pr.batch_time_max:g} s) ran out"
+                                )
                             if self.st["placed"] < pr.batches:
                                 self._snapshot()
                                 self._place_next_batch()
