@@ -174,8 +174,7 @@ def _segments_midpoint(p1x, p1y, p1z, d1x, d1y, d1z, h1, p2x, p2y, p2z, d2x, d2y
     )
 
 
-@njit(cache=True)
-def box_box(ca, Ra, ea, cb, Rb, eb):
+def _box_box(ca, Ra, ea, cb, Rb, eb):
     """Contact of box a and box b.
 
     Returns ``(touch, nx, ny, nz, delta, px, py, pz, s15, s25, l2)``: whether they overlap, the unit
@@ -295,6 +294,13 @@ def box_box(ca, Ra, ea, cb, Rb, eb):
         s25 = s15 * delta
         l2 = 0.0
     return True, nx, ny, nz, delta, px, py, pz, s15, s25, l2
+
+
+# the same function twice: called (bulges, inside the parallel body loop, where numba's parfor pass
+# cannot take it inlined) and inlined into the serial loop over a chunk of pairs, where inlining
+# spares the call's array views (measured 1.3-2x on the pair loop)
+box_box = njit(cache=True)(_box_box)
+box_box_inline = njit(cache=True, inline="always")(_box_box)
 
 
 @njit(cache=True, inline="always")

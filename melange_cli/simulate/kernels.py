@@ -38,15 +38,26 @@ exactly the capped force).  The normal force is never attractive.
 
 from __future__ import annotations
 
+import hashlib
 import math
+from pathlib import Path
 
+import numba
 import numpy as np
 from llvmlite import ir
 from numba import njit, prange, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from .boxgeom import box_box, box_plane, hertz_overlap, patch_damping, quat_matrix
+from .boxgeom import box_box, box_box_inline, box_plane, hertz_overlap, patch_damping, quat_matrix
+
+# numba's on-disk cache checks only the kernel's own file, so an edit of boxgeom.py alone would leave
+# these kernels running the boxgeom they were compiled with.  While this module's kernels are
+# defined, the cache lives in a directory named by the digest of both files.
+_HERE = Path(__file__).parent
+_DIGEST = hashlib.sha1(b"".join((_HERE / f).read_bytes() for f in ("kernels.py", "boxgeom.py"))).hexdigest()
+_CACHE_DIR_BEFORE = numba.config.CACHE_DIR
+numba.config.CACHE_DIR = str(Path(_CACHE_DIR_BEFORE or _HERE / "__pycache__") / f"kernels-{_DIGEST[:12]}")
 
 # ---------------------------------------------------------------- parameter vector indices
 P_DT = 0
@@ -576,89 +587,94 @@ def box_pair_forces(pi, pj, pos, rot, size, vel, omg, mass, hist, params, acc, s
     Forces and torques go to ``acc`` per chunk as in :func:`pair_forces`; ``stats`` receives the
     largest overlap / smaller inscribed radius, the elastic energy (J) and the touching pairs.
     """
+    nchunk = acc.shape[0]
+    for t in prange(nchunk):
+        _box_pair_chunk(t, nchunk, pi, pj, pos, rot, size, vel, omg, mass, hist, params, acc[t], stats)
+
+
+@njit(cache=True, error_model="numpy", fastmath=FMA)
+def _box_pair_chunk(t, nchunk, pi, pj, pos, rot, size, vel, omg, mass, hist, params, a, stats):
+    """The pairs of chunk ``t`` of :func:`box_pair_forces` (serial, so the box test is inlined)."""
     dt = params[P_DT]
     estar = params[P_ESTAR]
     ktc, cnc, ctc = _coefficients(estar, params[P_GSTAR], params[P_BETA])
     mu = params[P_MU_P]
-    nchunk = acc.shape[0]
     npair = pi.shape[0]
     bound = 0.5 * math.sqrt(3.0)
-    for t in prange(nchunk):
-        a = acc[t]
-        omax = 0.0
-        energy = 0.0
-        touching = 0.0
-        for k in range(npair * t // nchunk, npair * (t + 1) // nchunk):
-            i = pi[k]
-            j = pj[k]
-            dx = pos[j, 0] - pos[i, 0]
-            dy = pos[j, 1] - pos[i, 1]
-            dz = pos[j, 2] - pos[i, 2]
-            reach = bound * (size[i] + size[j])
-            touch = False
-            if dx * dx + dy * dy + dz * dz < reach * reach:
-                hi = 0.5 * size[i]
-                hj = 0.5 * size[j]
-                touch, nx, ny, nz, delta, cx, cy, cz, s15, s25, l2 = box_box(
-                    pos[i], rot[i], (hi, hi, hi), pos[j], rot[j], (hj, hj, hj)
-                )
-            if not touch:
-                hist[k, 0] = 0.0
-                hist[k, 1] = 0.0
-                hist[k, 2] = 0.0
-                continue
-            rix = cx - pos[i, 0]
-            riy = cy - pos[i, 1]
-            riz = cz - pos[i, 2]
-            rjx = cx - pos[j, 0]
-            rjy = cy - pos[j, 1]
-            rjz = cz - pos[j, 2]
-            wix, wiy, wiz = _cross(omg[i, 0], omg[i, 1], omg[i, 2], rix, riy, riz)
-            wjx, wjy, wjz = _cross(omg[j, 0], omg[j, 1], omg[j, 2], rjx, rjy, rjz)
-            rstar = hi * hj / (hi + hj)
-            mstar = mass[i] * mass[j] / (mass[i] + mass[j])
-            d_eff, e_fac = hertz_overlap(s15, s25)
-            fx, fy, fz, fn, en, x0, x1, x2 = _contact(
-                nx, ny, nz, d_eff, rstar, mstar,
-                vel[i, 0] + wix - vel[j, 0] - wjx, vel[i, 1] + wiy - vel[j, 1] - wjy,
-                vel[i, 2] + wiz - vel[j, 2] - wjz,
-                hist[k, 0], hist[k, 1], hist[k, 2], estar, ktc, cnc, ctc, mu, dt,
+    omax = 0.0
+    energy = 0.0
+    touching = 0.0
+    for k in range(npair * t // nchunk, npair * (t + 1) // nchunk):
+        i = pi[k]
+        j = pj[k]
+        dx = pos[j, 0] - pos[i, 0]
+        dy = pos[j, 1] - pos[i, 1]
+        dz = pos[j, 2] - pos[i, 2]
+        reach = bound * (size[i] + size[j])
+        touch = False
+        if dx * dx + dy * dy + dz * dz < reach * reach:
+            hi = 0.5 * size[i]
+            hj = 0.5 * size[j]
+            touch, nx, ny, nz, delta, cx, cy, cz, s15, s25, l2 = box_box_inline(
+                pos[i], rot[i], (hi, hi, hi), pos[j], rot[j], (hj, hj, hj)
+            )
+        if not touch:
+            hist[k, 0] = 0.0
+            hist[k, 1] = 0.0
+            hist[k, 2] = 0.0
+            continue
+        rix = cx - pos[i, 0]
+        riy = cy - pos[i, 1]
+        riz = cz - pos[i, 2]
+        rjx = cx - pos[j, 0]
+        rjy = cy - pos[j, 1]
+        rjz = cz - pos[j, 2]
+        wix, wiy, wiz = _cross(omg[i, 0], omg[i, 1], omg[i, 2], rix, riy, riz)
+        wjx, wjy, wjz = _cross(omg[j, 0], omg[j, 1], omg[j, 2], rjx, rjy, rjz)
+        rstar = hi * hj / (hi + hj)
+        mstar = mass[i] * mass[j] / (mass[i] + mass[j])
+        d_eff, e_fac = hertz_overlap(s15, s25)
+        fx, fy, fz, fn, en, x0, x1, x2 = _contact(
+            nx, ny, nz, d_eff, rstar, mstar,
+            vel[i, 0] + wix - vel[j, 0] - wjx, vel[i, 1] + wiy - vel[j, 1] - wjy,
+            vel[i, 2] + wiz - vel[j, 2] - wjz,
+            hist[k, 0], hist[k, 1], hist[k, 2], estar, ktc, cnc, ctc, mu, dt,
+        )  # fmt: skip
+        hist[k, 0] = x0
+        hist[k, 1] = x1
+        hist[k, 2] = x2
+        tix, tiy, tiz = _cross(rix, riy, riz, fx, fy, fz)
+        tjx, tjy, tjz = _cross(rjx, rjy, rjz, fx, fy, fz)
+        if l2 > 0.0:  # a face: its points' dashpots resist rocking and twisting (equal, opposite)
+            root = math.sqrt(mstar * math.sqrt(rstar * d_eff))
+            px_, py_, pz_ = patch_damping(
+                omg[i, 0] - omg[j, 0], omg[i, 1] - omg[j, 1], omg[i, 2] - omg[j, 2], nx, ny, nz, l2,
+                cnc * root, ctc * root,
             )  # fmt: skip
-            hist[k, 0] = x0
-            hist[k, 1] = x1
-            hist[k, 2] = x2
-            tix, tiy, tiz = _cross(rix, riy, riz, fx, fy, fz)
-            tjx, tjy, tjz = _cross(rjx, rjy, rjz, fx, fy, fz)
-            if l2 > 0.0:  # a face: its points' dashpots resist rocking and twisting (equal, opposite)
-                root = math.sqrt(mstar * math.sqrt(rstar * d_eff))
-                px_, py_, pz_ = patch_damping(
-                    omg[i, 0] - omg[j, 0], omg[i, 1] - omg[j, 1], omg[i, 2] - omg[j, 2], nx, ny, nz, l2,
-                    cnc * root, ctc * root,
-                )  # fmt: skip
-                tix += px_
-                tiy += py_
-                tiz += pz_
-                tjx += px_
-                tjy += py_
-                tjz += pz_
-            a[i, 0] += fx
-            a[i, 1] += fy
-            a[i, 2] += fz
-            a[i, 3] += tix
-            a[i, 4] += tiy
-            a[i, 5] += tiz
-            a[j, 0] -= fx
-            a[j, 1] -= fy
-            a[j, 2] -= fz
-            a[j, 3] -= tjx
-            a[j, 4] -= tjy
-            a[j, 5] -= tjz
-            omax = max(omax, delta / min(hi, hj))
-            energy += 8.0 / 15.0 * estar * math.sqrt(rstar) * e_fac
-            touching += 1.0
-        stats[t, 0] = omax
-        stats[t, 1] = energy
-        stats[t, 2] = touching
+            tix += px_
+            tiy += py_
+            tiz += pz_
+            tjx += px_
+            tjy += py_
+            tjz += pz_
+        a[i, 0] += fx
+        a[i, 1] += fy
+        a[i, 2] += fz
+        a[i, 3] += tix
+        a[i, 4] += tiy
+        a[i, 5] += tiz
+        a[j, 0] -= fx
+        a[j, 1] -= fy
+        a[j, 2] -= fz
+        a[j, 3] -= tjx
+        a[j, 4] -= tjy
+        a[j, 5] -= tjz
+        omax = max(omax, delta / min(hi, hj))
+        energy += 8.0 / 15.0 * estar * math.sqrt(rstar) * e_fac
+        touching += 1.0
+    stats[t, 0] = omax
+    stats[t, 1] = energy
+    stats[t, 2] = touching
 
 
 @njit(cache=True)
@@ -1510,3 +1526,6 @@ def advance(
         )  # fmt: skip
         cycles[4] += _cycles() - c0
     return nsteps, False
+
+
+numba.config.CACHE_DIR = _CACHE_DIR_BEFORE
