@@ -140,3 +140,19 @@ def test_patch_damping_resists_rocking_and_twisting_and_only_dissipates():
         w, m = rng.normal(size=3), rng.normal(size=3)
         m /= np.linalg.norm(m)
         assert np.dot(B.patch_damping(*w, *m, 5.0, 1.0, 2.0), w) <= 0.0
+
+
+def test_the_kernels_cache_follows_boxgeom():
+    """numba checks a cached kernel against its own file only; kernels.py's cache directory is named
+    by the digest of kernels.py and boxgeom.py, so an edit of either recompiles the kernels."""
+    import hashlib
+    from pathlib import Path
+
+    import numba
+
+    from melange_cli.simulate import kernels as K
+
+    here = Path(K.__file__).parent
+    digest = hashlib.sha1(b"".join((here / f).read_bytes() for f in ("kernels.py", "boxgeom.py"))).hexdigest()
+    assert f"kernels-{digest[:12]}" in K.box_pair_forces._cache._cache_path
+    assert f"kernels-{digest[:12]}" not in str(numba.config.CACHE_DIR)  # restored for other modules
