@@ -20,40 +20,11 @@ from .config import PHI0, RHO_I, RHO_W, Z0_ERROR_M, Ranged, TerminusConfig
 from .errors import MelangeError
 
 COLUMNS = (
-    "terminus_id",
-    "terminus_name",
-    "region",
-    "strip_id",
-    "sensor",
-    "acquisition_time",
-    "time_source",
-    "state",
-    "state_detail",
-    "offset_m",
-    "offset_std_m",
-    "offset_nmad_m",
-    "n_samples",
-    "geoid_m",
-    "tide_m",
-    "sea_level_peak_m",
-    "sea_level_ok",
-    "z0_m",
-    "z0_spread_m",
-    "h0_m",
-    "h0_low_m",
-    "h0_high_m",
-    "fw_n_per_m",
-    "fw_low_n_per_m",
-    "fw_high_n_per_m",
-    "method",
-    "n_points",
-    "status",
-    "reason",
-    "run_time_s",
-    "version",
-    "strip",
-    "bitmask",
-    "records",
+    "terminus_id", "terminus_name", "region", "strip_id", "sensor", "acquisition_time",
+    "time_source", "state", "state_detail", "offset_m", "offset_std_m", "offset_nmad_m",
+    "n_samples", "geoid_m", "tide_m", "sea_level_peak_m", "sea_level_ok", "z0_m", "z0_spread_m",
+    "h0_m", "h0_low_m", "h0_high_m", "fw_n_per_m", "fw_low_n_per_m", "fw_high_n_per_m", "method",
+    "n_points", "status", "reason", "run_time_s", "version", "strip", "bitmask", "records",
 )
 STRIP_GLOB = "*_dem.tif"
 
@@ -90,15 +61,9 @@ def _empty_row(cfg: TerminusConfig, strip: Path) -> dict:
 
     name = parse_strip_name(strip)
     row = dict.fromkeys(COLUMNS)
-    row.update(
-        terminus_id=cfg.id,
-        terminus_name=cfg.name,
-        region=cfg.region,
-        strip_id=name.strip_id if name else strip.stem,
-        sensor=name.sensor if name else None,
-        strip=str(strip),
-        version=__version__,
-    )
+    row.update(terminus_id=cfg.id, terminus_name=cfg.name, region=cfg.region,
+               strip_id=name.strip_id if name else strip.stem,
+               sensor=name.sensor if name else None, strip=str(strip), version=__version__)
     return row
 
 
@@ -109,12 +74,8 @@ def _pick_mosaic(cfg: TerminusConfig, rock_bounds) -> str:
     for m in cfg.mosaic:
         with open_raster(m, "mosaic") as src:
             b = raster_bounds(src)
-        if (
-            b[0] <= rock_bounds[0]
-            and b[1] <= rock_bounds[1]
-            and b[2] >= rock_bounds[2]
-            and b[3] >= rock_bounds[3]
-        ):
+        if b[0] <= rock_bounds[0] and b[1] <= rock_bounds[1] and b[2] >= rock_bounds[2] \
+                and b[3] >= rock_bounds[3]:
             return m
     return cfg.mosaic[0]
 
@@ -128,7 +89,8 @@ def fill_row(row: dict, reg: dict | None, prof: dict, thick: dict, force: dict) 
     return row
 
 
-def run_report(directory: str, output: str, truth: str | None = None, overwrite: bool = False) -> dict:
+def run_report(directory: str, output: str, truth: str | None = None,
+               overwrite: bool = False) -> dict:
     """One catalog row from a folder holding registration.json, profile.nc, thickness.json and
     force.json (as `make demo` writes), with truth_* and error_* columns from a truth.json."""
     import pandas as pd
@@ -139,17 +101,14 @@ def run_report(directory: str, output: str, truth: str | None = None, overwrite:
     records.check_output(output, overwrite)
     d = Path(directory)
     reg_path = d / "registration.json"
-    reg = records.read_json(reg_path, ("offset_m",), "registration record") if reg_path.exists() else None
+    reg = (records.read_json(reg_path, ("offset_m",), "registration record")
+           if reg_path.exists() else None)
     prof = records.read_netcdf_attrs(d / "profile.nc", ("z0_m",))
     thick = records.read_json(d / "thickness.json", ("h0_m",), "thickness record")
     force = records.read_json(d / "force.json", ("fw_n_per_m",), "force record")
     row = dict.fromkeys(COLUMNS)
-    row.update(
-        strip=(reg or {}).get("strip"),
-        strip_id=(reg or {}).get("strip_id"),
-        version=__version__,
-        records=str(d),
-    )
+    row.update(strip=(reg or {}).get("strip"), strip_id=(reg or {}).get("strip_id"),
+               version=__version__, records=str(d))
     fill_row(row, reg, prof, thick, force)
     if truth:
         t = records.read_json(truth, ("z0_m",), "truth file")
@@ -162,13 +121,8 @@ def run_report(directory: str, output: str, truth: str | None = None, overwrite:
     return row
 
 
-def process_strip(
-    strip: str | Path,
-    cfg: TerminusConfig,
-    records_root: str | Path,
-    positions: Positions | None = None,
-    overwrite: bool = False,
-) -> dict:
+def process_strip(strip: str | Path, cfg: TerminusConfig, records_root: str | Path,
+                  positions: Positions | None = None, overwrite: bool = False) -> dict:
     """Run the four steps on one strip and return its catalog row; never raises for bad input.
 
     Records go to ``records_root/<strip_id>/``; a MelangeError becomes a ``failed`` row with the
@@ -202,51 +156,22 @@ def process_strip(
         rock_bounds = np.array([f.geometry.bounds for f in read_lines(cfg.rock)])
         mosaic = _pick_mosaic(cfg, (*rock_bounds[:, :2].min(0), *rock_bounds[:, 2:].max(0)))
         reg = run_register(
-            str(strip),
-            mosaic,
-            cfg.rock,
-            cfg.fjord,
-            str(out / "registration.json"),
-            geoid=cfg.geoid,
-            geoid_height=cfg.geoid_height,
-            tide=cfg.tide,
-            tide_height=cfg.tide_height,
-            overwrite=overwrite,
-            **cfg.register,
-        )
+            str(strip), mosaic, cfg.rock, cfg.fjord, str(out / "registration.json"),
+            geoid=cfg.geoid, geoid_height=cfg.geoid_height, tide=cfg.tide,
+            tide_height=cfg.tide_height, overwrite=overwrite, **cfg.register)
         pr = dict(cfg.profile)
         prof = run_profile(
-            str(strip),
-            cfg.terminus,
-            cfg.fjord,
-            cfg.seaward,
-            str(out / "profile.nc"),
-            registration=str(out / "registration.json"),
-            terminus_where=cfg.terminus_where,
-            plot=str(out / "profile.png"),
-            overwrite=overwrite,
-            **pr,
-        )
+            str(strip), cfg.terminus, cfg.fjord, cfg.seaward, str(out / "profile.nc"),
+            registration=str(out / "registration.json"), terminus_where=cfg.terminus_where,
+            plot=str(out / "profile.png"), overwrite=overwrite, **pr)
         ph = cfg.physics
         rho_i, rho_w = _ranged(ph, "rho_i", RHO_I), _ranged(ph, "rho_w", RHO_W)
-        th = run_thickness(
-            str(out / "profile.nc"),
-            None,
-            str(out / "thickness.json"),
-            z0_error=ph.get("z0_error", Z0_ERROR_M),
-            rho_i=rho_i,
-            rho_w=rho_w,
-            overwrite=overwrite,
-        )
-        fo = run_force(
-            str(out / "thickness.json"),
-            None,
-            None,
-            str(out / "force.json"),
-            phi0=_ranged(ph, "phi0", PHI0),
-            method=ph.get("method", "interval"),
-            overwrite=overwrite,
-        )
+        th = run_thickness(str(out / "profile.nc"), None, str(out / "thickness.json"),
+                           z0_error=ph.get("z0_error", Z0_ERROR_M), rho_i=rho_i, rho_w=rho_w,
+                           overwrite=overwrite)
+        fo = run_force(str(out / "thickness.json"), None, None, str(out / "force.json"),
+                       phi0=_ranged(ph, "phi0", PHI0), method=ph.get("method", "interval"),
+                       overwrite=overwrite)
         fill_row(row, reg, prof, th, fo)
         if positions is not None:
             when = parse_time(reg["acquisition_time"])
@@ -291,7 +216,8 @@ def load_positions(cfg: TerminusConfig) -> Positions | None:
 
 
 def _sort_rows(rows: list[dict]) -> list[dict]:
-    return sorted(rows, key=lambda r: (str(r.get("acquisition_time") or ""), r["strip_id"], r["strip"]))
+    return sorted(rows, key=lambda r: (str(r.get("acquisition_time") or ""), r["strip_id"],
+                                       r["strip"]))
 
 
 def write_catalog(path: str | Path, rows: list[dict]) -> None:
@@ -386,7 +312,8 @@ def _run_processes(todo, jobs, args, finished) -> None:
     # forking this process could inherit GDAL or numba/OpenMP threads.
     if "forkserver" in mp.get_all_start_methods():
         ctx = mp.get_context("forkserver")
-        ctx.set_forkserver_preload(["melange_cli.steps", "melange_cli.profile", "melange_cli.catalog"])
+        ctx.set_forkserver_preload(["melange_cli.steps", "melange_cli.profile",
+                                    "melange_cli.catalog"])
     else:
         ctx = mp.get_context("spawn")
     with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:

@@ -70,12 +70,12 @@ def classify(
     pw = p[inside][order]
     n = int(pw.size)
     if n < min_samples:
-        return State(
-            "unknown", n, float("nan"), f"{n} positions within ±{window_days / 2:g} days (need {min_samples})"
-        )
+        return State("unknown", n, float("nan"),
+                     f"{n} positions within ±{window_days / 2:g} days (need {min_samples})")
     change = float(pw[-1] - pw[0])
     if rule == "net":
-        state = "advance" if change > tolerance_m else "retreat" if change < -tolerance_m else "stationary"
+        state = ("advance" if change > tolerance_m else "retreat" if change < -tolerance_m
+                 else "stationary")
         return State(state, n, change, f"net {change:+.0f} m over {n} positions")
     steps = np.diff(pw)
     moving = steps[np.abs(steps) > tolerance_m]
@@ -87,13 +87,9 @@ def classify(
         state = "retreat"
     else:
         state = "alternating"
-    return State(
-        state,
-        n,
-        change,
-        f"{int((moving > 0).sum())} advancing and {int((moving < 0).sum())} retreating "
-        f"steps over {n} positions, net {change:+.0f} m",
-    )
+    return State(state, n, change,
+                 f"{int((moving > 0).sum())} advancing and {int((moving < 0).sum())} retreating "
+                 f"steps over {n} positions, net {change:+.0f} m")
 
 
 def positions_from_lines(lines: list, flowline) -> np.ndarray:

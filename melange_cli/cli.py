@@ -95,86 +95,34 @@ def cli(ctx, verbose, quiet):
 # --------------------------------------------------------------------------- register
 @cli.command()
 @click.argument("strip", type=click.Path(dir_okay=False))
-@click.option(
-    "--mosaic",
-    type=click.Path(dir_okay=False),
-    help="Reference mosaic DEM (ellipsoidal heights, m), e.g. an ArcticDEM mosaic tile. "
-    "Required for a strip; optional for a point cloud (offset 0, 'not registered').",
-)
-@click.option(
-    "--rock",
-    type=click.Path(dir_okay=False),
-    help="Line segments on stable bedrock (GeoJSON/GeoPackage/shapefile, any CRS).",
-)
-@click.option(
-    "--fjord",
-    type=click.Path(dir_okay=False),
-    help="Fjord polygon (vector file, any CRS); required for a strip.",
-)
-@click.option(
-    "--geoid",
-    type=click.Path(dir_okay=False),
-    help="Geoid grid N (m; GeoTIFF or netCDF, any CRS, sampled bilinearly).",
-)
+@click.option("--mosaic", type=click.Path(dir_okay=False),
+              help="Reference mosaic DEM (ellipsoidal heights, m), e.g. an ArcticDEM mosaic tile. "
+                   "Required for a strip; optional for a point cloud (offset 0, 'not registered').")
+@click.option("--rock", type=click.Path(dir_okay=False),
+              help="Line segments on stable bedrock (GeoJSON/GeoPackage/shapefile, any CRS).")
+@click.option("--fjord", type=click.Path(dir_okay=False),
+              help="Fjord polygon (vector file, any CRS); required for a strip.")
+@click.option("--geoid", type=click.Path(dir_okay=False),
+              help="Geoid grid N (m; GeoTIFF or netCDF, any CRS, sampled bilinearly).")
 @click.option("--geoid-height", type=float, metavar="M", help="Constant geoid height N (m).")
-@click.option(
-    "--tide",
-    type=click.Path(dir_okay=False),
-    help="Tide CSV with columns time (UTC ISO 8601), tide_m (m); interpolated linearly.",
-)
+@click.option("--tide", type=click.Path(dir_okay=False),
+              help="Tide CSV with columns time (UTC ISO 8601), tide_m (m); interpolated linearly.")
 @click.option("--tide-height", type=float, metavar="M", help="Constant tide (m).")
-@click.option(
-    "--time",
-    "time_",
-    metavar="ISO8601",
-    help="Acquisition time (UTC) [default: the date in the SETSM name, 12:00 UTC].",
-)
-@click.option(
-    "--stat",
-    type=click.Choice(["mean", "median"]),
-    default="mean",
-    show_default=True,
-    help="Statistic of mosaic − strip along the segments.",
-)
-@click.option(
-    "--min-samples",
-    type=click.IntRange(1),
-    default=30,
-    show_default=True,
-    help="Fewest valid samples a segment needs to count.",
-)
-@click.option(
-    "--write-dem",
-    type=click.Path(dir_okay=False),
-    help="Also write the corrected DEM (m above sea level) over the fjord window.",
-)
+@click.option("--time", "time_", metavar="ISO8601",
+              help="Acquisition time (UTC) [default: the date in the SETSM name, 12:00 UTC].")
+@click.option("--stat", type=click.Choice(["mean", "median"]), default="mean", show_default=True,
+              help="Statistic of mosaic − strip along the segments.")
+@click.option("--min-samples", type=click.IntRange(1), default=30, show_default=True,
+              help="Fewest valid samples a segment needs to count.")
+@click.option("--write-dem", type=click.Path(dir_okay=False),
+              help="Also write the corrected DEM (m above sea level) over the fjord window.")
 @point_source_options
 @output_opt("JSON")
 @overwrite_opt
 @json_opt
-def register(
-    strip,
-    mosaic,
-    rock,
-    fjord,
-    geoid,
-    geoid_height,
-    tide,
-    tide_height,
-    time_,
-    stat,
-    min_samples,
-    write_dem,
-    src_crs,
-    band,
-    beams,
-    use_granule_geoid,
-    use_granule_tide,
-    chunk_size,
-    output,
-    overwrite,
-    as_json,
-):
+def register(strip, mosaic, rock, fjord, geoid, geoid_height, tide, tide_height, time_, stat,
+             min_samples, write_dem, src_crs, band, beams, use_granule_geoid, use_granule_tide,
+             chunk_size, output, overwrite, as_json):
     """Register STRIP vertically to a mosaic on bedrock, then geoid, tide and a sea-level check.
 
     STRIP is a DEM strip (GeoTIFF) or a point cloud (LAS/LAZ, CSV/XYZ x,y,z[,time], ATL06 HDF5);
@@ -204,48 +152,23 @@ def register(
     if detect_kind(strip) == "raster":
         from .steps import run_register
 
-        missing = [n for n, v in (("--mosaic", mosaic), ("--rock", rock), ("--fjord", fjord)) if v is None]
+        missing = [n for n, v in (("--mosaic", mosaic), ("--rock", rock), ("--fjord", fjord))
+                   if v is None]
         if missing:
             raise click.UsageError(f"a strip needs {', '.join(missing)}")
-        rec = run_register(
-            strip,
-            mosaic,
-            rock,
-            fjord,
-            output,
-            geoid=geoid,
-            geoid_height=geoid_height,
-            tide=tide,
-            tide_height=tide_height,
-            time=time_,
-            stat=stat,
-            write_dem=write_dem,
-            overwrite=overwrite,
-            min_samples=min_samples,
-        )
+        rec = run_register(strip, mosaic, rock, fjord, output, geoid=geoid,
+                           geoid_height=geoid_height, tide=tide, tide_height=tide_height,
+                           time=time_, stat=stat, write_dem=write_dem, overwrite=overwrite,
+                           min_samples=min_samples)
     else:
         from .steps_points import run_register_points
 
-        rec = run_register_points(
-            strip,
-            output,
-            geoid=geoid,
-            geoid_height=geoid_height,
-            tide=tide,
-            tide_height=tide_height,
-            time=time_,
-            mosaic=mosaic,
-            rock=rock,
-            fjord=fjord,
-            src_crs=src_crs,
-            overwrite=overwrite,
-            stat=stat,
-            min_samples=min_samples,
-            beams=beams,
-            use_granule_geoid=use_granule_geoid,
-            use_granule_tide=use_granule_tide,
-            chunk_size=chunk_size,
-        )
+        rec = run_register_points(strip, output, geoid=geoid, geoid_height=geoid_height, tide=tide,
+                                  tide_height=tide_height, time=time_, mosaic=mosaic, rock=rock,
+                                  fjord=fjord, src_crs=src_crs, overwrite=overwrite, stat=stat,
+                                  min_samples=min_samples, beams=beams,
+                                  use_granule_geoid=use_granule_geoid,
+                                  use_granule_tide=use_granule_tide, chunk_size=chunk_size)
     _emit({k: v for k, v in rec.items() if k not in ("geoid_grid", "provenance")}, as_json)
     if rec["status"] != "ok":
         log.warning("%s: %s", strip, rec["reason"])
@@ -254,105 +177,44 @@ def register(
 # --------------------------------------------------------------------------- profile
 @cli.command()
 @click.argument("source", type=click.Path(dir_okay=False))
-@click.option(
-    "--registration",
-    type=click.Path(dir_okay=False),
-    help="REG.json from `register`: applies offset, geoid and tide. Without it SOURCE "
-    "must already hold heights above sea level (e.g. from --write-dem).",
-)
-@click.option(
-    "--terminus",
-    required=True,
-    type=click.Path(dir_okay=False),
-    help="Terminus line(s) (vector file, any CRS); with many lines (e.g. MEaSUREs) the "
-    "one crossing the fjord dated nearest the acquisition is used.",
-)
-@click.option(
-    "--terminus-where", metavar="FIELD=VALUE", help="Pick the terminus line by attribute instead of by date."
-)
+@click.option("--registration", type=click.Path(dir_okay=False),
+              help="REG.json from `register`: applies offset, geoid and tide. Without it SOURCE "
+                   "must already hold heights above sea level (e.g. from --write-dem).")
+@click.option("--terminus", required=True, type=click.Path(dir_okay=False),
+              help="Terminus line(s) (vector file, any CRS); with many lines (e.g. MEaSUREs) the "
+                   "one crossing the fjord dated nearest the acquisition is used.")
+@click.option("--terminus-where", metavar="FIELD=VALUE",
+              help="Pick the terminus line by attribute instead of by date.")
 @click.option("--fjord", required=True, type=click.Path(dir_okay=False), help="Fjord polygon.")
-@click.option(
-    "--seaward",
-    required=True,
-    callback=point_callback,
-    metavar="X,Y",
-    help="A point in the melange (EPSG:3413 m) telling which side is seaward.",
-)
-@click.option(
-    "--time", "time_", metavar="ISO8601", help="Acquisition time if there is no registration record."
-)
-@click.option("--dx", type=float, default=50.0, show_default=True, help="Distance bin width (m).")
-@click.option("--dz", type=float, default=0.5, show_default=True, help="Elevation bin width (m).")
-@click.option(
-    "--iceberg-max",
-    type=float,
-    default=30.0,
-    show_default=True,
-    help="Elevations above this (m) are icebergs and dropped.",
-)
-@click.option(
-    "--z0-within",
-    type=float,
-    default=None,
-    help="Z0 uses the profile (or points) within this distance of the terminus (m) "
-    "[default: 200 for rasters, 1000 for point clouds].",
-)
-@click.option(
-    "--z0-stat",
-    type=click.Choice(["max", "mean"]),
-    default=None,
-    help="max: max of Z(x) within --z0-within; mean: mean of all points within it "
-    "[default: max for rasters (paper §3.3), mean for point clouds (§1.1)].",
-)
-@click.option(
-    "--min-count",
-    type=click.IntRange(1),
-    default=5,
-    show_default=True,
-    help="Fewest pixels a distance bin needs to have a mode.",
-)
-@click.option(
-    "--subsample",
-    type=click.IntRange(1),
-    default=1,
-    show_default=True,
-    help="Use every n-th pixel in each direction (faster, for large strips).",
-)
-@click.option(
-    "--plot",
-    type=click.Path(dir_okay=False),
-    help="Draw the density map with the mode profile (PNG/PDF/SVG).",
-)
+@click.option("--seaward", required=True, callback=point_callback, metavar="X,Y",
+              help="A point in the melange (EPSG:3413 m) telling which side is seaward.")
+@click.option("--time", "time_", metavar="ISO8601",
+              help="Acquisition time if there is no registration record.")
+@click.option("--dx", type=float, default=50.0, show_default=True,
+              help="Distance bin width (m).")
+@click.option("--dz", type=float, default=0.5, show_default=True,
+              help="Elevation bin width (m).")
+@click.option("--iceberg-max", type=float, default=30.0, show_default=True,
+              help="Elevations above this (m) are icebergs and dropped.")
+@click.option("--z0-within", type=float, default=None,
+              help="Z0 uses the profile (or points) within this distance of the terminus (m) "
+                   "[default: 200 for rasters, 1000 for point clouds].")
+@click.option("--z0-stat", type=click.Choice(["max", "mean"]), default=None,
+              help="max: max of Z(x) within --z0-within; mean: mean of all points within it "
+                   "[default: max for rasters (paper §3.3), mean for point clouds (§1.1)].")
+@click.option("--min-count", type=click.IntRange(1), default=5, show_default=True,
+              help="Fewest pixels a distance bin needs to have a mode.")
+@click.option("--subsample", type=click.IntRange(1), default=1, show_default=True,
+              help="Use every n-th pixel in each direction (faster, for large strips).")
+@click.option("--plot", type=click.Path(dir_okay=False),
+              help="Draw the density map with the mode profile (PNG/PDF/SVG).")
 @point_source_options
 @output_opt("netCDF")
 @overwrite_opt
 @json_opt
-def profile(
-    source,
-    registration,
-    terminus,
-    terminus_where,
-    fjord,
-    seaward,
-    time_,
-    dx,
-    dz,
-    iceberg_max,
-    z0_within,
-    z0_stat,
-    min_count,
-    subsample,
-    plot,
-    src_crs,
-    band,
-    beams,
-    use_granule_geoid,
-    use_granule_tide,
-    chunk_size,
-    output,
-    overwrite,
-    as_json,
-):
+def profile(source, registration, terminus, terminus_where, fjord, seaward, time_, dx, dz,
+            iceberg_max, z0_within, z0_stat, min_count, subsample, plot, src_crs, band, beams,
+            use_granule_geoid, use_granule_tide, chunk_size, output, overwrite, as_json):
     """Melange elevation profile against distance from the terminus, and Z0.
 
     SOURCE is a DEM strip or gridded DEM (GeoTIFF; --band for a min/max/mean TLS grid) or a point
@@ -378,50 +240,21 @@ def profile(
 
     if output is None and not as_json:
         raise click.UsageError("give -o PROFILE.nc and/or --json")
-    kw = dict(
-        registration=registration,
-        terminus_where=terminus_where,
-        time=time_,
-        dx=dx,
-        dz=dz,
-        iceberg_max=iceberg_max,
-        plot=plot,
-        overwrite=overwrite,
-        min_count=min_count,
-        subsample=subsample,
-    )
+    kw = dict(registration=registration, terminus_where=terminus_where, time=time_, dx=dx, dz=dz,
+              iceberg_max=iceberg_max, plot=plot, overwrite=overwrite, min_count=min_count,
+              subsample=subsample)
     if detect_kind(source) == "raster":
         from .steps import run_profile
 
-        rec = run_profile(
-            source,
-            terminus,
-            fjord,
-            seaward,
-            output,
-            band=band,
-            z0_within=z0_within or 200.0,
-            z0_stat=z0_stat or "max",
-            **kw,
-        )
+        rec = run_profile(source, terminus, fjord, seaward, output, band=band,
+                          z0_within=z0_within or 200.0, z0_stat=z0_stat or "max", **kw)
     else:
         from .steps_points import run_profile_points
 
-        rec = run_profile_points(
-            source,
-            terminus,
-            fjord,
-            seaward,
-            output,
-            z0_within=z0_within or 1000.0,
-            z0_stat=z0_stat or "mean",
-            src_crs=src_crs,
-            beams=beams,
-            use_granule_geoid=use_granule_geoid,
-            use_granule_tide=use_granule_tide,
-            chunk_size=chunk_size,
-            **kw,
-        )
+        rec = run_profile_points(source, terminus, fjord, seaward, output,
+                                 z0_within=z0_within or 1000.0, z0_stat=z0_stat or "mean",
+                                 src_crs=src_crs, beams=beams, use_granule_geoid=use_granule_geoid,
+                                 use_granule_tide=use_granule_tide, chunk_size=chunk_size, **kw)
     _emit(rec, as_json, ("z0_m", "z0_spread_m", "n_points"))
 
 
@@ -433,14 +266,16 @@ def _densities(rho_i, rho_i_range, rho_w, rho_w_range):
 
 
 @cli.command()
-@click.argument("profile_nc", metavar="[PROFILE.nc]", required=False, type=click.Path(dir_okay=False))
+@click.argument("profile_nc", metavar="[PROFILE.nc]", required=False,
+                type=click.Path(dir_okay=False))
 @click.option("--z0", type=float, metavar="M", help="Freeboard Z0 (m) instead of PROFILE.nc.")
 @z0_error_opt
 @density_opts
 @output_opt("JSON")
 @overwrite_opt
 @json_opt
-def thickness(profile_nc, z0, z0_error, rho_i, rho_i_range, rho_w, rho_w_range, output, overwrite, as_json):
+def thickness(profile_nc, z0, z0_error, rho_i, rho_i_range, rho_w, rho_w_range, output,
+              overwrite, as_json):
     """Melange thickness at the terminus, H0 = Z0 / (1 − ρi/ρw) (m), hydrostatic equilibrium.
 
     Bounds are worst cases over Z0 ± --z0-error (low end clipped at 0) and the density ranges.
@@ -455,56 +290,31 @@ def thickness(profile_nc, z0, z0_error, rho_i, rho_i_range, rho_w, rho_w_range, 
     from .steps import run_thickness
 
     ri, rw = _densities(rho_i, rho_i_range, rho_w, rho_w_range)
-    rec = run_thickness(
-        profile_nc,
-        z0,
-        output,
-        Z0_ERROR_M if z0_error is None else z0_error,
-        ri or RHO_I,
-        rw or RHO_W,
-        overwrite,
-    )
+    rec = run_thickness(profile_nc, z0, output, Z0_ERROR_M if z0_error is None else z0_error,
+                        ri or RHO_I, rw or RHO_W, overwrite)
     if output is None:
         as_json = True
     _emit(rec, as_json, ("z0_m", "h0_m", "h0_low_m", "h0_high_m"))
 
 
 @cli.command()
-@click.argument("thick_json", metavar="[THICK.json]", required=False, type=click.Path(dir_okay=False))
+@click.argument("thick_json", metavar="[THICK.json]", required=False,
+                type=click.Path(dir_okay=False))
 @click.option("--h0", type=float, metavar="M", help="Thickness H0 (m) instead of THICK.json.")
 @click.option("--z0", type=float, metavar="M", help="Freeboard Z0 (m) instead of THICK.json.")
 @phi0_opts
-@click.option(
-    "--method",
-    type=click.Choice(["interval", "montecarlo"]),
-    default="interval",
-    show_default=True,
-    help="interval: worst case at the input extremes (the paper's); montecarlo: "
-    "2.5–97.5 percentiles with triangular input distributions.",
-)
+@click.option("--method", type=click.Choice(["interval", "montecarlo"]), default="interval",
+              show_default=True,
+              help="interval: worst case at the input extremes (the paper's); montecarlo: "
+                   "2.5–97.5 percentiles with triangular input distributions.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Monte Carlo seed.")
 @z0_error_opt
 @density_opts
 @output_opt("JSON")
 @overwrite_opt
 @json_opt
-def force(
-    thick_json,
-    h0,
-    z0,
-    phi0,
-    phi0_range,
-    method,
-    seed,
-    z0_error,
-    rho_i,
-    rho_i_range,
-    rho_w,
-    rho_w_range,
-    output,
-    overwrite,
-    as_json,
-):
+def force(thick_json, h0, z0, phi0, phi0_range, method, seed, z0_error, rho_i, rho_i_range,
+          rho_w, rho_w_range, output, overwrite, as_json):
     """Buttressing force per width F/W = ½ ρi (1 − ρi/ρw) g φ0 H0² (N/m), paper Eq. 5.
 
     From THICK.json the freeboard, its error and the densities are those of the thickness step
@@ -521,19 +331,9 @@ def force(
     from .steps import run_force
 
     ri, rw = _densities(rho_i, rho_i_range, rho_w, rho_w_range)
-    rec = run_force(
-        thick_json,
-        h0,
-        z0,
-        output,
-        ranged(phi0, tuple(phi0_range), PHI0),
-        method=method,
-        z0_error=z0_error,
-        rho_i=ri,
-        rho_w=rw,
-        seed=seed,
-        overwrite=overwrite,
-    )
+    rec = run_force(thick_json, h0, z0, output, ranged(phi0, tuple(phi0_range), PHI0),
+                    method=method, z0_error=z0_error, rho_i=ri, rho_w=rw, seed=seed,
+                    overwrite=overwrite)
     if output is None:
         as_json = True
     _emit(rec, as_json, ("h0_m", "fw_n_per_m", "fw_low_n_per_m", "fw_high_n_per_m", "method"))
@@ -559,28 +359,15 @@ def check_config(config):
 
 
 @cli.command()
-@click.argument("strips_dirs", nargs=-1, type=click.Path(file_okay=False), metavar="[STRIPS_DIR...]")
-@click.option(
-    "--terminus",
-    "terminus_cfg",
-    required=True,
-    type=click.Path(dir_okay=False),
-    help="Terminus config TOML (config/termini/<id>.toml).",
-)
+@click.argument("strips_dirs", nargs=-1, type=click.Path(file_okay=False),
+                metavar="[STRIPS_DIR...]")
+@click.option("--terminus", "terminus_cfg", required=True, type=click.Path(dir_okay=False),
+              help="Terminus config TOML (config/termini/<id>.toml).")
 @output_opt("CSV", required=True)
-@click.option(
-    "-j",
-    "--jobs",
-    type=click.IntRange(1),
-    default=1,
-    show_default=True,
-    help="Worker processes on this machine.",
-)
-@click.option(
-    "--scheduler",
-    metavar="ADDRESS",
-    help="Run on an existing Dask distributed cluster (e.g. tcp://host:8786).",
-)
+@click.option("-j", "--jobs", type=click.IntRange(1), default=1, show_default=True,
+              help="Worker processes on this machine.")
+@click.option("--scheduler", metavar="ADDRESS",
+              help="Run on an existing Dask distributed cluster (e.g. tcp://host:8786).")
 @click.option("--resume", is_flag=True, help="Keep the rows already in the CSV; run the rest.")
 @click.option("--force", is_flag=True, help="Redo every strip, replacing the CSV and records.")
 def catalog(strips_dirs, terminus_cfg, output, jobs, scheduler, resume, force):
@@ -618,7 +405,8 @@ def catalog(strips_dirs, terminus_cfg, output, jobs, scheduler, resume, force):
     bars = []
 
     def on_start(n):
-        bars.append(click.progressbar(length=n, label=f"{cfg.id}: strips", file=sys.stderr, show_pos=True))
+        bars.append(click.progressbar(length=n, label=f"{cfg.id}: strips", file=sys.stderr,
+                                      show_pos=True))
         bars[0].__enter__()
 
     def progress(row):
@@ -628,17 +416,8 @@ def catalog(strips_dirs, terminus_cfg, output, jobs, scheduler, resume, force):
         bars[0].update(1)
 
     try:
-        rows = run_catalog(
-            strips_dirs,
-            cfg,
-            output,
-            jobs=jobs,
-            scheduler=scheduler,
-            resume=resume,
-            force=force,
-            progress=progress,
-            on_start=on_start,
-        )
+        rows = run_catalog(strips_dirs, cfg, output, jobs=jobs, scheduler=scheduler,
+                           resume=resume, force=force, progress=progress, on_start=on_start)
     finally:
         if bars:
             bars[0].__exit__(None, None, None)
@@ -647,15 +426,11 @@ def catalog(strips_dirs, terminus_cfg, output, jobs, scheduler, resume, force):
 
 
 @cli.command()
-@click.argument(
-    "catalogs", nargs=-1, required=True, type=click.Path(dir_okay=False), metavar="CATALOG.csv..."
-)
+@click.argument("catalogs", nargs=-1, required=True, type=click.Path(dir_okay=False),
+                metavar="CATALOG.csv...")
 @output_opt("CSV", required=True)
-@click.option(
-    "--plot",
-    type=click.Path(dir_okay=False),
-    help="Figure like the paper's Fig. 7b (Z0, H0, F/W by terminus state).",
-)
+@click.option("--plot", type=click.Path(dir_okay=False),
+              help="Figure like the paper's Fig. 7b (Z0, H0, F/W by terminus state).")
 @overwrite_opt
 def summarize(catalogs, output, plot, overwrite):
     """Summarise catalogs by terminus state, per terminus and over all termini.
@@ -674,22 +449,17 @@ def summarize(catalogs, output, plot, overwrite):
     df = run_summarize(catalogs, output, plot, overwrite)
     for _, r in df[df["terminus_id"] == "ALL"].iterrows():
         if r["n_strips"]:
-            click.echo(
-                f"{r['state']}: {r['n_strips']} strips, H0 {r['h0_m']:.0f} "
-                f"(+{r['h0_high_m'] - r['h0_m']:.0f}, -{r['h0_m'] - r['h0_low_m']:.0f}) m, "
-                f"F/W {r['fw_n_per_m']:.2e} N/m"
-            )
+            click.echo(f"{r['state']}: {r['n_strips']} strips, H0 {r['h0_m']:.0f} "
+                       f"(+{r['h0_high_m'] - r['h0_m']:.0f}, -{r['h0_m'] - r['h0_low_m']:.0f}) m, "
+                       f"F/W {r['fw_n_per_m']:.2e} N/m")
     click.echo(f"summary written to {output}")
 
 
 # --------------------------------------------------------------------------- report & synth
 @cli.command()
 @click.argument("directory", type=click.Path(file_okay=False, exists=True))
-@click.option(
-    "--truth",
-    type=click.Path(dir_okay=False),
-    help="truth.json of a generated scene: adds truth_* and error_* columns.",
-)
+@click.option("--truth", type=click.Path(dir_okay=False),
+              help="truth.json of a generated scene: adds truth_* and error_* columns.")
 @output_opt("CSV", required=True)
 @overwrite_opt
 def report(directory, truth, output, overwrite):
@@ -707,51 +477,30 @@ def report(directory, truth, output, overwrite):
     summary = ", ".join(f"{k}={row[k]:.4g}" for k in keys if row.get(k) is not None)
     if truth:
         summary += "; errors vs truth: " + ", ".join(
-            f"{k[6:]}={row[k]:+.3f}" for k in row if k.startswith("error_")
-        )
+            f"{k[6:]}={row[k]:+.3f}" for k in row if k.startswith("error_"))
     click.echo(f"{output}: {summary}")
 
 
 @cli.command()
 @click.argument("out_dir", type=click.Path(file_okay=False))
 @click.option("--seed", type=int, default=1, show_default=True, help="Random seed.")
-@click.option(
-    "--size",
-    type=click.Choice(["small", "large"]),
-    default="small",
-    show_default=True,
-    help="small: the committed sample (a few MB); large: a 15 km x 4 km melange at 2 m "
-    "(~15 M pixels) with a 50 km x 50 km 2 m mosaic tile, for benchmarks.",
-)
-@click.option(
-    "--resolution",
-    type=click.Choice(["2", "4", "8"]),
-    default="2",
-    show_default=True,
-    help="Strip resolution (m).",
-)
-@click.option(
-    "--angle", type=float, default=30.0, show_default=True, help="Fjord axis angle to the x axis (degrees)."
-)
-@click.option(
-    "--curvature",
-    type=float,
-    default=0.0,
-    show_default=True,
-    help="Fjord centreline curvature (1/km); 0 = straight.",
-)
-@click.option(
-    "--obliquity",
-    type=float,
-    default=15.0,
-    show_default=True,
-    help="Terminus angle to the fjord cross-section (degrees).",
-)
+@click.option("--size", type=click.Choice(["small", "large"]), default="small", show_default=True,
+              help="small: the committed sample (a few MB); large: a 15 km x 4 km melange at 2 m "
+                   "(~15 M pixels) with a 50 km x 50 km 2 m mosaic tile, for benchmarks.")
+@click.option("--resolution", type=click.Choice(["2", "4", "8"]), default="2", show_default=True,
+              help="Strip resolution (m).")
+@click.option("--angle", type=float, default=30.0, show_default=True,
+              help="Fjord axis angle to the x axis (degrees).")
+@click.option("--curvature", type=float, default=0.0, show_default=True,
+              help="Fjord centreline curvature (1/km); 0 = straight.")
+@click.option("--obliquity", type=float, default=15.0, show_default=True,
+              help="Terminus angle to the fjord cross-section (degrees).")
 @click.option("--noise", type=float, default=0.5, show_default=True, help="Strip noise std (m).")
 @click.option("--offset", type=float, default=None, help="True mosaic − strip offset (m).")
 @click.option("--z0", type=float, default=None, help="True melange freeboard at the terminus (m).")
 @overwrite_opt
-def synth(out_dir, seed, size, resolution, angle, curvature, obliquity, noise, offset, z0, overwrite):
+def synth(out_dir, seed, size, resolution, angle, curvature, obliquity, noise, offset, z0,
+          overwrite):
     """Generate a synthetic scene with its ground truth (truth.json) in OUT_DIR.
 
     EPSG:3413 at Helheim: reference mosaic, a SETSM-named strip with a known offset, noise and
@@ -766,17 +515,9 @@ def synth(out_dir, seed, size, resolution, angle, curvature, obliquity, noise, o
     from .io.scene import write_scene
     from .synth import SceneSpec
 
-    spec = SceneSpec(
-        seed=seed,
-        size=size,
-        strip_resolution_m=float(resolution),
-        fjord_angle_deg=angle,
-        curvature_per_km=curvature,
-        terminus_obliquity_deg=obliquity,
-        noise_m=noise,
-        offset_m=offset,
-        z0_m=z0,
-    )
+    spec = SceneSpec(seed=seed, size=size, strip_resolution_m=float(resolution),
+                     fjord_angle_deg=angle, curvature_per_km=curvature,
+                     terminus_obliquity_deg=obliquity, noise_m=noise, offset_m=offset, z0_m=z0)
     path = write_scene(spec, out_dir, overwrite=overwrite)
     click.echo(f"scene written to {path}")
 

@@ -20,42 +20,23 @@ def point_source_options(f):
     ``use_granule_tide``, ``chunk_size`` (the names of the step functions' parameters).
     """
     opts = [
-        click.option(
-            "--src-crs",
-            metavar="CRS",
-            help="CRS of the point coordinates (EPSG:32624, WKT or PROJ string); needed "
-            "when a LAS/CSV file carries none, overrides the file's otherwise.",
-        ),
-        click.option(
-            "--band",
-            metavar="N|NAME",
-            help="Band of a multi-band raster source: index or description (e.g. mean, "
-            "min, max of a gridded TLS DEM).",
-        ),
-        click.option(
-            "--beams", metavar="LIST", help="ATL06 beams: strong (default), weak, all, or names (gt1r,gt2r)."
-        ),
-        click.option(
-            "--granule-geoid/--no-granule-geoid",
-            "use_granule_geoid",
-            default=False,
-            show_default=True,
-            help="ATL06: subtract the granule's dem/geoid_h (instead of --geoid).",
-        ),
-        click.option(
-            "--granule-tide/--no-granule-tide",
-            "use_granule_tide",
-            default=False,
-            show_default=True,
-            help="ATL06: subtract the granule's geophysical/tide_ocean (instead of --tide).",
-        ),
-        click.option(
-            "--chunk-size",
-            type=click.IntRange(1000),
-            default=2_000_000,
-            show_default=True,
-            help="Points read per chunk (peak memory ~250 B per point of a chunk).",
-        ),
+        click.option("--src-crs", metavar="CRS",
+                     help="CRS of the point coordinates (EPSG:32624, WKT or PROJ string); needed "
+                          "when a LAS/CSV file carries none, overrides the file's otherwise."),
+        click.option("--band", metavar="N|NAME",
+                     help="Band of a multi-band raster source: index or description (e.g. mean, "
+                          "min, max of a gridded TLS DEM)."),
+        click.option("--beams", metavar="LIST",
+                     help="ATL06 beams: strong (default), weak, all, or names (gt1r,gt2r)."),
+        click.option("--granule-geoid/--no-granule-geoid", "use_granule_geoid", default=False,
+                     show_default=True,
+                     help="ATL06: subtract the granule's dem/geoid_h (instead of --geoid)."),
+        click.option("--granule-tide/--no-granule-tide", "use_granule_tide", default=False,
+                     show_default=True,
+                     help="ATL06: subtract the granule's geophysical/tide_ocean (instead of --tide)."),
+        click.option("--chunk-size", type=click.IntRange(1000), default=2_000_000,
+                     show_default=True,
+                     help="Points read per chunk (peak memory ~250 B per point of a chunk)."),
     ]
     for opt in reversed(opts):
         f = opt(f)
@@ -64,138 +45,54 @@ def point_source_options(f):
 
 @click.command()
 @click.argument("scans_dir", type=click.Path(file_okay=False, exists=True))
-@click.option(
-    "--terminus",
-    required=True,
-    type=click.Path(dir_okay=False),
-    help="Terminus line(s) (vector file, any CRS); with many dated lines the one nearest "
-    "each scan's time is used.",
-)
+@click.option("--terminus", required=True, type=click.Path(dir_okay=False),
+              help="Terminus line(s) (vector file, any CRS); with many dated lines the one nearest "
+                   "each scan's time is used.")
 @click.option("--terminus-where", metavar="FIELD=VALUE", help="Pick the terminus line by attribute.")
 @click.option("--fjord", required=True, type=click.Path(dir_okay=False), help="Fjord polygon.")
-@click.option(
-    "--seaward",
-    required=True,
-    callback=point_callback,
-    metavar="X,Y",
-    help="A point in the melange (EPSG:3413 m) telling which side is seaward.",
-)
-@click.option(
-    "--pattern", metavar="GLOB", help="Scan files to take [default: *.las *.laz *.csv *.xyz *.h5 *.hdf5]."
-)
-@click.option(
-    "--geoid",
-    type=click.Path(dir_okay=False),
-    help="Geoid grid N (m; GeoTIFF or netCDF, any CRS). Without --geoid/--geoid-height "
-    "(or --granule-geoid) the scans must already hold heights above sea level.",
-)
+@click.option("--seaward", required=True, callback=point_callback, metavar="X,Y",
+              help="A point in the melange (EPSG:3413 m) telling which side is seaward.")
+@click.option("--pattern", metavar="GLOB",
+              help="Scan files to take [default: *.las *.laz *.csv *.xyz *.h5 *.hdf5].")
+@click.option("--geoid", type=click.Path(dir_okay=False),
+              help="Geoid grid N (m; GeoTIFF or netCDF, any CRS). Without --geoid/--geoid-height "
+                   "(or --granule-geoid) the scans must already hold heights above sea level.")
 @click.option("--geoid-height", type=float, metavar="M", help="Constant geoid height N (m).")
-@click.option(
-    "--tide",
-    type=click.Path(dir_okay=False),
-    help="Tide CSV (time UTC ISO 8601, tide_m m), interpolated at each scan's time.",
-)
+@click.option("--tide", type=click.Path(dir_okay=False),
+              help="Tide CSV (time UTC ISO 8601, tide_m m), interpolated at each scan's time.")
 @click.option("--tide-height", type=float, metavar="M", help="Constant tide (m).")
-@click.option(
-    "--mosaic",
-    type=click.Path(dir_okay=False),
-    help="Reference mosaic (ellipsoidal m): register every scan on the rock segments.",
-)
+@click.option("--mosaic", type=click.Path(dir_okay=False),
+              help="Reference mosaic (ellipsoidal m): register every scan on the rock segments.")
 @click.option("--rock", type=click.Path(dir_okay=False), help="Rock line segments (with --mosaic).")
-@click.option(
-    "--rock-buffer",
-    type=float,
-    default=10.0,
-    show_default=True,
-    help="Points within this distance (m) of a rock segment register the scan.",
-)
+@click.option("--rock-buffer", type=float, default=10.0, show_default=True,
+              help="Points within this distance (m) of a rock segment register the scan.")
 @point_source_options
 @click.option("--dx", type=float, default=50.0, show_default=True, help="Distance bin width (m).")
 @click.option("--dz", type=float, default=0.5, show_default=True, help="Elevation bin width (m).")
-@click.option(
-    "--iceberg-max",
-    type=float,
-    default=30.0,
-    show_default=True,
-    help="Elevations above this (m) are icebergs and dropped.",
-)
-@click.option(
-    "--z0-within",
-    type=float,
-    default=1000.0,
-    show_default=True,
-    help="Z0 window: distance from the terminus (m).",
-)
-@click.option(
-    "--z0-stat",
-    type=click.Choice(["mean", "max"]),
-    default="mean",
-    show_default=True,
-    help="mean: mean of all points within --z0-within (TLS, paper §1.1); max: max of "
-    "the mode profile within it (DEM strips).",
-)
-@click.option(
-    "--min-count",
-    type=click.IntRange(1),
-    default=5,
-    show_default=True,
-    help="Fewest points a distance bin needs to have a mode.",
-)
-@click.option(
-    "--subsample",
-    type=click.IntRange(1),
-    default=1,
-    show_default=True,
-    help="Use every n-th point (quick looks).",
-)
-@click.option(
-    "--calving",
-    type=click.Path(dir_okay=False),
-    help="CSV of calving periods (start, end UTC ISO 8601 [, type]) shaded in --plot.",
-)
-@click.option(
-    "--plot",
-    type=click.Path(dir_okay=False),
-    help="Figure of Z0 against time (PNG/PDF/SVG), like the paper's Fig. 1b.",
-)
-@click.option(
-    "-o", "--output", required=True, type=click.Path(dir_okay=False), help="Output CSV, one row per scan."
-)
+@click.option("--iceberg-max", type=float, default=30.0, show_default=True,
+              help="Elevations above this (m) are icebergs and dropped.")
+@click.option("--z0-within", type=float, default=1000.0, show_default=True,
+              help="Z0 window: distance from the terminus (m).")
+@click.option("--z0-stat", type=click.Choice(["mean", "max"]), default="mean", show_default=True,
+              help="mean: mean of all points within --z0-within (TLS, paper §1.1); max: max of "
+                   "the mode profile within it (DEM strips).")
+@click.option("--min-count", type=click.IntRange(1), default=5, show_default=True,
+              help="Fewest points a distance bin needs to have a mode.")
+@click.option("--subsample", type=click.IntRange(1), default=1, show_default=True,
+              help="Use every n-th point (quick looks).")
+@click.option("--calving", type=click.Path(dir_okay=False),
+              help="CSV of calving periods (start, end UTC ISO 8601 [, type]) shaded in --plot.")
+@click.option("--plot", type=click.Path(dir_okay=False),
+              help="Figure of Z0 against time (PNG/PDF/SVG), like the paper's Fig. 1b.")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+              help="Output CSV, one row per scan.")
 @click.option("--overwrite", is_flag=True, help="Replace existing outputs.")
-@click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar on stderr.")
-def timeseries(
-    scans_dir,
-    terminus,
-    terminus_where,
-    fjord,
-    seaward,
-    pattern,
-    geoid,
-    geoid_height,
-    tide,
-    tide_height,
-    mosaic,
-    rock,
-    rock_buffer,
-    src_crs,
-    band,
-    beams,
-    use_granule_geoid,
-    use_granule_tide,
-    chunk_size,
-    dx,
-    dz,
-    iceberg_max,
-    z0_within,
-    z0_stat,
-    min_count,
-    subsample,
-    calving,
-    plot,
-    output,
-    overwrite,
-    progress,
-):
+@click.option("--progress/--no-progress", default=True, show_default=True,
+              help="Progress bar on stderr.")
+def timeseries(scans_dir, terminus, terminus_where, fjord, seaward, pattern, geoid, geoid_height,
+               tide, tide_height, mosaic, rock, rock_buffer, src_crs, band, beams,
+               use_granule_geoid, use_granule_tide, chunk_size, dx, dz, iceberg_max, z0_within,
+               z0_stat, min_count, subsample, calving, plot, output, overwrite, progress):
     """Melange freeboard at the terminus Z0 (m) for every scan in SCANS_DIR, in time order.
 
     Each scan (LAS/LAZ, CSV/XYZ or ATL06; read in chunks, points outside the fjord's box
@@ -226,9 +123,8 @@ def timeseries(
         if not progress:
             return
         if bar is None:
-            bar = click.progressbar(
-                length=n, label="scans", file=sys.stderr, item_show_func=lambda s: s or ""
-            )
+            bar = click.progressbar(length=n, label="scans", file=sys.stderr,
+                                    item_show_func=lambda s: s or "")
             bar.__enter__()
         if i > 0:
             bar.update(1, name)
@@ -237,38 +133,13 @@ def timeseries(
 
     try:
         rows = run_timeseries(
-            scans_dir,
-            terminus,
-            fjord,
-            seaward,
-            output,
-            plot=plot,
-            calving=calving,
-            pattern=pattern,
-            geoid=geoid,
-            geoid_height=geoid_height,
-            tide=tide,
-            tide_height=tide_height,
-            mosaic=mosaic,
-            rock=rock,
-            src_crs=src_crs,
-            band=band,
-            beams=beams,
-            use_granule_geoid=use_granule_geoid,
-            use_granule_tide=use_granule_tide,
-            terminus_where=terminus_where,
-            dx=dx,
-            dz=dz,
-            iceberg_max=iceberg_max,
-            z0_within=z0_within,
-            z0_stat=z0_stat,
-            min_count=min_count,
-            rock_buffer=rock_buffer,
-            chunk_size=chunk_size,
-            subsample=subsample,
-            overwrite=overwrite,
-            progress=report,
-        )
+            scans_dir, terminus, fjord, seaward, output, plot=plot, calving=calving,
+            pattern=pattern, geoid=geoid, geoid_height=geoid_height, tide=tide,
+            tide_height=tide_height, mosaic=mosaic, rock=rock, src_crs=src_crs, band=band,
+            beams=beams, use_granule_geoid=use_granule_geoid, use_granule_tide=use_granule_tide,
+            terminus_where=terminus_where, dx=dx, dz=dz, iceberg_max=iceberg_max,
+            z0_within=z0_within, z0_stat=z0_stat, min_count=min_count, rock_buffer=rock_buffer,
+            chunk_size=chunk_size, subsample=subsample, overwrite=overwrite, progress=report)
     finally:
         if bar is not None:
             bar.__exit__(None, None, None)

@@ -86,52 +86,20 @@ class TerminusConfig:
         return asdict(self)
 
 
-_TOP = {
-    "id",
-    "name",
-    "region",
-    "fjord",
-    "seaward",
-    "rock",
-    "mosaic",
-    "terminus",
-    "geoid",
-    "geoid_height",
-    "tide",
-    "tide_height",
-    "terminus_where",
-    "positions",
-    "positions_lines",
-    "flowline",
-    "strips",
-    "register",
-    "profile",
-    "physics",
-    "classify",
-}
+_TOP = {"id", "name", "region", "fjord", "seaward", "rock", "mosaic", "terminus", "geoid",
+        "geoid_height", "tide", "tide_height", "terminus_where", "positions", "positions_lines",
+        "flowline", "strips", "register", "profile", "physics", "classify"}
 _SECTIONS = {
     "register": {"stat": str, "min_samples": int},
-    "profile": {
-        "dx": float,
-        "dz": float,
-        "iceberg_max": float,
-        "z0_within": float,
-        "z0_stat": str,
-        "min_count": int,
-    },
-    "physics": {
-        "rho_i": float,
-        "rho_i_range": list,
-        "rho_w": float,
-        "rho_w_range": list,
-        "phi0": float,
-        "phi0_range": list,
-        "z0_error": float,
-        "method": str,
-    },
-    "classify": {"window_days": float, "tolerance_m": "nonneg", "min_samples": int, "rule": str},
+    "profile": {"dx": float, "dz": float, "iceberg_max": float, "z0_within": float,
+                "z0_stat": str, "min_count": int},
+    "physics": {"rho_i": float, "rho_i_range": list, "rho_w": float, "rho_w_range": list,
+                "phi0": float, "phi0_range": list, "z0_error": float, "method": str},
+    "classify": {"window_days": float, "tolerance_m": "nonneg", "min_samples": int,
+                 "rule": str},
 }
-_PATHS = ("fjord", "rock", "terminus", "geoid", "tide", "positions", "positions_lines", "flowline", "strips")
+_PATHS = ("fjord", "rock", "terminus", "geoid", "tide", "positions", "positions_lines", "flowline",
+          "strips")
 
 
 def terminus_config_from_dict(doc: dict, base_dir, source: str = "") -> TerminusConfig:
@@ -176,8 +144,7 @@ def terminus_config_from_dict(doc: dict, base_dir, source: str = "") -> Terminus
             problems.append(f"mosaic file not found: {m}")
     seaward = doc.get("seaward")
     if seaward is not None and not (
-        isinstance(seaward, list)
-        and len(seaward) == 2
+        isinstance(seaward, list) and len(seaward) == 2
         and all(isinstance(v, int | float) and math.isfinite(v) for v in seaward)
     ):
         problems.append("'seaward' must be [X, Y] in EPSG:3413 metres")
@@ -206,26 +173,13 @@ def terminus_config_from_dict(doc: dict, base_dir, source: str = "") -> Terminus
     if problems:
         raise MelangeError("; ".join(problems), source or None)
     return TerminusConfig(
-        id=str(doc["id"]),
-        name=str(doc.get("name", doc["id"])),
-        region=str(doc.get("region", "")),
-        fjord=paths["fjord"],
-        seaward=(float(seaward[0]), float(seaward[1])),
-        rock=paths["rock"],
-        mosaic=tuple(mosaics),
-        terminus=paths["terminus"],
-        geoid=paths.get("geoid"),
-        geoid_height=doc.get("geoid_height"),
-        tide=paths.get("tide"),
-        tide_height=doc.get("tide_height"),
-        terminus_where=doc.get("terminus_where"),
-        strips=paths.get("strips"),
-        positions=paths.get("positions"),
+        id=str(doc["id"]), name=str(doc.get("name", doc["id"])), region=str(doc.get("region", "")),
+        fjord=paths["fjord"], seaward=(float(seaward[0]), float(seaward[1])), rock=paths["rock"],
+        mosaic=tuple(mosaics), terminus=paths["terminus"], geoid=paths.get("geoid"),
+        geoid_height=doc.get("geoid_height"), tide=paths.get("tide"),
+        tide_height=doc.get("tide_height"), terminus_where=doc.get("terminus_where"),
+        strips=paths.get("strips"), positions=paths.get("positions"),
         positions_lines=paths.get("positions_lines"),
-        flowline=paths.get("flowline"),
-        register=dict(doc.get("register", {})),
-        profile=dict(doc.get("profile", {})),
-        physics=dict(doc.get("physics", {})),
-        classify=dict(doc.get("classify", {})),
-        source=source,
-    )
+        flowline=paths.get("flowline"), register=dict(doc.get("register", {})),
+        profile=dict(doc.get("profile", {})), physics=dict(doc.get("physics", {})),
+        classify=dict(doc.get("classify", {})), source=source)

@@ -20,40 +20,25 @@ def point_callback(ctx, param, value):
         raise click.BadParameter(str(exc)) from None
 
 
-overwrite_opt = click.option(
-    "--overwrite", is_flag=True, help="Replace existing output files (refused otherwise)."
-)
-json_opt = click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
+overwrite_opt = click.option("--overwrite", is_flag=True,
+                             help="Replace existing output files (refused otherwise).")
+json_opt = click.option("--json", "as_json", is_flag=True,
+                        help="Print the result as JSON on stdout.")
 
 
 def output_opt(suffix: str, required: bool = False):
-    return click.option(
-        "-o",
-        "--output",
-        type=click.Path(dir_okay=False),
-        required=required,
-        help=f"Output record ({suffix}); written atomically.",
-    )
+    return click.option("-o", "--output", type=click.Path(dir_okay=False), required=required,
+                        help=f"Output record ({suffix}); written atomically.")
 
 
 def _rho(name: str, default: Ranged, what: str):
     def deco(f):
-        f = click.option(
-            f"--{name}-range",
-            nargs=2,
-            type=float,
-            default=None,
-            metavar="LOW HIGH",
-            help=f"Plausible range of {what} (kg/m3) [default: {default.low:g} {default.high:g}].",
-        )(f)
-        return click.option(
-            f"--{name}",
-            type=float,
-            default=None,
-            metavar="KG_M3",
-            help=f"{what.capitalize()} (kg/m3) [default: {default.value:g}].",
-        )(f)
-
+        f = click.option(f"--{name}-range", nargs=2, type=float, default=None,
+                         metavar="LOW HIGH",
+                         help=f"Plausible range of {what} (kg/m3) [default: {default.low:g} "
+                              f"{default.high:g}].")(f)
+        return click.option(f"--{name}", type=float, default=None, metavar="KG_M3",
+                            help=f"{what.capitalize()} (kg/m3) [default: {default.value:g}].")(f)
     return deco
 
 
@@ -63,32 +48,17 @@ def density_opts(f):
     return _rho("rho-i", RHO_I, "ice density")(f)
 
 
-z0_error_opt = click.option(
-    "--z0-error",
-    type=float,
-    default=None,
-    metavar="M",
-    help=f"Vertical accuracy of Z0 (m) [default: {Z0_ERROR_M}, registered ArcticDEM, paper §3.3].",
-)
+z0_error_opt = click.option("--z0-error", type=float, default=None, metavar="M",
+                            help=f"Vertical accuracy of Z0 (m) [default: {Z0_ERROR_M}, "
+                                 "registered ArcticDEM, paper §3.3].")
 
 
 def phi0_opts(f):
-    f = click.option(
-        "--phi0-range",
-        nargs=2,
-        type=float,
-        default=(PHI0.low, PHI0.high),
-        show_default=True,
-        metavar="LOW HIGH",
-        help="Plausible range of the packing density.",
-    )(f)
-    return click.option(
-        "--phi0",
-        type=float,
-        default=PHI0.value,
-        show_default=True,
-        help="Melange packing density at the terminus, in (0, 1].",
-    )(f)
+    f = click.option("--phi0-range", nargs=2, type=float, default=(PHI0.low, PHI0.high),
+                     show_default=True, metavar="LOW HIGH",
+                     help="Plausible range of the packing density.")(f)
+    return click.option("--phi0", type=float, default=PHI0.value, show_default=True,
+                        help="Melange packing density at the terminus, in (0, 1].")(f)
 
 
 def ranged(value, rng, default: Ranged) -> Ranged | None:

@@ -113,11 +113,8 @@ def _interval(fn, inputs: Inputs, use_phi0: bool) -> Bounded:
     z0s = inputs.z0_range()
     phis = (inputs.phi0.low, inputs.phi0.high) if use_phi0 else (inputs.phi0.value,)
     corners = np.array(
-        list(
-            itertools.product(
-                z0s, (inputs.rho_i.low, inputs.rho_i.high), (inputs.rho_w.low, inputs.rho_w.high), phis
-            )
-        )
+        list(itertools.product(z0s, (inputs.rho_i.low, inputs.rho_i.high),
+                               (inputs.rho_w.low, inputs.rho_w.high), phis))
     )
     vals = fn(*corners.T)
     central = fn(inputs.z0_m, inputs.rho_i.value, inputs.rho_w.value, inputs.phi0.value)

@@ -19,9 +19,8 @@ from .register import SeaLevelCheck, SeaLevelHistogram
 
 
 # --------------------------------------------------------------------------- tracks
-def track_crossings(
-    tx: np.ndarray, ty: np.ndarray, ts: np.ndarray, segs: np.ndarray, block: int = 200_000
-) -> np.ndarray:
+def track_crossings(tx: np.ndarray, ty: np.ndarray, ts: np.ndarray, segs: np.ndarray,
+                    block: int = 200_000) -> np.ndarray:
     """Along-track positions (m) where a track crosses a polyline.
 
     Parameters
@@ -50,7 +49,7 @@ def track_crossings(
     for i0 in range(0, tx.size - 1, block):
         i1 = min(i0 + block, tx.size - 1)
         px, py = tx[i0:i1, None], ty[i0:i1, None]
-        rx, ry = tx[i0 + 1 : i1 + 1, None] - px, ty[i0 + 1 : i1 + 1, None] - py
+        rx, ry = tx[i0 + 1:i1 + 1, None] - px, ty[i0 + 1:i1 + 1, None] - py
         den = rx * sy - ry * sx
         qx, qy = ax - px, ay - py
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -81,9 +80,8 @@ def along_track_distance(s: np.ndarray, crossings: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- rock segments
-def nearest_segment(
-    x: np.ndarray, y: np.ndarray, lines_segs: list[np.ndarray], buffer_m: float
-) -> np.ndarray:
+def nearest_segment(x: np.ndarray, y: np.ndarray, lines_segs: list[np.ndarray],
+                    buffer_m: float) -> np.ndarray:
     """Index of the rock line nearest to each point if within ``buffer_m`` (m), else -1.
 
     ``lines_segs`` holds one (k, 4) segment array per line. Distances are exact
@@ -133,9 +131,8 @@ class ShiftableHistogram:
         centres = self.lower + (np.arange(self.counts.size) + 0.5) * self.fine_m + offset_m
         k = np.floor((centres - h.lower) / h.bin_m)
         ok = (self.counts > 0) & (k >= 0) & (k < h.counts.size)
-        h.counts += np.bincount(
-            k[ok].astype(np.int64), weights=self.counts[ok], minlength=h.counts.size
-        ).astype(np.int64)
+        h.counts += np.bincount(k[ok].astype(np.int64), weights=self.counts[ok],
+                                minlength=h.counts.size).astype(np.int64)
         return h.check()
 
 
@@ -186,18 +183,10 @@ class RegionMask:
         ny = int(np.ceil((y1 - y0) / cell)) + 2
         self.x0, self.y1, self.cell = x0 - cell, y1 + cell, cell
         transform = from_origin(self.x0, self.y1, cell, cell)
-        centre_in = rasterize(
-            [polygon], out_shape=(ny, nx), transform=transform, fill=0, default_value=1, dtype="uint8"
-        ).astype(bool)
-        edge = rasterize(
-            [polygon.boundary],
-            out_shape=(ny, nx),
-            transform=transform,
-            fill=0,
-            default_value=1,
-            dtype="uint8",
-            all_touched=True,
-        ).astype(bool)
+        centre_in = rasterize([polygon], out_shape=(ny, nx), transform=transform, fill=0,
+                              default_value=1, dtype="uint8").astype(bool)
+        edge = rasterize([polygon.boundary], out_shape=(ny, nx), transform=transform, fill=0,
+                         default_value=1, dtype="uint8", all_touched=True).astype(bool)
         grown = edge.copy()  # one cell of margin against rasterisation round-off
         grown[1:] |= edge[:-1]
         grown[:-1] |= edge[1:]

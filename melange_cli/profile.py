@@ -278,14 +278,8 @@ class ProfileAccumulator:
         Z0 window (m from the terminus), iceberg cut-off and lowest elevation kept (m).
     """
 
-    def __init__(
-        self,
-        bins: Bins,
-        max_distance_m: float,
-        z0_within_m: float = 200.0,
-        iceberg_max_m: float = ICEBERG_MAX_M,
-        z_min_m: float = -10.0,
-    ):
+    def __init__(self, bins: Bins, max_distance_m: float, z0_within_m: float = 200.0,
+                 iceberg_max_m: float = ICEBERG_MAX_M, z_min_m: float = -10.0):
         if bins.dx <= 0 or bins.dz <= 0 or not np.isfinite([bins.dx, bins.dz]).all():
             raise MelangeError(f"bin widths must be positive, got dx={bins.dx}, dz={bins.dz}")
         if z0_within_m <= 0:
@@ -310,9 +304,8 @@ class ProfileAccumulator:
         d = np.asarray(distance, float)
         z = np.asarray(elevation, float)
         self.n_above += int(np.count_nonzero(z > self.iceberg_max_m))
-        keep = (
-            (d >= 0) & (d < self.max_distance_m) & (z <= self.iceberg_max_m) & (z >= self.z_min_m)
-        )  # NaN compares False: dropped
+        keep = ((d >= 0) & (d < self.max_distance_m) & (z <= self.iceberg_max_m)
+                & (z >= self.z_min_m))  # NaN compares False: dropped
         d, z = d[keep], z[keep]
         ix = np.minimum((d / self.fine_dx).astype(np.int64), self.nxf - 1)
         iz = np.minimum(((z - self.z_lo) / self.fine_dz).astype(np.int64), self.nzf - 1)
@@ -331,8 +324,7 @@ class ProfileAccumulator:
         if self.n_above > n_points:
             raise MelangeError(
                 f"{self.n_above} of {self.n_above + n_points} pixels on the chosen side lie above "
-                f"{self.iceberg_max_m:g} m: is the seaward point on the glacier side of the terminus?"
-            )
+                f"{self.iceberg_max_m:g} m: is the seaward point on the glacier side of the terminus?")
         if n_points == 0:
             raise MelangeError("no valid elevations on the seaward side of the terminus")
         if self.n_within == 0:
@@ -351,8 +343,7 @@ class ProfileAccumulator:
                 xe = edges(h.shape[0], self.fine_dx * fx)
                 ze = edges(h.shape[1], self.fine_dz * fz, self.z_lo)
                 z0_by[f"dx{self.fine_dx * fx:g}_dz{self.fine_dz * fz:g}"] = _z0_max(
-                    h, xe, ze, self.z0_within_m, min_count
-                )
+                    h, xe, ze, self.z0_within_m, min_count)
         main = _coarsen(fine, 2, 2)
         x_edges = edges(main.shape[0], self.bins.dx)
         z_edges = edges(main.shape[1], self.bins.dz, self.z_lo)
@@ -362,27 +353,15 @@ class ProfileAccumulator:
             if not np.isfinite(z0):
                 raise MelangeError(
                     f"fewer than {min_count} points in every distance bin within "
-                    f"{self.z0_within_m:g} m of the terminus"
-                )
+                    f"{self.z0_within_m:g} m of the terminus")
             spread = float(np.std([v for v in z0_by.values() if np.isfinite(v)]))
         else:
             n = self.n_within
             z0 = self.sum_within / n
             var = max(self.sumsq_within / n - z0 * z0, 0.0)
             spread = float(np.sqrt(var / n))
-        return Profile(
-            x_edges,
-            z_edges,
-            main,
-            prof,
-            counts,
-            float(z0),
-            spread,
-            z0_rule,
-            z0_by,
-            n_points,
-            int(self.n_within),
-        )
+        return Profile(x_edges, z_edges, main, prof, counts, float(z0), spread, z0_rule, z0_by,
+                       n_points, int(self.n_within))
 
 
 def compute_profile(

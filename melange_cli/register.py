@@ -100,16 +100,12 @@ def estimate_offset(
         d = diff[on & valid]
         n_total = int(on.sum())
         ok = d.size >= min_samples and d.size >= min_valid_fraction * n_total
-        segs.append(
-            SegmentOffset(
-                id=sid,
-                offset_m=float(np.mean(d)) if d.size else float("nan"),
-                std_m=float(np.std(d)) if d.size else float("nan"),
-                n=int(d.size),
-                n_total=n_total,
-                used=bool(ok),
-            )
-        )
+        segs.append(SegmentOffset(
+            id=sid,
+            offset_m=float(np.mean(d)) if d.size else float("nan"),
+            std_m=float(np.std(d)) if d.size else float("nan"),
+            n=int(d.size), n_total=n_total, used=bool(ok),
+        ))
         if ok:
             use |= on & valid
     d = diff[use]

@@ -137,7 +137,8 @@ def iter_region_pixels(src, region, subsample: int = 1, band: int = 1):
     crs = src.crs.to_string()
     region_src = _geom_to_crs(region, crs)
     for block in iter_blocks(src, region.bounds, PIPELINE_CRS, subsample=subsample, band=band):
-        inside = geometry_mask([region_src], out_shape=block.shape, transform=block.transform(), invert=True)
+        inside = geometry_mask([region_src], out_shape=block.shape, transform=block.transform(),
+                               invert=True)
         rows, cols = np.nonzero(inside & np.isfinite(block.values))
         xc, yc = block.centres()
         x, y = _to_crs(xc[cols], yc[rows], crs, PIPELINE_CRS)
@@ -170,19 +171,9 @@ class _BlockWriter:
         self.tmp = self.path.with_name(f".{self.path.name}.partial")
         self.x0, self.y0, self.res = t.c + col0 * t.a, t.f + row0 * t.e, abs(t.a)
         self.dst = rasterio.open(
-            self.tmp,
-            "w",
-            driver="GTiff",
-            width=col1 - col0,
-            height=row1 - row0,
-            count=1,
-            dtype="float32",
-            crs=src.crs,
-            nodata=-9999.0,
-            compress="deflate",
-            tiled=True,
-            transform=rasterio.transform.from_origin(self.x0, self.y0, self.res, self.res),
-        )
+            self.tmp, "w", driver="GTiff", width=col1 - col0, height=row1 - row0, count=1,
+            dtype="float32", crs=src.crs, nodata=-9999.0, compress="deflate", tiled=True,
+            transform=rasterio.transform.from_origin(self.x0, self.y0, self.res, self.res))
 
     def write(self, block: Grid, values: np.ndarray) -> None:
         from rasterio.windows import Window
@@ -231,30 +222,24 @@ def geoid_grid(
             if src.crs.is_geographic and src.bounds.right > 180:  # 0..360 longitude grids
                 px = np.mod(px, 360.0)
             grid = read_window(src, (px.min(), py.min(), px.max(), py.max()), margin_px=2)
-            vals = np.full(px.shape, np.nan) if grid is None else grid.bilinear(px, py)
+            vals = (np.full(px.shape, np.nan) if grid is None else grid.bilinear(px, py))
             vals = vals.reshape(gx.shape)
         if not np.isfinite(vals).all():
             raise MelangeError("geoid grid does not cover the scene", geoid_path)
         source = str(geoid_path)
-    node = Grid(
-        vals, xs[0] - GEOID_STEP_M / 2, ys[0] + GEOID_STEP_M / 2, GEOID_STEP_M, GEOID_STEP_M, PIPELINE_CRS
-    )
+    node = Grid(vals, xs[0] - GEOID_STEP_M / 2, ys[0] + GEOID_STEP_M / 2,
+                GEOID_STEP_M, GEOID_STEP_M, PIPELINE_CRS)
     return node, source
 
 
 def grid_to_record(g: Grid) -> dict:
-    return {
-        "crs": g.crs,
-        "x0": g.x0,
-        "y0": g.y0,
-        "dx": g.dx,
-        "dy": g.dy,
-        "values": np.round(g.values, 4).tolist(),
-    }
+    return {"crs": g.crs, "x0": g.x0, "y0": g.y0, "dx": g.dx, "dy": g.dy,
+            "values": np.round(g.values, 4).tolist()}
 
 
 def grid_from_record(rec: dict) -> Grid:
-    return Grid(np.asarray(rec["values"], float), rec["x0"], rec["y0"], rec["dx"], rec["dy"], rec["crs"])
+    return Grid(np.asarray(rec["values"], float), rec["x0"], rec["y0"], rec["dx"], rec["dy"],
+                rec["crs"])
 
 
 # --------------------------------------------------------------------------- register
@@ -279,7 +264,8 @@ def run_register(
     from .io.vectors import read_lines, read_polygon
     from .register import SeaLevelHistogram, estimate_offset, sample_points, tide_at
 
-    require_files(strip=strip, mosaic=mosaic, rock_segments=rock, fjord=fjord, geoid=geoid, tide=tide)
+    require_files(strip=strip, mosaic=mosaic, rock_segments=rock, fjord=fjord, geoid=geoid,
+                  tide=tide)
     records.check_output(output, overwrite)
     records.check_output(write_dem, overwrite)
     if (geoid is None) == (geoid_height is None):
@@ -288,10 +274,8 @@ def run_register(
         raise MelangeError("give exactly one of --tide CSV or --tide-height M")
     fjord_poly = read_polygon(fjord)
     segs = read_lines(rock, "rock segments file")
-    seg_ids = [
-        str(f.properties.get("id") or f.properties.get("name") or f"segment{i + 1}")
-        for i, f in enumerate(segs)
-    ]
+    seg_ids = [str(f.properties.get("id") or f.properties.get("name") or f"segment{i + 1}")
+               for i, f in enumerate(segs)]
     with open_strip(strip, "strip") as s_src, open_raster(mosaic, "mosaic") as m_src:
         when, time_source = acquisition_time(strip, time)
         # Tide before any pixel: a series that misses the time fails fast.
@@ -345,14 +329,10 @@ def run_register(
                 raise MelangeError("strip has no valid pixels inside the fjord (all nodata)", strip)
             check = hist.check()
             if dem_out:
-                dem_out.close(
-                    tags={
-                        "ACQUISITION_TIME": _iso(when),
-                        "UNITS": "m",
-                        "VERTICAL_DATUM": "sea level at acquisition (strip + offset - geoid - tide)",
-                        "SOURCE": f"melange register {Path(strip).name}",
-                    }
-                )
+                dem_out.close(tags={
+                    "ACQUISITION_TIME": _iso(when), "UNITS": "m",
+                    "VERTICAL_DATUM": "sea level at acquisition (strip + offset - geoid - tide)",
+                    "SOURCE": f"melange register {Path(strip).name}"})
         finally:
             if dem_out:
                 dem_out.abort()
@@ -379,21 +359,16 @@ def run_register(
         "sea_level_bin_m": check.bin_m,
         "sea_level_ok": check.ok,
         "status": status,
-        "reason": None
-        if check.ok
-        else (f"most common corrected fjord elevation {check.peak_m:.2f} m is below sea level"),
+        "reason": None if check.ok else (
+            f"most common corrected fjord elevation {check.peak_m:.2f} m is below sea level"),
         "n_fjord_pixels": n_pix,
         "geoid_grid": grid_to_record(geo),
         "corrected_dem": str(write_dem) if write_dem else None,
         "provenance": records.provenance(
-            {"strip": strip, "mosaic": mosaic, "rock": rock, "fjord": fjord, "geoid": geoid, "tide": tide},
-            {
-                "stat": stat,
-                "geoid_height": geoid_height,
-                "tide_height": tide_height,
-                "min_samples": min_samples,
-            },
-        ),
+            {"strip": strip, "mosaic": mosaic, "rock": rock, "fjord": fjord, "geoid": geoid,
+             "tide": tide},
+            {"stat": stat, "geoid_height": geoid_height, "tide_height": tide_height,
+             "min_samples": min_samples}),
     }
     if output:
         records.write_json(output, rec, overwrite)
@@ -440,15 +415,15 @@ def run_profile(
     require_files(source=source, terminus=terminus, fjord=fjord, registration=registration)
     records.check_output(output, overwrite)
     records.check_output(plot, overwrite)
-    for name, v in (("--dx", dx), ("--dz", dz), ("--z0-within", z0_within), ("--iceberg-max", iceberg_max)):
+    for name, v in (("--dx", dx), ("--dz", dz), ("--z0-within", z0_within),
+                    ("--iceberg-max", iceberg_max)):
         if not np.isfinite(v) or v <= 0:
             raise MelangeError(f"{name} must be a positive number, got {v}")
 
     reg = None
     if registration:
-        reg = records.read_json(
-            registration, ("offset_m", "tide_m", "geoid_grid", "acquisition_time"), "registration record"
-        )
+        reg = records.read_json(registration, ("offset_m", "tide_m", "geoid_grid",
+                                               "acquisition_time"), "registration record")
         when = parse_time(reg["acquisition_time"], registration)
         time_source = f"registration record ({reg.get('time_source', '')})"
     else:
@@ -459,9 +434,9 @@ def run_profile(
 
     fjord_poly = read_polygon(fjord)
     lines = read_lines(terminus, "terminus file")
-    chosen, rule = select_terminus(
-        lines, fjord_poly, None if when is None else datetime.fromtimestamp(when, UTC), terminus_where
-    )
+    chosen, rule = select_terminus(lines, fjord_poly,
+                                   None if when is None else datetime.fromtimestamp(when, UTC),
+                                   terminus_where)
     try:
         region, inside = seaward_region(fjord_poly, chosen.geometry, seaward)
     except MelangeError as exc:
@@ -485,9 +460,8 @@ def run_profile(
                 if geo is not None:
                     n = geoid_on_block(geo, block)[rows, cols]
                     if not np.isfinite(n).all():
-                        raise MelangeError(
-                            "the registration's geoid grid does not cover this raster", registration
-                        )
+                        raise MelangeError("the registration's geoid grid does not cover this "
+                                           "raster", registration)
                     z = z + reg["offset_m"] - n - reg["tide_m"]
                 acc.add(distance_to_polyline(px, py, segs), z)
         if n_valid == 0:
@@ -514,71 +488,45 @@ def run_profile(
         "registration": registration,
         "registration_status": None if reg is None else reg.get("status"),
         "provenance": records.provenance(
-            {"source": source, "registration": registration, "terminus": terminus, "fjord": fjord},
-            {
-                "seaward": list(seaward),
-                "dx": dx,
-                "dz": dz,
-                "iceberg_max": iceberg_max,
-                "z0_within": z0_within,
-                "z0_stat": z0_stat,
-                "min_count": min_count,
-                "subsample": subsample,
-                "band": band,
-            },
-        ),
+            {"source": source, "registration": registration, "terminus": terminus,
+             "fjord": fjord},
+            {"seaward": list(seaward), "dx": dx, "dz": dz, "iceberg_max": iceberg_max,
+             "z0_within": z0_within, "z0_stat": z0_stat, "min_count": min_count,
+             "subsample": subsample, "band": band}),
     }
     write_profile_outputs(prof, rec, output, plot, source, overwrite)
     return rec
 
 
-def write_profile_outputs(
-    prof, rec: dict, output: str | None, plot: str | None, source: str, overwrite: bool = False
-) -> None:
+def write_profile_outputs(prof, rec: dict, output: str | None, plot: str | None, source: str,
+                          overwrite: bool = False) -> None:
     """The profile record as netCDF (CF attributes) and, if asked, its density-map figure."""
     import json
 
     if output:
         xc = 0.5 * (prof.distance_edges[:-1] + prof.distance_edges[1:])
         zc = 0.5 * (prof.elevation_edges[:-1] + prof.elevation_edges[1:])
-        flat = {
-            k: (int(v) if isinstance(v, bool) else v)
-            for k, v in rec.items()
-            if isinstance(v, int | float | str) and v is not None
-        }
-        flat.update(
-            z0_by_bins=json.dumps(prof.z0_by_bins),
-            terminus_properties=json.dumps(rec["terminus_properties"], default=str),
-            provenance=json.dumps(rec["provenance"]),
-            Conventions="CF-1.8",
-            title="melange elevation profile",
-        )
+        flat = {k: (int(v) if isinstance(v, bool) else v) for k, v in rec.items()
+                if isinstance(v, int | float | str) and v is not None}
+        flat.update(z0_by_bins=json.dumps(prof.z0_by_bins),
+                    terminus_properties=json.dumps(rec["terminus_properties"], default=str),
+                    provenance=json.dumps(rec["provenance"]), Conventions="CF-1.8",
+                    title="melange elevation profile")
         records.write_netcdf_arrays(
             output,
-            coords={
-                "distance": (xc, {"long_name": "distance from terminus", "units": "m"}),
-                "elevation": (zc, {"long_name": "elevation above sea level", "units": "m"}),
-            },
+            coords={"distance": (xc, {"long_name": "distance from terminus", "units": "m"}),
+                    "elevation": (zc, {"long_name": "elevation above sea level", "units": "m"})},
             variables={
-                "density": (
-                    ("distance", "elevation"),
-                    prof.density.astype(np.int32),
-                    {"long_name": "number of pixels per distance and elevation bin", "units": "1"},
-                ),
-                "mode_profile": (
-                    ("distance",),
-                    prof.mode_profile,
-                    {"long_name": "most common elevation in each distance bin, Z(x)", "units": "m"},
-                ),
-                "count": (
-                    ("distance",),
-                    prof.counts.astype(np.int64),
-                    {"long_name": "number of pixels per distance bin", "units": "1"},
-                ),
+                "density": (("distance", "elevation"), prof.density.astype(np.int32),
+                            {"long_name": "number of pixels per distance and elevation bin",
+                             "units": "1"}),
+                "mode_profile": (("distance",), prof.mode_profile,
+                                 {"long_name": "most common elevation in each distance bin, Z(x)",
+                                  "units": "m"}),
+                "count": (("distance",), prof.counts.astype(np.int64),
+                          {"long_name": "number of pixels per distance bin", "units": "1"}),
             },
-            attrs=flat,
-            overwrite=overwrite,
-        )
+            attrs=flat, overwrite=overwrite)
     if plot:
         from .io.figures import plot_profile
 
@@ -607,15 +555,12 @@ def run_thickness(
     inputs = physics.make_inputs(z0, z0_error, rho_i, rho_w)
     b = physics.thickness_bounds(inputs)
     rec = {
-        "z0_m": inputs.z0_m,
-        "h0_m": b.value,
-        "h0_low_m": b.low,
-        "h0_high_m": b.high,
+        "z0_m": inputs.z0_m, "h0_m": b.value, "h0_low_m": b.low, "h0_high_m": b.high,
         "z0_error_m": inputs.z0_error_m,
-        "rho_i": inputs.rho_i.as_dict(),
-        "rho_w": inputs.rho_w.as_dict(),
+        "rho_i": inputs.rho_i.as_dict(), "rho_w": inputs.rho_w.as_dict(),
         "source": source,
-        "provenance": records.provenance({"profile": profile}, {"z0": z0, "z0_error": z0_error}),
+        "provenance": records.provenance({"profile": profile},
+                                         {"z0": z0, "z0_error": z0_error}),
     }
     if output:
         records.write_json(output, rec, overwrite)
@@ -650,30 +595,20 @@ def run_force(
         z0_error = rec.get("z0_error_m", Z0_ERROR_M) if z0_error is None else z0_error
         z0 = float(rec["z0_m"])
         source = str(thickness)
-    kw = dict(
-        z0_error_m=Z0_ERROR_M if z0_error is None else z0_error,
-        rho_i=rho_i or RHO_I,
-        rho_w=rho_w or RHO_W,
-        phi0=phi0,
-    )
+    kw = dict(z0_error_m=Z0_ERROR_M if z0_error is None else z0_error,
+              rho_i=rho_i or RHO_I, rho_w=rho_w or RHO_W, phi0=phi0)
     inputs = physics.inputs_from_h0(h0, **kw) if h0 is not None else physics.make_inputs(z0, **kw)
     f = physics.force_bounds(inputs, method=method, seed=seed)
     h = physics.thickness_bounds(inputs)
     out = {
-        "h0_m": h.value,
-        "z0_m": inputs.z0_m,
-        "fw_n_per_m": f.value,
-        "fw_low_n_per_m": f.low,
-        "fw_high_n_per_m": f.high,
+        "h0_m": h.value, "z0_m": inputs.z0_m,
+        "fw_n_per_m": f.value, "fw_low_n_per_m": f.low, "fw_high_n_per_m": f.high,
         "method": method,
-        "phi0": inputs.phi0.as_dict(),
-        "rho_i": inputs.rho_i.as_dict(),
-        "rho_w": inputs.rho_w.as_dict(),
-        "z0_error_m": inputs.z0_error_m,
+        "phi0": inputs.phi0.as_dict(), "rho_i": inputs.rho_i.as_dict(),
+        "rho_w": inputs.rho_w.as_dict(), "z0_error_m": inputs.z0_error_m,
         "source": source,
-        "provenance": records.provenance(
-            {"thickness": thickness}, {"h0": h0, "z0": z0, "method": method, "seed": seed}
-        ),
+        "provenance": records.provenance({"thickness": thickness},
+                                         {"h0": h0, "z0": z0, "method": method, "seed": seed}),
     }
     if method == "montecarlo":
         out["percentiles"] = [2.5, 97.5]

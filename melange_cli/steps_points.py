@@ -35,21 +35,8 @@ POINT_Z0_WITHIN_M = 1000.0
 SENSORS = {"las": "point cloud (LAS/LAZ)", "csv": "point cloud (text)", "atl06": "ICESat-2 ATL06"}
 TIMESERIES_PATTERNS = ("*.las", "*.laz", "*.LAS", "*.LAZ", "*.csv", "*.xyz", "*.h5", "*.hdf5")
 TIMESERIES_COLUMNS = (
-    "file",
-    "kind",
-    "acquisition_time",
-    "time_source",
-    "z0_m",
-    "z0_spread_m",
-    "n_points",
-    "n_within",
-    "n_read",
-    "offset_m",
-    "registered",
-    "geoid_m",
-    "tide_m",
-    "sea_level_ok",
-    "status",
+    "file", "kind", "acquisition_time", "time_source", "z0_m", "z0_spread_m", "n_points",
+    "n_within", "n_read", "offset_m", "registered", "geoid_m", "tide_m", "sea_level_ok", "status",
     "reason",
 )
 
@@ -61,28 +48,21 @@ def _check_positive(**values: float) -> None:
             raise MelangeError(f"--{name.replace('_', '-')} must be a positive number, got {v}")
 
 
-def _check_granule_options(kind: str, use_granule_geoid: bool, use_granule_tide: bool, source: str) -> None:
+def _check_granule_options(kind: str, use_granule_geoid: bool, use_granule_tide: bool,
+                           source: str) -> None:
     if (use_granule_geoid or use_granule_tide) and kind != "atl06":
         raise MelangeError("--granule-geoid/--granule-tide apply to ATL06 granules only", source)
 
 
 def _correction_choice(what: str, grid: str | None, height: float | None, granule: bool) -> None:
     """Exactly one source for the geoid (or the tide): file, constant or granule, never two."""
-    given = [
-        n
-        for n, v in (
-            (f"--{what}", grid),
-            (f"--{what}-height", height),
-            (f"--granule-{what}", granule or None),
-        )
-        if v is not None
-    ]
+    given = [n for n, v in ((f"--{what}", grid), (f"--{what}-height", height),
+                            (f"--granule-{what}", granule or None)) if v is not None]
     if len(given) > 1:
         raise MelangeError(f"the {what} would be applied twice: give only one of {', '.join(given)}")
     if not given:
-        raise MelangeError(
-            f"give a {what}: --{what} FILE, --{what}-height M" + (" or --granule-" + what + " (ATL06)")
-        )
+        raise MelangeError(f"give a {what}: --{what} FILE, --{what}-height M"
+                           + (" or --granule-" + what + " (ATL06)"))
 
 
 def _acquisition(source: str, kind: str, time: str | None, src_crs, beams) -> tuple[float, str]:
@@ -138,27 +118,13 @@ class _Chunks:
         if self.kind == "atl06":
             k = self.subsample
             for b in read_atl06(self.source, self.beams, self.bbox, stats=self.stats):
-                self.beam_info.append(
-                    {
-                        "beam": b.name,
-                        "strength": b.strength,
-                        "n_segments": b.n_segments,
-                        "n_good_in_box": b.n_good,
-                    }
-                )
-                yield PointBatch(
-                    b.x[::k], b.y[::k], b.z[::k], b.t[::k], b.geoid[::k], b.tide[::k], b.x_atc[::k], b
-                )
+                self.beam_info.append({"beam": b.name, "strength": b.strength,
+                                       "n_segments": b.n_segments, "n_good_in_box": b.n_good})
+                yield PointBatch(b.x[::k], b.y[::k], b.z[::k], b.t[::k], b.geoid[::k], b.tide[::k],
+                             b.x_atc[::k], b)
             return
-        for c in iter_points(
-            self.source,
-            self.src_crs,
-            self.bbox,
-            self.chunk_size,
-            subsample=self.subsample,
-            stats=self.stats,
-            kind=self.kind,
-        ):
+        for c in iter_points(self.source, self.src_crs, self.bbox, self.chunk_size,
+                             subsample=self.subsample, stats=self.stats, kind=self.kind):
             yield PointBatch(c.x, c.y, c.z, c.t)
 
 
@@ -181,9 +147,7 @@ def _check_cloud_overlap(source, kind, src_crs, box, what: str) -> None:
         raise MelangeError(
             f"point cloud (x {cb[0]:.0f}..{cb[2]:.0f}, y {cb[1]:.0f}..{cb[3]:.0f} in EPSG:3413) "
             f"does not overlap {what} (x {box[0]:.0f}..{box[2]:.0f}, y {box[1]:.0f}..{box[3]:.0f}); "
-            "wrong CRS or wrong scan?",
-            source,
-        )
+            "wrong CRS or wrong scan?", source)
 
 
 # --------------------------------------------------------------------------- register
@@ -254,46 +218,17 @@ def run_register_points(
         if mosaic and rock and fjord:
             from .steps import run_register
 
-            return run_register(
-                source,
-                mosaic,
-                rock,
-                fjord,
-                output,
-                geoid=geoid,
-                geoid_height=geoid_height,
-                tide=tide,
-                tide_height=tide_height,
-                time=time,
-                stat=stat,
-                overwrite=overwrite,
-                min_samples=min_samples,
-            )
-        raise MelangeError(
-            "a raster source is registered as a strip: give --mosaic, --rock and --fjord", source
-        )
+            return run_register(source, mosaic, rock, fjord, output, geoid=geoid,
+                                geoid_height=geoid_height, tide=tide, tide_height=tide_height,
+                                time=time, stat=stat, overwrite=overwrite, min_samples=min_samples)
+        raise MelangeError("a raster source is registered as a strip: give --mosaic, --rock and "
+                           "--fjord", source)
     records.check_output(output, overwrite)
-    run = _RegisterRun(
-        source,
-        kind,
-        geoid=geoid,
-        geoid_height=geoid_height,
-        tide=tide,
-        tide_height=tide_height,
-        time=time,
-        mosaic=mosaic,
-        rock=rock,
-        fjord=fjord,
-        src_crs=src_crs,
-        stat=stat,
-        min_samples=min_samples,
-        rock_buffer=rock_buffer,
-        beams=beams,
-        use_granule_geoid=use_granule_geoid,
-        use_granule_tide=use_granule_tide,
-        chunk_size=chunk_size,
-        subsample=subsample,
-    )
+    run = _RegisterRun(source, kind, geoid=geoid, geoid_height=geoid_height, tide=tide,
+                       tide_height=tide_height, time=time, mosaic=mosaic, rock=rock, fjord=fjord,
+                       src_crs=src_crs, stat=stat, min_samples=min_samples, rock_buffer=rock_buffer,
+                       beams=beams, use_granule_geoid=use_granule_geoid,
+                       use_granule_tide=use_granule_tide, chunk_size=chunk_size, subsample=subsample)
     chunks = run.chunks()
     for c in chunks:
         run.add(c)
@@ -308,29 +243,9 @@ class _RegisterRun:
     geoid grid, mosaic windows), :meth:`add` per batch, :meth:`record` at the end. Split so that
     a batch run can feed the same batches to a :class:`_ProfileRun` (one pass over the file)."""
 
-    def __init__(
-        self,
-        source,
-        kind,
-        *,
-        geoid,
-        geoid_height,
-        tide,
-        tide_height,
-        time,
-        mosaic,
-        rock,
-        fjord,
-        src_crs,
-        stat,
-        min_samples,
-        rock_buffer,
-        beams,
-        use_granule_geoid,
-        use_granule_tide,
-        chunk_size,
-        subsample,
-    ):
+    def __init__(self, source, kind, *, geoid, geoid_height, tide, tide_height, time, mosaic, rock,
+                 fjord, src_crs, stat, min_samples, rock_buffer, beams, use_granule_geoid,
+                 use_granule_tide, chunk_size, subsample):
 
         from .io.rasters import open_raster, raster_bounds, read_window_in_crs
         from .io.tables import read_tide_csv
@@ -345,33 +260,19 @@ class _RegisterRun:
         _correction_choice("geoid", geoid, geoid_height, use_granule_geoid)
         _correction_choice("tide", tide, tide_height, use_granule_tide)
         if (mosaic is None) != (rock is None):
-            raise MelangeError("give --mosaic and --rock together (or neither: offset 0, not registered)")
+            raise MelangeError("give --mosaic and --rock together (or neither: offset 0, not "
+                               "registered)")
         _check_positive(rock_buffer=rock_buffer, chunk_size=chunk_size, subsample=subsample)
         if stat not in ("mean", "median"):
             raise MelangeError(f"unknown statistic {stat!r} (mean or median)")
         self.source, self.kind = source, kind
-        self.inputs = {
-            "source": source,
-            "mosaic": mosaic,
-            "rock": rock,
-            "fjord": fjord,
-            "geoid": geoid,
-            "tide": tide,
-        }
-        self.params = {
-            "stat": stat,
-            "geoid_height": geoid_height,
-            "tide_height": tide_height,
-            "min_samples": min_samples,
-            "rock_buffer": rock_buffer,
-            "src_crs": src_crs,
-            "beams": beams,
-            "granule_geoid": use_granule_geoid,
-            "granule_tide": use_granule_tide,
-            "chunk_size": chunk_size,
-            "subsample": subsample,
-            "time": time,
-        }
+        self.inputs = {"source": source, "mosaic": mosaic, "rock": rock, "fjord": fjord,
+                       "geoid": geoid, "tide": tide}
+        self.params = {"stat": stat, "geoid_height": geoid_height, "tide_height": tide_height,
+                       "min_samples": min_samples, "rock_buffer": rock_buffer, "src_crs": src_crs,
+                       "beams": beams, "granule_geoid": use_granule_geoid,
+                       "granule_tide": use_granule_tide, "chunk_size": chunk_size,
+                       "subsample": subsample, "time": time}
         self.src_crs, self.beams = src_crs, beams
         self.chunk_size, self.subsample = chunk_size, subsample
         self.stat, self.min_samples, self.rock_buffer = stat, min_samples, rock_buffer
@@ -395,10 +296,8 @@ class _RegisterRun:
         if rock is not None:
             feats = read_lines(rock, "rock segments file")
             self.lines = [f.geometry for f in feats]
-            self.seg_ids = [
-                str(f.properties.get("id") or f.properties.get("name") or f"segment{i + 1}")
-                for i, f in enumerate(feats)
-            ]
+            self.seg_ids = [str(f.properties.get("id") or f.properties.get("name")
+                                or f"segment{i + 1}") for i, f in enumerate(feats)]
             self.lines_segs = [segments_of(g) for g in self.lines]
             with open_raster(mosaic, "mosaic") as m_src:
                 if not any(_overlaps(raster_bounds(m_src), g.bounds) for g in self.lines):
@@ -406,16 +305,12 @@ class _RegisterRun:
                 m_crs = m_src.crs.to_string()
                 for g in self.lines:  # one small window per segment, never the whole tile
                     self.grids.append(read_window_in_crs(m_src, g.buffer(rock_buffer + 1.0).bounds))
-        rock_box = _union_bounds(*[g.buffer(rock_buffer).bounds for g in self.lines]) if self.lines else None
+        rock_box = (_union_bounds(*[g.buffer(rock_buffer).bounds for g in self.lines])
+                    if self.lines else None)
         if self.fjord_poly is not None:
             area_box = self.fjord_poly.bounds
-            _check_cloud_overlap(
-                source,
-                kind,
-                src_crs,
-                _union_bounds(area_box, rock_box),
-                "the fjord polygon or the rock segments",
-            )
+            _check_cloud_overlap(source, kind, src_crs, _union_bounds(area_box, rock_box),
+                                 "the fjord polygon or the rock segments")
             self.fjord_inside = LazyRegionMask(self.fjord_poly)
         else:
             from .io.points import point_bounds_3413
@@ -438,24 +333,17 @@ class _RegisterRun:
 
     def chunks(self, box=None) -> _Chunks:
         """The batches this step needs (the fjord's and the rock segments' box)."""
-        return _Chunks(
-            self.source, self.kind, self.src_crs, box or self.box, self.chunk_size, self.beams, self.subsample
-        )
+        return _Chunks(self.source, self.kind, self.src_crs, box or self.box, self.chunk_size,
+                       self.beams, self.subsample)
 
     def corrections(self) -> dict:
         """What a profile needs before the offset is known: a registration record without it."""
         from .steps import grid_to_record
 
-        return {
-            "offset_m": 0.0,
-            "tide_m": 0.0 if self.granule_tide else self.tide_m,
-            "geoid_grid": grid_to_record(self.geo),
-            "acquisition_time": _iso(self.when),
-            "time_source": self.time_source,
-            "granule_geoid": self.granule_geoid,
-            "granule_tide": self.granule_tide,
-            "status": None,
-        }
+        return {"offset_m": 0.0, "tide_m": 0.0 if self.granule_tide else self.tide_m,
+                "geoid_grid": grid_to_record(self.geo), "acquisition_time": _iso(self.when),
+                "time_source": self.time_source, "granule_geoid": self.granule_geoid,
+                "granule_tide": self.granule_tide, "status": None}
 
     def add(self, c: PointBatch) -> None:
         from .points import nearest_segment
@@ -463,7 +351,8 @@ class _RegisterRun:
         x, y, z = c.x, c.y, c.z
         n = c.geoid if self.granule_geoid else self.geo.bilinear(x, y)
         tt = c.tide if self.granule_tide else self.tide_m
-        inside = self.fjord_inside.contains(x, y) if self.fjord_poly is not None else np.ones(x.size, bool)
+        inside = (self.fjord_inside.contains(x, y) if self.fjord_poly is not None
+                  else np.ones(x.size, bool))
         if self.granule_geoid:  # segments without a granule geoid/tide cannot be corrected
             inside &= np.isfinite(n)
         if self.granule_tide:
@@ -471,9 +360,8 @@ class _RegisterRun:
         if inside.any():
             ni = n[inside]
             if not np.isfinite(ni).all():
-                raise MelangeError(
-                    "the geoid does not cover all points in the fjord", self.geoid_path or self.source
-                )
+                raise MelangeError("the geoid does not cover all points in the fjord",
+                                   self.geoid_path or self.source)
             self.n_stats.add(ni)
             if self.granule_tide:
                 self.t_stats.add(tt[inside])
@@ -485,11 +373,8 @@ class _RegisterRun:
                 px, py = x[on], y[on]
                 if self.m_tr is not None:
                     px, py = self.m_tr.transform(px, py)
-                vals = (
-                    np.full(px.size, np.nan)
-                    if self.grids[i] is None
-                    else self.grids[i].bilinear(np.asarray(px), np.asarray(py))
-                )
+                vals = (np.full(px.size, np.nan) if self.grids[i] is None
+                        else self.grids[i].bilinear(np.asarray(px), np.asarray(py)))
                 self.zs.append(z[on])
                 self.zm.append(vals)
                 self.zi.append(np.full(px.size, i))
@@ -501,38 +386,25 @@ class _RegisterRun:
         source = self.source
         if self.n_stats.n == 0:
             where = "inside the fjord polygon" if self.fjord_poly is not None else "in the file"
-            raise MelangeError(
-                f"no valid point {where} ({chunks.stats.n_read} read, "
-                f"{chunks.stats.n_in_bbox} in its bounding box)",
-                source,
-            )
+            raise MelangeError(f"no valid point {where} ({chunks.stats.n_read} read, "
+                               f"{chunks.stats.n_in_bbox} in its bounding box)", source)
         if self.lines:
             if not self.zs:
-                raise MelangeError(f"no point lies within {self.rock_buffer:g} m of a rock segment", source)
+                raise MelangeError(f"no point lies within {self.rock_buffer:g} m of a rock segment",
+                                   source)
             try:
-                off = estimate_offset(
-                    np.concatenate(self.zs),
-                    np.concatenate(self.zm),
-                    np.concatenate(self.zi),
-                    self.seg_ids,
-                    stat=self.stat,
-                    min_samples=self.min_samples,
-                )
+                off = estimate_offset(np.concatenate(self.zs), np.concatenate(self.zm),
+                                      np.concatenate(self.zi), self.seg_ids, stat=self.stat,
+                                      min_samples=self.min_samples)
             except MelangeError as exc:
                 raise MelangeError(exc.message, source) from None
             offset = off.as_dict()
             segments = offset.pop("segments")
-            offset_source = (
-                f"mosaic − points within {self.rock_buffer:g} m of the rock segments ({self.stat})"
-            )
+            offset_source = (f"mosaic − points within {self.rock_buffer:g} m of the rock segments "
+                             f"({self.stat})")
         else:
-            offset = {
-                "offset_m": 0.0,
-                "offset_std_m": None,
-                "offset_nmad_m": None,
-                "n_samples": 0,
-                "stat": None,
-            }
+            offset = {"offset_m": 0.0, "offset_std_m": None, "offset_nmad_m": None, "n_samples": 0,
+                      "stat": None}
             segments = []
             offset_source = "not registered (no mosaic): offset 0 m"
         check = self.hist.check(offset["offset_m"])
@@ -561,9 +433,8 @@ class _RegisterRun:
             "sea_level_bin_m": check.bin_m,
             "sea_level_ok": check.ok,
             "status": "ok" if check.ok else "flagged",
-            "reason": None
-            if check.ok
-            else (f"most common corrected fjord elevation {check.peak_m:.2f} m is below sea level"),
+            "reason": None if check.ok else (
+                f"most common corrected fjord elevation {check.peak_m:.2f} m is below sea level"),
             "n_fjord_points": self.n_stats.n,
             "n_fjord_pixels": self.n_stats.n,
             "n_read": chunks.stats.n_read,
@@ -588,18 +459,9 @@ class PointProfiler:
     where that beam crosses the terminus), and add them. Memory: one batch.
     """
 
-    def __init__(
-        self,
-        region,
-        segs: np.ndarray,
-        acc,
-        geo=None,
-        offset: float = 0.0,
-        tide_m: float = 0.0,
-        granule_geoid: bool = False,
-        granule_tide: bool = False,
-        registration: str | None = None,
-    ):
+    def __init__(self, region, segs: np.ndarray, acc, geo=None, offset: float = 0.0,
+                 tide_m: float = 0.0, granule_geoid: bool = False, granule_tide: bool = False,
+                 registration: str | None = None):
         from .points import LazyRegionMask
 
         self.region, self.segs, self.acc, self.geo = region, segs, acc, geo
@@ -631,9 +493,8 @@ class PointProfiler:
         if self.geo is not None:
             n = self.geo.bilinear(c.x, c.y)
             if not np.isfinite(n).all():
-                raise MelangeError(
-                    "the registration's geoid grid does not cover these points", self.registration
-                )
+                raise MelangeError("the registration's geoid grid does not cover these points",
+                                   self.registration)
             z = z + self.offset - n - self.tide_m
         if self.granule_geoid:
             z = z - c.geoid
@@ -651,9 +512,8 @@ class PointProfiler:
 def _read_registration(registration: str | None) -> dict | None:
     if registration is None:
         return None
-    return records.read_json(
-        registration, ("offset_m", "tide_m", "geoid_grid", "acquisition_time"), "registration record"
-    )
+    return records.read_json(registration, ("offset_m", "tide_m", "geoid_grid", "acquisition_time"),
+                             "registration record")
 
 
 def run_profile_points(
@@ -723,53 +583,21 @@ def run_profile_points(
     require_files(source=source)
     kind = detect_kind(source)
     if kind == "raster":
-        return _profile_raster(
-            source,
-            terminus,
-            fjord,
-            seaward,
-            output,
-            registration,
-            band,
-            terminus_where=terminus_where,
-            time=time,
-            dx=dx,
-            dz=dz,
-            iceberg_max=iceberg_max,
-            z0_within=z0_within,
-            z0_stat=z0_stat,
-            plot=plot,
-            overwrite=overwrite,
-            min_count=min_count,
-            subsample=subsample,
-        )
+        return _profile_raster(source, terminus, fjord, seaward, output, registration, band,
+                               terminus_where=terminus_where, time=time, dx=dx, dz=dz,
+                               iceberg_max=iceberg_max, z0_within=z0_within, z0_stat=z0_stat,
+                               plot=plot, overwrite=overwrite, min_count=min_count,
+                               subsample=subsample)
     require_files(registration=registration)
     records.check_output(output, overwrite)
     records.check_output(plot, overwrite)
     reg = registration_record if registration_record is not None else _read_registration(registration)
-    run = _ProfileRun(
-        source,
-        kind,
-        terminus,
-        fjord,
-        seaward,
-        reg,
-        registration,
-        terminus_where=terminus_where,
-        time=time,
-        dx=dx,
-        dz=dz,
-        iceberg_max=iceberg_max,
-        z0_within=z0_within,
-        z0_stat=z0_stat,
-        min_count=min_count,
-        subsample=subsample,
-        src_crs=src_crs,
-        beams=beams,
-        use_granule_geoid=use_granule_geoid,
-        use_granule_tide=use_granule_tide,
-        chunk_size=chunk_size,
-    )
+    run = _ProfileRun(source, kind, terminus, fjord, seaward, reg, registration,
+                      terminus_where=terminus_where, time=time, dx=dx, dz=dz,
+                      iceberg_max=iceberg_max, z0_within=z0_within, z0_stat=z0_stat,
+                      min_count=min_count, subsample=subsample, src_crs=src_crs, beams=beams,
+                      use_granule_geoid=use_granule_geoid, use_granule_tide=use_granule_tide,
+                      chunk_size=chunk_size)
     chunks = run.chunks()
     for c in chunks:
         run.add(c)
@@ -785,31 +613,10 @@ class _ProfileRun:
     seaward region, corrections from the registration record), :meth:`add` per batch,
     :meth:`record` (Z0 and the record). See :class:`_RegisterRun` for why it is split."""
 
-    def __init__(
-        self,
-        source,
-        kind,
-        terminus,
-        fjord,
-        seaward,
-        reg: dict | None,
-        registration: str | None,
-        *,
-        terminus_where,
-        time,
-        dx,
-        dz,
-        iceberg_max,
-        z0_within,
-        z0_stat,
-        min_count,
-        subsample,
-        src_crs,
-        beams,
-        use_granule_geoid,
-        use_granule_tide,
-        chunk_size,
-    ):
+    def __init__(self, source, kind, terminus, fjord, seaward, reg: dict | None,
+                 registration: str | None, *, terminus_where, time, dx, dz, iceberg_max, z0_within,
+                 z0_stat, min_count, subsample, src_crs, beams, use_granule_geoid,
+                 use_granule_tide, chunk_size):
         from .io.vectors import read_lines, read_polygon
         from .profile import (
             Bins,
@@ -822,41 +629,28 @@ class _ProfileRun:
         from .steps import grid_from_record, parse_time, require_files
 
         require_files(terminus=terminus, fjord=fjord)
-        _check_positive(
-            dx=dx,
-            dz=dz,
-            z0_within=z0_within,
-            iceberg_max=iceberg_max,
-            chunk_size=chunk_size,
-            subsample=subsample,
-        )
+        _check_positive(dx=dx, dz=dz, z0_within=z0_within, iceberg_max=iceberg_max,
+                        chunk_size=chunk_size, subsample=subsample)
         if z0_stat not in ("max", "mean"):
             raise MelangeError(f"unknown Z0 rule {z0_stat!r} (max or mean)")
         _check_granule_options(kind, use_granule_geoid, use_granule_tide, source)
         self.source, self.kind, self.reg = source, kind, reg
         self.registration = registration
-        self.reg_name = registration if registration else ("in-memory record" if reg is not None else None)
+        self.reg_name = registration if registration else ("in-memory record" if reg is not None
+                                                           else None)
         granule_geoid, granule_tide = bool(use_granule_geoid), bool(use_granule_tide)
         if reg is not None:
             if use_granule_geoid and not reg.get("granule_geoid"):
-                raise MelangeError(
-                    "the geoid would be applied twice: the registration record "
-                    "already holds a geoid; drop --granule-geoid",
-                    registration,
-                )
+                raise MelangeError("the geoid would be applied twice: the registration record "
+                                   "already holds a geoid; drop --granule-geoid", registration)
             if use_granule_tide and not reg.get("granule_tide"):
-                raise MelangeError(
-                    "the tide would be applied twice: the registration record "
-                    "already holds a tide; drop --granule-tide",
-                    registration,
-                )
+                raise MelangeError("the tide would be applied twice: the registration record "
+                                   "already holds a tide; drop --granule-tide", registration)
             granule_geoid = bool(reg.get("granule_geoid"))
             granule_tide = bool(reg.get("granule_tide"))
             if (granule_geoid or granule_tide) and kind != "atl06":
-                raise MelangeError(
-                    "registration record uses granule geoid/tide but the source is not an ATL06 granule",
-                    registration,
-                )
+                raise MelangeError("registration record uses granule geoid/tide but the source is "
+                                   "not an ATL06 granule", registration)
             when = parse_time(reg["acquisition_time"], registration or "registration record")
             time_source = f"registration record ({reg.get('time_source', '')})"
         else:
@@ -870,8 +664,8 @@ class _ProfileRun:
         fjord_poly = read_polygon(fjord)
         lines = read_lines(terminus, "terminus file")
         self.chosen, self.rule = select_terminus(
-            lines, fjord_poly, None if when is None else datetime.fromtimestamp(when, UTC), terminus_where
-        )
+            lines, fjord_poly, None if when is None else datetime.fromtimestamp(when, UTC),
+            terminus_where)
         try:
             region, inside_line = seaward_region(fjord_poly, self.chosen.geometry, seaward)
         except MelangeError as exc:
@@ -894,34 +688,23 @@ class _ProfileRun:
             self.acc = ProfileAccumulator(Bins(dx, dz), dmax, z0_within, iceberg_max)
         except MelangeError as exc:
             raise MelangeError(exc.message, source) from None
-        self.feeder = PointProfiler(
-            region, segs, self.acc, geo, offset, tide_m, granule_geoid, granule_tide, registration
-        )
+        self.feeder = PointProfiler(region, segs, self.acc, geo, offset, tide_m, granule_geoid,
+                                    granule_tide, registration)
         self.src_crs, self.beams, self.chunk_size, self.subsample = src_crs, beams, chunk_size, subsample
         self.z0_stat, self.min_count, self.z0_within = z0_stat, min_count, z0_within
         self.dx, self.dz, self.iceberg_max = dx, dz, iceberg_max
-        self.inputs = {"source": source, "registration": registration, "terminus": terminus, "fjord": fjord}
-        self.params = {
-            "seaward": list(seaward),
-            "dx": dx,
-            "dz": dz,
-            "iceberg_max": iceberg_max,
-            "z0_within": z0_within,
-            "z0_stat": z0_stat,
-            "min_count": min_count,
-            "subsample": subsample,
-            "src_crs": src_crs,
-            "beams": beams,
-            "granule_geoid": granule_geoid,
-            "granule_tide": granule_tide,
-            "chunk_size": chunk_size,
-        }
+        self.inputs = {"source": source, "registration": registration, "terminus": terminus,
+                       "fjord": fjord}
+        self.params = {"seaward": list(seaward), "dx": dx, "dz": dz, "iceberg_max": iceberg_max,
+                       "z0_within": z0_within, "z0_stat": z0_stat, "min_count": min_count,
+                       "subsample": subsample, "src_crs": src_crs, "beams": beams,
+                       "granule_geoid": granule_geoid, "granule_tide": granule_tide,
+                       "chunk_size": chunk_size}
 
     def chunks(self) -> _Chunks:
         """The batches this step needs (the seaward region's box)."""
-        return _Chunks(
-            self.source, self.kind, self.src_crs, self.box, self.chunk_size, self.beams, self.subsample
-        )
+        return _Chunks(self.source, self.kind, self.src_crs, self.box, self.chunk_size, self.beams,
+                       self.subsample)
 
     def add(self, c: PointBatch) -> None:
         try:
@@ -934,25 +717,20 @@ class _ProfileRun:
         source, kind, feeder = self.source, self.kind, self.feeder
         if kind == "atl06" and not feeder.beams_used:
             read = ", ".join(b["beam"] for b in chunks.beam_info) or "none"
-            raise MelangeError(
-                f"no beam of the track crosses the terminus line inside the fjord (beams read: {read})",
-                source,
-            )
+            raise MelangeError("no beam of the track crosses the terminus line inside the fjord "
+                               f"(beams read: {read})", source)
         if feeder.n_region == 0:
             raise MelangeError(
                 f"no point on the seaward side of the terminus inside the fjord "
                 f"({chunks.stats.n_read} read, {chunks.stats.n_in_bbox} in the region's box): "
-                "the cloud misses the fjord",
-                source,
-            )
+                "the cloud misses the fjord", source)
         try:
             prof = self.acc.finish(self.z0_stat, self.min_count)
         except MelangeError as exc:
             msg = exc.message
             if self.reg is None and not self.granule_geoid and "lie above" in msg:
-                msg += "; or are the heights ellipsoidal? give --registration (geoid, tide)" + (
-                    " or --granule-geoid" if kind == "atl06" else ""
-                )
+                msg += ("; or are the heights ellipsoidal? give --registration (geoid, tide)"
+                        + (" or --granule-geoid" if kind == "atl06" else ""))
             raise MelangeError(msg, exc.path or source) from None
         rec = {
             "z0_m": prof.z0_m,
@@ -995,15 +773,16 @@ def _profile_raster(source, terminus, fjord, seaward, output, registration, band
 
     if band is not None:
         if "band" not in inspect.signature(steps.run_profile).parameters:
-            raise MelangeError(
-                "--band needs steps.run_profile(band=...), not available in this version", source
-            )
+            raise MelangeError("--band needs steps.run_profile(band=...), not available in this "
+                               "version", source)
         kw["band"] = band
-    return steps.run_profile(source, terminus, fjord, seaward, output, registration=registration, **kw)
+    return steps.run_profile(source, terminus, fjord, seaward, output, registration=registration,
+                             **kw)
 
 
 # --------------------------------------------------------------------------- time series
-def find_scans(scans_dir: str | Path, pattern: str | None = None, exclude: tuple = ()) -> list[Path]:
+def find_scans(scans_dir: str | Path, pattern: str | None = None,
+               exclude: tuple = ()) -> list[Path]:
     """Scan files in ``scans_dir``: ``pattern`` (glob) or LAS/LAZ/CSV/XYZ/HDF5 by suffix."""
     d = Path(scans_dir)
     if not d.is_dir():
@@ -1070,26 +849,15 @@ def run_timeseries(
     from .io.vectors import read_lines, read_polygon
     from .steps import require_files
 
-    require_files(
-        terminus=terminus,
-        fjord=fjord,
-        geoid=geoid,
-        tide=tide,
-        mosaic=mosaic,
-        rock_segments=rock,
-        calving=calving,
-    )
+    require_files(terminus=terminus, fjord=fjord, geoid=geoid, tide=tide, mosaic=mosaic,
+                  rock_segments=rock, calving=calving)
     records.check_output(output, overwrite)
     records.check_output(plot, overwrite)
     periods = read_calving_periods(calving) if calving else []
     read_polygon(fjord)  # bad geometry files fail before any scan
     read_lines(terminus, "terminus file")
-    correct = (
-        any(v is not None for v in (geoid, geoid_height, tide, tide_height))
-        or use_granule_geoid
-        or use_granule_tide
-        or mosaic is not None
-    )
+    correct = any(v is not None for v in (geoid, geoid_height, tide, tide_height)) or \
+        use_granule_geoid or use_granule_tide or mosaic is not None
     scans = find_scans(scans_dir, pattern, (output, plot, calving, geoid, tide, mosaic, rock))
 
     rows = []
@@ -1097,39 +865,14 @@ def run_timeseries(
         for i, scan in enumerate(scans):
             if progress:
                 progress(i, len(scans), scan.name)
-            rows.append(
-                _timeseries_row(
-                    scan,
-                    Path(tmp),
-                    correct,
-                    terminus,
-                    fjord,
-                    seaward,
-                    terminus_where=terminus_where,
-                    geoid=geoid,
-                    geoid_height=geoid_height,
-                    tide=tide,
-                    tide_height=tide_height,
-                    mosaic=mosaic,
-                    rock=rock,
-                    src_crs=src_crs,
-                    band=band,
-                    beams=beams,
-                    use_granule_geoid=use_granule_geoid,
-                    use_granule_tide=use_granule_tide,
-                    dx=dx,
-                    dz=dz,
-                    iceberg_max=iceberg_max,
-                    z0_within=z0_within,
-                    z0_stat=z0_stat,
-                    min_count=min_count,
-                    stat=stat,
-                    min_samples=min_samples,
-                    rock_buffer=rock_buffer,
-                    chunk_size=chunk_size,
-                    subsample=subsample,
-                )
-            )
+            rows.append(_timeseries_row(
+                scan, Path(tmp), correct, terminus, fjord, seaward, terminus_where=terminus_where,
+                geoid=geoid, geoid_height=geoid_height, tide=tide, tide_height=tide_height,
+                mosaic=mosaic, rock=rock, src_crs=src_crs, band=band, beams=beams,
+                use_granule_geoid=use_granule_geoid, use_granule_tide=use_granule_tide, dx=dx,
+                dz=dz, iceberg_max=iceberg_max, z0_within=z0_within, z0_stat=z0_stat,
+                min_count=min_count, stat=stat, min_samples=min_samples, rock_buffer=rock_buffer,
+                chunk_size=chunk_size, subsample=subsample))
         if progress:
             progress(len(scans), len(scans), "")
     rows.sort(key=lambda r: (r["acquisition_time"] is None, r["acquisition_time"] or "", r["file"]))
@@ -1146,64 +889,29 @@ def run_timeseries(
         z0 = np.array([r["z0_m"] for r in good], float)
         spread = np.array([r["z0_spread_m"] or 0.0 for r in good], float)
         flagged = np.array([r["status"] == "flagged" for r in good], bool)
-        plot_z0_timeseries(
-            times,
-            z0,
-            spread,
-            flagged,
-            plot,
-            periods,
-            title=f"Z0 from {len(good)} of {len(rows)} scans in {Path(scans_dir).name}",
-            overwrite=overwrite,
-        )
+        plot_z0_timeseries(times, z0, spread, flagged, plot, periods,
+                           title=f"Z0 from {len(good)} of {len(rows)} scans in {Path(scans_dir).name}",
+                           overwrite=overwrite)
     return rows
 
 
-def _register_and_profile(
-    source: str, kind: str, terminus, fjord, seaward, kw: dict, prof_kw: dict
-) -> tuple[dict, dict]:
+def _register_and_profile(source: str, kind: str, terminus, fjord, seaward, kw: dict,
+                          prof_kw: dict) -> tuple[dict, dict]:
     """Register (no mosaic: offset 0) and profile a point source in a single pass over the file.
 
     The same records as :func:`run_register_points` then :func:`run_profile_points`: the
     profile's corrections (geoid grid, tide, time) are known before any point is read.
     """
-    rr = _RegisterRun(
-        source,
-        kind,
-        geoid=kw["geoid"],
-        geoid_height=kw["geoid_height"],
-        tide=kw["tide"],
-        tide_height=kw["tide_height"],
-        time=None,
-        mosaic=None,
-        rock=None,
-        fjord=fjord,
-        src_crs=kw["src_crs"],
-        stat=kw["stat"],
-        min_samples=kw["min_samples"],
-        rock_buffer=kw["rock_buffer"],
-        beams=kw["beams"],
-        use_granule_geoid=kw["use_granule_geoid"],
-        use_granule_tide=kw["use_granule_tide"],
-        chunk_size=kw["chunk_size"],
-        subsample=kw["subsample"],
-    )
-    pr = _ProfileRun(
-        source,
-        kind,
-        terminus,
-        fjord,
-        seaward,
-        rr.corrections(),
-        None,
-        src_crs=kw["src_crs"],
-        beams=kw["beams"],
-        use_granule_geoid=False,
-        use_granule_tide=False,
-        chunk_size=kw["chunk_size"],
-        time=None,
-        **prof_kw,
-    )
+    rr = _RegisterRun(source, kind, geoid=kw["geoid"], geoid_height=kw["geoid_height"],
+                      tide=kw["tide"], tide_height=kw["tide_height"], time=None, mosaic=None,
+                      rock=None, fjord=fjord, src_crs=kw["src_crs"], stat=kw["stat"],
+                      min_samples=kw["min_samples"], rock_buffer=kw["rock_buffer"],
+                      beams=kw["beams"], use_granule_geoid=kw["use_granule_geoid"],
+                      use_granule_tide=kw["use_granule_tide"], chunk_size=kw["chunk_size"],
+                      subsample=kw["subsample"])
+    pr = _ProfileRun(source, kind, terminus, fjord, seaward, rr.corrections(), None,
+                     src_crs=kw["src_crs"], beams=kw["beams"], use_granule_geoid=False,
+                     use_granule_tide=False, chunk_size=kw["chunk_size"], time=None, **prof_kw)
     chunks = rr.chunks(_union_bounds(rr.box, pr.box))
     for c in chunks:
         rr.add(c)
@@ -1221,28 +929,14 @@ def _timeseries_row(scan: Path, tmp: Path, correct: bool, terminus, fjord, seawa
         kind = detect_kind(scan)
         row["kind"] = kind
         try:
-            when, source = (
-                _acquisition(str(scan), kind, None, kw["src_crs"], kw["beams"])
-                if kind != "raster"
-                else (None, None)
-            )
+            when, source = _acquisition(str(scan), kind, None, kw["src_crs"], kw["beams"]) \
+                if kind != "raster" else (None, None)
             if when is not None:
                 row["acquisition_time"], row["time_source"] = _iso(when), source
         except MelangeError:
             pass
-        prof_kw = {
-            k: kw[k]
-            for k in (
-                "terminus_where",
-                "dx",
-                "dz",
-                "iceberg_max",
-                "z0_within",
-                "z0_stat",
-                "min_count",
-                "subsample",
-            )
-        }
+        prof_kw = {k: kw[k] for k in ("terminus_where", "dx", "dz", "iceberg_max", "z0_within",
+                                      "z0_stat", "min_count", "subsample")}
         reg = None
         if kind == "raster":
             reg_path = None
@@ -1250,69 +944,37 @@ def _timeseries_row(scan: Path, tmp: Path, correct: bool, terminus, fjord, seawa
                 from .steps import run_register
 
                 if kw["mosaic"] is None or kw["rock"] is None:
-                    raise MelangeError(
-                        "a gridded scan is registered as a strip: give --mosaic and --rock", scan
-                    )
+                    raise MelangeError("a gridded scan is registered as a strip: give --mosaic "
+                                       "and --rock", scan)
                 reg_path = str(tmp / f"{scan.stem}.reg.json")
-                reg = run_register(
-                    str(scan),
-                    kw["mosaic"],
-                    kw["rock"],
-                    fjord,
-                    reg_path,
-                    geoid=kw["geoid"],
-                    geoid_height=kw["geoid_height"],
-                    tide=kw["tide"],
-                    tide_height=kw["tide_height"],
-                    stat=kw["stat"],
-                    min_samples=kw["min_samples"],
-                    overwrite=True,
-                )
-            prof = _profile_raster(str(scan), terminus, fjord, seaward, None, reg_path, kw["band"], **prof_kw)
+                reg = run_register(str(scan), kw["mosaic"], kw["rock"], fjord, reg_path,
+                                   geoid=kw["geoid"], geoid_height=kw["geoid_height"],
+                                   tide=kw["tide"], tide_height=kw["tide_height"],
+                                   stat=kw["stat"], min_samples=kw["min_samples"], overwrite=True)
+            prof = _profile_raster(str(scan), terminus, fjord, seaward, None, reg_path, kw["band"],
+                                   **prof_kw)
         elif correct and kw["mosaic"] is None:  # offset 0: register and profile in one pass
             reg, prof = _register_and_profile(str(scan), kind, terminus, fjord, seaward, kw, prof_kw)
         else:
             if correct:
                 reg = run_register_points(
-                    str(scan),
-                    None,
-                    geoid=kw["geoid"],
-                    geoid_height=kw["geoid_height"],
-                    tide=kw["tide"],
-                    tide_height=kw["tide_height"],
-                    mosaic=kw["mosaic"],
-                    rock=kw["rock"],
-                    fjord=fjord,
-                    src_crs=kw["src_crs"],
-                    stat=kw["stat"],
-                    min_samples=kw["min_samples"],
-                    rock_buffer=kw["rock_buffer"],
-                    beams=kw["beams"],
+                    str(scan), None, geoid=kw["geoid"], geoid_height=kw["geoid_height"],
+                    tide=kw["tide"], tide_height=kw["tide_height"], mosaic=kw["mosaic"],
+                    rock=kw["rock"], fjord=fjord, src_crs=kw["src_crs"], stat=kw["stat"],
+                    min_samples=kw["min_samples"], rock_buffer=kw["rock_buffer"], beams=kw["beams"],
                     use_granule_geoid=kw["use_granule_geoid"],
-                    use_granule_tide=kw["use_granule_tide"],
-                    chunk_size=kw["chunk_size"],
-                    subsample=kw["subsample"],
-                )
+                    use_granule_tide=kw["use_granule_tide"], chunk_size=kw["chunk_size"],
+                    subsample=kw["subsample"])
             prof = run_profile_points(
-                str(scan),
-                terminus,
-                fjord,
-                seaward,
-                None,
-                registration_record=reg,
-                src_crs=kw["src_crs"],
-                beams=kw["beams"],
-                chunk_size=kw["chunk_size"],
+                str(scan), terminus, fjord, seaward, None, registration_record=reg,
+                src_crs=kw["src_crs"], beams=kw["beams"], chunk_size=kw["chunk_size"],
                 use_granule_geoid=kw["use_granule_geoid"] and reg is None,
-                use_granule_tide=kw["use_granule_tide"] and reg is None,
-                **prof_kw,
-            )
+                use_granule_tide=kw["use_granule_tide"] and reg is None, **prof_kw)
         if kind != "raster":
             row["n_read"] = prof.get("n_read")
         if reg is not None:
-            row.update(
-                {k: reg.get(k) for k in ("offset_m", "registered", "geoid_m", "tide_m", "sea_level_ok")}
-            )
+            row.update({k: reg.get(k) for k in ("offset_m", "registered", "geoid_m", "tide_m",
+                                                "sea_level_ok")})
             row["acquisition_time"] = reg.get("acquisition_time") or row["acquisition_time"]
             row["time_source"] = reg.get("time_source") or row["time_source"]
         row.update({k: prof.get(k) for k in ("z0_m", "z0_spread_m", "n_points", "n_within")})

@@ -16,25 +16,10 @@ import numpy as np
 from . import physics
 
 SUMMARY_COLUMNS = (
-    "terminus_id",
-    "terminus_name",
-    "region",
-    "state",
-    "n_strips",
-    "z0_mean_m",
-    "h0_m",
-    "h0_low_m",
-    "h0_high_m",
-    "fw_n_per_m",
-    "fw_low_n_per_m",
-    "fw_high_n_per_m",
-    "fw_mean_of_strips_n_per_m",
-    "h0_extreme_kind",
-    "h0_extreme_m",
-    "h0_extreme_low_m",
-    "h0_extreme_high_m",
-    "extreme_month",
-    "extreme_strip_id",
+    "terminus_id", "terminus_name", "region", "state", "n_strips", "z0_mean_m", "h0_m",
+    "h0_low_m", "h0_high_m", "fw_n_per_m", "fw_low_n_per_m", "fw_high_n_per_m",
+    "fw_mean_of_strips_n_per_m", "h0_extreme_kind", "h0_extreme_m", "h0_extreme_low_m",
+    "h0_extreme_high_m", "extreme_month", "extreme_strip_id",
 )
 STATES = ("advance", "retreat")
 
@@ -48,30 +33,21 @@ def usable(df):
 def _group_row(g, terminus_id, name, region, state) -> dict:
     z0 = g["z0_m"].astype(float).to_numpy()
     row = dict.fromkeys(SUMMARY_COLUMNS)
-    row.update(terminus_id=terminus_id, terminus_name=name, region=region, state=state, n_strips=int(z0.size))
+    row.update(terminus_id=terminus_id, terminus_name=name, region=region, state=state,
+               n_strips=int(z0.size))
     if z0.size == 0:
         return row
     inp = physics.make_inputs(float(z0.mean()))
     h, f = physics.thickness_bounds(inp), physics.force_bounds(inp)
-    row.update(
-        z0_mean_m=float(z0.mean()),
-        h0_m=h.value,
-        h0_low_m=h.low,
-        h0_high_m=h.high,
-        fw_n_per_m=f.value,
-        fw_low_n_per_m=f.low,
-        fw_high_n_per_m=f.high,
-        fw_mean_of_strips_n_per_m=float(g["fw_n_per_m"].astype(float).mean()),
-    )
-    pick = g.loc[g["h0_m"].astype(float).idxmax() if state == "advance" else g["h0_m"].astype(float).idxmin()]
-    row.update(
-        h0_extreme_kind="max" if state == "advance" else "min",
-        h0_extreme_m=float(pick["h0_m"]),
-        h0_extreme_low_m=float(pick["h0_low_m"]),
-        h0_extreme_high_m=float(pick["h0_high_m"]),
-        extreme_month=str(pick["acquisition_time"])[:7],
-        extreme_strip_id=pick["strip_id"],
-    )
+    row.update(z0_mean_m=float(z0.mean()), h0_m=h.value, h0_low_m=h.low, h0_high_m=h.high,
+               fw_n_per_m=f.value, fw_low_n_per_m=f.low, fw_high_n_per_m=f.high,
+               fw_mean_of_strips_n_per_m=float(g["fw_n_per_m"].astype(float).mean()))
+    pick = g.loc[g["h0_m"].astype(float).idxmax() if state == "advance"
+                 else g["h0_m"].astype(float).idxmin()]
+    row.update(h0_extreme_kind="max" if state == "advance" else "min",
+               h0_extreme_m=float(pick["h0_m"]), h0_extreme_low_m=float(pick["h0_low_m"]),
+               h0_extreme_high_m=float(pick["h0_high_m"]),
+               extreme_month=str(pick["acquisition_time"])[:7], extreme_strip_id=pick["strip_id"])
     return row
 
 
@@ -84,11 +60,8 @@ def summarize(df):
     for tid, g in df.groupby("terminus_id", sort=True):
         u = use[use["terminus_id"] == tid]
         for state in STATES:
-            rows.append(
-                _group_row(
-                    u[u["state"] == state], tid, g["terminus_name"].iloc[0], g["region"].iloc[0], state
-                )
-            )
+            rows.append(_group_row(u[u["state"] == state], tid, g["terminus_name"].iloc[0],
+                                   g["region"].iloc[0], state))
     for state in STATES:
         rows.append(_group_row(use[use["state"] == state], "ALL", "all termini", "", state))
     return pd.DataFrame(rows, columns=list(SUMMARY_COLUMNS))

@@ -42,7 +42,8 @@ HELHEIM_TERMINUS_XY = (311000.0, -2578000.0)  # EPSG:3413 m
 ICEBERG_MAX_M = 30.0
 
 ROCK, GLACIER, MELANGE, BERG, WATER, NONE = 0, 1, 2, 3, 4, 5
-CLASS_NAMES = {ROCK: "rock", GLACIER: "glacier", MELANGE: "melange", BERG: "iceberg", WATER: "water"}
+CLASS_NAMES = {ROCK: "rock", GLACIER: "glacier", MELANGE: "melange", BERG: "iceberg",
+               WATER: "water"}
 
 _TIDE = ((28.9841042, 0.50, 0.3), (30.0, 0.18, 1.1), (15.0410686, 0.08, 2.0))  # deg/h, m, rad
 
@@ -164,13 +165,9 @@ class TruthAccumulator:
             self.counts[name] += int(np.count_nonzero(chunk["cls"] == code))
 
     def result(self) -> dict:
-        return {
-            "z0_m": self.total / self.n if self.n else None,
-            "n_within_true": self.n,
-            "n_seaward_true": self.n_seaward,
-            "n_returned": self.n_returned,
-            "class_counts": dict(self.counts),
-        }
+        return {"z0_m": self.total / self.n if self.n else None, "n_within_true": self.n,
+                "n_seaward_true": self.n_seaward, "n_returned": self.n_returned,
+                "class_counts": dict(self.counts)}
 
 
 class TLSScene:
@@ -189,12 +186,10 @@ class TLSScene:
         self.t1 = np.array([self.tan_b * self.hw, self.hw])
         self.t_start = parse_time(s.time)
         rng = np.random.default_rng([s.seed, 7])
-        self.waves = [
-            (rng.uniform(60, 400), rng.uniform(0, 2 * np.pi), rng.uniform(0, 2 * np.pi)) for _ in range(6)
-        ]
-        self.rock_waves = [
-            (rng.uniform(900, 2500), rng.uniform(0, 2 * np.pi), rng.uniform(0, 2 * np.pi)) for _ in range(3)
-        ]
+        self.waves = [(rng.uniform(60, 400), rng.uniform(0, 2 * np.pi), rng.uniform(0, 2 * np.pi))
+                      for _ in range(6)]
+        self.rock_waves = [(rng.uniform(900, 2500), rng.uniform(0, 2 * np.pi), rng.uniform(0, 2 * np.pi))
+                           for _ in range(3)]
         self._make_bergs(rng)
         su = s.scanner_u_m
         sv = self.hw + s.scanner_setback_m
@@ -206,7 +201,8 @@ class TLSScene:
     # ----------------------------------------------------------------- frame
     def to_xy(self, u, v):
         u, v = np.asarray(u, float), np.asarray(v, float)
-        return (self.o[0] + u * self.eu[0] + v * self.ev[0], self.o[1] + u * self.eu[1] + v * self.ev[1])
+        return (self.o[0] + u * self.eu[0] + v * self.ev[0],
+                self.o[1] + u * self.eu[1] + v * self.ev[1])
 
     def to_uv(self, x, y):
         dx, dy = np.asarray(x, float) - self.o[0], np.asarray(y, float) - self.o[1]
@@ -270,10 +266,8 @@ class TLSScene:
         u = np.maximum(u, self.terminus_u(v) + 60.0)
         rad = np.r_[rng.uniform(25, 90, n_t), rng.uniform(10, 40, n_s)]
         d = self.distance_to_terminus(u, v)
-        top = np.r_[
-            rng.uniform(32, 70, n_t),
-            np.minimum(self.wedge(d[n_t:]) + s.roughness_m * 3 + rng.uniform(2, 8, n_s), 27.0),
-        ]
+        top = np.r_[rng.uniform(32, 70, n_t),
+                    np.minimum(self.wedge(d[n_t:]) + s.roughness_m * 3 + rng.uniform(2, 8, n_s), 27.0)]
         self.bergs = {"u": u, "v": v, "radius": rad, "top": top}
 
     # ----------------------------------------------------------------- geoid and tide
@@ -281,11 +275,8 @@ class TLSScene:
         """Geoid height N (m) at EPSG:3413 (x, y): a plane (exact under bilinear interpolation)."""
         s = self.spec
         gx, gy = s.geoid_gradient
-        return (
-            s.geoid_m
-            + gx * (np.asarray(x, float) - self.o[0]) / 1000.0
-            + gy * (np.asarray(y, float) - self.o[1]) / 1000.0
-        )
+        return (s.geoid_m + gx * (np.asarray(x, float) - self.o[0]) / 1000.0
+                + gy * (np.asarray(y, float) - self.o[1]) / 1000.0)
 
     def tide(self, t):
         """Ocean tide (m) at POSIX times ``t``."""
@@ -331,9 +322,8 @@ class TLSScene:
         z = np.empty_like(z0)
         cls = np.empty_like(cls0)
         shadow = np.empty(z0.size, np.bool_)
-        _KERNEL(
-            pu, pv, r, z0, cls0, b["u"], b["v"], b["radius"], b["top"], self.scanner_h, su, sv, z, cls, shadow
-        )
+        _KERNEL(pu, pv, r, z0, cls0, b["u"], b["v"], b["radius"], b["top"], self.scanner_h, su, sv,
+                z, cls, shadow)
         keep = ~shadow
         water = cls == WATER
         keep &= ~water | (rng.random(z.size) < s.water_return)
@@ -345,17 +335,8 @@ class TLSScene:
         z_ell = z + noise + self.geoid(x, y) + np.where(floating, self.tide(t), 0.0) - s.offset_m
         d_true = self.distance_to_terminus(pu, pv)
         seaward = (np.abs(pv) <= self.hw) & (pu >= self.terminus_u(pv)) & (pu <= 12000)
-        return {
-            "x": x,
-            "y": y,
-            "z_ell": z_ell,
-            "t": t,
-            "z_sea": z,
-            "cls": cls,
-            "d_true": d_true,
-            "seaward": seaward,
-            "range": r,
-        }
+        return {"x": x, "y": y, "z_ell": z_ell, "t": t, "z_sea": z, "cls": cls, "d_true": d_true,
+                "seaward": seaward, "range": r}
 
     def iter_chunks(self, chunk_size: int = 1_000_000, n_points: int | None = None):
         """Returns for ``n_points`` rays (default the spec's), ``chunk_size`` rays at a time."""
@@ -381,22 +362,17 @@ class TLSScene:
         """Lines on bedrock the scanner sees: on its own wall below it and on the far wall."""
         su = self.spec.scanner_u_m
         near_v = self.hw + 0.5 * self.spec.scanner_setback_m
-        segs = [
-            ("north_wall", np.array([su + 300, su + 1500]), np.array([near_v, near_v])),
-            ("north_wall_east", np.array([su + 1800, su + 3300]), np.array([self.hw + 60.0, self.hw + 60.0])),
-            ("south_wall", np.array([su - 1000, su + 2500]), -np.array([self.hw + 120] * 2)),
-        ]
+        segs = [("north_wall", np.array([su + 300, su + 1500]), np.array([near_v, near_v])),
+                ("north_wall_east", np.array([su + 1800, su + 3300]),
+                 np.array([self.hw + 60.0, self.hw + 60.0])),
+                ("south_wall", np.array([su - 1000, su + 2500]), -np.array([self.hw + 120] * 2))]
         return [(name, np.column_stack(self.to_xy(u, v))) for name, u, v in segs]
 
     def mosaic_extent(self, margin: float = 600.0) -> tuple[float, float, float, float]:
         """EPSG:3413 box around the rock segments for the reference mosaic."""
         xy = np.vstack([c for _, c in self.rock_segments()])
-        return (
-            xy[:, 0].min() - margin,
-            xy[:, 1].min() - margin,
-            xy[:, 0].max() + margin,
-            xy[:, 1].max() + margin,
-        )
+        return (xy[:, 0].min() - margin, xy[:, 1].min() - margin, xy[:, 0].max() + margin,
+                xy[:, 1].max() + margin)
 
     def mosaic_heights(self, x, y):
         """Reference mosaic (ellipsoidal m, no tide, no scan error) at EPSG:3413 (x, y)."""
@@ -408,10 +384,8 @@ class TLSScene:
         s = self.spec
         d = np.linspace(0, s.z0_within_m, 2001)
         return {
-            "crs": CRS,
-            "scan_crs": SCAN_CRS,
-            "acquisition_time": iso(self.t_mean),
-            "scan_start": iso(self.t_start),
+            "crs": CRS, "scan_crs": SCAN_CRS,
+            "acquisition_time": iso(self.t_mean), "scan_start": iso(self.t_start),
             "z0_surface_m": s.z0_m,
             "z0_wedge_mean_m": float(np.mean(self.wedge(d))),
             "geoid_at_terminus_m": float(self.geoid(*self.o)),
@@ -428,18 +402,10 @@ class TLSScene:
 ATL06_BEAM_ORDER = ("gt1l", "gt1r", "gt2l", "gt2r", "gt3l", "gt3r")
 
 
-def make_atl06_tracks(
-    scene: TLSScene,
-    angle_deg: float = 25.0,
-    pair_spacing_m: float = 1500.0,
-    pair_offset_m: float = 90.0,
-    spacing_m: float = 20.0,
-    half_length_m: float = 9000.0,
-    bad_fraction: float = 0.08,
-    fill_fraction: float = 0.03,
-    seed: int = 0,
-    time: str | None = None,
-) -> dict:
+def make_atl06_tracks(scene: TLSScene, angle_deg: float = 25.0, pair_spacing_m: float = 1500.0,
+                      pair_offset_m: float = 90.0, spacing_m: float = 20.0, half_length_m: float = 9000.0,
+                      bad_fraction: float = 0.08, fill_fraction: float = 0.03, seed: int = 0,
+                      time: str | None = None) -> dict:
     """Six ATL06-like beams crossing the scene's terminus, with their truth.
 
     Beam pairs ``pair_spacing_m`` apart (the real 3.3 km would put the outer pairs outside a
@@ -503,19 +469,10 @@ def make_atl06_tracks(
         crossing = 2.7e7 + k * 1e-3 + a * (s_along[-1] - s_along[0]) if 0 <= bpar <= 1 else None
         seaward = (np.abs(v) <= scene.hw) & (u >= scene.terminus_u(v))
         beams[name] = {
-            "lat": lat,
-            "lon": lon,
-            "h_li": np.where(filled, np.float32(3.4028235e38), h),
-            "delta_time": posix_to_gps(t) - epoch_gps,
-            "quality": q,
-            "x_atc": x_atc,
-            "geoid_h": geoid,
-            "tide_ocean": tide,
-            "strength": "strong" if strong else "weak",
-            "z_sea": z,
-            "cls": cls,
-            "seaward": seaward,
-            "crossing_x_atc": crossing,
+            "lat": lat, "lon": lon, "h_li": np.where(filled, np.float32(3.4028235e38), h),
+            "delta_time": posix_to_gps(t) - epoch_gps, "quality": q, "x_atc": x_atc,
+            "geoid_h": geoid, "tide_ocean": tide, "strength": "strong" if strong else "weak",
+            "z_sea": z, "cls": cls, "seaward": seaward, "crossing_x_atc": crossing,
             "good": (q == 0) & ~filled,
         }
 
@@ -535,11 +492,8 @@ def make_atl06_tracks(
     z_s, n_s = z0_of(strong, scene.spec.z0_within_m)
     z_a, n_a = z0_of(list(ATL06_BEAM_ORDER), scene.spec.z0_within_m)
     truth = {
-        "acquisition_time": iso(t0),
-        "z0_strong_m": z_s,
-        "n_within_strong": n_s,
-        "z0_all_m": z_a,
-        "n_within_all": n_a,
+        "acquisition_time": iso(t0), "z0_strong_m": z_s, "n_within_strong": n_s,
+        "z0_all_m": z_a, "n_within_all": n_a,
         "crossing_beams": [n for n in ATL06_BEAM_ORDER if beams[n]["crossing_x_atc"] is not None],
         "good_segments": {n: int(beams[n]["good"].sum()) for n in ATL06_BEAM_ORDER},
         "epoch_gps_s": epoch_gps,

@@ -32,30 +32,16 @@ def test_pipeline_recovers_truth(scene, tmp_path):
     d, truth = scene
     f = _files(d, truth)
     geoid = f["geoid_nc"] if truth["spec"]["seed"] % 2 else f["geoid_tif"]  # both grid kinds
-    reg = run_register(
-        f["strip"],
-        f["mosaic"],
-        f["rock_segments"],
-        f["fjord"],
-        str(tmp_path / "reg.json"),
-        geoid=geoid,
-        tide=f["tide"],
-    )
+    reg = run_register(f["strip"], f["mosaic"], f["rock_segments"], f["fjord"],
+                       str(tmp_path / "reg.json"), geoid=geoid, tide=f["tide"])
     assert reg["offset_m"] == pytest.approx(truth["offset_m"], abs=0.05)
     assert reg["tide_m"] == pytest.approx(truth["tide_m"], abs=1e-6)
     assert reg["geoid_m"] == pytest.approx(truth["geoid_m"], abs=0.02)
     assert reg["sea_level_ok"]
     x, y = truth["seaward_xy"]
     for dz in (0.25, 0.5, 1.0):
-        prof = run_profile(
-            f["strip"],
-            f["terminus"],
-            f["fjord"],
-            (x, y),
-            None,
-            registration=str(tmp_path / "reg.json"),
-            dz=dz,
-        )
+        prof = run_profile(f["strip"], f["terminus"], f["fjord"], (x, y), None,
+                           registration=str(tmp_path / "reg.json"), dz=dz)
         assert abs(prof["z0_m"] - truth["z0_m"]) <= dz, (dz, prof["z0_m"], truth["z0_m"])
         assert prof["terminus_properties"]["date"].startswith(truth["terminus_date"])
     th = run_thickness(None, prof["z0_m"], None)
@@ -67,15 +53,7 @@ def test_pipeline_recovers_truth(scene, tmp_path):
 def test_median_statistic_and_constant_corrections(scene, tmp_path):
     d, truth = scene
     f = _files(d, truth)
-    reg = run_register(
-        f["strip"],
-        f["mosaic"],
-        f["rock_segments"],
-        f["fjord"],
-        None,
-        geoid_height=truth["geoid_m"],
-        tide_height=truth["tide_m"],
-        stat="median",
-    )
+    reg = run_register(f["strip"], f["mosaic"], f["rock_segments"], f["fjord"], None,
+                       geoid_height=truth["geoid_m"], tide_height=truth["tide_m"], stat="median")
     assert reg["offset_m"] == pytest.approx(truth["offset_m"], abs=0.05)
     assert reg["geoid_source"].startswith("constant") and reg["tide_source"] == "constant"

@@ -35,7 +35,7 @@ def strips(tmp_path_factory):
     with rasterio.open(STRIP) as src:
         prof, arr = src.profile, src.read(1)
     with rasterio.open(d / _renamed("20190616"), "w", **prof) as dst:  # no meta, no time tag:
-        dst.write(arr, 1)  # the name's date, 12:00
+        dst.write(arr, 1)                                              # the name's date, 12:00
     (d / _renamed("20190614")).write_bytes(b"II*\x00 definitely not a GeoTIFF")
     t = prof["transform"]
     prof["transform"] = rasterio.Affine(t.a, t.b, t.c + 200_000, t.d, t.e, t.f)
@@ -68,13 +68,8 @@ def test_rows_statuses_and_records(serial):
     assert by["20190615"]["state"] == "advance"
     assert abs(by["20190615"]["z0_m"] - json.loads((SAMPLE / "truth.json").read_text())["z0_m"]) <= 0.5
     rec = out.parent / "cat_records" / by["20190615"]["strip_id"]
-    assert {p.name for p in rec.iterdir()} >= {
-        "registration.json",
-        "profile.nc",
-        "thickness.json",
-        "force.json",
-        "profile.png",
-    }
+    assert {p.name for p in rec.iterdir()} >= {"registration.json", "profile.nc", "thickness.json",
+                                               "force.json", "profile.png"}
     assert not (out.parent / "cat_records" / by["20190617"]["strip_id"]).exists()
 
 
@@ -89,9 +84,8 @@ def test_resume_after_interruption(serial, strips, tmp_path):
     partial = tmp_path / "cat.csv"
     write_catalog(partial, [r for r in rows if r["status"] == "ok"][:1])  # as if killed after 1
     before = read_catalog(partial)
-    r = CliRunner().invoke(
-        cli, ["catalog", str(strips), "--terminus", str(CONFIG), "-o", str(partial), "--resume"]
-    )
+    r = CliRunner().invoke(cli, ["catalog", str(strips), "--terminus", str(CONFIG), "-o", str(partial),
+                                 "--resume"])
     assert r.exit_code == 0, r.output
     assert "3 strips" not in r.output and "4 strips" in r.output
     after = read_catalog(partial)
@@ -111,21 +105,16 @@ def test_dask_local_cluster_identical(serial, strips, tmp_path):
     distributed = pytest.importorskip("distributed")
     out, _ = serial
     dk = tmp_path / "cat.csv"
-    with (
-        distributed.LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
-        ) as cluster,
-        distributed.Client(cluster) as c,
-    ):
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster, distributed.Client(cluster) as c:
         run_catalog([strips], read_terminus_config(CONFIG), dk, scheduler=c)
     pd.testing.assert_frame_equal(_frame(dk), _frame(out))
 
 
 def test_summarize_cli(serial, tmp_path):
     out, _ = serial
-    r = CliRunner().invoke(
-        cli, ["summarize", str(out), "-o", str(tmp_path / "s.csv"), "--plot", str(tmp_path / "f.png")]
-    )
+    r = CliRunner().invoke(cli, ["summarize", str(out), "-o", str(tmp_path / "s.csv"), "--plot",
+                                 str(tmp_path / "f.png")])
     assert r.exit_code == 0, r.output
     s = pd.read_csv(tmp_path / "s.csv")
     allrow = s[(s.terminus_id == "ALL") & (s.state == "advance")].iloc[0]
@@ -144,22 +133,11 @@ def test_summary_reproduces_paper_averages():
 
     z_adv = physics.freeboard(np.array([100.0, 138.0]), 910, 1028)
     z_ret = physics.freeboard(np.array([30.0, 37.1]), 910, 1028)
-    df = pd.DataFrame(
-        {
-            "terminus_id": "t1",
-            "terminus_name": "t",
-            "region": "SE",
-            "status": "ok",
-            "state": ["advance", "advance", "retreat", "retreat"],
-            "z0_m": np.r_[z_adv, z_ret],
-            "h0_m": [100, 138, 30, 37.1],
-            "h0_low_m": 0,
-            "h0_high_m": 0,
-            "fw_n_per_m": 1.0,
-            "acquisition_time": "2019-01-01T00:00:00Z",
-            "strip_id": list("abcd"),
-        }
-    )
+    df = pd.DataFrame({
+        "terminus_id": "t1", "terminus_name": "t", "region": "SE", "status": "ok",
+        "state": ["advance", "advance", "retreat", "retreat"],
+        "z0_m": np.r_[z_adv, z_ret], "h0_m": [100, 138, 30, 37.1], "h0_low_m": 0, "h0_high_m": 0,
+        "fw_n_per_m": 1.0, "acquisition_time": "2019-01-01T00:00:00Z", "strip_id": list("abcd")})
     s = summarize(df).set_index(["terminus_id", "state"])
     adv, ret = s.loc[("ALL", "advance")], s.loc[("ALL", "retreat")]
     assert round(adv.h0_m) == 119 and round(adv.h0_high_m - adv.h0_m) == 31
@@ -174,21 +152,14 @@ def test_summary_reproduces_paper_averages():
 
 def test_check_config_reports_every_problem(tmp_path):
     bad = tmp_path / "bad.toml"
-    bad.write_text(
-        'id = "x"\nfjord = "nope.geojson"\ncolour = "blue"\nseaward = [1]\n'
-        "geoid_height = 40\ntide_height = 0\n[profile]\ndx = -5\n"
-    )
+    bad.write_text('id = "x"\nfjord = "nope.geojson"\ncolour = "blue"\nseaward = [1]\n'
+                   'geoid_height = 40\ntide_height = 0\n[profile]\ndx = -5\n')
     r = CliRunner().invoke(cli, ["check-config", str(bad)])
     assert r.exit_code != 0
     line = r.output.strip()
     assert len(line.splitlines()) == 1
-    for needle in (
-        "unknown key 'colour'",
-        "missing required key 'rock'",
-        "fjord file not found",
-        "'seaward' must be",
-        "dx must be a positive number",
-    ):
+    for needle in ("unknown key 'colour'", "missing required key 'rock'", "fjord file not found",
+                   "'seaward' must be", "dx must be a positive number"):
         assert needle in line, needle
     ok = CliRunner().invoke(cli, ["check-config", str(CONFIG)])
     assert ok.exit_code == 0 and "ok" in ok.output
@@ -207,12 +178,8 @@ def test_bitmask_is_applied(tmp_path):
     prof.update(dtype="uint8", nodata=None)
     with rasterio.open(tmp_path / STRIP.name.replace("_dem.tif", "_bitmask.tif"), "w", **prof) as dst:
         dst.write(mask, 1)
-    args = (
-        str(SAMPLE / "mosaic_10m.tif"),
-        str(SAMPLE / "rock_segments.geojson"),
-        str(SAMPLE / "fjord.geojson"),
-        None,
-    )
+    args = (str(SAMPLE / "mosaic_10m.tif"), str(SAMPLE / "rock_segments.geojson"),
+            str(SAMPLE / "fjord.geojson"), None)
     kw = dict(geoid=str(SAMPLE / "geoid_egm_like.tif"), tide=str(SAMPLE / "tide.csv"))
     full = run_register(str(STRIP), *args, **kw)
     half = run_register(str(tmp_path / STRIP.name), *args, **kw)
@@ -235,33 +202,15 @@ def test_positions_from_dated_lines_along_a_flowline(tmp_path):
     sea = shapely.Point(truth["seaward_xy"])
     far = max(shapely.get_coordinates(fjord.exterior), key=lambda c: sea.distance(shapely.Point(c)))
     flow = tmp_path / "flowline.geojson"
-    flow.write_text(
-        json.dumps(
-            {
-                "type": "FeatureCollection",
-                "crs": {"type": "name", "properties": {"name": "urn:ogc:def:crs:EPSG::3413"}},
-                "features": [
-                    {
-                        "type": "Feature",
-                        "properties": {},
-                        "geometry": shapely.geometry.mapping(LineString([far, (sea.x, sea.y)])),
-                    }
-                ],
-            }
-        )
-    )
-    doc = {
-        "id": "x",
-        "fjord": str(SAMPLE / "fjord.geojson"),
-        "seaward": list(truth["seaward_xy"]),
-        "rock": str(SAMPLE / "rock_segments.geojson"),
-        "mosaic": str(SAMPLE / "mosaic_10m.tif"),
-        "terminus": str(SAMPLE / "terminus.geojson"),
-        "geoid_height": 40.0,
-        "tide_height": 0.0,
-        "positions_lines": str(SAMPLE / "terminus.geojson"),
-        "flowline": str(flow),
-    }
+    flow.write_text(json.dumps({
+        "type": "FeatureCollection",
+        "crs": {"type": "name", "properties": {"name": "urn:ogc:def:crs:EPSG::3413"}},
+        "features": [{"type": "Feature", "properties": {},
+                      "geometry": shapely.geometry.mapping(LineString([far, (sea.x, sea.y)]))}]}))
+    doc = {"id": "x", "fjord": str(SAMPLE / "fjord.geojson"), "seaward": list(truth["seaward_xy"]),
+           "rock": str(SAMPLE / "rock_segments.geojson"), "mosaic": str(SAMPLE / "mosaic_10m.tif"),
+           "terminus": str(SAMPLE / "terminus.geojson"), "geoid_height": 40.0, "tide_height": 0.0,
+           "positions_lines": str(SAMPLE / "terminus.geojson"), "flowline": str(flow)}
     pos = load_positions(terminus_config_from_dict(doc, tmp_path))
     assert pos.positions_m.size == 3 and np.all(np.isfinite(pos.positions_m))
     # dated 04-15 (advanced), 06-15 (true), 08-15 (retreated): positions fall with time

@@ -45,12 +45,8 @@ def seaward():
 
 
 def profile_args(out, reg, source=None, **over):
-    opts = {
-        "--terminus": SAMPLE / "terminus.geojson",
-        "--fjord": SAMPLE / "fjord.geojson",
-        "--seaward": seaward(),
-        "--registration": reg,
-    }
+    opts = {"--terminus": SAMPLE / "terminus.geojson", "--fjord": SAMPLE / "fjord.geojson",
+            "--seaward": seaward(), "--registration": reg}
     opts.update(over)
     args = ["profile", source or strip_path()]
     for k, v in opts.items():
@@ -70,9 +66,8 @@ def run(tmp_path_factory):
     d = tmp_path_factory.mktemp("pipeline")
     r = invoke(*register_args(d / "registration.json"), "--write-dem", d / "corrected.tif")
     assert r.exit_code == 0, r.output
-    r = invoke(
-        *profile_args(d / "profile.nc", d / "registration.json"), "--plot", d / "profile.png", "--json"
-    )
+    r = invoke(*profile_args(d / "profile.nc", d / "registration.json"), "--plot",
+               d / "profile.png", "--json")
     assert r.exit_code == 0, r.output
     prof_json = json.loads(r.output)
     assert invoke("thickness", d / "profile.nc", "-o", d / "thickness.json").exit_code == 0
@@ -180,7 +175,6 @@ def _shifted_vector(src, dst, dx):
 
     def shift(c):
         return [shift(v) for v in c] if isinstance(c[0], list) else [c[0] + dx, *c[1:]]
-
     for f in doc["features"]:
         f["geometry"]["coordinates"] = shift(f["geometry"]["coordinates"])
     dst.write_text(json.dumps(doc))
@@ -226,17 +220,8 @@ def test_nodata_over_the_fjord_in_profile(run, tmp_path):
 
 def test_geoid_not_covering(tmp_path):
     g = tmp_path / "geoid_far.tif"
-    with rasterio.open(
-        g,
-        "w",
-        driver="GTiff",
-        width=4,
-        height=4,
-        count=1,
-        dtype="float32",
-        crs="EPSG:4326",
-        transform=rasterio.transform.from_origin(10, 60, 0.1, 0.1),
-    ) as dst:
+    with rasterio.open(g, "w", driver="GTiff", width=4, height=4, count=1, dtype="float32",
+                       crs="EPSG:4326", transform=rasterio.transform.from_origin(10, 60, 0.1, 0.1)) as dst:
         dst.write(np.full((4, 4), 40, "float32"), 1)
     out = tmp_path / "r.json"
     assert_clean_failure(invoke(*register_args(out, **{"--geoid": g})), "geoid", "does not cover", out=out)
@@ -272,9 +257,8 @@ def test_seaward_point_on_glacier_side(run, tmp_path, truth):
     fjord = shape(json.loads((SAMPLE / "fjord.geojson").read_text())["features"][0]["geometry"])
     term = json.loads((SAMPLE / "terminus.geojson").read_text())["features"]
     line = next(shape(f["geometry"]) for f in term if f["properties"]["date"] == truth["terminus_date"])
-    glacier = [
-        g for g in shapely.ops.split(fjord, line).geoms if not g.contains(shapely.Point(*truth["seaward_xy"]))
-    ]
+    glacier = [g for g in shapely.ops.split(fjord, line).geoms
+               if not g.contains(shapely.Point(*truth["seaward_xy"]))]
     p = max(glacier, key=lambda g: g.area).representative_point()
     out = tmp_path / "p.nc"
     r = invoke(*profile_args(out, d / "registration.json", **{"--seaward": f"{p.x},{p.y}"}))
@@ -285,9 +269,8 @@ def test_unreadable_mosaic(tmp_path):
     bad = tmp_path / "mosaic.tif"
     bad.write_bytes(b"II*\x00garbage")
     out = tmp_path / "r.json"
-    assert_clean_failure(
-        invoke(*register_args(out, **{"--mosaic": bad})), "mosaic.tif", "cannot read", out=out
-    )
+    assert_clean_failure(invoke(*register_args(out, **{"--mosaic": bad})), "mosaic.tif", "cannot read",
+                         out=out)
 
 
 @pytest.mark.parametrize(

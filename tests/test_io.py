@@ -25,7 +25,8 @@ def _geojson(path, features, crs=None):
 
 
 def _line(coords, **props):
-    return {"type": "Feature", "properties": props, "geometry": {"type": "LineString", "coordinates": coords}}
+    return {"type": "Feature", "properties": props,
+            "geometry": {"type": "LineString", "coordinates": coords}}
 
 
 def test_geojson_rfc7946_lonlat_is_reprojected(tmp_path):
@@ -37,11 +38,8 @@ def test_geojson_rfc7946_lonlat_is_reprojected(tmp_path):
 
 
 def test_geojson_named_crs_is_kept(tmp_path):
-    p = _geojson(
-        tmp_path / "l.geojson",
-        [_line([[311000, -2578000], [312000, -2578000]])],
-        crs="urn:ogc:def:crs:EPSG::3413",
-    )
+    p = _geojson(tmp_path / "l.geojson", [_line([[311000, -2578000], [312000, -2578000]])],
+                 crs="urn:ogc:def:crs:EPSG::3413")
     (f,) = read_lines(p)
     assert f.geometry.coords[0] == pytest.approx((311000, -2578000))
 
@@ -52,15 +50,8 @@ def test_geopackage_and_shapefile(tmp_path):
 
     geom = shapely.to_wkb(np.array([shapely.Polygon([(0, 0), (1000, 0), (1000, 500)])]))
     for name, driver in (("f.gpkg", "GPKG"), ("f.shp", "ESRI Shapefile")):
-        pyogrio.raw.write(
-            tmp_path / name,
-            geom,
-            field_data=[np.array([1])],
-            fields=["k"],
-            geometry_type="Polygon",
-            crs="EPSG:3413",
-            driver=driver,
-        )
+        pyogrio.raw.write(tmp_path / name, geom, field_data=[np.array([1])], fields=["k"],
+                          geometry_type="Polygon", crs="EPSG:3413", driver=driver)
         poly = read_polygon(tmp_path / name)
         assert poly.area == pytest.approx(250_000)
 
@@ -89,18 +80,9 @@ def test_parse_point():
 
 
 def _tif(path, arr, x0=300000.0, y0=-2570000.0, res=10.0, crs="EPSG:3413", nodata=-9999.0):
-    with rasterio.open(
-        path,
-        "w",
-        driver="GTiff",
-        width=arr.shape[1],
-        height=arr.shape[0],
-        count=1,
-        dtype="float32",
-        crs=crs,
-        transform=from_origin(x0, y0, res, res),
-        nodata=nodata,
-    ) as dst:
+    with rasterio.open(path, "w", driver="GTiff", width=arr.shape[1], height=arr.shape[0], count=1,
+                       dtype="float32", crs=crs, transform=from_origin(x0, y0, res, res),
+                       nodata=nodata) as dst:
         dst.write(arr.astype("float32"), 1)
     return path
 
@@ -197,9 +179,8 @@ def test_netcdf_records_from_two_threads_at_once(tmp_path):
     import subprocess
     import sys
 
-    res = subprocess.run(
-        [sys.executable, "-c", _THREADED_RECORDS, str(tmp_path)], capture_output=True, text=True, timeout=300
-    )
+    res = subprocess.run([sys.executable, "-c", _THREADED_RECORDS, str(tmp_path)],
+                         capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-2000:]
     assert len(list(tmp_path.glob("r*.nc"))) == 400
 
@@ -228,16 +209,12 @@ def test_meta_and_mdf_acquisition_times(tmp_path):
     strip.write_bytes(b"")
     assert meta_path(strip) is None
     mdf = tmp_path / "SETSM_s2s041_WV01_20190615_1020010A_1020010B_2m_lsf_seg1_mdf.txt"
-    mdf.write_text(
-        '  IMAGE_1\n    acqTime = "2019-06-15T14:10:01.5Z";\n  IMAGE_2\n'
-        '    acqTime = "2019-06-15T14:11:01.5Z";\n'
-    )
+    mdf.write_text('  IMAGE_1\n    acqTime = "2019-06-15T14:10:01.5Z";\n  IMAGE_2\n'
+                   '    acqTime = "2019-06-15T14:11:01.5Z";\n')
     assert meta_path(strip) == mdf
     assert meta_acquisition_time(mdf).isoformat() == "2019-06-15T14:10:31.500000+00:00"
     meta = tmp_path / strip.name.replace("_dem.tif", "_meta.txt")
-    meta.write_text(
-        "Image_1_Acquisition_time=2019-06-15T14:09:41.000000Z\n"
-        "Image_2_Acquisition_time=2019-06-15T14:10:41.000000Z\nImage 1=x.tif\n"
-    )
+    meta.write_text("Image_1_Acquisition_time=2019-06-15T14:09:41.000000Z\n"
+                    "Image_2_Acquisition_time=2019-06-15T14:10:41.000000Z\nImage 1=x.tif\n")
     assert meta_path(strip) == meta  # meta.txt first
     assert meta_acquisition_time(meta).isoformat() == "2019-06-15T14:10:11+00:00"

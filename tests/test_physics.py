@@ -74,11 +74,8 @@ def test_paper_golden_values(h0, h_plus, h_minus, fw, fw_plus, fw_minus):
         ok = round(h.high - h.value) == h_plus and round(h.value - h.low) == h_minus
         if fw is not None:
             exp = 10 ** np.floor(np.log10(fw))
-            ok &= (_sig(f.value, exp), _sig(f.high - f.value, exp), _sig(f.value - f.low, exp)) == (
-                _sig(fw, exp),
-                _sig(fw_plus, exp),
-                _sig(fw_minus, exp),
-            )
+            ok &= (_sig(f.value, exp), _sig(f.high - f.value, exp), _sig(f.value - f.low, exp)) \
+                == (_sig(fw, exp), _sig(fw_plus, exp), _sig(fw_minus, exp))
         return ok
 
     assert _rounds_to(h0, check)

@@ -1,5 +1,7 @@
 """Point readers: kind detection, LAS/LAZ/CSV chunks and CRS, ATL06 on the real granule, bad files."""
 
+
+
 import h5py  # noqa: E402
 import laspy  # noqa: E402
 import numpy as np  # noqa: E402
@@ -165,18 +167,13 @@ def test_csv_variants(tmp_path):
     ys = np.array([-2578000.0, -2578010.0, -2578020.0])
     ux, uy = TO_UTM.transform(xs, ys)
     rows = list(zip(ux, uy, [10.0, 11.0, 12.0], [1575115200.0] * 3, strict=True))
-    (tmp_path / "a.csv").write_text(
-        "# crs: EPSG:32624\nx,y,z,time\n" + "".join(f"{a},{b},{c},{d}\n" for a, b, c, d in rows)
-    )
+    (tmp_path / "a.csv").write_text("# crs: EPSG:32624\nx,y,z,time\n"
+                                    + "".join(f"{a},{b},{c},{d}\n" for a, b, c, d in rows))
     (tmp_path / "b.xyz").write_text("".join(f"{a} {b} {c}\n" for a, b, c, _ in rows))
-    (tmp_path / "c.csv").write_text(
-        "Easting;Northing;H;Time\n" + "".join(f"{a};{b};{c};2019-11-30T12:00:00Z\n" for a, b, c, _ in rows)
-    )
-    for name, kw in (
-        ("a.csv", {}),
-        ("b.xyz", {"src_crs": "EPSG:32624"}),
-        ("c.csv", {"src_crs": "EPSG:32624"}),
-    ):
+    (tmp_path / "c.csv").write_text("Easting;Northing;H;Time\n"
+                                    + "".join(f"{a};{b};{c};2019-11-30T12:00:00Z\n" for a, b, c, _ in rows))
+    for name, kw in (("a.csv", {}), ("b.xyz", {"src_crs": "EPSG:32624"}),
+                     ("c.csv", {"src_crs": "EPSG:32624"})):
         x, y, z, t = _collect(tmp_path / name, chunk_size=2, **kw)
         np.testing.assert_allclose(x, xs, atol=1e-6)
         np.testing.assert_allclose(y, ys, atol=1e-6)
@@ -283,9 +280,8 @@ def test_raster_band():
 
 
 def test_calving_periods(tmp_path):
-    (tmp_path / "c.csv").write_text(
-        "start,end,type\n2020-01-01,2020-01-05,major\n2019-11-10,2019-11-12,minor\n"
-    )
+    (tmp_path / "c.csv").write_text("start,end,type\n2020-01-01,2020-01-05,major\n"
+                                    "2019-11-10,2019-11-12,minor\n")
     p = read_calving_periods(tmp_path / "c.csv")
     assert [k for *_, k in p] == ["minor", "major"] and p[1][1] - p[1][0] == 4 * 86400
     (tmp_path / "b.csv").write_text("from,to\n2020-01-01,2020-01-05\n")

@@ -1,5 +1,7 @@
 """register/profile for point sources on synthetic TLS scans and ATL06 tracks with known truth."""
 
+
+
 import json  # noqa: E402
 import shutil  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -16,53 +18,14 @@ from melange_cli.steps_points import run_profile_points, run_register_points  # 
 from melange_cli.synth_tls import TLSScene, TLSSpec, make_atl06_tracks  # noqa: E402
 
 # the keys steps.run_register writes (README, cli.py): a point registration carries them all
-REGISTER_KEYS = {
-    "offset_m",
-    "offset_std_m",
-    "offset_nmad_m",
-    "n_samples",
-    "segments",
-    "geoid_m",
-    "tide_m",
-    "acquisition_time",
-    "sea_level_peak_m",
-    "sea_level_ok",
-    "status",
-    "reason",
-    "geoid_grid",
-    "registered",
-    "strip",
-    "strip_id",
-    "sensor",
-    "geoid_source",
-    "tide_source",
-    "time_source",
-    "sea_level_bin_m",
-    "geoid_min_m",
-    "geoid_max_m",
-    "n_fjord_pixels",
-    "provenance",
-    "corrected_dem",
-}
-PROFILE_KEYS = {
-    "z0_m",
-    "z0_spread_m",
-    "n_points",
-    "n_within",
-    "z0_rule",
-    "z0_within_m",
-    "dx_m",
-    "dz_m",
-    "iceberg_max_m",
-    "z0_by_bins",
-    "terminus_rule",
-    "terminus_properties",
-    "acquisition_time",
-    "time_source",
-    "registration",
-    "registration_status",
-    "provenance",
-}
+REGISTER_KEYS = {"offset_m", "offset_std_m", "offset_nmad_m", "n_samples", "segments", "geoid_m",
+                 "tide_m", "acquisition_time", "sea_level_peak_m", "sea_level_ok", "status",
+                 "reason", "geoid_grid", "registered", "strip", "strip_id", "sensor", "geoid_source",
+                 "tide_source", "time_source", "sea_level_bin_m", "geoid_min_m", "geoid_max_m",
+                 "n_fjord_pixels", "provenance", "corrected_dem"}
+PROFILE_KEYS = {"z0_m", "z0_spread_m", "n_points", "n_within", "z0_rule", "z0_within_m", "dx_m", "dz_m",
+                "iceberg_max_m", "z0_by_bins", "terminus_rule", "terminus_properties",
+                "acquisition_time", "time_source", "registration", "registration_status", "provenance"}
 OFFSET = 0.6
 FORMATS = ("las", "laz", "csv", "csv3413")
 
@@ -82,13 +45,8 @@ def _args(d):
 
 
 def _register(d, source, tmp, **kw):
-    opts = dict(
-        geoid=d / "geoid_3413.tif",
-        tide=d / "tide.csv",
-        fjord=d / "fjord.geojson",
-        mosaic=d / "mosaic_20m.tif",
-        rock=d / "rock_segments.geojson",
-    )
+    opts = dict(geoid=d / "geoid_3413.tif", tide=d / "tide.csv", fjord=d / "fjord.geojson",
+                mosaic=d / "mosaic_20m.tif", rock=d / "rock_segments.geojson")
     opts.update(kw)
     opts = {k: (str(v) if isinstance(v, Path) else v) for k, v in opts.items()}
     out = tmp / "reg.json"
@@ -111,25 +69,15 @@ def test_z0_recovered_every_format(scene, tmp_path, fmt):
     term, fjord, sea = _args(d)
     out = tmp_path / "profile.nc" if fmt == "laz" else None  # the netCDF and figure once
     plot = tmp_path / "profile.png" if fmt == "laz" else None
-    rec = run_profile_points(
-        src,
-        str(term),
-        str(fjord),
-        sea,
-        out and str(out),
-        registration=str(reg_path),
-        plot=plot and str(plot),
-        chunk_size=25_000,
-    )
+    rec = run_profile_points(src, str(term), str(fjord), sea, out and str(out),
+                             registration=str(reg_path), plot=plot and str(plot), chunk_size=25_000)
     assert PROFILE_KEYS <= set(rec)
     assert rec["z0_rule"] == "mean" and rec["z0_within_m"] == 1000.0
     assert abs(rec["z0_m"] - truth["z0_m"]) < 0.1, (fmt, rec["z0_m"], truth["z0_m"])
     assert rec["n_within"] == truth["n_within_true"]
     assert rec["n_read"] == truth["n_returned"]
-    print(
-        f"{fmt}: Z0 {rec['z0_m']:.3f} m, truth {truth['z0_m']:.3f} m, error "
-        f"{rec['z0_m'] - truth['z0_m']:+.3f} m; offset error {reg['offset_m'] - OFFSET:+.3f} m"
-    )
+    print(f"{fmt}: Z0 {rec['z0_m']:.3f} m, truth {truth['z0_m']:.3f} m, error "
+          f"{rec['z0_m'] - truth['z0_m']:+.3f} m; offset error {reg['offset_m'] - OFFSET:+.3f} m")
     if out is None:
         return
     with netCDF4.Dataset(out) as ds:
@@ -145,33 +93,25 @@ def test_unregistered_scan_keeps_its_error(scene, tmp_path):
     assert reg["registered"] is False and reg["offset_m"] == 0.0 and reg["n_samples"] == 0
     assert "not registered" in reg["offset_source"]
     term, fjord, sea = _args(d)
-    rec = run_profile_points(
-        truth["files"]["laz"], str(term), str(fjord), sea, None, registration=str(reg_path)
-    )
+    rec = run_profile_points(truth["files"]["laz"], str(term), str(fjord), sea, None,
+                             registration=str(reg_path))
     assert rec["z0_m"] - truth["z0_m"] == pytest.approx(-OFFSET, abs=0.05)
 
 
 def test_chunk_size_and_record_in_memory(scene):
     d, truth, _ = scene
-    reg = run_register_points(
-        truth["files"]["las"],
-        None,
-        geoid=str(d / "geoid_3413.tif"),
-        tide=str(d / "tide.csv"),
-        fjord=str(d / "fjord.geojson"),
-        mosaic=str(d / "mosaic_20m.tif"),
-        rock=str(d / "rock_segments.geojson"),
-        chunk_size=9_999,
-    )
+    reg = run_register_points(truth["files"]["las"], None, geoid=str(d / "geoid_3413.tif"),
+                              tide=str(d / "tide.csv"), fjord=str(d / "fjord.geojson"),
+                              mosaic=str(d / "mosaic_20m.tif"), rock=str(d / "rock_segments.geojson"),
+                              chunk_size=9_999)
     term, fjord, sea = _args(d)
-    a = run_profile_points(
-        truth["files"]["las"], str(term), str(fjord), sea, None, registration_record=reg, chunk_size=7_777
-    )
-    b = run_profile_points(truth["files"]["las"], str(term), str(fjord), sea, None, registration_record=reg)
+    a = run_profile_points(truth["files"]["las"], str(term), str(fjord), sea, None,
+                           registration_record=reg, chunk_size=7_777)
+    b = run_profile_points(truth["files"]["las"], str(term), str(fjord), sea, None,
+                           registration_record=reg)
     assert a["z0_m"] == pytest.approx(b["z0_m"], abs=1e-9) and a["n_points"] == b["n_points"]
-    sub = run_profile_points(
-        truth["files"]["las"], str(term), str(fjord), sea, None, registration_record=reg, subsample=10
-    )
+    sub = run_profile_points(truth["files"]["las"], str(term), str(fjord), sea, None,
+                             registration_record=reg, subsample=10)
     assert sub["n_read"] == pytest.approx(truth["n_returned"] / 10, abs=1)
     assert abs(sub["z0_m"] - truth["z0_m"]) < 0.15
 
@@ -195,18 +135,8 @@ def test_gridded_dem_band(scene, tmp_path):
         pytest.skip("steps.run_profile has no band parameter yet (see the report)")
     reg, reg_path = _register(d, truth["files"]["laz"], tmp_path)
     term, fjord, sea = _args(d)
-    rec = run_profile_points(
-        dem,
-        str(term),
-        str(fjord),
-        sea,
-        None,
-        registration=str(reg_path),
-        band="mean",
-        z0_stat="mean",
-        z0_within=1000.0,
-        min_count=1,
-    )
+    rec = run_profile_points(dem, str(term), str(fjord), sea, None, registration=str(reg_path),
+                             band="mean", z0_stat="mean", z0_within=1000.0, min_count=1)
     assert abs(rec["z0_m"] - truth["z0_m"]) < 0.6  # 100 m cells average unevenly sampled points
 
 
@@ -214,17 +144,8 @@ def test_gridded_dem_band(scene, tmp_path):
 def test_atl06_track_granule_corrections(scene, tmp_path):
     d, _, ttruth = scene
     src = str(d / "ATL06_synthetic.h5")
-    reg, reg_path = _register(
-        d,
-        src,
-        tmp_path,
-        geoid=None,
-        tide=None,
-        mosaic=None,
-        rock=None,
-        use_granule_geoid=True,
-        use_granule_tide=True,
-    )
+    reg, reg_path = _register(d, src, tmp_path, geoid=None, tide=None, mosaic=None, rock=None,
+                              use_granule_geoid=True, use_granule_tide=True)
     assert reg["granule_geoid"] and reg["granule_tide"] and reg["registered"] is False
     assert [b["beam"] for b in reg["beams"]] == ["gt1r", "gt2r", "gt3r"]
     term, fjord, sea = _args(d)
@@ -238,9 +159,8 @@ def test_atl06_track_granule_corrections(scene, tmp_path):
     rec2 = run_profile_points(src, str(term), str(fjord), sea, None, registration=str(reg2_path))
     assert abs(rec2["z0_m"] - rec["z0_m"]) < 0.05
     # all six beams, granule corrections applied by the profile step itself
-    rec3 = run_profile_points(
-        src, str(term), str(fjord), sea, None, beams="all", use_granule_geoid=True, use_granule_tide=True
-    )
+    rec3 = run_profile_points(src, str(term), str(fjord), sea, None, beams="all",
+                              use_granule_geoid=True, use_granule_tide=True)
     assert abs(rec3["z0_m"] - ttruth["z0_all_m"]) < 0.1 and rec3["n_within"] == ttruth["n_within_all"]
 
 
@@ -250,23 +170,16 @@ def test_atl06_never_twice(scene, tmp_path):
     with pytest.raises(MelangeError, match="geoid would be applied twice"):
         _register(d, src, tmp_path, mosaic=None, rock=None, use_granule_geoid=True)
     with pytest.raises(MelangeError, match="tide would be applied twice"):
-        _register(d, src, tmp_path, mosaic=None, rock=None, tide_height=0.0, tide=None, use_granule_tide=True)
+        _register(d, src, tmp_path, mosaic=None, rock=None, tide_height=0.0, tide=None,
+                  use_granule_tide=True)
     _, reg_path = _register(d, src, tmp_path, mosaic=None, rock=None)
     term, fjord, sea = _args(d)
     with pytest.raises(MelangeError, match="geoid would be applied twice"):
-        run_profile_points(
-            src, str(term), str(fjord), sea, None, registration=str(reg_path), use_granule_geoid=True
-        )
+        run_profile_points(src, str(term), str(fjord), sea, None, registration=str(reg_path),
+                           use_granule_geoid=True)
     with pytest.raises(MelangeError, match="ATL06 granules only"):
-        _register(
-            d,
-            d / "helheim_tls_20191130_120000.laz",
-            tmp_path,
-            geoid=None,
-            mosaic=None,
-            rock=None,
-            use_granule_geoid=True,
-        )
+        _register(d, d / "helheim_tls_20191130_120000.laz", tmp_path, geoid=None, mosaic=None,
+                  rock=None, use_granule_geoid=True)
 
 
 def test_track_missing_the_terminus(scene, tmp_path):
@@ -279,15 +192,8 @@ def test_track_missing_the_terminus(scene, tmp_path):
     write_atl06(tmp_path / "ATL06_miss.h5", tracks)
     term, fjord, sea = _args(d)
     with pytest.raises(MelangeError, match="no beam of the track crosses the terminus"):
-        run_profile_points(
-            str(tmp_path / "ATL06_miss.h5"),
-            str(term),
-            str(fjord),
-            sea,
-            None,
-            use_granule_geoid=True,
-            use_granule_tide=True,
-        )
+        run_profile_points(str(tmp_path / "ATL06_miss.h5"), str(term), str(fjord), sea, None,
+                           use_granule_geoid=True, use_granule_tide=True)
 
 
 def _lonlat_to_3413(lon, lat):
@@ -344,15 +250,8 @@ def test_no_points_within_the_z0_window(scene, tmp_path):
     term, fjord, sea = _args(d)
     out, plot = tmp_path / "p.nc", tmp_path / "p.png"
     with pytest.raises(MelangeError, match="no valid elevations within 1000 m") as exc:
-        run_profile_points(
-            str(tmp_path / "far_only.csv"),
-            str(term),
-            str(fjord),
-            sea,
-            str(out),
-            registration=str(reg_path),
-            plot=str(plot),
-        )
+        run_profile_points(str(tmp_path / "far_only.csv"), str(term), str(fjord), sea, str(out),
+                           registration=str(reg_path), plot=str(plot))
     assert "far_only.csv" in str(exc.value)
     assert not out.exists() and not plot.exists()
 
@@ -379,9 +278,8 @@ def test_bad_sources(scene, tmp_path):
     with pytest.raises(MelangeError, match="give a geoid"):
         run_register_points(truth["files"]["laz"], None, tide_height=0.0)
     with pytest.raises(MelangeError, match="--mosaic and --rock together"):
-        run_register_points(
-            truth["files"]["laz"], None, geoid_height=40.0, tide_height=0.0, mosaic=str(d / "mosaic_20m.tif")
-        )
+        run_register_points(truth["files"]["laz"], None, geoid_height=40.0, tide_height=0.0,
+                            mosaic=str(d / "mosaic_20m.tif"))
     out = tmp_path / "exists.json"
     write_json(out, {"a": 1})
     with pytest.raises(MelangeError, match="output exists"):
@@ -434,31 +332,16 @@ def test_real_atl06_track_through_profile(realdata, tmp_path):
     crs = {"type": "name", "properties": {"name": "urn:ogc:def:crs:EPSG::3413"}}
 
     def fc(geom):
-        return json.dumps(
-            {
-                "type": "FeatureCollection",
-                "crs": crs,
-                "features": [{"type": "Feature", "properties": {}, "geometry": geom}],
-            }
-        )
+        return json.dumps({"type": "FeatureCollection", "crs": crs,
+                           "features": [{"type": "Feature", "properties": {}, "geometry": geom}]})
 
-    ring = [
-        list(p + a * e + c * n)
-        for a, c in ((-15e3, -1e4), (15e3, -1e4), (15e3, 1e4), (-15e3, 1e4), (-15e3, -1e4))
-    ]
+    ring = [list(p + a * e + c * n) for a, c in ((-15e3, -1e4), (15e3, -1e4), (15e3, 1e4), (-15e3, 1e4),
+                                                 (-15e3, -1e4))]
     (tmp_path / "fjord.geojson").write_text(fc({"type": "Polygon", "coordinates": [ring]}))
-    (tmp_path / "term.geojson").write_text(
-        fc({"type": "LineString", "coordinates": [list(p - 12e3 * n), list(p + 12e3 * n)]})
-    )
-    rec = run_profile_points(
-        str(src),
-        str(tmp_path / "term.geojson"),
-        str(tmp_path / "fjord.geojson"),
-        tuple(p + 5000 * e),
-        None,
-        use_granule_geoid=True,
-        use_granule_tide=True,
-    )
+    (tmp_path / "term.geojson").write_text(fc({"type": "LineString",
+                                               "coordinates": [list(p - 12e3 * n), list(p + 12e3 * n)]}))
+    rec = run_profile_points(str(src), str(tmp_path / "term.geojson"), str(tmp_path / "fjord.geojson"),
+                             tuple(p + 5000 * e), None, use_granule_geoid=True, use_granule_tide=True)
     assert rec["beams_used"] == "gt1r,gt2r,gt3r" and rec["distance_rule"].startswith("along-track")
     assert abs(rec["z0_m"]) < 1.0
     assert 120 <= rec["n_within"] <= 160

@@ -1,5 +1,7 @@
 """`melange timeseries`: one row per scan in time order, failed rows, figure, progress, errors."""
 
+
+
 import json  # noqa: E402
 import shutil  # noqa: E402
 
@@ -24,37 +26,18 @@ def _group():
 @pytest.fixture(scope="module")
 def series(tmp_path_factory):
     d = tmp_path_factory.mktemp("series")
-    truths = write_tls_series(
-        d,
-        TIMES,
-        Z0S,
-        n_points=25_000,
-        fmt="laz",
-        calving=[("2020-01-01", "2020-01-05", "major"), ("2019-12-10", "2019-12-11", "minor")],
-    )
+    truths = write_tls_series(d, TIMES, Z0S, n_points=25_000, fmt="laz",
+                              calving=[("2020-01-01", "2020-01-05", "major"),
+                                       ("2019-12-10", "2019-12-11", "minor")])
     (d / "broken.laz").write_bytes(b"not a laz")
     shutil.copy(truths[0]["files"]["laz"], d / "scan_2020-02-01.laz")  # same points, other name
     return d, truths
 
 
 def _run(d, out, *extra, scans=None):
-    args = [
-        "timeseries",
-        scans or d,
-        "--terminus",
-        d / "terminus.geojson",
-        "--fjord",
-        d / "fjord.geojson",
-        "--seaward",
-        (d / "seaward.txt").read_text().strip(),
-        "--geoid",
-        d / "geoid_3413.tif",
-        "--tide",
-        d / "tide.csv",
-        "-o",
-        out,
-        *extra,
-    ]
+    args = ["timeseries", scans or d, "--terminus", d / "terminus.geojson", "--fjord", d / "fjord.geojson",
+            "--seaward", (d / "seaward.txt").read_text().strip(), "--geoid", d / "geoid_3413.tif",
+            "--tide", d / "tide.csv", "-o", out, *extra]
     return CliRunner().invoke(_group(), [str(a) for a in args], catch_exceptions=False)
 
 
@@ -66,7 +49,8 @@ def test_timeseries_rows_in_time_order(series, tmp_path):
     assert "5 scans, 4 with Z0, 1 failed" in res.output
     assert "scans" in res.stderr and "broken.laz" in res.stderr  # progress bar, failed scan
     df = pd.read_csv(out)
-    assert list(df.columns[:6]) == ["file", "kind", "acquisition_time", "time_source", "z0_m", "z0_spread_m"]
+    assert list(df.columns[:6]) == ["file", "kind", "acquisition_time", "time_source", "z0_m",
+                                    "z0_spread_m"]
     ok = df[df.status == "ok"]
     assert list(ok.acquisition_time) == sorted(ok.acquisition_time)
     assert ok.iloc[0].file.startswith("helheim_tls_20191130")
@@ -115,44 +99,20 @@ def test_one_pass_equals_register_then_profile(series):
 
     d, truths = series
     src = truths[1]["files"]["laz"]
-    kw = dict(
-        geoid=str(d / "geoid_3413.tif"),
-        geoid_height=None,
-        tide=str(d / "tide.csv"),
-        tide_height=None,
-        src_crs=None,
-        stat="mean",
-        min_samples=30,
-        rock_buffer=10.0,
-        beams=None,
-        use_granule_geoid=False,
-        use_granule_tide=False,
-        chunk_size=7_000,
-        subsample=1,
-    )
+    kw = dict(geoid=str(d / "geoid_3413.tif"), geoid_height=None, tide=str(d / "tide.csv"),
+              tide_height=None, src_crs=None, stat="mean", min_samples=30, rock_buffer=10.0,
+              beams=None, use_granule_geoid=False, use_granule_tide=False, chunk_size=7_000,
+              subsample=1)
     sea = parse_point((d / "seaward.txt").read_text())
-    reg1, prof1 = _register_and_profile(
-        src,
-        "las",
-        str(d / "terminus.geojson"),
-        str(d / "fjord.geojson"),
-        sea,
-        kw,
-        dict(
-            terminus_where=None,
-            dx=50.0,
-            dz=0.5,
-            iceberg_max=30.0,
-            z0_within=1000.0,
-            z0_stat="mean",
-            min_count=5,
-            subsample=1,
-        ),
-    )
-    reg2 = run_register_points(src, None, geoid=kw["geoid"], tide=kw["tide"], fjord=str(d / "fjord.geojson"))
-    prof2 = run_profile_points(
-        src, str(d / "terminus.geojson"), str(d / "fjord.geojson"), sea, None, registration_record=reg2
-    )
+    reg1, prof1 = _register_and_profile(src, "las", str(d / "terminus.geojson"),
+                                        str(d / "fjord.geojson"), sea, kw,
+                                        dict(terminus_where=None, dx=50.0, dz=0.5, iceberg_max=30.0,
+                                             z0_within=1000.0, z0_stat="mean", min_count=5,
+                                             subsample=1))
+    reg2 = run_register_points(src, None, geoid=kw["geoid"], tide=kw["tide"],
+                               fjord=str(d / "fjord.geojson"))
+    prof2 = run_profile_points(src, str(d / "terminus.geojson"), str(d / "fjord.geojson"), sea, None,
+                               registration_record=reg2)
     assert reg1["acquisition_time"] == reg2["acquisition_time"]
     for k in ("geoid_m", "tide_m", "sea_level_peak_m", "n_fjord_points"):
         assert reg1[k] == pytest.approx(reg2[k], rel=1e-12), k

@@ -124,10 +124,8 @@ def test_short_terminus_is_extended():
 
 
 def test_select_terminus_by_date_and_where():
-    lines = [
-        Feature(LineString([(x, -10), (x, 1010)]), {"date": d, "id": i})
-        for i, (x, d) in enumerate([(900, "2019-04-01"), (1000, "2019-06-10"), (1200, "2019-08-20")])
-    ]
+    lines = [Feature(LineString([(x, -10), (x, 1010)]), {"date": d, "id": i})
+             for i, (x, d) in enumerate([(900, "2019-04-01"), (1000, "2019-06-10"), (1200, "2019-08-20")])]
     lines.append(Feature(LineString([(9000, 0), (9000, 1000)]), {"date": "2019-06-15", "id": 9}))
     f, rule = select_terminus(lines, FJORD, datetime(2019, 6, 15, tzinfo=UTC))
     assert f.properties["id"] == 1 and "2019-06-10" in rule

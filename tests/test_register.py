@@ -90,12 +90,9 @@ def test_helheim_tide_series(realdata, tmp_path):
     """The real TMD prediction at Helheim, converted to the CSV form."""
     out = real(realdata, "tide/helheim_shahin/helheim_tides.out")
     rows = [ln.split() for ln in out.read_text().splitlines() if ln[:2].isdigit() and "-" in ln[:7]]
-    df = pd.DataFrame(
-        {
-            "time": pd.to_datetime([f"{a} {b}" for a, b, _ in rows], format="%d-%b-%Y %H:%M:%S", utc=True),
-            "tide_m": [float(c) for *_, c in rows],
-        }
-    )
+    df = pd.DataFrame({"time": pd.to_datetime([f"{a} {b}" for a, b, _ in rows],
+                                              format="%d-%b-%Y %H:%M:%S", utc=True),
+                       "tide_m": [float(c) for *_, c in rows]})
     assert len(df) == 75912
     df["time"] = df["time"].dt.strftime("%Y-%m-%dT%H:%M:%SZ")
     csv = tmp_path / "helheim_tide.csv"
@@ -114,11 +111,9 @@ def test_helheim_tide_series(realdata, tmp_path):
 
 @pytest.mark.parametrize(
     "name, expected",
-    [
-        ("EGM2008_geoid_h_greenland_2.5min.tif", 49.59),
-        ("EGM2008_geoid_h_greenland_2.5min.nc", 49.59),
-        ("EGM96_geoid_greenland_5min.tif", None),
-    ],
+    [("EGM2008_geoid_h_greenland_2.5min.tif", 49.59),
+     ("EGM2008_geoid_h_greenland_2.5min.nc", 49.59),
+     ("EGM96_geoid_greenland_5min.tif", None)],
 )
 def test_real_geoid_grids_at_helheim(realdata, name, expected):
     path = real(realdata, f"geoid/{name}")

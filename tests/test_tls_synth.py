@@ -1,5 +1,7 @@
 """The synthetic TLS scanner: geometry, range-dependent density and noise, shadows, CRS, files."""
 
+
+
 import json  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -101,15 +103,8 @@ def test_written_files(tmp_path):
     assert head.startswith("# crs: EPSG:32624\nx,y,z,time\n")
     t = json.loads((tmp_path / "truth.json").read_text())
     assert t["z0_m"] == pytest.approx(truth["z0_m"]) and t["scan_crs"] == "EPSG:32624"
-    for name in (
-        "fjord.geojson",
-        "terminus.geojson",
-        "rock_segments.geojson",
-        "seaward.txt",
-        "mosaic_20m.tif",
-        "geoid_3413.tif",
-        "tide.csv",
-    ):
+    for name in ("fjord.geojson", "terminus.geojson", "rock_segments.geojson", "seaward.txt",
+                 "mosaic_20m.tif", "geoid_3413.tif", "tide.csv"):
         assert (tmp_path / name).exists()
     assert not list(tmp_path.glob(".*partial"))
 

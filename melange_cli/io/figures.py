@@ -30,16 +30,12 @@ def plot_profile(prof, path: str | Path, title: str = "", overwrite: bool = Fals
     dens = np.where(prof.density > 0, prof.density, np.nan).T
     fig, ax = _figure((8, 4.2))
     vmax = np.nanmax(dens) if np.isfinite(dens).any() else 1
-    mesh = ax.pcolormesh(xe / 1000, ze, dens, cmap="viridis", norm=LogNorm(1, max(vmax, 2)), shading="flat")
+    mesh = ax.pcolormesh(xe / 1000, ze, dens, cmap="viridis", norm=LogNorm(1, max(vmax, 2)),
+                         shading="flat")
     xc = 0.5 * (xe[:-1] + xe[1:])
     ax.plot(xc / 1000, prof.mode_profile, color="tab:blue", lw=1.8, label="mode profile Z(x)")
-    ax.axhline(
-        prof.z0_m,
-        color="tab:red",
-        lw=1,
-        ls="--",
-        label=f"Z0 = {prof.z0_m:.2f} ± {prof.z0_spread_m:.2f} m ({prof.z0_rule})",
-    )
+    ax.axhline(prof.z0_m, color="tab:red", lw=1, ls="--",
+               label=f"Z0 = {prof.z0_m:.2f} ± {prof.z0_spread_m:.2f} m ({prof.z0_rule})")
     ax.set_xlabel("distance from terminus (km)")
     ax.set_ylabel("elevation above sea level (m)")
     ax.set_ylim(max(ze[0], -3), ze[-1])
@@ -60,10 +56,8 @@ def plot_summary(catalog, path: str | Path, overwrite: bool = False) -> None:
 
     use = usable(catalog)
     fig, ax = _figure((8, 5))
-    styles = {
-        "advance": dict(marker="^", color="tab:red", label="terminus advancing"),
-        "retreat": dict(marker="o", color="black", mfc="none", label="terminus retreating"),
-    }
+    styles = {"advance": dict(marker="^", color="tab:red", label="terminus advancing"),
+              "retreat": dict(marker="o", color="black", mfc="none", label="terminus retreating")}
     for state, st in styles.items():
         g = use[use["state"] == state]
         t = pd.to_datetime(g["acquisition_time"], utc=True, format="ISO8601")
@@ -73,19 +67,15 @@ def plot_summary(catalog, path: str | Path, overwrite: bool = False) -> None:
     ri, rw, phi = RHO_I.value, RHO_W.value, PHI0.value
     ax.set_xlim(left=0)
     top = ax.secondary_xaxis(
-        "top", functions=(lambda z: physics.thickness(z, ri, rw), lambda h: physics.freeboard(h, ri, rw))
-    )
+        "top", functions=(lambda z: physics.thickness(z, ri, rw),
+                          lambda h: physics.freeboard(h, ri, rw)))
     top.set_xlabel("thickness H0 (m)")
     k = float(physics.force_per_width(1.0, ri, rw, phi))  # F/W = k Z0²
     bottom = ax.secondary_xaxis(
-        -0.16,
-        functions=(lambda z: k * np.square(np.clip(z, 0, None)), lambda f: np.sqrt(np.clip(f, 0, None) / k)),
-    )
+        -0.16, functions=(lambda z: k * np.square(np.clip(z, 0, None)),
+                          lambda f: np.sqrt(np.clip(f, 0, None) / k)))
     bottom.set_xlabel(f"buttressing force F/W (N/m) at φ0 = {phi:g}")
     ax.legend(loc="best", fontsize=8)
-    fig.suptitle(
-        f"{len(use)} strips ({(use['state'] == 'advance').sum()} advance, "
-        f"{(use['state'] == 'retreat').sum()} retreat)",
-        fontsize=9,
-    )
+    fig.suptitle(f"{len(use)} strips ({(use['state'] == 'advance').sum()} advance, "
+                 f"{(use['state'] == 'retreat').sum()} retreat)", fontsize=9)
     _save(fig, path, overwrite)

@@ -50,26 +50,11 @@ GPS_EPOCH_POSIX = 315964800.0
 ADJUSTED_GPS_OFFSET = 1.0e9  # LAS "adjusted standard GPS time" = GPS time - 1e9
 ATL06_EPOCH_FALLBACK_GPS = 1198800018.0  # 2018-01-01T00:00:00 UTC in GPS seconds
 # (UTC date from which it applies, GPS - UTC in s): IERS bulletin C, valid until the next one.
-_LEAPS = (
-    ("1981-07-01", 1),
-    ("1982-07-01", 2),
-    ("1983-07-01", 3),
-    ("1985-07-01", 4),
-    ("1988-01-01", 5),
-    ("1990-01-01", 6),
-    ("1991-01-01", 7),
-    ("1992-07-01", 8),
-    ("1993-07-01", 9),
-    ("1994-07-01", 10),
-    ("1996-01-01", 11),
-    ("1997-07-01", 12),
-    ("1999-01-01", 13),
-    ("2006-01-01", 14),
-    ("2009-01-01", 15),
-    ("2012-07-01", 16),
-    ("2015-07-01", 17),
-    ("2017-01-01", 18),
-)
+_LEAPS = (("1981-07-01", 1), ("1982-07-01", 2), ("1983-07-01", 3), ("1985-07-01", 4),
+          ("1988-01-01", 5), ("1990-01-01", 6), ("1991-01-01", 7), ("1992-07-01", 8),
+          ("1993-07-01", 9), ("1994-07-01", 10), ("1996-01-01", 11), ("1997-07-01", 12),
+          ("1999-01-01", 13), ("2006-01-01", 14), ("2009-01-01", 15), ("2012-07-01", 16),
+          ("2015-07-01", 17), ("2017-01-01", 18))
 _LEAP_POSIX = np.array([datetime.fromisoformat(d).replace(tzinfo=UTC).timestamp() for d, _ in _LEAPS])
 _LEAP_SECONDS = np.array([s for _, s in _LEAPS], float)
 
@@ -236,9 +221,8 @@ def _resolve_crs(path: Path, file_crs, file_what: str, src_crs: str | None, stat
     elif file_crs is not None:
         crs, source = file_crs, file_what
     else:
-        raise MelangeError(
-            f"no CRS in the file ({file_what} absent); give --src-crs (e.g. EPSG:32624 for UTM 24N)", path
-        )
+        raise MelangeError(f"no CRS in the file ({file_what} absent); give --src-crs "
+                           "(e.g. EPSG:32624 for UTM 24N)", path)
     try:
         horizontal, z_factor, note = _split_crs(crs)
     except MelangeError as exc:
@@ -409,9 +393,8 @@ def time_from_name(path: str | Path) -> tuple[float, str] | None:
     return None
 
 
-def points_time(
-    path: str | Path, kind: str | None = None, src_crs: str | None = None, beams=None
-) -> tuple[float, str] | None:
+def points_time(path: str | Path, kind: str | None = None, src_crs: str | None = None,
+                beams=None) -> tuple[float, str] | None:
     """Acquisition time (POSIX s) of a point file and where it came from, or None.
 
     In order: times stored with the points (median of the first chunk's LAS adjusted standard
@@ -425,19 +408,14 @@ def points_time(
         try:
             with laspy.open(p) as reader:
                 hdr = reader.header
-                if (
-                    "gps_time" in hdr.point_format.dimension_names
-                    and hdr.point_count > 0
-                    and hdr.global_encoding.gps_time_type == laspy.header.GpsTimeType.STANDARD
-                ):
+                if ("gps_time" in hdr.point_format.dimension_names and hdr.point_count > 0
+                        and hdr.global_encoding.gps_time_type == laspy.header.GpsTimeType.STANDARD):
                     pts = next(reader.chunk_iterator(100_000))
                     gt = np.asarray(pts.gps_time, float)
                     gt = gt[np.isfinite(gt)]
                     if gt.size:
-                        return (
-                            float(gps_to_posix(np.median(gt) + ADJUSTED_GPS_OFFSET)),
-                            "LAS adjusted standard GPS time (median of the first points)",
-                        )
+                        return (float(gps_to_posix(np.median(gt) + ADJUSTED_GPS_OFFSET)),
+                                "LAS adjusted standard GPS time (median of the first points)")
                 created = hdr.creation_date
         except _las_errors() as exc:
             raise MelangeError(f"cannot read LAS/LAZ file: {str(exc).splitlines()[0]}", p) from None
@@ -505,16 +483,16 @@ def las_bounds_3413(path: str | Path, src_crs: str | None = None) -> tuple[float
     tr = transformer(crs)
     if tr is None:
         return float(mins[0]), float(mins[1]), float(maxs[0]), float(maxs[1])
-    return tuple(float(v) for v in tr.transform_bounds(mins[0], mins[1], maxs[0], maxs[1], densify_pts=21))
+    return tuple(float(v) for v in tr.transform_bounds(mins[0], mins[1], maxs[0], maxs[1],
+                                                       densify_pts=21))
 
 
 def _las_crs(hdr, path: Path):
     try:
         return hdr.parse_crs()
     except Exception as exc:  # laspy/pyproj raise several types on a malformed VLR
-        raise MelangeError(
-            f"LAS CRS VLR cannot be parsed ({str(exc).splitlines()[0]}); give --src-crs", path
-        ) from None
+        raise MelangeError(f"LAS CRS VLR cannot be parsed ({str(exc).splitlines()[0]}); "
+                           "give --src-crs", path) from None
 
 
 def _iter_las(p: Path, src_crs, bbox, chunk_size, subsample, stats) -> Iterator[PointChunk]:
@@ -539,12 +517,8 @@ def _iter_las(p: Path, src_crs, bbox, chunk_size, subsample, stats) -> Iterator[
             if b is None:
                 return
             # the box on the stored integers: one comparison per point before any scaling
-            ibox = (
-                np.floor((b[0] - ox) / sx),
-                np.floor((b[1] - oy) / sy),
-                np.ceil((b[2] - ox) / sx),
-                np.ceil((b[3] - oy) / sy),
-            )
+            ibox = (np.floor((b[0] - ox) / sx), np.floor((b[1] - oy) / sy),
+                    np.ceil((b[2] - ox) / sx), np.ceil((b[3] - oy) / sy))
             hb = (hdr.mins[0], hdr.mins[1], hdr.maxs[0], hdr.maxs[1])
             if hb[2] < b[0] or hb[0] > b[2] or hb[3] < b[1] or hb[1] > b[3]:
                 stats.notes.append("header bounds miss the box: no point read")
@@ -681,17 +655,9 @@ def _csv_frames(p: Path, layout: _CsvLayout, chunk_size: int):
     if layout.header:  # pandas keys dtypes by the header's names; frames get positional labels
         dtype = {layout.names[i]: v for i, v in dtype.items()}
     try:
-        with pd.read_csv(
-            p,
-            sep=layout.sep,
-            header=0 if layout.header else None,
-            comment="#",
-            usecols=usecols,
-            dtype=dtype,
-            chunksize=int(chunk_size),
-            engine="c",
-            skipinitialspace=True,
-        ) as reader:
+        with pd.read_csv(p, sep=layout.sep, header=0 if layout.header else None, comment="#",
+                         usecols=usecols, dtype=dtype, chunksize=int(chunk_size), engine="c",
+                         skipinitialspace=True) as reader:
             for frame in reader:
                 frame.columns = usecols
                 yield frame
@@ -817,23 +783,16 @@ def select_beams(available: dict[str, str], beams) -> list[str]:
         return list(available)
     unknown = [b for b in beams if b not in ATL06_BEAMS]
     if unknown:
-        raise MelangeError(
-            f"unknown ATL06 beam(s) {', '.join(unknown)} (use {', '.join(ATL06_BEAMS)}, strong, weak or all)"
-        )
+        raise MelangeError(f"unknown ATL06 beam(s) {', '.join(unknown)} "
+                           f"(use {', '.join(ATL06_BEAMS)}, strong, weak or all)")
     missing = [b for b in beams if b not in available]
     if missing:
         raise MelangeError(f"ATL06 granule has no beam(s) {', '.join(missing)}")
     return beams
 
 
-def read_atl06(
-    path: str | Path,
-    beams=None,
-    bbox_3413=None,
-    use_granule_geoid: bool = False,
-    use_granule_tide: bool = False,
-    stats: ReadStats | None = None,
-) -> list[Atl06Beam]:
+def read_atl06(path: str | Path, beams=None, bbox_3413=None, use_granule_geoid: bool = False,
+               use_granule_tide: bool = False, stats: ReadStats | None = None) -> list[Atl06Beam]:
     """Read the land-ice segments of an ATL06 granule (h5py), beam by beam.
 
     Parameters
@@ -887,16 +846,10 @@ def read_atl06(
                 raise MelangeError(f"ATL06 granule lacks {g.name}/atl06_quality_summary", p)
             q = np.asarray(g["atl06_quality_summary"][()])
             x_atc = _h5_float(g, "ground_track/x_atc", p)
-            geoid = (
-                _h5_float(g, "dem/geoid_h", p)
-                if (use_granule_geoid or "dem/geoid_h" in g)
-                else np.full(h.shape, np.nan)
-            )
-            tide = (
-                _h5_float(g, "geophysical/tide_ocean", p)
-                if (use_granule_tide or "geophysical/tide_ocean" in g)
-                else np.full(h.shape, np.nan)
-            )
+            geoid = (_h5_float(g, "dem/geoid_h", p) if (use_granule_geoid or "dem/geoid_h" in g)
+                     else np.full(h.shape, np.nan))
+            tide = (_h5_float(g, "geophysical/tide_ocean", p)
+                    if (use_granule_tide or "geophysical/tide_ocean" in g) else np.full(h.shape, np.nan))
             x, y = np.array(lon), np.array(lat)
             ok_xy = np.isfinite(x) & np.isfinite(y)
             x[~ok_xy], y[~ok_xy] = 0.0, 90.0
@@ -917,24 +870,11 @@ def read_atl06(
             stats.n_dropped += int(np.count_nonzero(in_box & ~good))
             stats.n_in_bbox += int(np.count_nonzero(good))
             order = np.argsort(x_atc[in_box], kind="stable")
-            out.append(
-                Atl06Beam(
-                    name=name,
-                    strength=available[name],
-                    x=x[good],
-                    y=y[good],
-                    z=z[good],
-                    t=gps_to_posix(epoch + dt[good]),
-                    x_atc=x_atc[good],
-                    geoid=geoid[good],
-                    tide=tide[good],
-                    n_segments=int(h.size),
-                    n_good=int(np.count_nonzero(good)),
-                    track_x=x[in_box][order],
-                    track_y=y[in_box][order],
-                    track_s=x_atc[in_box][order],
-                )
-            )
+            out.append(Atl06Beam(
+                name=name, strength=available[name], x=x[good], y=y[good], z=z[good],
+                t=gps_to_posix(epoch + dt[good]), x_atc=x_atc[good], geoid=geoid[good],
+                tide=tide[good], n_segments=int(h.size), n_good=int(np.count_nonzero(good)),
+                track_x=x[in_box][order], track_y=y[in_box][order], track_s=x_atc[in_box][order]))
     return out
 
 
@@ -994,9 +934,8 @@ def iter_points(
         raise MelangeError("a raster, not a point file (LAS/LAZ, CSV/XYZ or ATL06)", p)
 
 
-def point_bounds_3413(
-    path: str | Path, src_crs: str | None = None, kind: str | None = None, beams=None
-) -> tuple[float, float, float, float]:
+def point_bounds_3413(path: str | Path, src_crs: str | None = None, kind: str | None = None,
+                      beams=None) -> tuple[float, float, float, float]:
     """EPSG:3413 bounds of a point file: the LAS header, else one pass over the points."""
     p = Path(path)
     kind = kind or detect_kind(p)
@@ -1045,16 +984,8 @@ def read_calving_periods(path: str | Path) -> list[tuple[float, float, str]]:
     return sorted(out)
 
 
-def plot_z0_timeseries(
-    times: np.ndarray,
-    z0: np.ndarray,
-    spread: np.ndarray,
-    flagged: np.ndarray,
-    path: str | Path,
-    calving=None,
-    title: str = "",
-    overwrite: bool = False,
-) -> None:
+def plot_z0_timeseries(times: np.ndarray, z0: np.ndarray, spread: np.ndarray, flagged: np.ndarray,
+                       path: str | Path, calving=None, title: str = "", overwrite: bool = False) -> None:
     """Z0 (m) against time like paper Fig. 1b: dots with their spread, calving windows shaded.
 
     ``times`` POSIX s; ``flagged`` marks scans whose sea-level check failed (open markers).
@@ -1074,33 +1005,16 @@ def plot_z0_timeseries(
         major = "minor" not in kind.lower()
         label = None if kind in shaded else f"{kind} calving"
         shaded.add(kind)
-        ax.axvspan(
-            dates([a])[0], dates([b])[0], color="tab:red", alpha=0.35 if major else 0.15, lw=0, label=label
-        )
+        ax.axvspan(dates([a])[0], dates([b])[0], color="tab:red", alpha=0.35 if major else 0.15,
+                   lw=0, label=label)
     ok = np.isfinite(z0) & ~flagged
     if ok.any():
-        ax.errorbar(
-            dates(times[ok]),
-            z0[ok],
-            yerr=spread[ok],
-            fmt="o",
-            ms=3.5,
-            color="tab:blue",
-            ecolor="tab:blue",
-            elinewidth=0.8,
-            label="Z0 (mean within the window)",
-        )
+        ax.errorbar(dates(times[ok]), z0[ok], yerr=spread[ok], fmt="o", ms=3.5, color="tab:blue",
+                    ecolor="tab:blue", elinewidth=0.8, label="Z0 (mean within the window)")
     bad = np.isfinite(z0) & flagged
     if bad.any():
-        ax.plot(
-            dates(times[bad]),
-            z0[bad],
-            "o",
-            ms=4,
-            mfc="none",
-            color="tab:gray",
-            label="Z0, sea-level check failed",
-        )
+        ax.plot(dates(times[bad]), z0[bad], "o", ms=4, mfc="none", color="tab:gray",
+                label="Z0, sea-level check failed")
     ax.set_ylabel("mélange elevation at terminus Z0 (m)")
     ax.set_xlabel("time (UTC)")
     ax.xaxis.set_major_formatter(mdates.ConciseDateFormatter(mdates.AutoDateLocator()))

@@ -82,6 +82,7 @@ class Grid:
         )
         return np.where(inside, out, np.nan)
 
+
     def bilinear_lattice(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
         """Bilinear interpolation on the lattice xs × ys (1-D, this grid's CRS) → (len(ys), len(xs)).
 
@@ -352,14 +353,8 @@ def band_index(src, band: int | str | None, path: str | Path | None = None) -> i
     raise MelangeError(f"--band {band!r}: no band (or several) described so ({listing})", path)
 
 
-def iter_blocks(
-    src,
-    bounds: tuple[float, float, float, float],
-    crs: str = "EPSG:3413",
-    block_rows: int = 512,
-    subsample: int = 1,
-    band: int = 1,
-) -> Iterator[Grid]:
+def iter_blocks(src, bounds: tuple[float, float, float, float], crs: str = "EPSG:3413",
+                block_rows: int = 512, subsample: int = 1, band: int = 1) -> Iterator[Grid]:
     """Row blocks of the window of ``src`` over ``bounds`` (given in ``crs``), top to bottom.
 
     Memory stays at one block whatever the window size. ``subsample`` > 1 keeps every n-th row
@@ -386,23 +381,15 @@ def raster_bounds(src, dst_crs: str = "EPSG:3413") -> tuple[float, float, float,
     return tuple(transform_bounds(src.crs, dst_crs, *src.bounds, densify_pts=21))
 
 
-def write_geotiff(
-    path: str | Path, grid: Grid, overwrite: bool, nodata: float = -9999.0, tags: dict | None = None
-) -> None:
+def write_geotiff(path: str | Path, grid: Grid, overwrite: bool, nodata: float = -9999.0,
+                  tags: dict | None = None) -> None:
     """Write ``grid`` as a tiled, compressed float32 GeoTIFF, atomically."""
     import rasterio
 
     data = np.where(np.isfinite(grid.values), grid.values, nodata).astype(np.float32)
     profile = dict(
-        driver="GTiff",
-        width=data.shape[1],
-        height=data.shape[0],
-        count=1,
-        dtype="float32",
-        crs=grid.crs,
-        transform=grid.transform(),
-        nodata=nodata,
-        compress="deflate",
+        driver="GTiff", width=data.shape[1], height=data.shape[0], count=1, dtype="float32",
+        crs=grid.crs, transform=grid.transform(), nodata=nodata, compress="deflate",
         tiled=data.shape[0] >= 256 and data.shape[1] >= 256,
     )
     with atomic_path(path, overwrite) as tmp:

@@ -97,9 +97,8 @@ def write_netcdf(path: str | Path, dataset, overwrite: bool = False) -> None:
         dataset.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
 
 
-def write_netcdf_arrays(
-    path: str | Path, coords: dict, variables: dict, attrs: dict, overwrite: bool = False
-) -> None:
+def write_netcdf_arrays(path: str | Path, coords: dict, variables: dict, attrs: dict,
+                        overwrite: bool = False) -> None:
     """Write a small gridded record with netCDF4 directly (no xarray/dask import), atomically.
 
     Parameters
@@ -124,7 +123,8 @@ def write_netcdf_arrays(
             for name, (dims, values, a) in variables.items():
                 values = np.asarray(values)
                 fill = np.nan if values.dtype.kind == "f" else None
-                v = ds.createVariable(name, values.dtype, dims, zlib=True, complevel=4, fill_value=fill)
+                v = ds.createVariable(name, values.dtype, dims, zlib=True, complevel=4,
+                                      fill_value=fill)
                 v[:] = values
                 v.setncatts(a)
             ds.setncatts(attrs)

@@ -66,9 +66,8 @@ def meta_acquisition_time(path: str | Path) -> datetime | None:
     for line in Path(path).read_text(errors="replace").splitlines():
         key, _, value = line.partition("=")
         value = value.strip().rstrip(";").strip().strip('"')
-        if value and re.fullmatch(
-            r"\s*(Image_[12]_Acquisition_time|acq_?time\w*)\s*", key, flags=re.IGNORECASE
-        ):
+        if value and re.fullmatch(r"\s*(Image_[12]_Acquisition_time|acq_?time\w*)\s*", key,
+                                  flags=re.IGNORECASE):
             try:
                 times.append(pd.Timestamp(value))
             except ValueError:

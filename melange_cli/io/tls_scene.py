@@ -47,14 +47,8 @@ class LasWriter:
     :meth:`close`; :meth:`abort` removes it.
     """
 
-    def __init__(
-        self,
-        path: str | Path,
-        crs: str,
-        origin: tuple[float, float, float],
-        compress: bool | None = None,
-        overwrite: bool = False,
-    ):
+    def __init__(self, path: str | Path, crs: str, origin: tuple[float, float, float],
+                 compress: bool | None = None, overwrite: bool = False):
         import laspy
         from pyproj import CRS
 
@@ -105,9 +99,8 @@ class LasWriter:
 class CsvWriter:
     """``x,y,z,time`` text (POSIX s), coordinates in ``crs`` with a ``# crs:`` line, by chunk."""
 
-    def __init__(
-        self, path: str | Path, crs: str, overwrite: bool = False, crs_line: bool = True, sep: str = ","
-    ):
+    def __init__(self, path: str | Path, crs: str, overwrite: bool = False, crs_line: bool = True,
+                 sep: str = ","):
         self.path = Path(path)
         self.overwrite = overwrite
         if self.path.exists() and not overwrite:
@@ -169,22 +162,11 @@ class GridAccumulator:
         nod = -9999.0
         empty = self.cnt == 0
         with np.errstate(invalid="ignore", divide="ignore"):
-            bands = [
-                np.where(empty, nod, self.lo),
-                np.where(empty, nod, self.hi),
-                np.where(empty, nod, self.sum / np.maximum(self.cnt, 1)),
-            ]
-        profile = dict(
-            driver="GTiff",
-            width=self.nx,
-            height=self.ny,
-            count=3,
-            dtype="float32",
-            crs=crs,
-            transform=from_origin(self.x0, self.y1, self.cell, self.cell),
-            nodata=nod,
-            compress="deflate",
-        )
+            bands = [np.where(empty, nod, self.lo), np.where(empty, nod, self.hi),
+                     np.where(empty, nod, self.sum / np.maximum(self.cnt, 1))]
+        profile = dict(driver="GTiff", width=self.nx, height=self.ny, count=3, dtype="float32",
+                       crs=crs, transform=from_origin(self.x0, self.y1, self.cell, self.cell),
+                       nodata=nod, compress="deflate")
         with atomic_path(path, overwrite) as tmp:
             with rasterio.open(tmp, "w", **profile) as dst:
                 for k, (name, b) in enumerate(zip(("min", "max", "mean"), bands, strict=True)):
@@ -200,13 +182,8 @@ def _write_text(path: Path, text: str, overwrite: bool) -> None:
 
 
 def _fc(name: str, features: list[dict]) -> str:
-    return (
-        json.dumps(
-            {"type": "FeatureCollection", "name": name, "crs": _NAMED_CRS_3413, "features": features},
-            indent=1,
-        )
-        + "\n"
-    )
+    return json.dumps({"type": "FeatureCollection", "name": name, "crs": _NAMED_CRS_3413,
+                       "features": features}, indent=1) + "\n"
 
 
 def _coords(xy: np.ndarray) -> list:
@@ -216,49 +193,16 @@ def _coords(xy: np.ndarray) -> list:
 def write_vectors(scene: TLSScene, out: Path, overwrite: bool = False, date: str | None = None) -> None:
     """fjord.geojson, terminus.geojson, rock_segments.geojson, seaward.txt (EPSG:3413)."""
     date = date or datetime.fromtimestamp(scene.t_start, UTC).strftime("%Y-%m-%d")
-    _write_text(
-        out / "fjord.geojson",
-        _fc(
-            "fjord",
-            [
-                {
-                    "type": "Feature",
-                    "properties": {"name": "fjord"},
-                    "geometry": {"type": "Polygon", "coordinates": [_coords(scene.fjord_polygon())]},
-                }
-            ],
-        ),
-        overwrite,
-    )
-    _write_text(
-        out / "terminus.geojson",
-        _fc(
-            "terminus",
-            [
-                {
-                    "type": "Feature",
-                    "properties": {"date": date},
-                    "geometry": {"type": "LineString", "coordinates": _coords(scene.terminus_line())},
-                }
-            ],
-        ),
-        overwrite,
-    )
-    _write_text(
-        out / "rock_segments.geojson",
-        _fc(
-            "rock_segments",
-            [
-                {
-                    "type": "Feature",
-                    "properties": {"id": name},
-                    "geometry": {"type": "LineString", "coordinates": _coords(xy)},
-                }
-                for name, xy in scene.rock_segments()
-            ],
-        ),
-        overwrite,
-    )
+    _write_text(out / "fjord.geojson", _fc("fjord", [{
+        "type": "Feature", "properties": {"name": "fjord"},
+        "geometry": {"type": "Polygon", "coordinates": [_coords(scene.fjord_polygon())]}}]), overwrite)
+    _write_text(out / "terminus.geojson", _fc("terminus", [{
+        "type": "Feature", "properties": {"date": date},
+        "geometry": {"type": "LineString", "coordinates": _coords(scene.terminus_line())}}]), overwrite)
+    _write_text(out / "rock_segments.geojson", _fc("rock_segments", [
+        {"type": "Feature", "properties": {"id": name},
+         "geometry": {"type": "LineString", "coordinates": _coords(xy)}}
+        for name, xy in scene.rock_segments()]), overwrite)
     x, y = scene.seaward_point()
     _write_text(out / "seaward.txt", f"{x:.1f},{y:.1f}\n", overwrite)
 
@@ -274,16 +218,9 @@ def write_mosaic(scene: TLSScene, path: Path, res: float = 20.0, overwrite: bool
     yc = y1 - (np.arange(ny) + 0.5) * res
     gx, gy = np.meshgrid(xc, yc)
     vals = scene.mosaic_heights(gx.ravel(), gy.ravel()).reshape(ny, nx)
-    write_geotiff(
-        path,
-        Grid(vals, x0, y1, res, res, "EPSG:3413"),
-        overwrite,
-        tags={
-            "UNITS": "m",
-            "VERTICAL_DATUM": "WGS84 ellipsoid",
-            "SOURCE": "melange_cli.synth_tls reference mosaic",
-        },
-    )
+    write_geotiff(path, Grid(vals, x0, y1, res, res, "EPSG:3413"), overwrite,
+                  tags={"UNITS": "m", "VERTICAL_DATUM": "WGS84 ellipsoid",
+                        "SOURCE": "melange_cli.synth_tls reference mosaic"})
 
 
 def write_geoid(scene: TLSScene, path: Path, res: float = 500.0, overwrite: bool = False) -> None:
@@ -295,36 +232,23 @@ def write_geoid(scene: TLSScene, path: Path, res: float = 500.0, overwrite: bool
     x0, y1 = np.floor(b[0] / res) * res, np.ceil(b[3] / res) * res
     nx, ny = int(np.ceil((b[2] - x0) / res)), int(np.ceil((y1 - b[1]) / res))
     gx, gy = np.meshgrid(x0 + (np.arange(nx) + 0.5) * res, y1 - (np.arange(ny) + 0.5) * res)
-    write_geotiff(
-        path,
-        Grid(scene.geoid(gx, gy), x0, y1, res, res, "EPSG:3413"),
-        overwrite,
-        tags={"UNITS": "m", "DESCRIPTION": "synthetic planar geoid undulation"},
-    )
+    write_geotiff(path, Grid(scene.geoid(gx, gy), x0, y1, res, res, "EPSG:3413"), overwrite,
+                  tags={"UNITS": "m", "DESCRIPTION": "synthetic planar geoid undulation"})
 
 
-def write_tide(
-    scene: TLSScene, path: Path, t0: float, t1: float, step_s: float = 600.0, overwrite: bool = False
-) -> None:
+def write_tide(scene: TLSScene, path: Path, t0: float, t1: float, step_s: float = 600.0,
+               overwrite: bool = False) -> None:
     """``time,tide_m`` every ``step_s`` from ``t0 - 1 day`` to ``t1 + 1 day``."""
     ts = np.arange(np.floor(t0 / step_s) * step_s - 86400, t1 + 86400 + step_s, step_s)
     tide = scene.tide(ts)
-    lines = ["time,tide_m"] + [
-        f"{datetime.fromtimestamp(t, UTC):%Y-%m-%dT%H:%M:%SZ},{v:.5f}" for t, v in zip(ts, tide, strict=True)
-    ]
+    lines = ["time,tide_m"] + [f"{datetime.fromtimestamp(t, UTC):%Y-%m-%dT%H:%M:%SZ},{v:.5f}"
+                               for t, v in zip(ts, tide, strict=True)]
     _write_text(path, "\n".join(lines) + "\n", overwrite)
 
 
-def write_scan(
-    scene: TLSScene,
-    out: Path,
-    formats=("laz",),
-    crs: str = SCAN_CRS,
-    chunk_size: int = 1_000_000,
-    grid_dem: bool = False,
-    name: str | None = None,
-    overwrite: bool = False,
-) -> dict:
+def write_scan(scene: TLSScene, out: Path, formats=("laz",), crs: str = SCAN_CRS,
+               chunk_size: int = 1_000_000, grid_dem: bool = False, name: str | None = None,
+               overwrite: bool = False) -> dict:
     """Write one scan in each of ``formats`` (``las``, ``laz``, ``csv``, ``csv3413``) plus the
     gridded DEM if asked; returns its truth (see :class:`melange_cli.synth_tls.TruthAccumulator`).
 
@@ -373,30 +297,17 @@ def write_scan(
         raise
     if grid is not None:
         p = out / f"{name}_dem100m.tif"
-        grid.write(
-            p,
-            "EPSG:3413",
-            {
-                "ACQUISITION_TIME": iso(scene.t_mean),
-                "UNITS": "m",
-                "VERTICAL_DATUM": "WGS84 ellipsoid",
-                "SOURCE": "melange_cli.synth_tls gridded TLS DEM (min/max/mean)",
-            },
-            overwrite,
-        )
+        grid.write(p, "EPSG:3413", {"ACQUISITION_TIME": iso(scene.t_mean), "UNITS": "m",
+                                    "VERTICAL_DATUM": "WGS84 ellipsoid",
+                                    "SOURCE": "melange_cli.synth_tls gridded TLS DEM (min/max/mean)"},
+                   overwrite)
         paths["dem100m"] = str(p)
     rec = {**scene.truth_base(), **truth.result(), "files": paths, "scan": name}
     return rec
 
 
-def write_tls_scene(
-    out_dir: str | Path,
-    spec: TLSSpec | None = None,
-    formats=("laz",),
-    grid_dem: bool = False,
-    overwrite: bool = False,
-    chunk_size: int = 1_000_000,
-) -> dict:
+def write_tls_scene(out_dir: str | Path, spec: TLSSpec | None = None, formats=("laz",),
+                    grid_dem: bool = False, overwrite: bool = False, chunk_size: int = 1_000_000) -> dict:
     """A scene directory with one scan and everything needed to process it; returns the truth."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -404,10 +315,10 @@ def write_tls_scene(
     write_vectors(scene, out, overwrite)
     write_mosaic(scene, out / "mosaic_20m.tif", overwrite=overwrite)
     write_geoid(scene, out / "geoid_3413.tif", overwrite=overwrite)
-    write_tide(
-        scene, out / "tide.csv", scene.t_start, scene.t_start + scene.spec.duration_s, overwrite=overwrite
-    )
-    truth = write_scan(scene, out, formats, chunk_size=chunk_size, grid_dem=grid_dem, overwrite=overwrite)
+    write_tide(scene, out / "tide.csv", scene.t_start, scene.t_start + scene.spec.duration_s,
+               overwrite=overwrite)
+    truth = write_scan(scene, out, formats, chunk_size=chunk_size, grid_dem=grid_dem,
+                       overwrite=overwrite)
     write_json(out / "truth.json", truth, overwrite)
     return truth
 
@@ -426,70 +337,41 @@ def write_atl06(path: str | Path, tracks: dict, overwrite: bool = False) -> None
             for name, b in tracks["beams"].items():
                 g = f.create_group(f"{name}/land_ice_segments")
                 f[name].attrs["atlas_beam_type"] = np.bytes_(b["strength"])
-                for key, val, dtype in (
-                    ("h_li", b["h_li"], "f4"),
-                    ("latitude", b["lat"], "f8"),
-                    ("longitude", b["lon"], "f8"),
-                    ("delta_time", b["delta_time"], "f8"),
-                    ("atl06_quality_summary", b["quality"], "i1"),
-                    ("ground_track/x_atc", b["x_atc"], "f8"),
-                    ("dem/geoid_h", b["geoid_h"], "f4"),
-                    ("geophysical/tide_ocean", b["tide_ocean"], "f4"),
-                ):
+                for key, val, dtype in (("h_li", b["h_li"], "f4"), ("latitude", b["lat"], "f8"),
+                                        ("longitude", b["lon"], "f8"),
+                                        ("delta_time", b["delta_time"], "f8"),
+                                        ("atl06_quality_summary", b["quality"], "i1"),
+                                        ("ground_track/x_atc", b["x_atc"], "f8"),
+                                        ("dem/geoid_h", b["geoid_h"], "f4"),
+                                        ("geophysical/tide_ocean", b["tide_ocean"], "f4")):
                     ds = g.create_dataset(key, data=np.asarray(val).astype(dtype))
                     if dtype == "f4":
                         ds.attrs["_FillValue"] = fill
                     ds.attrs["units"] = np.bytes_("meters")
 
 
-def write_tls_series(
-    out_dir: str | Path,
-    times: list[str],
-    z0s: list[float],
-    n_points: int = 50_000,
-    fmt: str = "laz",
-    seed: int = 0,
-    calving: list[tuple[str, str, str]] | None = None,
-    overwrite: bool = False,
-    **spec_kw,
-) -> list[dict]:
+def write_tls_series(out_dir: str | Path, times: list[str], z0s: list[float], n_points: int = 50_000,
+                     fmt: str = "laz", seed: int = 0, calving: list[tuple[str, str, str]] | None = None,
+                     overwrite: bool = False, **spec_kw) -> list[dict]:
     """A directory of scans at ``times`` with freeboards ``z0s`` sharing one fjord and terminus,
     plus vectors, geoid, tide covering all times, ``calving.csv`` and ``truth_series.json``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    scenes = [
-        TLSScene(TLSSpec(seed=seed + i, n_points=n_points, time=t, z0_m=z, **spec_kw))
-        for i, (t, z) in enumerate(zip(times, z0s, strict=True))
-    ]
-    write_vectors(
-        scenes[0], out, overwrite, date=datetime.fromtimestamp(scenes[0].t_start, UTC).strftime("%Y-%m-%d")
-    )
+    scenes = [TLSScene(TLSSpec(seed=seed + i, n_points=n_points, time=t, z0_m=z, **spec_kw))
+              for i, (t, z) in enumerate(zip(times, z0s, strict=True))]
+    write_vectors(scenes[0], out, overwrite, date=datetime.fromtimestamp(scenes[0].t_start, UTC)
+                  .strftime("%Y-%m-%d"))
     write_mosaic(scenes[0], out / "mosaic_20m.tif", overwrite=overwrite)
     write_geoid(scenes[0], out / "geoid_3413.tif", overwrite=overwrite)
-    write_tide(
-        scenes[0],
-        out / "tide.csv",
-        min(s.t_start for s in scenes),
-        max(s.t_start for s in scenes) + 3600,
-        overwrite=overwrite,
-    )
+    write_tide(scenes[0], out / "tide.csv", min(s.t_start for s in scenes),
+               max(s.t_start for s in scenes) + 3600, overwrite=overwrite)
     truths = [write_scan(s, out, (fmt,), overwrite=overwrite) for s in scenes]
-    write_json(
-        out / "truth_series.json",
-        {
-            "scans": [
-                {k: t[k] for k in ("scan", "acquisition_time", "z0_m", "z0_surface_m", "n_within_true")}
-                for t in truths
-            ]
-        },
-        overwrite,
-    )
+    write_json(out / "truth_series.json", {"scans": [
+        {k: t[k] for k in ("scan", "acquisition_time", "z0_m", "z0_surface_m", "n_within_true")}
+        for t in truths]}, overwrite)
     if calving:
-        _write_text(
-            out / "calving.csv",
-            "start,end,type\n" + "".join(f"{a},{b},{k}\n" for a, b, k in calving),
-            overwrite,
-        )
+        _write_text(out / "calving.csv", "start,end,type\n" + "".join(
+            f"{a},{b},{k}\n" for a, b, k in calving), overwrite)
     return truths
 
 
@@ -505,9 +387,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--formats", default="laz", help="comma list of las, laz, csv, csv3413")
     ap.add_argument("--grid-dem", action="store_true", help="also the 100 m min/max/mean DEM")
     ap.add_argument("--atl06", action="store_true", help="also a synthetic ATL06 granule")
-    ap.add_argument(
-        "--series", type=int, default=0, help="instead: N scans every 6 h from --time with a seasonal Z0"
-    )
+    ap.add_argument("--series", type=int, default=0,
+                    help="instead: N scans every 6 h from --time with a seasonal Z0")
     ap.add_argument("--overwrite", action="store_true")
     a = ap.parse_args(argv)
     try:
@@ -515,9 +396,8 @@ def main(argv: list[str] | None = None) -> int:
             t0 = datetime.fromisoformat(a.time.replace("Z", "+00:00"))
             times = [(t0 + timedelta(hours=6 * i)).strftime("%Y-%m-%dT%H:%M:%SZ") for i in range(a.series)]
             z0s = [a.z0 - 3.0 * np.sin(np.pi * i / max(a.series - 1, 1)) for i in range(a.series)]
-            write_tls_series(
-                a.out_dir, times, z0s, a.n_points, a.formats.split(",")[0], a.seed, overwrite=a.overwrite
-            )
+            write_tls_series(a.out_dir, times, z0s, a.n_points, a.formats.split(",")[0], a.seed,
+                             overwrite=a.overwrite)
         else:
             spec = TLSSpec(seed=a.seed, n_points=a.n_points, z0_m=a.z0, time=a.time, offset_m=a.offset)
             truth = write_tls_scene(a.out_dir, spec, tuple(a.formats.split(",")), a.grid_dem, a.overwrite)

@@ -76,9 +76,8 @@ def read_polygon(path: str | Path, what: str = "fjord polygon"):
     """The union of all polygon features of ``path`` (EPSG:3413)."""
     import shapely
 
-    polys = [
-        f.geometry for f in read_features(path, what) if f.geometry.geom_type in ("Polygon", "MultiPolygon")
-    ]
+    polys = [f.geometry for f in read_features(path, what)
+             if f.geometry.geom_type in ("Polygon", "MultiPolygon")]
     if not polys:
         raise MelangeError(f"{what} holds no polygon", path)
     poly = shapely.union_all(polys)
@@ -89,9 +88,8 @@ def read_polygon(path: str | Path, what: str = "fjord polygon"):
 
 def read_lines(path: str | Path, what: str = "line file") -> list:
     """All line features of ``path`` (EPSG:3413); MultiLineStrings stay whole."""
-    feats = [
-        f for f in read_features(path, what) if f.geometry.geom_type in ("LineString", "MultiLineString")
-    ]
+    feats = [f for f in read_features(path, what)
+             if f.geometry.geom_type in ("LineString", "MultiLineString")]
     if not feats:
         raise MelangeError(f"{what} holds no line features", path)
     return feats

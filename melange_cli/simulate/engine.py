@@ -103,32 +103,18 @@ class Counters:
     pairs_sum: float = 0.0
     cells: int = 0
     timers: dict = field(
-        default_factory=lambda: dict.fromkeys(("integrate", "neighbour", "buoyancy", "pair", "body"), 0.0)
+        default_factory=lambda: dict.fromkeys(
+            ("integrate", "neighbour", "buoyancy", "pair", "body"), 0.0
+        )
     )
 
 
-# The arrays that make a run restartable bit for bit (positions, velocities, forces, histories).
 # the planes, in the order of kernels.NWALL's wall slots, as guard messages name them
 WALL_NAMES = ("the terminus", "the end wall", "the side wall y = 0", "the side wall y = W", "the floor")
 
-RESTART_ARRAYS = (
-    "size",
-    "pos",
-    "vel",
-    "omg",
-    "quat",
-    "rowptr",
-    "pj",
-    "hist",
-    "whist",
-    "bhist",
-    "bid",
-    "force",
-    "torque",
-    "fb",
-    "tb",
-    "frac",
-)
+# The arrays that make a run restartable bit for bit (positions, velocities, forces, histories).
+RESTART_ARRAYS = ("size", "pos", "vel", "omg", "quat", "rowptr", "pj", "hist", "whist", "bhist",
+                  "bid", "force", "torque", "fb", "tb", "frac")
 
 
 class Engine:
