@@ -108,8 +108,9 @@ RUNS = {
     "paper_straight_local_box": (
         "box",
         "paper_thick_straight.toml",
+        # batch 2 of true cubes still rose at 1.4 m/s when 600 s ran out (session 7): 1500 s
         LOCAL | {"particles.shape": "box", "contact.youngs_modulus": 3.6e8, "numerics.dt": 0.012,
-                 "geometry.floor_depth": 2000.0},
+                 "geometry.floor_depth": 2000.0, "protocol.batch_time_max": 1500.0},
     ),
     # at 150 MPa the rugged run stopped on the guard at day 2 (0.80 a/2, corners into bulges): 3x E
     "reduced_box_rugged_E450": (
