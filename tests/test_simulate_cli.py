@@ -120,9 +120,8 @@ def test_a_pile_too_deep_for_the_floor_is_refused_before_depositing():
 def test_cli_run_summary_plots_and_resume(tiny, tmp_path):
     out = tmp_path / "run.nc"
     figs = tmp_path / "figs"
-    res = CliRunner().invoke(
-        simulate, [str(tiny), "-o", str(out), "--plot", str(figs), "--json", "--speedup", "300"]
-    )
+    args = [str(tiny), "-o", str(out), "--plot", str(figs), "--json", "--speedup", "300"]
+    res = CliRunner().invoke(simulate, [*args, "--set", "protocol.batch_time_min=31"])
     assert res.exit_code == 0, res.output
     assert "simulate: push" in res.output and "simulate: day 1 of 1" in res.output  # progress in logs
     summary = json.loads(res.output[res.output.index("{") :])
@@ -138,7 +137,7 @@ def test_cli_run_summary_plots_and_resume(tiny, tmp_path):
     assert ini["F_W_settled"] >= 0 and np.isfinite(ini["F_W_glacio_settled"])
     assert (figs / "force.png").stat().st_size > 1000 and (figs / "views.png").stat().st_size > 1000
     rec = read_run(out)
-    assert rec["config"]["protocol"]["speedup"] == 300
+    assert rec["config"]["protocol"]["speedup"] == 300 and rec["config"]["protocol"]["batch_time_min"] == 31
     assert "dangerous builds" in rec["log"] and "neighbour" in rec["log"]
     s = rec["series"]
     assert len(s["F_W"]) > 10 and np.nanmax(s["days"]) == pytest.approx(1.0, abs=0.06)
