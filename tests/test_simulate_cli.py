@@ -148,6 +148,24 @@ def test_cli_run_summary_plots_and_resume(tiny, tmp_path):
     assert res.exit_code != 0 and "--overwrite" in res.output
 
 
+def stopped_mid_push(cfg_path, tmp_path, days: float):
+    """Run ``cfg_path`` until the push passes ``days`` and stop it there, as a killed run stops;
+    returns its run file, which holds the last snapshot."""
+    part = tmp_path / "part.nc"
+
+    class Stop(Exception):
+        pass
+
+    def stop(phase, d, total):
+        if phase == "push" and d > days:
+            raise Stop
+
+    run = Run(load(cfg_path), writer=lambda r: write_run(part, r), progress=stop)
+    with pytest.raises(Stop):
+        run.run()
+    return part
+
+
 @pytest.mark.parametrize("shape", ["sphere", "box"])
 def test_resume_continues_exactly(tiny, tmp_path, shape):
     """A run stopped mid-push and resumed from its file gives the uninterrupted run's series; with
@@ -158,18 +176,7 @@ def test_resume_continues_exactly(tiny, tmp_path, shape):
     full = Run(cfg)
     ref = full.run()
 
-    part = tmp_path / "part.nc"
-
-    class Stop(Exception):
-        pass
-
-    def stop(phase, days, total):
-        if phase == "push" and days > 0.55:
-            raise Stop
-
-    run = Run(load(tiny), writer=lambda r: write_run(part, r), progress=stop)
-    with pytest.raises(Stop):
-        run.run()
+    part = stopped_mid_push(tiny, tmp_path, 0.55)
     rec = read_run(part)
     t_restart = rec["restart"]["time"]
     assert 0 < t_restart < full.engine.time
@@ -224,18 +231,7 @@ def test_a_tripped_guard_names_the_contact_and_keeps_the_last_snapshot(tiny, tmp
     """The guard stops with one line that names the contact, the run file keeps its last good
     snapshot, and ``--resume --set`` continues from it with changed settings (here the guard and a
     longer push)."""
-    part = tmp_path / "part.nc"
-
-    class Stop(Exception):
-        pass
-
-    def stop(phase, days, total):
-        if phase == "push" and days > 0.3:
-            raise Stop
-
-    run = Run(load(tiny), writer=lambda r: write_run(part, r), progress=stop)
-    with pytest.raises(Stop):
-        run.run()
+    part = stopped_mid_push(tiny, tmp_path, 0.3)
     t_restart = read_run(part)["restart"]["time"]
     strict = ["--set", "numerics.max_overlap_fraction=1e-4", "--set", "numerics.overlap_check=false"]
     res = CliRunner().invoke(simulate, ["--resume", str(part), *strict])
