@@ -342,11 +342,16 @@ def load(path: str | Path, overrides: dict | None = None) -> SimConfig:
         data = tomllib.loads(p.read_text())
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise MelangeError(f"not valid TOML: {exc}", p) from None
+    return from_dict(apply_overrides(data, overrides), p)
+
+
+def apply_overrides(data: dict, overrides: dict | None) -> dict:
+    """A copy of the nested configuration ``data`` with ``overrides`` ({"section.key": value}) set."""
     data = copy.deepcopy(data)
     for key, val in (overrides or {}).items():
         sec, k = key.split(".")
         data.setdefault(sec, {})[k] = val
-    return from_dict(data, p)
+    return data
 
 
 def validate(cfg: SimConfig, path=None) -> None:

@@ -606,7 +606,7 @@ class Engine:
             w.floor and lo[2] < w.z_floor,
         )
         walls = [name for name, on in zip(WALL_NAMES, beyond, strict=True) if on]
-        sides = sorted({int(i) // 100_000_000 for i in self.bid[s0:s1].ravel() if i >= 0})
+        sides = sorted({int(i) // K.BULGE_SIDE_KEY for i in self.bid[s0:s1].ravel() if i >= 0})
         walls += [f"a bulge on the side wall y = {w.width * s:g} m" for s in sides]
         return float(self.bov[b]), f"between iceberg {where(b)} and {' and '.join(walls) or 'a wall'}"
 

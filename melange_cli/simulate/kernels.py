@@ -104,6 +104,7 @@ NPARAM = 37
 FMA = {"contract"}
 
 NWALL = 5  # wall slots: 0 terminus, 1 end wall, 2 side y=0, 3 side y=W, 4 floor
+BULGE_SIDE_KEY = 100_000_000  # bulge ids: side * BULGE_SIDE_KEY + column * 1000 + (row + 500)
 NBSLOT = 4  # bulge contact slots per sub-sphere or box (_old_ids / _old_springs read the four as tuples)
 
 
@@ -800,8 +801,9 @@ def _free_slots(s, nslot, bid, bhist):
 
 @njit(cache=True, inline="always")
 def _bulge_id(side, kk, mm):
-    """The key of bulge (kk, mm) on side wall ``side`` (0: y = 0, 1: y = W)."""
-    return (side * 100000 + kk) * 1000 + (mm + 500)
+    """The key of bulge (kk, mm) on side wall ``side`` (0: y = 0, 1: y = W); key // BULGE_SIDE_KEY
+    gives the side back."""
+    return side * BULGE_SIDE_KEY + kk * 1000 + (mm + 500)
 
 
 @njit(cache=True, inline="always")

@@ -22,7 +22,7 @@ from .. import __version__
 from ..errors import MelangeError
 from . import diagnostics as D
 from .boxgeom import VERTEX_SHARE
-from .config import SimConfig, from_dict
+from .config import SimConfig, apply_overrides, from_dict
 from .engine import Engine, Walls, contact_radius, critical_timestep, random_quaternions
 
 log = logging.getLogger("melange_cli.simulate")
@@ -808,11 +808,7 @@ class Run:
     @classmethod
     def from_record(cls, rec: dict, writer=None, progress=None, overrides: dict | None = None) -> Run:
         """Continue a run from the restart state of its run file."""
-        cfgd = rec["config"]
-        for key, val in (overrides or {}).items():
-            sec, k = key.split(".")
-            cfgd.setdefault(sec, {})[k] = val
-        cfg = from_dict(cfgd)
+        cfg = from_dict(apply_overrides(rec["config"], overrides))
         run = cls(cfg, writer=writer, progress=progress)
         rs = rec["restart"]
         if rs is None:
