@@ -3,10 +3,13 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+# the versions the suite last passed with; `make test-latest` tries the newest, `make lock` adopts them
+LOCK   := requirements/lock.txt
+LATEST := .venv-latest
 SCENE  := sample_data/scene_small
 DEMO   := demo_output
 
-.PHONY: venv demo test bench bench-campaign bench-simulate bench-simulate-piles simulate-validation campaign catalogs campaign-catalogs lint clean
+.PHONY: venv demo test test-fast test-latest lock bench-compile bench bench-campaign bench-simulate bench-simulate-piles simulate-validation campaign catalogs campaign-catalogs lint clean
 
 # Batch catalogs: one per terminus config, in parallel with `make -j`, then the summary.
 TERMINI  ?= config/termini
@@ -17,10 +20,10 @@ CSVS     := $(patsubst $(TERMINI)/%.toml,$(CATALOGS)/%.csv,$(CONFIGS))
 
 venv: $(STAMP)
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(LOCK)
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[dev]'
+	$(BIN)/python -m pip install -q -c $(LOCK) -e '.[dev]'
 	touch $@
 
 demo: $(STAMP)
@@ -43,6 +46,31 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+# for edits: everything but the tests marked slow
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not slow"
+
+# The suite against the newest release of every dependency, in its own venv: prints the versions
+# that differ from the lock, then the tests (failures listed at the end).
+test-latest:
+	rm -rf $(LATEST)
+	$(PYTHON) -m venv $(LATEST)
+	$(LATEST)/bin/python -m pip install -q --upgrade pip
+	$(LATEST)/bin/python -m pip install -q --upgrade --upgrade-strategy eager -e '.[dev]'
+	{ echo "# pip constraints: the versions the test suite last passed with (make lock; Python 3.11)"; \
+	  $(LATEST)/bin/python -m pip freeze --exclude-editable | grep -v '^melange'; } > $(LATEST)/versions.txt
+	@echo "newest releases that differ from $(LOCK):"; diff $(LOCK) $(LATEST)/versions.txt | grep '^[<>]' || echo "  none"
+	$(LATEST)/bin/python -m pytest -q -rf -p no:cacheprovider
+
+# adopt the newest releases as the lock, once the suite passes with them
+lock: test-latest
+	cp $(LATEST)/versions.txt $(LOCK)
+	@echo "$(LOCK) updated; commit it"
+
+# numba compile time per kernel group, cold and warm (TREE=<checkout> measures another checkout)
+bench-compile: $(STAMP)
+	$(BIN)/python benchmarks/bench_compile.py $(if $(TREE),--tree $(TREE))
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_pipeline.py
@@ -83,4 +111,4 @@ lint: $(STAMP)
 	$(BIN)/ruff check melange_cli tests benchmarks
 
 clean:
-	rm -rf $(VENV) $(DEMO) benchmarks/data
+	rm -rf $(VENV) $(LATEST) $(DEMO) benchmarks/data

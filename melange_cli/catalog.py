@@ -56,14 +56,14 @@ def _ranged(sec: dict, name: str, default: Ranged) -> Ranged:
 
 
 def _empty_row(cfg: TerminusConfig, strip: Path) -> dict:
-    from . import __version__
     from .io.strips import parse_strip_name
+    from .versions import package_version
 
     name = parse_strip_name(strip)
     row = dict.fromkeys(COLUMNS)
     row.update(terminus_id=cfg.id, terminus_name=cfg.name, region=cfg.region,
                strip_id=name.strip_id if name else strip.stem,
-               sensor=name.sensor if name else None, strip=str(strip), version=__version__)
+               sensor=name.sensor if name else None, strip=str(strip), version=package_version())
     return row
 
 
@@ -95,8 +95,8 @@ def run_report(directory: str, output: str, truth: str | None = None,
     force.json (as `make demo` writes), with truth_* and error_* columns from a truth.json."""
     import pandas as pd
 
-    from . import __version__
     from .io import records
+    from .versions import package_version
 
     records.check_output(output, overwrite)
     d = Path(directory)
@@ -108,7 +108,7 @@ def run_report(directory: str, output: str, truth: str | None = None,
     force = records.read_json(d / "force.json", ("fw_n_per_m",), "force record")
     row = dict.fromkeys(COLUMNS)
     row.update(strip=(reg or {}).get("strip"), strip_id=(reg or {}).get("strip_id"),
-               version=__version__, records=str(d))
+               version=package_version(), records=str(d))
     fill_row(row, reg, prof, thick, force)
     if truth:
         t = records.read_json(truth, ("z0_m",), "truth file")

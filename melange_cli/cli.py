@@ -11,7 +11,6 @@ import sys
 
 import click
 
-from . import __version__
 from .cli_points import point_source_options, timeseries
 from .cli_simulate import simulate
 from .errors import MelangeError
@@ -57,8 +56,19 @@ def _emit(record: dict, as_json: bool, keys: tuple[str, ...] | None = None) -> N
         click.echo(dumps({k: record[k] for k in keys} if keys else record))
 
 
+def _print_version(ctx, param, value) -> None:
+    if not value or ctx.resilient_parsing:
+        return
+    from .versions import library_versions, package_version
+
+    click.echo(f"melange {package_version()}")
+    click.echo(", ".join(f"{k} {v}" for k, v in library_versions().items() if v))
+    ctx.exit()
+
+
 @click.group(cls=MelangeGroup, context_settings={"help_option_names": ["-h", "--help"]})
-@click.version_option(__version__, prog_name="melange")
+@click.option("--version", is_flag=True, expose_value=False, is_eager=True, callback=_print_version,
+              help="Show the version of melange and of the libraries it runs on, and exit.")
 @click.option("-v", "--verbose", count=True, help="More log output (repeatable); -v shows tracebacks.")
 @click.option("-q", "--quiet", count=True, help="Less log output.")
 @click.pass_context

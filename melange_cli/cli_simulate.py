@@ -95,6 +95,7 @@ def simulate(ctx, run_toml, output, plot_dir, resume, speedup, settings, overwri
                 check_output(out, overwrite)
             over = parse_settings(settings, resuming=True)
             rec = read_run(resume)
+            _say_if_compiling(rec["config"]["particles"]["shape"], quiet)
             run = Run.from_record(rec, writer=lambda r: write_run(out, r), overrides=over)
             bar = _Bar(run.cfg.protocol.duration_days, quiet)
             run.progress = bar.update
@@ -109,6 +110,7 @@ def simulate(ctx, run_toml, output, plot_dir, resume, speedup, settings, overwri
             if speedup is not None:
                 over["protocol.speedup"] = speedup
             cfg = load(run_toml, over)
+            _say_if_compiling(cfg.particles.shape, quiet)
             bar = _Bar(cfg.protocol.duration_days, quiet)
             first = [True]
 
@@ -146,6 +148,19 @@ def simulate(ctx, run_toml, output, plot_dir, resume, speedup, settings, overwri
             )
     except MelangeError as exc:
         raise click.ClickException(str(exc)) from None
+
+
+# a first run's compile of its kernels (s), cold cache, 2-core machine (benchmarks/bench_compile.py)
+COMPILE_S = {"sphere": 60, "cube": 60, "box": 90}
+
+
+def _say_if_compiling(shape: str, quiet: bool) -> None:
+    """One line before a first run compiles the kernels of its contact mode (then cached)."""
+    from .simulate.kernels import step_kernels_cached
+
+    if not quiet and not step_kernels_cached(shape == "box"):
+        msg = f"simulate: compiling the simulator's kernels, first run only, ~{COMPILE_S[shape]} s"
+        click.echo(msg, err=True)
 
 
 class _Bar:

@@ -1,4 +1,4 @@
-"""Physical constants with their plausible ranges (paper §1.6, §3.3; DESIGN.md)."""
+"""Physical constants with their plausible ranges (paper §1.6, §3.3; docs/design.md)."""
 
 from __future__ import annotations
 

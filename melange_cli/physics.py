@@ -1,6 +1,6 @@
 """Melange thickness and buttressing force with correlated worst-case bounds.
 
-Pure functions, no I/O. Paper Eq. 5 and DESIGN.md "Uncertainty: correlated, not stacked":
+Pure functions, no I/O. Paper Eq. 5 and docs/design.md "Uncertainty: correlated, not stacked":
 every bound is taken at the extremes of the *input* ranges (Z0 ± error, rho_i, rho_w, phi0),
 with the densities shared between thickness and force, so
 

@@ -1,6 +1,6 @@
 """Distance from the terminus, distance × elevation density, mode profile Z(x) and Z0.
 
-Pure science on arrays (paper §1.1, §3.3; DESIGN.md step 2). For every valid pixel (or point)
+Pure science on arrays (paper §1.1, §3.3; docs/design.md step 2). For every valid pixel (or point)
 inside the fjord on the seaward side of the terminus: its Euclidean distance to the terminus
 line; a 2-D histogram of (distance, elevation); in each distance bin the fullest elevation bin is
 the profile Z(x); Z0 = max Z(x) within 200 m (DEM strips) or the mean of all points within 1 km
@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from datetime import datetime
+from pathlib import Path
 
 import numpy as np
 
@@ -150,7 +151,8 @@ def _min_dist_kernel():
     """
     import numba
 
-    @numba.njit(parallel=True, cache=True, nogil=True)
+    from .jitcache import kernel_cache
+
     def kernel(px, py, segs, out):  # pragma: no cover - compiled
         k = segs.shape[0]
         for i in numba.prange(px.size):
@@ -173,7 +175,8 @@ def _min_dist_kernel():
                     best = d2
             out[i] = np.sqrt(best)
 
-    return kernel
+    with kernel_cache("profile", Path(__file__)):
+        return numba.njit(parallel=True, cache=True, nogil=True)(kernel)
 
 
 _KERNEL = None

@@ -1,6 +1,6 @@
 """Vertical registration of a strip against a mosaic on bedrock, geoid, tide, sea-level check.
 
-Pure science on arrays (paper §3.3, DESIGN.md step 1): offset = mosaic − strip averaged along
+Pure science on arrays (paper §3.3, docs/design.md step 1): offset = mosaic − strip averaged along
 line segments drawn on neighbouring rock; corrected elevation = strip + offset − N(x, y) − tide(t).
 """
 

@@ -543,7 +543,7 @@ def run_thickness(
     rho_w: Ranged = RHO_W,
     overwrite: bool = False,
 ) -> dict:
-    """H0 = Z0 / (1 − ρi/ρw) with worst-case bounds (DESIGN.md)."""
+    """H0 = Z0 / (1 − ρi/ρw) with worst-case bounds (docs/design.md)."""
     records.check_output(output, overwrite)
     if (profile is None) == (z0 is None):
         raise MelangeError("give exactly one of PROFILE.nc or --z0 M")

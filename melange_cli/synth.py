@@ -58,7 +58,7 @@ HELHEIM_TERMINUS_XY = (311000.0, -2578000.0)  # EPSG:3413 m, centre of the true 
 # class codes returned by Scene.classify
 WATER, MELANGE, GLACIER, ROCK = 0, 1, 2, 3
 
-ICEBERG_MIN_M = 30.0  # m, freeboards above this are icebergs (DESIGN.md)
+ICEBERG_MIN_M = 30.0  # m, freeboards above this are icebergs (docs/design.md)
 MAX_WEDGE_DROP_200M = 0.25  # m, the wedge drops less than this in the first 200 m
 SEA_LEVEL_BIN_M = 0.25  # m, histogram bin of the sea-level check (paper §3.3)
 

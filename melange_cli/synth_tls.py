@@ -33,6 +33,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 from datetime import UTC, datetime
+from pathlib import Path
 
 import numpy as np
 
@@ -99,7 +100,8 @@ def iso(ts: float) -> str:
 def _occlusion_kernel():
     import numba
 
-    @numba.njit(parallel=True, cache=True)
+    from .jitcache import kernel_cache
+
     def kernel(pu, pv, r, z, cls, bu, bv, brad, btop, hs, su, sv, out_z, out_cls, shadow):
         # pragma: no cover - compiled
         nb = bu.size
@@ -137,7 +139,8 @@ def _occlusion_kernel():
                     break
             shadow[i] = blocked
 
-    return kernel
+    with kernel_cache("synth_tls", Path(__file__)):
+        return numba.njit(parallel=True, cache=True)(kernel)
 
 
 _KERNEL = None

@@ -1,4 +1,4 @@
-"""Thickness and force: closed forms, DESIGN.md worked examples and the paper's golden numbers."""
+"""Thickness and force: closed forms, docs/design.md worked examples and the paper's golden numbers."""
 
 import numpy as np
 import pytest
@@ -29,7 +29,7 @@ def test_eq5_two_forms_agree():
 
 @pytest.mark.parametrize(
     "h0, z0, h_plus, h_minus, fw, fw_plus, fw_minus",
-    [  # DESIGN.md, computed exactly
+    [  # docs/design.md, computed exactly
         (60.0, 6.887, 21.1, 22.3, 1.66e6, 1.25e6, 1.06e6),
         (240.0, 27.549, 51.8, 68.6, 2.66e7, 1.11e7, 1.42e7),
     ],
@@ -83,7 +83,7 @@ def test_paper_golden_values(h0, h_plus, h_minus, fw, fw_plus, fw_minus):
 
 def test_paper_60m_within_one_unit():
     # The paper prints 60 (+21, -23) m and 1.7 (+1.3, -1.1) x 10^6 N/m; computed exactly the
-    # bounds are +21.1/-22.3 m and +1.25/-1.06 x 10^6 (DESIGN.md): equal within the last digit.
+    # bounds are +21.1/-22.3 m and +1.25/-1.06 x 10^6 (docs/design.md): equal within the last digit.
     h, f = bounds(60)
     assert abs((h.high - h.value) - 21) <= 1 and abs((h.value - h.low) - 23) <= 1
     assert abs(f.value / 1e6 - 1.7) <= 0.1 and abs((f.high - f.value) / 1e6 - 1.3) <= 0.1

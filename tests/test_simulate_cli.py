@@ -271,3 +271,11 @@ def test_a_batch_below_the_floor_says_whether_the_last_one_had_settled(tiny, mov
     with pytest.raises(MelangeError, match="batch 2 does not fit above the floor") as err:
         run._place_next_batch()
     assert hint in str(err.value)
+
+
+@pytest.mark.parametrize("cached", [False, True])
+def test_a_first_run_says_that_it_compiles(tiny, tmp_path, monkeypatch, cached):
+    monkeypatch.setattr(K, "step_kernels_cached", lambda box: cached)
+    res = CliRunner().invoke(simulate, [str(tiny), "-o", str(tmp_path / "r.nc"), "--set", "numerics.dt=50"])
+    assert res.exit_code != 0 and "dt" in res.output  # refused before the first step
+    assert ("compiling the simulator's kernels, first run only, ~" in res.output) is not cached

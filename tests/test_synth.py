@@ -490,15 +490,120 @@ def test_module_command_line(tmp_path, capsys):
     assert "not empty" in capsys.readouterr().err
 
 
+# What each committed file's numbers must hold to, across installs (numpy, pyproj and GDAL releases
+# move computed floats in their last digits; a real change of the generator moves them far more).
+HEIGHT_QUANTUM_M = 2.0**-7  # strips are rounded to this; a last-digit drift can flip one rounding
+TOLERANCES = {
+    "truth.json": 1e-6,  # m (or the key's own unit): a geoid, an offset, a Z0 to a micrometre
+    "geojson_m": 1e-6,  # m, vertices in EPSG:3413
+    "geojson_deg": 1e-9,  # degrees, RFC 7946 lon/lat vertices (0.1 mm)
+    "tif": HEIGHT_QUANTUM_M,  # m, one height quantum
+    "nc": 1e-6,  # m, geoid grid
+    "tide.csv": 1.1e-3,  # m, written with 3 decimals
+    "seaward.txt": 0.11,  # m, written with 1 decimal
+}
+
+
+def _number_drifts(a, b, tol: float, where: str) -> list[str]:
+    """Where two parsed JSON values differ: numbers by more than ``tol`` (absolute, or 1e-12
+    relative for large coordinates), anything else at all."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        if a.keys() != b.keys():
+            return [f"{where}: keys {sorted(a.keys() ^ b.keys())} only on one side"]
+        return [d for k in a for d in _number_drifts(a[k], b[k], tol, f"{where}.{k}" if where else k)]
+    if isinstance(a, list) and isinstance(b, list):
+        if len(a) != len(b):
+            return [f"{where}: length {len(a)} vs {len(b)}"]
+        pairs = enumerate(zip(a, b, strict=True))
+        return [d for i, (x, y) in pairs for d in _number_drifts(x, y, tol, f"{where}[{i}]")]
+    num = (int, float)
+    if isinstance(a, num) and isinstance(b, num) and not isinstance(a, bool) and not isinstance(b, bool):
+        if math.isclose(a, b, rel_tol=1e-12, abs_tol=tol):
+            return []
+        return [f"{where} drifted by {a - b:+.3g} ({b!r} committed, {a!r} generated; tolerance {tol:g})"]
+    return [] if a == b else [f"{where}: {b!r} committed, {a!r} generated"]
+
+
+def _array_drift(name: str, a: np.ndarray, b: np.ndarray, tol: float) -> list[str]:
+    if a.shape != b.shape:
+        return [f"{name}: shape {a.shape} vs {b.shape}"]
+    fa, fb = np.isfinite(a), np.isfinite(b)
+    if not np.array_equal(fa, fb):
+        return [f"{name}: {int((fa != fb).sum())} cells valid on one side only"]
+    d = np.abs(a[fa].astype(float) - b[fb].astype(float))
+    worst = float(d.max()) if d.size else 0.0
+    return [f"{name}: values drifted by up to {worst:.3g} (tolerance {tol:g})"] if worst > tol else []
+
+
+def _raster_drift(gen: Path, com: Path) -> list[str]:
+    with rasterio.open(gen) as a, rasterio.open(com) as b:
+        keys = ("crs", "dtypes", "nodatavals", "count", "shape")
+        out = [f"{gen.name}: {k} {getattr(a, k)} vs {getattr(b, k)}" for k in keys
+               if getattr(a, k) != getattr(b, k)]  # fmt: skip
+        if not a.transform.almost_equals(b.transform, precision=1e-9):
+            out.append(f"{gen.name}: transform {a.transform} vs {b.transform}")
+        if out:
+            return out
+        va, vb = (ds.read(1, masked=True).astype(float).filled(np.nan) for ds in (a, b))
+        return _array_drift(gen.name, va, vb, TOLERANCES["tif"])
+
+
+def _file_drifts(gen: Path, com: Path) -> list[str]:
+    """Every difference between a generated file and its committed copy beyond the file's tolerance."""
+    name = gen.name
+    if gen.read_bytes() == com.read_bytes():
+        return []
+    if name == "truth.json":
+        a, b = json.loads(gen.read_text()), json.loads(com.read_text())
+        a.pop("generator"), b.pop("generator")  # the generator's version differs between commits
+        return [f"truth.json: {d}" for d in _number_drifts(a, b, TOLERANCES[name], "")]
+    if name.endswith(".geojson"):
+        a, b = json.loads(gen.read_text()), json.loads(com.read_text())
+        tol = TOLERANCES["geojson_m" if "crs" in b else "geojson_deg"]
+        return [f"{name}: {d}" for d in _number_drifts(a, b, tol, "")]
+    if name.endswith(".tif"):
+        return _raster_drift(gen, com)
+    if name.endswith(".nc"):
+        import xarray as xr
+
+        with xr.open_dataset(gen) as a, xr.open_dataset(com) as b:
+            if set(a.variables) != set(b.variables):
+                return [f"{name}: variables {sorted(set(a.variables) ^ set(b.variables))} on one side only"]
+            floats = [v for v in a.variables if a[v].dtype.kind == "f"]
+            tol = TOLERANCES["nc"]
+            return [d for v in floats for d in _array_drift(f"{name}:{v}", a[v].values, b[v].values, tol)]
+    if name in ("tide.csv", "seaward.txt"):
+        ra = [r.split(",") for r in gen.read_text().split()]
+        rb = [r.split(",") for r in com.read_text().split()]
+        if len(ra) != len(rb):
+            return [f"{name}: {len(ra)} lines vs {len(rb)}"]
+        out = []
+        for i, (x, y) in enumerate(zip(ra, rb, strict=True)):
+            for u, v in zip(x, y, strict=True):
+                try:
+                    off = abs(float(u) - float(v)) > TOLERANCES[name]
+                except ValueError:
+                    off = u != v
+                if off:
+                    out.append(f"{name} line {i + 1}: {v!r} committed, {u!r} generated")
+        return out[:5]
+    return [f"{name}: the bytes differ"]
+
+
 def test_committed_sample_matches_the_generator(scene_dir):
+    """The committed sample is what the generator makes, within what each number must hold to."""
     committed = Path(__file__).resolve().parents[1] / "sample_data" / "scene_small"
     if not committed.is_dir():
         pytest.skip("sample_data/scene_small is absent")
     assert {p.name for p in committed.iterdir()} == {p.name for p in scene_dir.iterdir()}
-    for p in scene_dir.iterdir():
-        if p.name == "truth.json":  # the generator version may differ between installs
-            a, b = json.loads(p.read_text()), json.loads((committed / p.name).read_text())
-            a.pop("generator"), b.pop("generator")
-            assert a == b, "regenerate sample_data/scene_small (see sample_data/README.md)"
-        else:
-            assert p.read_bytes() == (committed / p.name).read_bytes(), p.name
+    drifts = [d for p in sorted(scene_dir.iterdir()) for d in _file_drifts(p, committed / p.name)]
+    assert not drifts, "regenerate sample_data/scene_small (sample_data/README.md):\n" + "\n".join(drifts)
+
+
+def test_drift_report_names_the_key_and_the_amount():
+    a = {"geoid_m": 38.58896038634316, "wedge": {"profile_m": [[0.0, 16.49]]}, "crs": "EPSG:3413"}
+    b = {"geoid_m": 38.58896038634282, "wedge": {"profile_m": [[0.0, 16.49]]}, "crs": "EPSG:3413"}
+    assert _number_drifts(a, b, 1e-6, "") == []
+    b["wedge"]["profile_m"][0][1] = 16.5
+    (msg,) = _number_drifts(a, b, 1e-6, "")
+    assert msg.startswith("wedge.profile_m[0][1] drifted by -0.01 (16.5 committed, 16.49 generated")

@@ -1,6 +1,6 @@
 """Raster access: checked opening, windowed reads, bilinear sampling, atomic GeoTIFF writes.
 
-Only windows that a scene needs are read (DESIGN.md: strips and mosaic tiles are GBs).
+Only windows that a scene needs are read (docs/design.md: strips and mosaic tiles are GBs).
 Arrays come back as float64 with NaN where the file has nodata.
 """
 

@@ -149,12 +149,13 @@ def read_netcdf_attrs(path: str | Path, required: tuple[str, ...] = (), what: st
 
 
 def provenance(inputs: dict | None = None, parameters: dict | None = None) -> dict:
-    """What every record carries: tool version, time, command line, inputs and parameters."""
-    from .. import __version__
+    """What every record carries: tool and library versions, time, command line, inputs and parameters."""
+    from ..versions import library_versions, package_version
 
     return {
         "tool": "melange_cli",
-        "version": __version__,
+        "version": package_version(),
+        "library_versions": library_versions(),
         "created": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]),
         "inputs": {k: (str(v) if v is not None else None) for k, v in (inputs or {}).items()},

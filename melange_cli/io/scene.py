@@ -33,6 +33,7 @@ import numpy as np
 
 from ..errors import MelangeError
 from ..synth import CRS, NODATA, Scene, SceneSpec, StripStats, make_scene
+from ..versions import package_version
 from .records import NETCDF_LOCK
 
 __all__ = ["write_scene", "main"]
@@ -359,7 +360,7 @@ def write_scene(
             "seaward": "seaward.txt",
             "meta": meta_name,
         }
-        truth["generator"] = {"module": "melange_cli.synth", "version": _version()}
+        truth["generator"] = {"module": "melange_cli.synth", "version": package_version()}
         _write_text(tmp / "truth.json", json.dumps(truth, indent=2) + "\n")
         umask = os.umask(0)
         os.umask(umask)
@@ -385,10 +386,6 @@ def write_scene(
     return out
 
 
-def _version() -> str:
-    from .. import __version__
-
-    return __version__
 
 
 def main(argv: list[str] | None = None) -> int:

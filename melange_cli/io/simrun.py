@@ -15,7 +15,8 @@ Layout of ``run.nc``:
   ``snap_quat`` (snap, iceberg, 4), ``size`` (m), NaN for icebergs not yet deposited;
 * the restart state of the last snapshot (``restart_*`` variables, full precision, incl. the
   contact history);
-* attributes: ``config_toml``, ``config_json``, ``version``, ``status``, ``summary_json``, ``log``.
+* attributes: ``config_toml``, ``config_json``, ``version``, ``library_versions_json``, ``status``,
+  ``summary_json``, ``log``.
 """
 
 from __future__ import annotations
@@ -71,6 +72,7 @@ def to_dataset(rec: dict):
     attrs = {
         "title": "melange simulate run",
         "version": rec["version"],
+        "library_versions_json": json.dumps(rec.get("library_versions", {})),
         "status": rec["status"],
         "config_toml": rec["config_toml"],
         "config_json": json.dumps(_clean(rec["config"])),
@@ -183,6 +185,7 @@ def read_run(path: str | Path) -> dict:
         "config": json.loads(ds.attrs["config_json"]),
         "config_toml": ds.attrs["config_toml"],
         "version": ds.attrs["version"],
+        "library_versions": json.loads(ds.attrs.get("library_versions_json", "{}")),
         "status": ds.attrs["status"],
         "series": series,
         "profiles": profiles,

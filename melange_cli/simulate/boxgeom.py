@@ -21,8 +21,13 @@ extents ``e (3)`` (m).  Planes are handled by :func:`box_plane`, with the same d
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 from numba import njit
+
+from .. import jitcache
+
+_CACHE = jitcache.begin("boxgeom", Path(__file__))
 
 # each vertex (or edge crossing) in contact is a Hertz contact of radius VERTEX_SHARE^2 R: a face flat
 # on a face (4 vertices) then has the stiffness of one contact of radius R, a corner a quarter of it
@@ -343,3 +348,6 @@ def box_plane(c, R, e, nx, ny, nz, offset):
     l2 = max(r2 / wsum - ax * ax - ay * ay - az * az, 0.0)
     back = ax * nx + ay * ny + az * nz - offset - 0.5 * delta  # onto the plane, then delta/2 in
     return delta, ax - back * nx, ay - back * ny, az - back * nz, wsum, e25, l2
+
+
+jitcache.end(_CACHE)

@@ -7,9 +7,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from numba import njit, prange
+
+from .. import jitcache
+
+_CACHE = jitcache.begin("diagnostics", Path(__file__))
 
 
 @njit(parallel=True, cache=True)
@@ -55,6 +60,9 @@ def cylinder_thickness(x, y, top, bot, radius):
                         lo = min(lo, bot[j])
         out[i] = hi - lo
     return out
+
+
+jitcache.end(_CACHE)
 
 
 @dataclass

@@ -196,6 +196,7 @@ class Engine:
         size = np.ascontiguousarray(size, float)
         n = size.size
         self.shape = shape
+        self._advance, self._body_forces = K.step_kernels(shape == "box")
         self.clump_per_edge = int(clump_per_edge)
         self.density = float(density)
         self.rho_w = float(rho_w)
@@ -344,7 +345,6 @@ class Engine:
         p[K.P_BZMAX] = w.bulge_zmax
         p[K.P_DRAGH] = getattr(self, "_dragh", 1.0)
         p[K.P_LOCAL] = self.local_damping
-        p[K.P_BOX] = float(self.shape == "box")
         # the terminus overrides the bulges it reaches: none closer than the largest contact diameter, so
         # no iceberg is ever crushed between the terminus and a bulge face parallel to it
         reach = float(self.srad.max() + np.abs(self.soff).max() * math.sqrt(3.0)) if self.srad.size else 0.0
@@ -450,7 +450,7 @@ class Engine:
                 self.mass, self.hist, self.params, self.acc, self.pstats,
             )  # fmt: skip
         t1 = t()
-        K.body_forces(
+        self._body_forces(
             self.bstart,
             self.acc,
             self.spos,
@@ -508,7 +508,8 @@ class Engine:
     def step(self, nsteps: int = 1) -> None:
         """Advance ``nsteps`` velocity-Verlet steps.
 
-        The steps run inside one compiled loop (:func:`kernels.advance`), which hands back to Python
+        The steps run inside one compiled loop (:func:`kernels.advance_spheres` or ``advance_boxes``),
+        which hands back to Python
         only when the neighbour list must be rebuilt; the section timers split the loop's wall time
         by its time-stamp-counter ticks."""
         import numba
@@ -524,7 +525,7 @@ class Engine:
         while left > 0:
             cycles[:] = 0
             t0 = t()
-            done, rebuild = K.advance(
+            done, rebuild = self._advance(
                 left, c.steps, self.check_every, self.buoyancy_every, self._buoyancy_code, self.skin, move,
                 self.pos, self.vel, self.omg, self.quat, self.rot, self.force, self.torque, self.mass,
                 self.inert, self.size, self.sbody, self.soff, self.spos, self.spos0, self.d2,

@@ -38,26 +38,25 @@ exactly the capped force).  The normal force is never attractive.
 
 from __future__ import annotations
 
-import hashlib
 import math
 from pathlib import Path
+from types import FunctionType
 
-import numba
 import numpy as np
 from llvmlite import ir
 from numba import njit, prange, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
+from .. import jitcache
 from .boxgeom import box_box, box_box_inline, box_plane, hertz_overlap, patch_damping, quat_matrix
 
-# numba's on-disk cache checks only the kernel's own file, so an edit of boxgeom.py alone would leave
-# these kernels running the boxgeom they were compiled with.  While this module's kernels are
-# defined, the cache lives in a directory named by the digest of both files.
+# numba checks only a kernel's own file for changes, so an edit of boxgeom.py alone would leave these
+# kernels running the boxgeom they were compiled with: their cache is keyed by both files.
 _HERE = Path(__file__).parent
-_DIGEST = hashlib.sha1(b"".join((_HERE / f).read_bytes() for f in ("kernels.py", "boxgeom.py"))).hexdigest()
-_CACHE_DIR_BEFORE = numba.config.CACHE_DIR
-numba.config.CACHE_DIR = str(Path(_CACHE_DIR_BEFORE or _HERE / "__pycache__") / f"kernels-{_DIGEST[:12]}")
+_CACHE = jitcache.begin("kernels", _HERE / "kernels.py", _HERE / "boxgeom.py")
+
+BOX = False  # the templates' contact mode (true cubes); each specialisation binds its own (_specialise)
 
 # ---------------------------------------------------------------- parameter vector indices
 P_DT = 0
@@ -96,8 +95,7 @@ P_BZMAX = 32
 P_BCLEAR = 33  # a bulge is dropped once its upstream face is closer than this to the terminus (m)
 P_DRAGH = 34  # factor on the horizontal drag (1/speedup while pushing; heave drag unchanged)
 P_LOCAL = 35  # local (non-viscous) damping coefficient alpha, 0 = off
-P_BOX = 36  # 1: oriented-box (true cube) contacts, one bounding sphere per body in the lists
-NPARAM = 37
+NPARAM = 36
 
 # the step's kernels let LLVM fuse a*b + c into one FMA instruction (rounding differs from separate
 # multiply and add; results stay reproducible): 7-10 % off the pair kernel, measured
@@ -458,7 +456,7 @@ def pair_forces(pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, ac
 
     The pairs are split into ``acc.shape[0]`` contiguous chunks, one per thread; chunk ``t`` adds
     force (N) and torque about the body centre (N m) into its own ``acc[t, sphere, 0:6]``, so there
-    are no write races; :func:`body_forces` adds the chunks up and clears them.  Within a chunk, the
+    are no write races; :func:`body_forces_spheres` adds the chunks up and clears them.  Within a chunk, the
     touching pairs are gathered in blocks of :data:`PAIR_BLOCK` into contiguous rows, the contact
     law runs on the block (vectorized), and the forces are scattered back.  ``stats[t]`` receives
     the chunk's largest overlap / smaller radius, elastic energy (J) and number of touching pairs.
@@ -742,7 +740,7 @@ def _wall(b, px, py, pz, r, nx, ny, nz, delta, vwx, pos, vel, omg, mass, xi, coe
 @njit(cache=True, inline="always")
 def _needs_walls(s, spos, srad, wtouch, bid, params):
     """Whether contact sphere ``s`` may touch a wall or bulge, or holds wall springs to clear; most
-    spheres do not, and :func:`body_forces` finishes them without the wall code."""
+    spheres do not, and :func:`body_forces_spheres` finishes them without the wall code."""
     px = spos[s, 0]
     py = spos[s, 1]
     pz = spos[s, 2]
@@ -1283,8 +1281,7 @@ def _finish_body(
             omg[b, d] += ii * torque[b, d]
 
 
-@njit(parallel=True, cache=True, fastmath=FMA)
-def body_forces(
+def _body_forces(
     bstart,
     acc,
     spos,
@@ -1333,7 +1330,6 @@ def body_forces(
     ew = params[P_ESTAR_W]
     ktc, cnc, ctc = _coefficients(ew, params[P_GSTAR_W], params[P_BETA])
     coef = (ew, ktc, cnc, ctc)
-    box = params[P_BOX] > 0.5  # one bounding sphere per body: s == b
     nb = mass.shape[0]
     walled = np.zeros(nb, np.bool_)
     for b in prange(nb):
@@ -1390,7 +1386,7 @@ def body_forces(
         we = 0.0
         wb = 0.0
         for s in range(bstart[b], bstart[b + 1]):
-            if box:
+            if BOX:  # one bounding sphere per body: s == b
                 f0, f1, f2, t0, t1, t2, o, e, w0, w1, w2, w3 = _box_walls(
                     b, pos, rot, size, vel, omg, mass, whist, wtouch, bhist, bid, params, coef
                 )
@@ -1456,8 +1452,7 @@ def _cycles(typingctx):
 SECTIONS = ("integrate", "neighbour", "buoyancy", "pair", "body")  # the slots of ``advance``'s cycles
 
 
-@njit(cache=True)
-def advance(
+def _advance(
     nsteps, steps0, check_every, buoyancy_every, buoyancy_mode, skin, move_terminus,
     pos, vel, omg, quat, rot, force, torque, mass, inert, size, sbody, soff, spos, spos0, d2,
     pi, pj, srad, hist, acc, pstats, bstart, whist, wtouch, bhist, bid, fb, tb, frac, cdrag, params,
@@ -1468,18 +1463,17 @@ def advance(
     Each step is :func:`kick_drift` (and :func:`update_subspheres` for clumps), the terminus move,
     the displacement check every ``check_every`` steps (counted from ``steps0``), :func:`buoyancy`
     every ``buoyancy_every`` steps (``buoyancy_mode`` -1 = off), :func:`pair_forces` and
-    :func:`body_forces` with the closing half kick.  Returns the steps done and whether the last of
+    :func:`body_forces_spheres` with the closing half kick.  Returns the steps done and whether the last of
     them stopped after its drift because the neighbour list must be rebuilt (the caller rebuilds and
     finishes that step).  ``cycles[k]`` accumulates the time-stamp-counter ticks of section
     :data:`SECTIONS` [k].
     """
     dt = params[P_DT]
     single = spos.shape[0] == pos.shape[0]
-    box = params[P_BOX] > 0.5
     for k in range(nsteps):
         c0 = _cycles()
         kick_drift(pos, vel, omg, quat, force, torque, mass, inert, dt)
-        if box:
+        if BOX:
             box_frames(quat, rot)
         elif not single:
             update_subspheres(pos, quat, sbody, soff, spos)
@@ -1500,18 +1494,62 @@ def advance(
             c0 = _cycles()
             cycles[2] += c0 - c1
             c1 = c0
-        if box:
+        if BOX:
             box_pair_forces(pi, pj, pos, rot, size, vel, omg, mass, hist, params, acc, pstats)
         else:
             pair_forces(pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, acc, pstats)
         c0 = _cycles()
         cycles[3] += c0 - c1
-        body_forces(
-            bstart, acc, spos, srad, rot, pos, vel, omg, mass, inert, size, whist, wtouch, bhist, bid, fb, tb,
-            frac, cdrag, params, force, torque, fdrag, bwall, bov, ben, 0.5 * dt,
-        )  # fmt: skip
+        if BOX:
+            body_forces_boxes(
+                bstart, acc, spos, srad, rot, pos, vel, omg, mass, inert, size, whist, wtouch, bhist, bid,
+                fb, tb, frac, cdrag, params, force, torque, fdrag, bwall, bov, ben, 0.5 * dt,
+            )  # fmt: skip
+        else:
+            body_forces_spheres(
+                bstart, acc, spos, srad, rot, pos, vel, omg, mass, inert, size, whist, wtouch, bhist, bid,
+                fb, tb, frac, cdrag, params, force, torque, fdrag, bwall, bov, ben, 0.5 * dt,
+            )  # fmt: skip
         cycles[4] += _cycles() - c0
     return nsteps, False
 
 
-numba.config.CACHE_DIR = _CACHE_DIR_BEFORE
+# ---------------------------------------------------------------- compile-time specialisation
+def _specialise(template, name: str, **constants):
+    """A copy of the Python function ``template`` whose globals bind ``constants`` (e.g. ``BOX``),
+    named ``name`` (its own numba cache entry).  numba reads globals as compile-time constants and
+    prunes the branches they decide before typing, so each copy compiles only the code its mode
+    runs, as LAMMPS templates a pair style's inner loop on its flags."""
+    scope = dict(template.__globals__, **constants)
+    fn = FunctionType(template.__code__, scope, name, template.__defaults__, template.__closure__)
+    fn.__qualname__ = name
+    fn.__module__ = template.__module__
+    fn.__doc__ = template.__doc__
+    return fn
+
+
+# BOX: oriented-box (true cube) contacts; otherwise spheres or clumps of spheres.  A run calls only
+# the pair of its mode, so a sphere run never compiles the box code (and the reverse).
+body_forces_spheres = njit(parallel=True, cache=True, fastmath=FMA)(
+    _specialise(_body_forces, "body_forces_spheres", BOX=False)
+)
+body_forces_boxes = njit(parallel=True, cache=True, fastmath=FMA)(
+    _specialise(_body_forces, "body_forces_boxes", BOX=True)
+)
+advance_spheres = njit(cache=True)(_specialise(_advance, "advance_spheres", BOX=False))
+advance_boxes = njit(cache=True)(_specialise(_advance, "advance_boxes", BOX=True))
+
+
+def step_kernels(box: bool):
+    """The (``advance``, ``body_forces``) kernels of a run's contact mode."""
+    return (advance_boxes, body_forces_boxes) if box else (advance_spheres, body_forces_spheres)
+
+
+def step_kernels_cached(box: bool) -> bool:
+    """Whether the step loop of this contact mode is compiled already, in this process or in the
+    on-disk cache (a first run otherwise spends a minute or two compiling it)."""
+    loop = step_kernels(box)[0]
+    return bool(loop.overloads) or any(Path(loop._cache._cache_path).glob(f"*.{loop.__name__}-*.nbi"))
+
+
+jitcache.end(_CACHE)

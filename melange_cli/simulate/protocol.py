@@ -18,8 +18,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .. import __version__
 from ..errors import MelangeError
+from ..versions import library_versions, package_version
 from . import diagnostics as D
 from .boxgeom import VERTEX_SHARE
 from .config import SimConfig, apply_overrides, from_dict
@@ -661,7 +661,7 @@ class Run:
         e = self.engine
         out = {
             "name": cfg.run.name,
-            "version": __version__,
+            "version": package_version(),
             "status": self.st["status"],
             "n_icebergs": int(self.sizes_all.size),
             "shape": cfg.particles.shape,
@@ -748,7 +748,7 @@ class Run:
         c = e.counters
         tot = sum(c.timers.values())
         lines = [
-            f"melange simulate {__version__} -- end-of-run log",
+            f"melange simulate {package_version()} -- end-of-run log",
             "",
             "# input (full configuration)",
             cfg.to_toml(),
@@ -791,7 +791,8 @@ class Run:
         return {
             "config": self.cfg.to_dict(),
             "config_toml": self.cfg.to_toml(),
-            "version": __version__,
+            "version": package_version(),
+            "library_versions": library_versions(),
             "status": self.st["status"],
             "series": self.series,
             "profiles": self.profiles,

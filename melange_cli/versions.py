@@ -1,0 +1,56 @@
+"""Versions that identify a run: this package's (from git) and the libraries' that computed it."""
+
+from __future__ import annotations
+
+import platform
+from functools import cache
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _installed
+from pathlib import Path
+
+SOURCE_TREE = Path(__file__).resolve().parents[1]
+LIBRARIES = ("numpy", "scipy", "pandas", "xarray", "netCDF4", "rasterio", "pyproj", "shapely", "numba")
+
+
+@cache
+def package_version() -> str:
+    """melange_cli's version, e.g. ``0.1.dev112+g6fcbf18`` (setuptools-scm's scheme).
+
+    A git checkout is asked directly, so an editable install reports the commit it runs rather
+    than the one it was installed at; otherwise the installed distribution's version.
+    """
+    if (SOURCE_TREE / ".git").exists() and (SOURCE_TREE / "pyproject.toml").is_file():
+        try:
+            from setuptools_scm import get_version
+
+            return get_version(root=str(SOURCE_TREE))
+        except (ImportError, LookupError, OSError):
+            pass  # no setuptools-scm or no git: the installed version
+    try:
+        return _installed("melange_cli")
+    except PackageNotFoundError:
+        return "0.0.0+unknown"
+
+
+@cache
+def library_versions() -> dict[str, str | None]:
+    """Python, the scientific libraries, and the GDAL and PROJ that rasterio and pyproj link."""
+    out: dict[str, str | None] = {"python": platform.python_version()}
+    for name in LIBRARIES:
+        try:
+            out[name] = _installed(name)
+        except PackageNotFoundError:
+            out[name] = None
+    try:
+        import rasterio
+
+        out["gdal"] = rasterio.__gdal_version__
+    except ImportError:
+        out["gdal"] = None
+    try:
+        import pyproj
+
+        out["proj"] = pyproj.proj_version_str
+    except ImportError:
+        out["proj"] = None
+    return out
