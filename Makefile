@@ -58,6 +58,7 @@ test-latest:
 	$(PYTHON) -m venv $(LATEST)
 	$(LATEST)/bin/python -m pip install -q --upgrade pip
 	$(LATEST)/bin/python -m pip install -q --upgrade --upgrade-strategy eager -e '.[dev]'
+	touch $(LATEST)/.installed  # so that e.g. `make demo VENV=$(LATEST)` uses these versions
 	{ echo "# pip constraints: the versions the test suite last passed with (make lock; Python 3.11)"; \
 	  $(LATEST)/bin/python -m pip freeze --exclude-editable | grep -v '^melange'; } > $(LATEST)/versions.txt
 	@echo "newest releases that differ from $(LOCK):"; diff $(LOCK) $(LATEST)/versions.txt | grep '^[<>]' || echo "  none"
