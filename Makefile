@@ -69,9 +69,9 @@ lock: test-latest
 	cp $(LATEST)/versions.txt $(LOCK)
 	@echo "$(LOCK) updated; commit it"
 
-# numba compile time per kernel group, cold and warm (TREE=<checkout> measures another checkout)
+# numba compile time per kernel group, cold and warm (AGAINST=<checkout> runs another side by side)
 bench-compile: $(STAMP)
-	$(BIN)/python benchmarks/bench_compile.py $(if $(TREE),--tree $(TREE))
+	$(BIN)/python benchmarks/bench_compile.py $(if $(AGAINST),--against $(AGAINST))
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_pipeline.py

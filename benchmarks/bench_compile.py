@@ -3,9 +3,10 @@
 Each case runs in a fresh Python process, so nothing compiled in one case helps another; "cold"
 points the numba cache at an empty folder, "warm" reruns the same case on the cache the cold run
 filled.  The time is the first call of the case's kernels (compile or cache load, plus a run too
-small to matter), measured inside the process after the imports.
+small to matter), measured inside the process after the imports.  With ``--against CHECKOUT`` the
+other checkout runs each case at the same time as this one, on the other core.
 
-    python benchmarks/bench_compile.py [--cases sphere,cube,box,profile] [--repeat 1] [--tree CHECKOUT]
+    python benchmarks/bench_compile.py [--cases sphere,cube,box,profile] [--against CHECKOUT]
 
 Appends one row per case and state to benchmarks/results/compile.csv (date, commit, machine).
 """
@@ -18,10 +19,10 @@ import os
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 from _results import append_rows  # noqa: E402
 
@@ -47,42 +48,48 @@ print(json.dumps({"import_s": t1 - t0, "first_call_s": t2 - t1}))
 """
 
 
-def run_case(case: str, cache: Path, tree: Path | None) -> dict:
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), MELANGE_CACHE_DIR=str(cache))
-    if tree is not None:  # another checkout's melange_cli first on the path
-        env["PYTHONPATH"] = str(tree)
+def run_case(case: str, cache: Path, tree: Path) -> subprocess.Popen:
+    """Start one case in a fresh process on ``tree``'s melange_cli with numba's cache in ``cache``."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), MELANGE_CACHE_DIR=str(cache), PYTHONPATH=str(tree))
     env.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-    t0 = time.perf_counter()
-    out = subprocess.run([sys.executable, "-c", CASE, case], env=env, capture_output=True, text=True)
-    if out.returncode:
-        raise SystemExit(f"case {case} failed:\n{out.stderr}")
-    rec = json.loads(out.stdout.strip().splitlines()[-1])
-    rec["process_s"] = time.perf_counter() - t0
-    return rec
+    # `python -c` puts its working folder first on sys.path, so it runs in the tree
+    return subprocess.Popen([sys.executable, "-c", CASE, case], env=env, cwd=tree, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
+
+
+def finish(proc: subprocess.Popen, case: str) -> dict:
+    out, err = proc.communicate()
+    if proc.returncode:
+        raise SystemExit(f"case {case} failed:\n{err}")
+    return json.loads(out.strip().splitlines()[-1])
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", default="sphere,cube,box,profile")
-    ap.add_argument("--repeat", type=int, default=1, help="cold/warm pairs per case (median reported)")
-    ap.add_argument("--label", default="", help="a note for the rows (e.g. 'before')")
-    ap.add_argument("--tree", type=Path, help="measure the melange_cli of this checkout instead")
+    ap.add_argument("--against", type=Path,
+                    help="another checkout, run side by side with this one (one core each): the only fair "
+                         "comparison on a machine whose speed drifts")  # fmt: skip
     args = ap.parse_args()
+    trees = {"this": ROOT} | ({"against": args.against.resolve()} if args.against else {})
+    commits = {k: _commit_of(t) for k, t in trees.items()}
     rows = []
     for case in args.cases.split(","):
-        cold, warm = [], []
-        for _ in range(args.repeat):
-            with tempfile.TemporaryDirectory() as d:
-                cold.append(run_case(case, Path(d), args.tree))
-                warm.append(run_case(case, Path(d), args.tree))
-        for state, recs in (("cold", cold), ("warm", warm)):
-            recs.sort(key=lambda r: r["first_call_s"])
-            r = recs[len(recs) // 2]
-            rows.append({"case": case, "state": state, "label": args.label,
-                         "first_call_s": round(r["first_call_s"], 2), "import_s": round(r["import_s"], 2),
-                         "process_s": round(r["process_s"], 2), "repeats": args.repeat})  # fmt: skip
-            print(f"{case:8s} {state}: first call {r['first_call_s']:7.2f} s  (import {r['import_s']:.2f} s)")
+        with tempfile.TemporaryDirectory() as d:
+            for state in ("cold", "warm"):  # warm: the same cache folders, filled by the cold run
+                procs = {k: run_case(case, Path(d) / k, t) for k, t in trees.items()}
+                for k, p in procs.items():
+                    r = finish(p, case)
+                    rows.append({"case": case, "state": state, "tree": k, "tree_commit": commits[k],
+                                 "first_call_s": round(r["first_call_s"], 2),
+                                 "import_s": round(r["import_s"], 2)})  # fmt: skip
+                    print(f"{case:8s} {state} {k:8s} ({commits[k]}): first call {r['first_call_s']:7.2f} s")
     append_rows(HERE / "results" / "compile.csv", rows)
+
+
+def _commit_of(tree: Path) -> str:
+    out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=tree, capture_output=True, text=True)
+    return out.stdout.strip() or "unknown"
 
 
 if __name__ == "__main__":

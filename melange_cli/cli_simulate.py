@@ -151,7 +151,7 @@ def simulate(ctx, run_toml, output, plot_dir, resume, speedup, settings, overwri
 
 
 # a first run's compile of its kernels (s), cold cache, 2-core machine (benchmarks/bench_compile.py)
-COMPILE_S = {"sphere": 60, "cube": 60, "box": 90}
+COMPILE_S = {"sphere": 70, "cube": 70, "box": 110}
 
 
 def _say_if_compiling(shape: str, quiet: bool) -> None:

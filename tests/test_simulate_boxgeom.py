@@ -35,6 +35,7 @@ def test_quaternion_matrix_is_the_rotation():
     assert np.allclose(R[:, 0], [math.cos(math.radians(30)), math.sin(math.radians(30)), 0])
 
 
+@pytest.mark.slow
 def test_penetration_is_the_least_overlap_over_all_directions():
     """Touching: the reported overlap is the shadow overlap along the reported normal, no sampled
     direction has a smaller one, and it is within the edge bias of the true minimum.  Apart: a

@@ -117,6 +117,7 @@ def test_a_pile_too_deep_for_the_floor_is_refused_before_depositing():
         Run(cfg)
 
 
+@pytest.mark.slow
 def test_cli_run_summary_plots_and_resume(tiny, tmp_path):
     out = tmp_path / "run.nc"
     figs = tmp_path / "figs"
@@ -203,6 +204,7 @@ def test_bulge_clearance_is_at_least_the_largest_contact_diameter(tiny):
         assert e.params[K.P_BCLEAR] == pytest.approx(used)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("shape", ["sphere", "box"])
 def test_worst_contact_names_the_icebergs_or_the_wall(tiny, shape):
     cfg = load(tiny)

@@ -67,6 +67,7 @@ def _float(shape, buoyancy, a, z0, quat=None, t_end=400.0, dt=0.1):
     return e
 
 
+@pytest.mark.slow
 def test_lone_cube_floats_at_exact_freeboard_and_rights_itself():
     a = 50.0
     e = _float("cube", "exact", a, 0.0, quat_axis([1, 1, 0], 12.0), t_end=1500.0)
@@ -214,6 +215,7 @@ def _block_on_floor(tan_theta, mu=0.3, t_end=60.0, bulge=False, shape="cube"):
     return t, xs - x0, e
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("shape", ["cube", "box"])
 @pytest.mark.parametrize("bulge", [False, True], ids=["floor", "bulge"])
 def test_block_sliding_on_wall_starts_at_mu(bulge, shape):
@@ -338,6 +340,7 @@ def test_local_damping_scales_the_driving_force_by_one_minus_alpha():
     assert np.allclose(e.vel[:, :2], 0.0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("shape", ["sphere", "box"])
 def test_settled_box_of_icebergs_stays_at_rest(shape):
     rng = np.random.default_rng(2)
@@ -516,6 +519,7 @@ def _total_energy(e):
     return e.kinetic_energy() + e.elastic_energy() + e.potential_energy()
 
 
+@pytest.mark.slow
 def test_box_rests_flat_at_the_hertz_overlap_and_drops_without_losing_energy():
     a, Ew = 20.0, 1e8
     floor = Walls(terminus=False, end=False, side=False, floor=True, z_floor=0.0)
@@ -543,6 +547,7 @@ def test_box_rests_flat_at_the_hertz_overlap_and_drops_without_losing_energy():
         assert hits > 0 and worst < 1e-3 * e.mass[0] * G * 25.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("deg, tips", [(30.0, False), (44.0, False), (46.0, True)])
 def test_box_cube_tips_over_at_45_degrees(deg, tips):
     """On a rough slope (mu = 2, no sliding) a true cube stands until its centre passes over the
