@@ -23,7 +23,7 @@ venv: $(STAMP)
 $(STAMP): pyproject.toml $(LOCK)
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -c $(LOCK) -e '.[dev]'
+	$(BIN)/python -m pip install -q -c $(LOCK) -e '.[all,dev]'
 	touch $@
 
 demo: $(STAMP)
@@ -57,7 +57,7 @@ test-latest:
 	rm -rf $(LATEST)
 	$(PYTHON) -m venv $(LATEST)
 	$(LATEST)/bin/python -m pip install -q --upgrade pip
-	$(LATEST)/bin/python -m pip install -q --upgrade --upgrade-strategy eager -e '.[dev]'
+	$(LATEST)/bin/python -m pip install -q --upgrade --upgrade-strategy eager -e '.[all,dev]'
 	touch $(LATEST)/.installed  # so that e.g. `make demo VENV=$(LATEST)` uses these versions
 	{ echo "# pip constraints: the versions the test suite last passed with (make lock; Python 3.11)"; \
 	  $(LATEST)/bin/python -m pip freeze --exclude-editable | grep -v '^melange'; } > $(LATEST)/versions.txt

@@ -2,15 +2,33 @@
 
 One CSV row per strip (the steps' JSON keys plus status and reason), per-strip records in a
 predictable tree beside the CSV, failure isolation (a bad strip gets a failed row), early
-skipping of strips that miss the fjord (from the raster bounds), resumable and interrupt-safe
-(the CSV is rewritten atomically after every strip), and the same results whether strips run in
-one process, in ``-j N`` worker processes or on a Dask distributed cluster.
+skipping of strips that miss the fjord (from the raster bounds), and the same results whether
+strips run in one process, in ``-j N`` worker processes or on a Dask distributed cluster.
+
+The CSV is a transaction log. A strip's row is added only once its records are complete, by
+rewriting the whole CSV atomically, so a run stopped at any moment (Ctrl-C, SIGTERM, SIGKILL,
+an OOM kill) leaves a valid catalog of finished strips; nothing is written before the batch has
+started (inputs checked, scheduler reached). ``--resume`` keeps every row, also those of strips
+it was not given, and redoes only the strips without one (``--retry-failed``: also the failed
+ones), after checking that the terminus config is the one the catalog was made with (kept in
+``<csv>.meta.json``). Worker processes die with the catalog process; one catalog is written by
+one run at a time (a lock on its records folder); a new run removes the temporary files a
+killed one left.
 """
 
 from __future__ import annotations
 
+import glob
+import hashlib
+import json
+import logging
+import os
+import shutil
+import sys
 import time
-from collections.abc import Callable, Iterable
+from collections import Counter
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import closing, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,6 +37,8 @@ import numpy as np
 from .config import PHI0, RHO_I, RHO_W, Z0_ERROR_M, Ranged, TerminusConfig
 from .errors import MelangeError
 
+log = logging.getLogger("melange_cli")
+
 COLUMNS = (
     "terminus_id", "terminus_name", "region", "strip_id", "sensor", "acquisition_time",
     "time_source", "state", "state_detail", "offset_m", "offset_std_m", "offset_nmad_m",
@@ -26,18 +46,68 @@ COLUMNS = (
     "h0_m", "h0_low_m", "h0_high_m", "fw_n_per_m", "fw_low_n_per_m", "fw_high_n_per_m", "method",
     "n_points", "status", "reason", "run_time_s", "version", "strip", "bitmask", "records",
 )
+# Stable CSV dtypes: counts stay integers (nullable Int64, never "123.0" beside a failed row's
+# empty cell), the sea-level check a nullable boolean, text stays text; the rest are floats.
+INT_COLUMNS = ("n_samples", "n_points")
+BOOL_COLUMNS = ("sea_level_ok",)
+TEXT_COLUMNS = (
+    "terminus_id", "terminus_name", "region", "strip_id", "sensor", "acquisition_time",
+    "time_source", "state", "state_detail", "method", "status", "reason", "version", "strip",
+    "bitmask", "records",
+)
 STRIP_GLOB = "*_dem.tif"
 
 
-def find_strips(dirs: Iterable[str | Path]) -> list[Path]:
-    """SETSM ``*_dem.tif`` strips under the given folders (recursive), sorted, de-duplicated."""
+def _strips_below(folder: Path) -> set[Path]:
+    return {q.resolve() for q in folder.rglob(STRIP_GLOB) if q.is_file()}
+
+
+def find_strips(inputs: Iterable[str | Path]) -> list[Path]:
+    """The strips named by ``inputs``, resolved, sorted, de-duplicated.
+
+    Each input is a folder (every ``*_dem.tif`` below it, recursive), a strip file (taken as
+    given), or a glob pattern such as ``strips/2019*/*_dem.tif`` (``**`` recurses): the
+    ``*_dem.tif`` files it matches and the strips below the folders it matches.
+    """
     found: set[Path] = set()
-    for d in dirs:
-        p = Path(d)
-        if not p.is_dir():
-            raise MelangeError("not a folder of strips", p)
-        found.update(q.resolve() for q in p.rglob(STRIP_GLOB))
+    for item in inputs:
+        text = os.path.expanduser(str(item))
+        p = Path(text)
+        if p.is_dir():
+            found.update(_strips_below(p))
+        elif p.is_file():
+            found.add(p.resolve())
+        elif any(c in text for c in "*?["):
+            matches = [Path(m) for m in sorted(glob.glob(text, recursive=True))]
+            hits = {m.resolve() for m in matches if m.is_file() and m.match(STRIP_GLOB)}
+            for m in matches:
+                if m.is_dir():
+                    hits.update(_strips_below(m))
+            if not hits:
+                raise MelangeError(f"pattern matches no {STRIP_GLOB} strip", text)
+            found.update(hits)
+        else:
+            raise MelangeError("no such strip file or folder", p)
     return sorted(found)
+
+
+def _strip_id(strip: str | Path) -> str:
+    from .io.strips import parse_strip_name
+
+    name = parse_strip_name(strip)
+    return name.strip_id if name else Path(strip).stem
+
+
+def strip_keys(strips: Iterable[str | Path]) -> dict[str, str]:
+    """Records folder name of each strip (by its path): the strip id, unique among ``strips``.
+
+    Two strips with the same SETSM name in different folders both get the id plus ``-`` and
+    the first 8 hex digits of the SHA-1 of their resolved path, so neither overwrites the other.
+    """
+    ids = {str(s): _strip_id(s) for s in strips}
+    count = Counter(ids.values())
+    return {s: (i if count[i] == 1 else f"{i}-{hashlib.sha1(s.encode()).hexdigest()[:8]}")
+            for s, i in ids.items()}
 
 
 @dataclass(frozen=True)
@@ -93,8 +163,6 @@ def run_report(directory: str, output: str, truth: str | None = None,
                overwrite: bool = False) -> dict:
     """One catalog row from a folder holding registration.json, profile.nc, thickness.json and
     force.json (as `make demo` writes), with truth_* and error_* columns from a truth.json."""
-    import pandas as pd
-
     from .io import records
     from .versions import package_version
 
@@ -117,16 +185,19 @@ def run_report(directory: str, output: str, truth: str | None = None,
                 row[f"truth_{key}"] = t[key]
                 row[f"error_{key}"] = row[key] - t[key]
     with records.atomic_path(output, overwrite) as tmp:
-        pd.DataFrame([row]).to_csv(tmp, index=False)
+        catalog_frame([row], columns=list(row)).to_csv(tmp, index=False)
     return row
 
 
 def process_strip(strip: str | Path, cfg: TerminusConfig, records_root: str | Path,
-                  positions: Positions | None = None, overwrite: bool = False) -> dict:
+                  positions: Positions | None = None, overwrite: bool = False,
+                  key: str | None = None) -> dict:
     """Run the four steps on one strip and return its catalog row; never raises for bad input.
 
-    Records go to ``records_root/<strip_id>/``; a MelangeError becomes a ``failed`` row with the
-    reason, a strip whose bounds miss the fjord a ``skipped`` row (no pixel read).
+    Records go to ``records_root/<key>/`` (``key`` defaults to the strip id; see
+    `strip_keys`), emptied first of what an interrupted attempt left; a MelangeError becomes a
+    ``failed`` row with the reason, a strip whose bounds miss the fjord a ``skipped`` row (no
+    pixel read).
     """
     from .classify import classify
     from .io.rasters import open_raster, raster_bounds
@@ -143,9 +214,11 @@ def process_strip(strip: str | Path, cfg: TerminusConfig, records_root: str | Pa
     t0 = time.perf_counter()
     strip = Path(strip)
     row = _empty_row(cfg, strip)
-    out = Path(records_root) / row["strip_id"]
+    out = Path(records_root) / (key or row["strip_id"])
     row["records"] = str(out)
     try:
+        if out.exists():
+            shutil.rmtree(out)
         fjord = read_polygon(cfg.fjord)
         with open_raster(strip, "strip") as src:
             covers = _overlaps(raster_bounds(src), fjord.bounds)
@@ -215,134 +288,445 @@ def load_positions(cfg: TerminusConfig) -> Positions | None:
     return None
 
 
+
+def check_shared_inputs(cfg: TerminusConfig) -> None:
+    """Read the inputs every strip shares once, before the batch; raise naming a bad file.
+
+    The fjord polygon, rock segments, terminus lines, mosaic tile(s), geoid grid (it must cover
+    the fjord) and tide CSV. A bad shared file would otherwise turn every strip into a failed row.
+    """
+    from .io.rasters import open_raster
+    from .io.tables import read_tide_csv
+    from .io.vectors import read_lines, read_polygon
+    from .steps import geoid_grid
+
+    fjord = read_polygon(cfg.fjord)
+    read_lines(cfg.rock, "rock segments")
+    read_lines(cfg.terminus, "terminus lines")
+    for m in cfg.mosaic:
+        with open_raster(m, "mosaic"):
+            pass
+    geoid_grid(fjord.bounds, cfg.geoid, cfg.geoid_height)
+    if cfg.tide is not None:
+        read_tide_csv(cfg.tide)
+
+
+# --------------------------------------------------------------------------- config identity
+_INPUT_KEYS = ("fjord", "rock", "terminus", "geoid", "tide", "positions", "positions_lines",
+               "flowline")
+_HASH_LIMIT_BYTES = 64 * 2**20  # larger inputs (mosaic tiles) are identified by name and size
+
+
+def _file_digest(path: str) -> str:
+    p = Path(path)
+    size = p.stat().st_size
+    if size > _HASH_LIMIT_BYTES:
+        return f"{p.name}, {size} bytes"
+    h = hashlib.sha256()
+    with p.open("rb") as f:
+        for chunk in iter(lambda: f.read(2**20), b""):
+            h.update(chunk)
+    return f"sha256:{h.hexdigest()}"
+
+
+def config_identity(cfg: TerminusConfig) -> dict:
+    """What identifies the terminus config a catalog is made with (stored in ``<csv>.meta.json``).
+
+    ``settings``: every resolved value of the config except file paths (so moving the data keeps
+    the identity); ``inputs``: the SHA-256 of each input file's content (name and size for files
+    over 64 MiB); ``config_sha256``: the SHA-256 of both.
+    """
+    skip = {*_INPUT_KEYS, "mosaic", "strips", "source"}
+    settings = json.loads(json.dumps(  # unset keys left out: a key added later changes nothing
+        {k: v for k, v in cfg.as_dict().items() if k not in skip and v not in (None, {}, [], "")},
+        sort_keys=True, default=str))
+    inputs = {k: _file_digest(getattr(cfg, k)) for k in _INPUT_KEYS if getattr(cfg, k, None)}
+    inputs.update({f"mosaic[{i}]": _file_digest(m) for i, m in enumerate(cfg.mosaic)})
+    digest = hashlib.sha256(json.dumps([settings, inputs], sort_keys=True).encode()).hexdigest()
+    return {"terminus_id": cfg.id, "config": cfg.source or None, "config_sha256": digest,
+            "settings": settings, "inputs": inputs}
+
+
+def meta_path(catalog: str | Path) -> Path:
+    """The sidecar beside a catalog CSV that names the terminus config it was made with."""
+    return Path(f"{catalog}.meta.json")
+
+
+def _config_changes(out: Path, rows: list[dict], identity: dict) -> tuple[list[str], dict | None]:
+    """Keys in which ``identity`` differs from the catalog's config, and the stored identity."""
+    from .io.records import read_json
+
+    meta = meta_path(out)
+    if not meta.exists():  # a catalog from an older version, or killed before its first sidecar
+        ids = {r.get("terminus_id") for r in rows} - {None, identity["terminus_id"]}
+        return (["terminus_id"] if ids else []), None
+    old = read_json(meta, ("config_sha256",), "catalog meta")
+    if old["config_sha256"] == identity["config_sha256"]:
+        return [], old
+    changed = [] if old.get("terminus_id") == identity["terminus_id"] else ["terminus_id"]
+    for part in ("settings", "inputs"):
+        a, b = old.get(part) or {}, identity[part]
+        changed += [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+    return changed or ["config"], old
+
+
+def _meta_record(identity: dict, old: dict | None, changes: list[str]) -> dict:
+    from .versions import package_version
+
+    rec = {**identity, "version": package_version(),
+           "written": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    if old is not None and changes:  # --allow-config-change: keep a trace of earlier configs
+        rec["earlier_configs"] = [*old.get("earlier_configs", []),
+                                  {k: old.get(k) for k in ("terminus_id", "config",
+                                                           "config_sha256")}]
+    elif old is not None and old.get("earlier_configs"):
+        rec["earlier_configs"] = old["earlier_configs"]
+    return rec
+
+
+# --------------------------------------------------------------------------- the CSV
 def _sort_rows(rows: list[dict]) -> list[dict]:
-    return sorted(rows, key=lambda r: (str(r.get("acquisition_time") or ""), r["strip_id"],
-                                       r["strip"]))
+    return sorted(rows, key=lambda r: (str(r.get("acquisition_time") or ""),
+                                       str(r.get("strip_id") or ""), str(r.get("strip") or "")))
+
+
+_TRUE_FALSE = {"true": True, "false": False, "1": True, "0": False, "1.0": True, "0.0": False}
+
+
+def _bool_or_none(value, column: str, path):
+    import pandas as pd
+
+    if value is None or value is pd.NA or (isinstance(value, float) and np.isnan(value)):
+        return None
+    if isinstance(value, bool | np.bool_):
+        return bool(value)
+    flag = _TRUE_FALSE.get(str(value).strip().lower())
+    if flag is None:
+        raise MelangeError(f"column {column} holds {value!r}, not True/False", path)
+    return flag
+
+
+def _typed(df, path=None):
+    """``df`` with the catalog's column dtypes (see INT_COLUMNS); raises on a value that does
+    not fit its column."""
+    import pandas as pd
+
+    for c in df.columns:
+        if c in INT_COLUMNS:
+            try:
+                df[c] = pd.to_numeric(df[c]).astype("Int64")
+            except (TypeError, ValueError):
+                raise MelangeError(f"column {c} holds non-integer values", path) from None
+        elif c in BOOL_COLUMNS:
+            df[c] = pd.array([_bool_or_none(v, c, path) for v in df[c]], dtype="boolean")
+        elif c in TEXT_COLUMNS:
+            df[c] = df[c].map(lambda v: None if v is None or v is pd.NA or
+                              (isinstance(v, float) and np.isnan(v)) else str(v)).astype(object)
+        elif c in COLUMNS:
+            try:
+                df[c] = pd.to_numeric(df[c]).astype("float64")
+            except (TypeError, ValueError):
+                raise MelangeError(f"column {c} holds non-numeric values", path) from None
+    return df
+
+
+def catalog_frame(rows: list[dict], columns: Iterable[str] = COLUMNS):
+    """Catalog rows as a pandas DataFrame with stable dtypes: ``n_samples`` and ``n_points``
+    nullable Int64, ``sea_level_ok`` nullable boolean, text as str or None, the rest float64."""
+    import pandas as pd
+
+    return _typed(pd.DataFrame(rows, columns=list(columns)))
 
 
 def write_catalog(path: str | Path, rows: list[dict]) -> None:
     """Rewrite the catalog CSV atomically (an interrupted run leaves the previous valid file)."""
-    import pandas as pd
-
     from .io.records import atomic_path
 
-    df = pd.DataFrame(_sort_rows(rows), columns=list(COLUMNS))
+    df = catalog_frame(_sort_rows(rows))
     with atomic_path(path, overwrite=True) as tmp:
         df.to_csv(tmp, index=False)
 
 
 def read_catalog(path: str | Path) -> list[dict]:
-    """Rows of an existing catalog CSV (for --resume)."""
+    """Rows of an existing catalog CSV, with the dtypes `write_catalog` writes (None for empty
+    cells, ints for the counts, bools for ``sea_level_ok``)."""
     import pandas as pd
 
     try:
-        df = pd.read_csv(path, dtype={"strip_id": str, "strip": str})
+        df = pd.read_csv(path, dtype={c: str for c in TEXT_COLUMNS}, keep_default_na=False,
+                         na_values=[""])
     except Exception as exc:  # pandas raises several parser errors
         raise MelangeError(f"cannot read catalog: {exc}", path) from None
     missing = {"strip", "status"} - set(df.columns)
     if missing:
         raise MelangeError(f"not a melange catalog (no {', '.join(sorted(missing))} column)", path)
-    df = df.astype(object).where(df.notna(), None)
-    return df.to_dict("records")
+    df = _typed(df, path)
+    rows = df.astype(object).where(df.notna(), None).to_dict("records")
+    for r in rows:
+        for c in INT_COLUMNS:
+            if r.get(c) is not None:
+                r[c] = int(r[c])
+        for c in BOOL_COLUMNS:
+            if r.get(c) is not None:
+                r[c] = bool(r[c])
+    return rows
 
 
+# --------------------------------------------------------------------------- one run at a time
+@contextmanager
+def _exclusive(records_root: Path, out: Path) -> Iterator[None]:
+    """Hold an exclusive lock on the catalog's records folder (POSIX flock; no lock elsewhere).
+
+    The kernel drops the lock when the process ends, however it ends, so a killed run never
+    blocks the next one.
+    """
+    records_root.mkdir(exist_ok=True)
+    try:
+        import fcntl
+    except ImportError:
+        fcntl = None
+    if fcntl is None:
+        yield
+        return
+    fd = os.open(records_root, os.O_RDONLY)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise MelangeError("another `melange catalog` is writing this catalog; wait for it "
+                               "to end", out) from None
+        yield
+    finally:
+        os.close(fd)
+
+
+def _sweep_temporary(out: Path, records_root: Path) -> None:
+    """Remove the temporary files a killed run left: atomic writes name them ``.<name>.*``
+    beside their target (the CSV, its meta sidecar and the strips' records)."""
+    leftovers = [*out.parent.glob(f".{glob.escape(out.name)}.*"), *records_root.glob("*/.*")]
+    for p in leftovers:
+        if p.is_file():
+            log.info("removing %s, left by an interrupted run", p)
+            p.unlink(missing_ok=True)
+
+
+# --------------------------------------------------------------------------- the batch
 def run_catalog(
-    dirs: Iterable[str | Path],
+    inputs: Iterable[str | Path],
     cfg: TerminusConfig,
     output: str | Path,
     jobs: int = 1,
-    scheduler: str | None = None,
+    scheduler=None,
     resume: bool = False,
     force: bool = False,
+    retry_failed: bool = False,
+    allow_config_change: bool = False,
     progress: Callable[[dict], None] | None = None,
     on_start: Callable[[int], None] | None = None,
 ) -> list[dict]:
-    """Catalog every strip under ``dirs`` for terminus ``cfg`` into ``output`` (CSV).
+    """Catalog the strips named by ``inputs`` (folders, strip files, globs; see `find_strips`)
+    for terminus ``cfg`` into ``output`` (CSV); return all rows of the catalog.
 
     ``jobs`` > 1 runs strips in worker processes; ``scheduler`` (an address such as
     ``tcp://host:8786``, or a ``dask.distributed.Client``) runs them on a Dask cluster. Rows are
-    sorted by acquisition time, so the CSV is the same whatever the parallelism. ``on_start``
-    is called with the number of strips to run once the inputs are checked, ``progress`` with
-    each finished row.
+    sorted by acquisition time, so the CSV is the same whatever the parallelism.
+
+    ``resume`` keeps every row of an existing CSV (also of strips not in ``inputs``) and runs the
+    strips that have none; ``retry_failed`` (implies ``resume``) also redoes the strips of
+    ``inputs`` whose row is failed. Resuming refuses a catalog made with another terminus config
+    (settings or input files, see `config_identity`) unless ``allow_config_change``. ``force``
+    redoes every strip and replaces the CSV. The shared inputs are checked before the batch
+    (`check_shared_inputs`), and nothing is written before it has started: the CSV appears with
+    its first finished row. ``on_start`` is called with the number of strips to run once the
+    batch starts, ``progress`` with each finished row.
     """
     out = Path(output)
+    resume = resume or retry_failed
     if resume and force:
-        raise MelangeError("--resume and --force exclude each other")
+        raise MelangeError("--resume (or --retry-failed) and --force exclude each other")
     if out.exists() and not (resume or force):
         raise MelangeError("catalog exists; use --resume to continue it or --force to redo it", out)
     if not out.parent.exists():
         raise MelangeError("output directory does not exist", out.parent)
-    strips = find_strips(dirs)
+    inputs = list(inputs)
+    strips = find_strips(inputs)
     if not strips:
-        raise MelangeError(f"no {STRIP_GLOB} strips under {', '.join(map(str, dirs))}")
+        raise MelangeError(f"no {STRIP_GLOB} strips under {', '.join(map(str, inputs))}")
+    check_shared_inputs(cfg)
     positions = load_positions(cfg)
-    records_root = out.with_name(out.stem + "_records")
+    identity = config_identity(cfg)
     rows: list[dict] = []
+    old_meta, changes = None, []
     if resume and out.exists():
-        wanted = {str(s) for s in strips}
-        rows = [r for r in read_catalog(out) if r["strip"] in wanted]
+        previous = read_catalog(out)
+        changes, old_meta = _config_changes(out, previous, identity)
+        if changes and not allow_config_change:
+            raise MelangeError(
+                f"catalog was made with another terminus config (changed: {', '.join(changes)});"
+                " --allow-config-change adds rows made with this one, --force redoes it", out)
+        if changes:
+            log.warning("%s: resuming with a changed terminus config (%s)", out, ", ".join(changes))
+        seen: set[str] = set()
+        for r in previous:
+            if r["strip"] not in seen:
+                seen.add(r["strip"])
+                rows.append(r)
+        if len(rows) < len(previous):
+            log.warning("%s: %d repeated row(s) of the same strip dropped", out,
+                        len(previous) - len(rows))
+        if retry_failed:
+            redo = {str(s) for s in strips}
+            rows = [r for r in rows if not (r["strip"] in redo and r["status"] == "failed")]
     done = {r["strip"] for r in rows}
     todo = [s for s in strips if str(s) not in done]
-    write_catalog(out, rows)
-    if on_start:
-        on_start(len(todo))
+    keys = strip_keys(sorted({str(s) for s in strips} | done))
+    records_root = out.with_name(out.stem + "_records")
+    base = dict(cfg=cfg, records_root=str(records_root), positions=positions, overwrite=True)
+
+    def args_for(strip: Path) -> dict:
+        return {**base, "key": keys[str(strip)]}
+
+    meta_written = False
 
     def finished(row: dict) -> None:
+        nonlocal meta_written
         rows.append(row)
         write_catalog(out, rows)
+        if not meta_written:  # after the CSV: a kill between the two only ever over-refuses
+            from .io.records import write_json
+
+            write_json(meta_path(out), _meta_record(identity, old_meta, changes), overwrite=True)
+            meta_written = True
         if progress:
             progress(row)
 
-    args = dict(cfg=cfg, records_root=str(records_root), positions=positions, overwrite=True)
-    if scheduler is not None:
-        _run_dask(todo, scheduler, args, finished)
-    elif jobs > 1 and len(todo) > 1:
-        _run_processes(todo, jobs, args, finished)
-    else:
-        for s in todo:
-            finished(process_strip(s, **args))
+    if not todo:
+        return _sort_rows(rows)
+    with _connected(scheduler) as client, _exclusive(records_root, out):
+        _sweep_temporary(out, records_root)
+        if on_start:
+            on_start(len(todo))
+        if client is not None:
+            results = _dask_rows(client, todo, args_for)
+        elif jobs > 1 and len(todo) > 1:
+            results = _process_rows(todo, jobs, args_for)
+        else:
+            results = (process_strip(s, **args_for(s)) for s in todo)
+        try:
+            with closing(results):
+                for row in results:
+                    finished(row)
+        except BaseException:  # the workers are stopped: remove what unfinished strips left
+            kept = {r["strip"] for r in rows}
+            for s in todo:
+                if str(s) not in kept:
+                    shutil.rmtree(records_root / keys[str(s)], ignore_errors=True)
+            _sweep_temporary(out, records_root)
+            raise
+        if not any(records_root.iterdir()):  # every strip skipped: no records
+            records_root.rmdir()
     return _sort_rows(rows)
 
 
-def _run_processes(todo, jobs, args, finished) -> None:
+def _die_with_parent(parent_pid: int) -> None:
+    """Worker initializer: end this worker when the catalog process ends, however it ends.
+
+    On Linux the kernel sends the worker SIGKILL when its parent dies (``PR_SET_PDEATHSIG``;
+    the parent is checked once more in case it died before that took effect). Elsewhere a
+    daemon thread waits on the parent's multiprocessing sentinel and exits when it fires (it
+    runs when the worker's Python code does, so a long native call finishes first).
+    """
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import signal
+
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) == 0  # 1 = PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            armed = False
+        if armed:
+            if os.getppid() != parent_pid:
+                os._exit(1)
+            return
+    import multiprocessing as mp
+    import threading
+    from multiprocessing.connection import wait
+
+    parent = mp.parent_process()
+    if parent is None:
+        return
+
+    def watch() -> None:
+        wait([parent.sentinel])
+        os._exit(1)
+
+    threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
+
+
+def _process_rows(todo: list[Path], jobs: int, args_for) -> Iterator[dict]:
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
 
-    # Workers fork from a clean server process that has imported the steps once (cheap start);
-    # forking this process could inherit GDAL or numba/OpenMP threads.
-    if "forkserver" in mp.get_all_start_methods():
-        ctx = mp.get_context("forkserver")
-        ctx.set_forkserver_preload(["melange_cli.steps", "melange_cli.profile",
-                                    "melange_cli.catalog"])
-    else:
-        ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
-        futures = [pool.submit(process_strip, s, **args) for s in todo]
-        try:
-            for f in as_completed(futures):
-                finished(f.result())
-        except BaseException:
-            for f in futures:
-                f.cancel()
-            raise
-
-
-def _run_dask(todo, scheduler, args, finished) -> None:
+    # 'spawn': the workers are children of this process, so PR_SET_PDEATHSIG ends them with it
+    # (a forkserver's workers keep the forkserver, and so each other, alive), and they start
+    # clean, without inheriting GDAL, numba or OpenMP threads.
+    pool = ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=mp.get_context("spawn"),
+                               initializer=_die_with_parent, initargs=(os.getpid(),))
+    complete = False
     try:
-        from dask.distributed import Client, as_completed
+        futures = [pool.submit(process_strip, s, **args_for(s)) for s in todo]
+        for f in as_completed(futures):
+            try:
+                row = f.result()
+            except BrokenProcessPool:
+                raise MelangeError("a worker process died (killed, e.g. for lack of memory); the "
+                                   "finished rows are kept and --resume continues") from None
+            yield row
+        complete = True
+    finally:
+        if not complete:  # interrupted: stop the strips in flight instead of waiting for them
+            # (the executor has no public way to; _processes is its pid -> Process map)
+            for proc in list((getattr(pool, "_processes", None) or {}).values()):
+                proc.kill()
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+@contextmanager
+def _connected(scheduler) -> Iterator:
+    """A dask.distributed Client for ``scheduler`` (an address or a Client), None for none."""
+    if scheduler is None:
+        yield None
+        return
+    try:
+        from dask.distributed import Client
     except ImportError:
         raise MelangeError("--scheduler needs dask.distributed (pip install 'distributed')") from None
-    client = scheduler if isinstance(scheduler, Client) else None
-    own = client is None
-    if own:
-        try:
-            client = Client(scheduler, timeout=20)
-        except (OSError, TimeoutError) as exc:
-            raise MelangeError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+    if isinstance(scheduler, Client):
+        yield scheduler
+        return
+    try:  # the connect timeout is Dask's distributed.comm.timeouts.connect
+        client = Client(scheduler)
+    except Exception as exc:  # OSError, TimeoutError, ValueError for a bad address, ...
+        raise MelangeError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
     try:
-        futures = [client.submit(process_strip, s, pure=False, **args) for s in todo]
-        for f in as_completed(futures):
-            finished(f.result())
+        yield client
     finally:
-        if own:
-            client.close()
+        client.close()
+
+
+def _dask_rows(client, todo: list[Path], args_for) -> Iterator[dict]:
+    """Rows from a Dask cluster; on interruption the strips not yet finished are cancelled
+    (tasks already running on a worker finish there, their rows are not kept)."""
+    from dask.distributed import as_completed
+
+    futures = [client.submit(process_strip, s, pure=False, **args_for(s)) for s in todo]
+    complete = False
+    try:
+        for f in as_completed(futures):
+            yield f.result()
+        complete = True
+    finally:
+        if not complete:
+            client.cancel(futures)

@@ -15,6 +15,9 @@ from .cli_points import point_source_options, timeseries
 from .cli_simulate import simulate
 from .errors import MelangeError
 from .options import (
+    STDOUT,
+    bound_help,
+    bounded,
     density_opts,
     json_opt,
     output_opt,
@@ -28,8 +31,34 @@ from .options import (
 log = logging.getLogger("melange_cli")
 
 
+VERBOSE_HELP = "More log output: what each step does (repeatable: -vv debug and tracebacks)."
+
+
+def _set_log_level(obj: dict) -> None:
+    level = logging.WARNING - 10 * obj.get("verbose", 0) + 10 * obj.get("quiet", 0)
+    logging.getLogger().setLevel(max(level, logging.DEBUG))
+
+
+def _count_after_subcommand(ctx, param, value: int) -> None:
+    """-v / -q given after the subcommand count like those before it."""
+    if value and not ctx.resilient_parsing:
+        obj = ctx.find_root().ensure_object(dict)
+        obj[param.name] = obj.get(param.name, 0) + value
+        _set_log_level(obj)
+
+
 class MelangeGroup(click.Group):
-    """Turns MelangeError (and unexpected errors) into one-line messages with exit code 1."""
+    """Turns MelangeError (and unexpected errors) into one-line messages with exit code 1, and
+    gives every command the group's -v/-q, so they work after the subcommand too."""
+
+    def add_command(self, cmd: click.Command, name: str | None = None) -> None:
+        if not any(p.name in ("verbose", "quiet") for p in cmd.params):
+            opts = dict(count=True, expose_value=False, callback=_count_after_subcommand)
+            cmd.params += [
+                click.Option(["-v", "--verbose"], help=VERBOSE_HELP, **opts),
+                click.Option(["-q", "--quiet"], help="Less log output (errors only).", **opts),
+            ]
+        super().add_command(cmd, name)
 
     def invoke(self, ctx):
         try:
@@ -41,11 +70,11 @@ class MelangeGroup(click.Group):
         except KeyboardInterrupt:
             raise click.ClickException("interrupted; no output was written") from None
         except Exception as exc:
-            if ctx.obj and ctx.obj.get("verbose", 0) > 0:
+            if ctx.obj and ctx.obj.get("verbose", 0) > 1:
                 raise
             msg = str(exc).splitlines()[0] if str(exc) else ""
             raise click.ClickException(
-                f"unexpected error ({type(exc).__name__}: {msg}); run with -v for details"
+                f"unexpected error ({type(exc).__name__}: {msg}); run with -vv for details"
             ) from None
 
 
@@ -69,7 +98,7 @@ def _print_version(ctx, param, value) -> None:
 @click.group(cls=MelangeGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.option("--version", is_flag=True, expose_value=False, is_eager=True, callback=_print_version,
               help="Show the version of melange and of the libraries it runs on, and exit.")
-@click.option("-v", "--verbose", count=True, help="More log output (repeatable); -v shows tracebacks.")
+@click.option("-v", "--verbose", count=True, help=VERBOSE_HELP)
 @click.option("-q", "--quiet", count=True, help="Less log output.")
 @click.pass_context
 def cli(ctx, verbose, quiet):
@@ -97,9 +126,9 @@ def cli(ctx, verbose, quiet):
       melange force thick.json --json
     """
     ctx.ensure_object(dict)
-    ctx.obj["verbose"] = verbose
-    level = logging.WARNING - 10 * verbose + 10 * quiet
-    logging.basicConfig(level=max(level, logging.DEBUG), format="%(levelname)s %(message)s")
+    ctx.obj["verbose"], ctx.obj["quiet"] = verbose, quiet
+    logging.basicConfig(format="%(levelname)s %(message)s")
+    _set_log_level(ctx.obj)
 
 
 # --------------------------------------------------------------------------- register
@@ -114,10 +143,12 @@ def cli(ctx, verbose, quiet):
               help="Fjord polygon (vector file, any CRS); required for a strip.")
 @click.option("--geoid", type=click.Path(dir_okay=False),
               help="Geoid grid N (m; GeoTIFF or netCDF, any CRS, sampled bilinearly).")
-@click.option("--geoid-height", type=float, metavar="M", help="Constant geoid height N (m).")
+@click.option("--geoid-height", type=float, metavar="M", callback=bounded("geoid"),
+              help=f"Constant geoid height N (m; {bound_help('geoid')}).")
 @click.option("--tide", type=click.Path(dir_okay=False),
               help="Tide CSV with columns time (UTC ISO 8601), tide_m (m); interpolated linearly.")
-@click.option("--tide-height", type=float, metavar="M", help="Constant tide (m).")
+@click.option("--tide-height", type=float, metavar="M", callback=bounded("tide"),
+              help=f"Constant tide (m; {bound_help('tide')}).")
 @click.option("--time", "time_", metavar="ISO8601",
               help="Acquisition time (UTC) [default: the date in the SETSM name, 12:00 UTC].")
 @click.option("--stat", type=click.Choice(["mean", "median"]), default="mean", show_default=True,
@@ -125,7 +156,8 @@ def cli(ctx, verbose, quiet):
 @click.option("--min-samples", type=click.IntRange(1), default=30, show_default=True,
               help="Fewest valid samples a segment needs to count.")
 @click.option("--write-dem", type=click.Path(dir_okay=False),
-              help="Also write the corrected DEM (m above sea level) over the fjord window.")
+              help="Also write the corrected DEM (m above sea level) over the fjord window, as a "
+                   "Cloud-Optimized GeoTIFF (float32, 512 px tiles, overviews).")
 @point_source_options
 @output_opt("JSON")
 @overwrite_opt
@@ -157,7 +189,8 @@ def register(strip, mosaic, rock, fjord, geoid, geoid_height, tide, tide_height,
     """
     from .io.points import detect_kind
 
-    if output is None and not as_json:
+    output, to_stdout = (None, True) if output == STDOUT else (output, False)
+    if output is None and not as_json and not to_stdout:
         raise click.UsageError("give -o REG.json and/or --json")
     if detect_kind(strip) == "raster":
         from .steps import run_register
@@ -169,17 +202,20 @@ def register(strip, mosaic, rock, fjord, geoid, geoid_height, tide, tide_height,
         rec = run_register(strip, mosaic, rock, fjord, output, geoid=geoid,
                            geoid_height=geoid_height, tide=tide, tide_height=tide_height,
                            time=time_, stat=stat, write_dem=write_dem, overwrite=overwrite,
-                           min_samples=min_samples)
+                           min_samples=min_samples, band=band)
     else:
+        from .io.records import check_outputs
         from .steps_points import run_register_points
 
+        check_outputs({"-o": output}, (strip, mosaic, rock, fjord, geoid, tide), overwrite)
         rec = run_register_points(strip, output, geoid=geoid, geoid_height=geoid_height, tide=tide,
                                   tide_height=tide_height, time=time_, mosaic=mosaic, rock=rock,
                                   fjord=fjord, src_crs=src_crs, overwrite=overwrite, stat=stat,
                                   min_samples=min_samples, beams=beams,
                                   use_granule_geoid=use_granule_geoid,
                                   use_granule_tide=use_granule_tide, chunk_size=chunk_size)
-    _emit({k: v for k, v in rec.items() if k not in ("geoid_grid", "provenance")}, as_json)
+    _emit(rec if to_stdout else {k: v for k, v in rec.items() if k not in ("geoid_grid", "provenance")},
+          as_json or to_stdout)
     if rec["status"] != "ok":
         log.warning("%s: %s", strip, rec["reason"])
 
@@ -200,15 +236,16 @@ def register(strip, mosaic, rock, fjord, geoid, geoid_height, tide, tide_height,
               help="A point in the melange (EPSG:3413 m) telling which side is seaward.")
 @click.option("--time", "time_", metavar="ISO8601",
               help="Acquisition time if there is no registration record.")
-@click.option("--dx", type=float, default=50.0, show_default=True,
-              help="Distance bin width (m).")
-@click.option("--dz", type=float, default=0.5, show_default=True,
-              help="Elevation bin width (m).")
+@click.option("--dx", type=float, default=50.0, show_default=True, callback=bounded("dx"),
+              help=f"Distance bin width (m; {bound_help('dx')}).")
+@click.option("--dz", type=float, default=0.5, show_default=True, callback=bounded("dz"),
+              help=f"Elevation bin width (m; {bound_help('dz')}).")
 @click.option("--iceberg-max", type=float, default=30.0, show_default=True,
-              help="Elevations above this (m) are icebergs and dropped.")
-@click.option("--z0-within", type=float, default=None,
+              callback=bounded("iceberg_max"),
+              help=f"Elevations above this (m) are icebergs and dropped ({bound_help('iceberg_max')}).")
+@click.option("--z0-within", type=float, default=None, callback=bounded("z0_within"),
               help="Z0 uses the profile (or points) within this distance of the terminus (m) "
-                   "[default: 200 for rasters, 1000 for point clouds].")
+                   f"[default: 200 for rasters, 1000 for point clouds; {bound_help('z0_within')}].")
 @click.option("--z0-stat", type=click.Choice(["max", "mean"]), default=None,
               help="max: max of Z(x) within --z0-within; mean: mean of all points within it "
                    "[default: max for rasters (paper §3.3), mean for point clouds (§1.1)].")
@@ -259,8 +296,10 @@ def profile(source, registration, terminus, terminus_where, fjord, seaward, time
         rec = run_profile(source, terminus, fjord, seaward, output, band=band,
                           z0_within=z0_within or 200.0, z0_stat=z0_stat or "max", **kw)
     else:
+        from .steps import profile_outputs
         from .steps_points import run_profile_points
 
+        profile_outputs(output, plot, (source, registration, terminus, fjord), overwrite)
         rec = run_profile_points(source, terminus, fjord, seaward, output,
                                  z0_within=z0_within or 1000.0, z0_stat=z0_stat or "mean",
                                  src_crs=src_crs, beams=beams, use_granule_geoid=use_granule_geoid,
@@ -278,7 +317,8 @@ def _densities(rho_i, rho_i_range, rho_w, rho_w_range):
 @cli.command()
 @click.argument("profile_nc", metavar="[PROFILE.nc]", required=False,
                 type=click.Path(dir_okay=False))
-@click.option("--z0", type=float, metavar="M", help="Freeboard Z0 (m) instead of PROFILE.nc.")
+@click.option("--z0", type=float, metavar="M", callback=bounded("z0"),
+              help=f"Freeboard Z0 (m) instead of PROFILE.nc ({bound_help('z0')}).")
 @z0_error_opt
 @density_opts
 @output_opt("JSON")
@@ -300,18 +340,19 @@ def thickness(profile_nc, z0, z0_error, rho_i, rho_i_range, rho_w, rho_w_range, 
     from .steps import run_thickness
 
     ri, rw = _densities(rho_i, rho_i_range, rho_w, rho_w_range)
+    output, to_stdout = (None, True) if output == STDOUT else (output, False)
     rec = run_thickness(profile_nc, z0, output, Z0_ERROR_M if z0_error is None else z0_error,
                         ri or RHO_I, rw or RHO_W, overwrite)
-    if output is None:
-        as_json = True
-    _emit(rec, as_json, ("z0_m", "h0_m", "h0_low_m", "h0_high_m"))
+    _emit(rec, output is None or as_json, None if to_stdout else ("z0_m", "h0_m", "h0_low_m", "h0_high_m"))
 
 
 @cli.command()
 @click.argument("thick_json", metavar="[THICK.json]", required=False,
                 type=click.Path(dir_okay=False))
-@click.option("--h0", type=float, metavar="M", help="Thickness H0 (m) instead of THICK.json.")
-@click.option("--z0", type=float, metavar="M", help="Freeboard Z0 (m) instead of THICK.json.")
+@click.option("--h0", type=float, metavar="M", callback=bounded("h0"),
+              help=f"Thickness H0 (m) instead of THICK.json ({bound_help('h0')}).")
+@click.option("--z0", type=float, metavar="M", callback=bounded("z0"),
+              help=f"Freeboard Z0 (m) instead of THICK.json ({bound_help('z0')}).")
 @phi0_opts
 @click.option("--method", type=click.Choice(["interval", "montecarlo"]), default="interval",
               show_default=True,
@@ -341,12 +382,12 @@ def force(thick_json, h0, z0, phi0, phi0_range, method, seed, z0_error, rho_i, r
     from .steps import run_force
 
     ri, rw = _densities(rho_i, rho_i_range, rho_w, rho_w_range)
+    output, to_stdout = (None, True) if output == STDOUT else (output, False)
     rec = run_force(thick_json, h0, z0, output, ranged(phi0, tuple(phi0_range), PHI0),
                     method=method, z0_error=z0_error, rho_i=ri, rho_w=rw, seed=seed,
                     overwrite=overwrite)
-    if output is None:
-        as_json = True
-    _emit(rec, as_json, ("h0_m", "fw_n_per_m", "fw_low_n_per_m", "fw_high_n_per_m", "method"))
+    keys = None if to_stdout else ("h0_m", "fw_n_per_m", "fw_low_n_per_m", "fw_high_n_per_m", "method")
+    _emit(rec, output is None or as_json, keys)
 
 
 # --------------------------------------------------------------------------- batches
@@ -355,22 +396,39 @@ def force(thick_json, h0, z0, phi0, phi0_range, method, seed, z0_error, rho_i, r
 def check_config(config):
     """Validate a terminus config (config/termini/<id>.toml), reporting every problem at once.
 
-    Checks keys (unknown, missing, conflicting), types and ranges, and that every file it names
-    exists (paths are relative to the config file). Exit code 0 when valid.
+    Checks every key: unknown, missing and conflicting keys, types, choices and the accepted
+    ranges (the options' --help state them), that every file it names is a regular file
+    (paths are relative to the config file), and then reads them: the fjord must be a valid
+    polygon holding the seaward point, rock and terminus files must hold lines, mosaic and
+    geoid must open as georeferenced rasters, tide and positions as time series. Each problem
+    is one line `CONFIG: KEY: problem` on stderr; exit code 1 if any, 0 when valid.
 
     \b
     Example:
       melange check-config config/termini/sample_helheim.toml
     """
-    from .io.configs import read_terminus_config
+    from pathlib import Path
 
-    cfg = read_terminus_config(config)
+    from .config import ConfigError, check_terminus_inputs, terminus_config_from_dict
+    from .io.configs import read_toml
+
+    doc = read_toml(config, "terminus config")
+    try:
+        cfg = terminus_config_from_dict(doc, Path(config).parent.resolve(), str(config))
+        err = ConfigError([], str(config))
+        checked = {**cfg.as_dict(), "mosaic": cfg.mosaic}
+    except ConfigError as exc:
+        cfg, err, checked = None, exc, exc.checked
+    err.problems += check_terminus_inputs(checked)
+    if err.problems:
+        for line in err.lines():
+            click.echo(line, err=True)
+        click.get_current_context().exit(1)
     click.echo(f"{config}: ok ({cfg.id}, {cfg.name}; {len(cfg.mosaic)} mosaic file(s))")
 
 
 @cli.command()
-@click.argument("strips_dirs", nargs=-1, type=click.Path(file_okay=False),
-                metavar="[STRIPS_DIR...]")
+@click.argument("strips", nargs=-1, type=click.Path(), metavar="[STRIPS...]")
 @click.option("--terminus", "terminus_cfg", required=True, type=click.Path(dir_okay=False),
               help="Terminus config TOML (config/termini/<id>.toml).")
 @output_opt("CSV", required=True)
@@ -378,39 +436,76 @@ def check_config(config):
               help="Worker processes on this machine.")
 @click.option("--scheduler", metavar="ADDRESS",
               help="Run on an existing Dask distributed cluster (e.g. tcp://host:8786).")
-@click.option("--resume", is_flag=True, help="Keep the rows already in the CSV; run the rest.")
+@click.option("--resume", is_flag=True,
+              help="Continue the CSV: keep all its rows, run the strips that have none.")
+@click.option("--retry-failed", is_flag=True,
+              help="Like --resume, and also redo the given strips whose row is failed.")
+@click.option("--allow-config-change", is_flag=True,
+              help="Let --resume add rows made with a terminus config other than the catalog's.")
 @click.option("--force", is_flag=True, help="Redo every strip, replacing the CSV and records.")
-def catalog(strips_dirs, terminus_cfg, output, jobs, scheduler, resume, force):
-    """Run register → profile → thickness → force on every strip under STRIPS_DIR... (default:
-    the config's `strips` folder).
+@click.option("--strict", is_flag=True, help="Exit with status 3 when the catalog has failed rows.")
+@json_opt
+@click.pass_context
+def catalog(ctx, strips, terminus_cfg, output, jobs, scheduler, resume, retry_failed,
+            allow_config_change, force, strict, as_json):
+    """Run register → profile → thickness → force on every strip in STRIPS... (default: the
+    config's `strips` folder).
 
-    Strips are SETSM `*_dem.tif` files (searched recursively); a `*_bitmask.tif` beside a strip
-    is applied, and the acquisition time comes from its `*_meta.txt` when present, else from the
-    name's date (the `time_source` column says which). Each strip is classified as advance,
-    retreat, alternating, stationary or unknown from the config's terminus-position series.
+    STRIPS are folders (searched recursively for SETSM `*_dem.tif` files), strip files, or
+    quoted glob patterns ('strips/2019*/*_dem.tif'; `**` recurses). A `*_bitmask.tif` beside a
+    strip is applied, and the acquisition time comes from its `*_meta.txt` when present, else
+    from the name's date (the `time_source` column says which). Each strip is classified as
+    advance, retreat, alternating, stationary or unknown from the config's terminus-position
+    series. The config's shared inputs (fjord, rock segments, terminus lines, mosaic, geoid,
+    tide) are read once before the batch; a bad one stops it with one line naming the file.
 
     \b
     Output: one CSV row per strip — terminus_id, strip_id, sensor, acquisition_time, state,
     offset_m, geoid_m, tide_m, sea_level_ok, z0_m, z0_spread_m, h0_m (+ bounds), fw_n_per_m
     (+ bounds, N/m), n_points, status (ok, flagged, failed, skipped), reason, run_time_s,
-    version — and per-strip records in <CSV stem>_records/<strip_id>/. A failing strip gets a
-    failed row and the batch goes on; strips whose bounds miss the fjord are skipped before any
-    pixel is read. The CSV is rewritten atomically after each strip, so an interrupted run leaves
-    a valid catalog that --resume continues.
+    version — and per-strip records in <CSV stem>_records/<strip_id>/ (two strips with the
+    same name in different folders: <strip_id>-<8 hex digits of their path>). A failing strip
+    gets a failed row and the batch goes on; strips whose bounds miss the fjord are skipped
+    before any pixel is read. <CSV>.meta.json names the terminus config the catalog is made
+    with (its settings and the SHA-256 of its input files).
+
+    \b
+    Interruptions: a strip's row is added, by rewriting the CSV atomically, once its records
+    are complete, so a run stopped at any point (Ctrl-C, SIGTERM, SIGKILL, out of memory)
+    leaves a valid catalog of the finished strips, and nothing is written before the batch
+    starts. Worker processes end with the command (on Linux by PR_SET_PDEATHSIG). --resume
+    keeps every row, also those of strips not given this time, and runs the strips without
+    one; --retry-failed also redoes the failed ones. Both refuse a catalog made with another
+    terminus config (changed settings or input files) unless --allow-config-change. One run
+    at a time may write a catalog; a new run removes the temporary files a killed one left.
+
+    \b
+    Exit status: 0 the batch ran (rows may be failed unless --strict); 1 an error stopped it
+    (bad input or config, another config, an interruption; the finished rows are kept);
+    2 a usage error; 3 with --strict, the catalog has failed rows (it is written).
+    --json prints {"catalog", "counts" (this run's rows by status), "rows" (all rows)}.
 
     \b
     Examples:
       melange catalog strips/helheim --terminus config/termini/helheim.toml -o helheim.csv -j 2
+      melange catalog 'strips/*/SETSM_*_2019*_dem.tif' --terminus cfg.toml -o cat.csv --resume
       melange catalog strips/ --terminus cfg.toml -o cat.csv --scheduler tcp://10.0.0.5:8786
     """
+    import signal
+    import threading
+
     from .catalog import run_catalog
     from .io.configs import read_terminus_config
 
+    if allow_config_change and not (resume or retry_failed):
+        raise click.UsageError("--allow-config-change goes with --resume or --retry-failed")
+    if force and (resume or retry_failed):
+        raise click.UsageError("--force excludes --resume and --retry-failed")
     cfg = read_terminus_config(terminus_cfg)
-    if not strips_dirs:
+    if not strips:
         if cfg.strips is None:
-            raise click.UsageError("give STRIPS_DIR... or set `strips` in the terminus config")
-        strips_dirs = (cfg.strips,)
+            raise click.UsageError("give STRIPS... or set `strips` in the terminus config")
+        strips = (cfg.strips,)
     counts: dict[str, int] = {}
     bars = []
 
@@ -425,14 +520,35 @@ def catalog(strips_dirs, terminus_cfg, output, jobs, scheduler, resume, force):
             log.warning("%s: %s", row["strip_id"], row["reason"])
         bars[0].update(1)
 
+    def on_term(signum, frame):  # a scheduler ending the job: stop as cleanly as on Ctrl-C
+        raise KeyboardInterrupt
+
+    stops = [getattr(signal, n) for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n)]
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = {sig: signal.signal(sig, on_term) for sig in stops} if main_thread else {}
     try:
-        rows = run_catalog(strips_dirs, cfg, output, jobs=jobs, scheduler=scheduler,
-                           resume=resume, force=force, progress=progress, on_start=on_start)
+        rows = run_catalog(strips, cfg, output, jobs=jobs, scheduler=scheduler, resume=resume,
+                           force=force, retry_failed=retry_failed,
+                           allow_config_change=allow_config_change, progress=progress,
+                           on_start=on_start)
+    except KeyboardInterrupt:
+        raise click.ClickException(f"interrupted; {output} holds every strip finished so far "
+                                   "and --resume continues it") from None
     finally:
         if bars:
             bars[0].__exit__(None, None, None)
+        for sig, handler in previous.items():
+            signal.signal(sig, signal.SIG_DFL if handler is None else handler)
     summary = ", ".join(f"{v} {k}" for k, v in sorted(counts.items())) or "nothing new to run"
-    click.echo(f"{output}: {len(rows)} strips ({summary})")
+    click.echo(f"{output}: {len(rows)} strips ({summary})", err=as_json)
+    if as_json:
+        from .io.records import dumps
+
+        click.echo(dumps({"catalog": str(output), "counts": counts, "rows": rows}))
+    failed = sum(r["status"] == "failed" for r in rows)
+    if strict and failed:
+        click.echo(f"{output}: {failed} failed row(s) (--strict)", err=True)
+        ctx.exit(3)
 
 
 @cli.command()
@@ -442,13 +558,16 @@ def catalog(strips_dirs, terminus_cfg, output, jobs, scheduler, resume, force):
 @click.option("--plot", type=click.Path(dir_okay=False),
               help="Figure like the paper's Fig. 7b (Z0, H0, F/W by terminus state).")
 @overwrite_opt
-def summarize(catalogs, output, plot, overwrite):
+@json_opt
+def summarize(catalogs, output, plot, overwrite, as_json):
     """Summarise catalogs by terminus state, per terminus and over all termini.
 
     Strips with status ok in state advance or retreat count; per group: the number of strips,
     the mean Z0 (m), and H0 (m) and F/W (N/m) with bounds computed from that mean (as the paper's
     averages), the mean of the per-strip F/W, and the thickest advance / thinnest retreat strip
-    with its month (the paper's SI table).
+    with its month (the paper's SI table). Each strip counts once: a catalog given twice is read
+    once, and a row of the same strip for the same terminus in several catalogs is kept from
+    the first (a warning says so). --json prints {"summary", "rows"} on stdout.
 
     \b
     Example:
@@ -461,8 +580,12 @@ def summarize(catalogs, output, plot, overwrite):
         if r["n_strips"]:
             click.echo(f"{r['state']}: {r['n_strips']} strips, H0 {r['h0_m']:.0f} "
                        f"(+{r['h0_high_m'] - r['h0_m']:.0f}, -{r['h0_m'] - r['h0_low_m']:.0f}) m, "
-                       f"F/W {r['fw_n_per_m']:.2e} N/m")
-    click.echo(f"summary written to {output}")
+                       f"F/W {r['fw_n_per_m']:.2e} N/m", err=as_json)
+    click.echo(f"summary written to {output}", err=as_json)
+    if as_json:
+        from .io.records import dumps
+
+        click.echo(dumps({"summary": str(output), "rows": df.to_dict("records")}))
 
 
 # --------------------------------------------------------------------------- report & synth
@@ -480,8 +603,13 @@ def report(directory, truth, output, overwrite):
     Example:
       melange report demo_output --truth sample_data/scene_small/truth.json -o catalog.csv
     """
-    from .catalog import run_report
+    from pathlib import Path
 
+    from .catalog import run_report
+    from .io.records import check_outputs
+
+    names = ("registration.json", "profile.nc", "thickness.json", "force.json")
+    check_outputs({"-o": output}, (truth, *(Path(directory) / n for n in names)), overwrite)
     row = run_report(directory, output, truth, overwrite)
     keys = ("offset_m", "z0_m", "h0_m", "fw_n_per_m")
     summary = ", ".join(f"{k}={row[k]:.4g}" for k in keys if row.get(k) is not None)
@@ -530,6 +658,33 @@ def synth(out_dir, seed, size, resolution, angle, curvature, obliquity, noise, o
                      terminus_obliquity_deg=obliquity, noise_m=noise, offset_m=offset, z0_m=z0)
     path = write_scene(spec, out_dir, overwrite=overwrite)
     click.echo(f"scene written to {path}")
+
+
+@cli.command()
+@click.argument("names", nargs=-1)
+@click.option("-o", "--output-dir", "out_dir", type=click.Path(file_okay=False),
+              help="Copy the templates (all, or NAMES) into this folder.")
+@overwrite_opt
+def templates(names, out_dir, overwrite):
+    """List the configuration templates that come with melange, or copy them out.
+
+    The simulator's run configs (the paper-scale and reduced piles, small_demo.toml) and the
+    terminus-config template (every key documented) that the help's examples use.
+
+    \b
+    Examples:
+      melange templates                              # list them
+      melange templates small_demo.toml -o .         # then: melange simulate small_demo.toml -o demo.nc
+      melange templates TEMPLATE.toml.example -o config/termini
+    """
+    from .io.templates import copy_templates, list_templates
+
+    if out_dir is None:
+        for name, path in list_templates().items():
+            click.echo(f"{name}\t{path}")
+        return
+    for path in copy_templates(list(names), out_dir, overwrite):
+        click.echo(f"wrote {path}")
 
 
 cli.add_command(timeseries)

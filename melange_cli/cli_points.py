@@ -10,7 +10,7 @@ import sys
 
 import click
 
-from .options import point_callback
+from .options import bound_help, bounded, point_callback
 
 
 def point_source_options(f):
@@ -57,22 +57,26 @@ def point_source_options(f):
 @click.option("--geoid", type=click.Path(dir_okay=False),
               help="Geoid grid N (m; GeoTIFF or netCDF, any CRS). Without --geoid/--geoid-height "
                    "(or --granule-geoid) the scans must already hold heights above sea level.")
-@click.option("--geoid-height", type=float, metavar="M", help="Constant geoid height N (m).")
+@click.option("--geoid-height", type=float, metavar="M", callback=bounded("geoid"),
+              help=f"Constant geoid height N (m; {bound_help('geoid')}).")
 @click.option("--tide", type=click.Path(dir_okay=False),
               help="Tide CSV (time UTC ISO 8601, tide_m m), interpolated at each scan's time.")
-@click.option("--tide-height", type=float, metavar="M", help="Constant tide (m).")
+@click.option("--tide-height", type=float, metavar="M", callback=bounded("tide"),
+              help=f"Constant tide (m; {bound_help('tide')}).")
 @click.option("--mosaic", type=click.Path(dir_okay=False),
               help="Reference mosaic (ellipsoidal m): register every scan on the rock segments.")
 @click.option("--rock", type=click.Path(dir_okay=False), help="Rock line segments (with --mosaic).")
 @click.option("--rock-buffer", type=float, default=10.0, show_default=True,
               help="Points within this distance (m) of a rock segment register the scan.")
 @point_source_options
-@click.option("--dx", type=float, default=50.0, show_default=True, help="Distance bin width (m).")
-@click.option("--dz", type=float, default=0.5, show_default=True, help="Elevation bin width (m).")
-@click.option("--iceberg-max", type=float, default=30.0, show_default=True,
-              help="Elevations above this (m) are icebergs and dropped.")
-@click.option("--z0-within", type=float, default=1000.0, show_default=True,
-              help="Z0 window: distance from the terminus (m).")
+@click.option("--dx", type=float, default=50.0, show_default=True, callback=bounded("dx"),
+              help=f"Distance bin width (m; {bound_help('dx')}).")
+@click.option("--dz", type=float, default=0.5, show_default=True, callback=bounded("dz"),
+              help=f"Elevation bin width (m; {bound_help('dz')}).")
+@click.option("--iceberg-max", type=float, default=30.0, show_default=True, callback=bounded("iceberg_max"),
+              help=f"Elevations above this (m) are icebergs and dropped ({bound_help('iceberg_max')}).")
+@click.option("--z0-within", type=float, default=1000.0, show_default=True, callback=bounded("z0_within"),
+              help=f"Z0 window: distance from the terminus (m; {bound_help('z0_within')}).")
 @click.option("--z0-stat", type=click.Choice(["mean", "max"]), default="mean", show_default=True,
               help="mean: mean of all points within --z0-within (TLS, paper §1.1); max: max of "
                    "the mode profile within it (DEM strips).")
@@ -89,10 +93,11 @@ def point_source_options(f):
 @click.option("--overwrite", is_flag=True, help="Replace existing outputs.")
 @click.option("--progress/--no-progress", default=True, show_default=True,
               help="Progress bar on stderr.")
+@click.option("--json", "as_json", is_flag=True, help="Print the rows as JSON on stdout too.")
 def timeseries(scans_dir, terminus, terminus_where, fjord, seaward, pattern, geoid, geoid_height,
                tide, tide_height, mosaic, rock, rock_buffer, src_crs, band, beams,
                use_granule_geoid, use_granule_tide, chunk_size, dx, dz, iceberg_max, z0_within,
-               z0_stat, min_count, subsample, calving, plot, output, overwrite, progress):
+               z0_stat, min_count, subsample, calving, plot, output, overwrite, progress, as_json):
     """Melange freeboard at the terminus Z0 (m) for every scan in SCANS_DIR, in time order.
 
     Each scan (LAS/LAZ, CSV/XYZ or ATL06; read in chunks, points outside the fjord's box
@@ -144,7 +149,11 @@ def timeseries(scans_dir, terminus, terminus_where, fjord, seaward, pattern, geo
         if bar is not None:
             bar.__exit__(None, None, None)
     n_ok = sum(r["status"] != "failed" for r in rows)
-    click.echo(f"{output}: {len(rows)} scans, {n_ok} with Z0, {len(rows) - n_ok} failed")
+    if as_json:
+        from .io.records import dumps
+
+        click.echo(dumps({"rows": rows}))
+    click.echo(f"{output}: {len(rows)} scans, {n_ok} with Z0, {len(rows) - n_ok} failed", err=as_json)
     for r in rows:
         if r["status"] == "failed":
             click.echo(f"  failed: {r['file']}: {r['reason']}", err=True)

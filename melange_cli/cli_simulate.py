@@ -72,8 +72,9 @@ def simulate(ctx, run_toml, output, plot_dir, resume, speedup, settings, overwri
 
     \b
     Example:
-      melange simulate config/simulate/small_demo.toml -o demo.nc --plot demo/
-      melange simulate config/simulate/paper_thick_rugged.toml -o rugged.nc --speedup 100 --json
+      melange templates small_demo.toml -o .   # the shipped run configs (config/simulate/ in a clone)
+      melange simulate small_demo.toml -o demo.nc --plot demo/
+      melange simulate paper_thick_rugged.toml -o rugged.nc --speedup 100 --json
       melange simulate --resume demo.nc
     """
     from .io.records import check_output, dumps, write_json

@@ -30,6 +30,114 @@ ICEBERG_MAX_M = 30.0  # m, freeboards above this are icebergs, not melange
 SEA_LEVEL_BIN_M = 0.25  # m, histogram bin for the sea-level check
 
 
+# --------------------------------------------------------------------------- accepted input ranges
+@dataclass(frozen=True)
+class Bound:
+    """The interval an input must lie in where it enters (an option, a config key, a file).
+
+    Wider than the plausible ranges above: it refuses nonsense (a wrong unit, a typo, 1e308),
+    not unusual values. ``warn_above`` marks values that are accepted but worth a warning.
+    """
+
+    what: str
+    low: float
+    high: float
+    unit: str = ""
+    low_open: bool = False
+    warn_above: float | None = None
+    why: str = ""
+
+    def interval(self) -> str:
+        """The interval as text, e.g. ``[0, 100] m`` or ``(0, 1]``."""
+        text = f"{'(' if self.low_open else '['}{self.low:g}, {self.high:g}]"
+        return f"{text} {self.unit}" if self.unit else text
+
+    def help(self) -> str:
+        """The accepted range for an option's --help."""
+        warn = f", warning above {self.warn_above:g}" if self.warn_above is not None else ""
+        return f"accepted: {self.interval()}{warn}"
+
+    def check(self, name: str, value) -> float:
+        """``value`` as float; MelangeError naming ``name`` if not finite or outside the bound."""
+        subject = f"{name} must" if name else "must"
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise MelangeError(f"{subject} be a number ({self.what}), got {value!r}") from None
+        if not math.isfinite(v):
+            raise MelangeError(f"{subject} be a finite number ({self.what}), got {v}")
+        unit = f" {self.unit}" if self.unit else ""
+        why = f"; {self.why}" if self.why else ""
+        too_low = v <= self.low if self.low_open else v < self.low
+        if too_low or v > self.high:
+            op, limit = (">" if self.low_open else ">=", self.low) if too_low else ("<=", self.high)
+            raise MelangeError(f"{subject} be {op} {limit:g}{unit} ({self.what}, accepted: "
+                               f"{self.interval()}{why}), got {v:g}")
+        return v
+
+    def warning(self, name: str, value: float) -> str | None:
+        """A warning text when ``value`` is accepted but above ``warn_above``."""
+        if self.warn_above is not None and value > self.warn_above:
+            return (f"{name} {value:g} {self.unit} is above {self.warn_above:g} {self.unit}: "
+                    f"{self.why or 'unusual'}").replace("  ", " ")
+        return None
+
+
+# Every accepted input range, by the option's name without dashes (config keys use the same).
+BOUNDS: dict[str, Bound] = {
+    "z0": Bound("freeboard Z0", 0.0, 100.0, "m", warn_above=ICEBERG_MAX_M,
+                why="thicker than any melange measured (freeboards above 30 m are icebergs)"),
+    "h0": Bound("thickness H0", 0.0, 1000.0, "m", warn_above=300.0,
+                why="thicker than any melange measured"),
+    "rho_i": Bound("ice density", 800.0, 1000.0, "kg/m3",
+                   why="ice must also stay below sea-water density"),
+    "rho_w": Bound("sea-water density", 1000.0, 1100.0, "kg/m3"),
+    "phi0": Bound("packing density", 0.0, 1.0, low_open=True),
+    "z0_error": Bound("Z0 error", 0.0, 10.0, "m"),
+    "dx": Bound("distance bin width", 1.0, 1000.0, "m"),
+    "dz": Bound("elevation bin width", 0.01, 5.0, "m"),
+    "iceberg_max": Bound("iceberg cut-off", 1.0, 100.0, "m"),
+    "z0_within": Bound("Z0 window", 1.0, 20_000.0, "m"),
+    "tide": Bound("tide", -10.0, 10.0, "m"),
+    "geoid": Bound("geoid height", -120.0, 120.0, "m"),
+    "window_days": Bound("classification window", 1.0, 3650.0, "days"),
+    "tolerance_m": Bound("position tolerance", 0.0, 10_000.0, "m"),
+}
+DEGREE_LIKE_M = 360.0  # |x| and |y| both below this: degrees given where EPSG:3413 m are expected
+
+
+def check_bound(key: str, name: str, value) -> float:
+    """``BOUNDS[key].check(name, value)``, logging a warning above the bound's ``warn_above``."""
+    import logging
+
+    bound = BOUNDS[key]
+    v = bound.check(name, value)
+    note = bound.warning(name, v)
+    if note:
+        logging.getLogger("melange_cli").warning("%s", note)
+    return v
+
+
+def check_pipeline_point(x: float, y: float, name: str = "point") -> tuple[float, float]:
+    """An (x, y) EPSG:3413 point (m), refused when not finite, in degrees or outside the CRS.
+
+    The area of use of EPSG:3413 (north of 60°N) is checked after transforming to lon/lat.
+    """
+    from pyproj import CRS, Transformer
+
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise MelangeError(f"{name} must be finite EPSG:3413 metres, got {x:g},{y:g}")
+    if abs(x) <= DEGREE_LIKE_M and abs(y) <= DEGREE_LIKE_M:
+        raise MelangeError(f"{name} {x:g},{y:g} looks like degrees (lon/lat or lat/lon); give "
+                           "EPSG:3413 metres X,Y")
+    aou = CRS.from_epsg(3413).area_of_use
+    lon, lat = Transformer.from_crs("EPSG:3413", "EPSG:4326", always_xy=True).transform(x, y)
+    if not (math.isfinite(lat) and aou.south <= lat <= aou.north):
+        raise MelangeError(f"{name} {x:g},{y:g} is outside the area of use of EPSG:3413 "
+                           f"(north of {aou.south:g}°N); give EPSG:3413 metres X,Y")
+    return float(x), float(y)
+
+
 def check_finite(name: str, value: float, *, positive: bool = False) -> float:
     """Return ``value`` as float, raising MelangeError if it is NaN/Inf (or not > 0)."""
     value = float(value)
@@ -89,89 +197,186 @@ class TerminusConfig:
 _TOP = {"id", "name", "region", "fjord", "seaward", "rock", "mosaic", "terminus", "geoid",
         "geoid_height", "tide", "tide_height", "terminus_where", "positions", "positions_lines",
         "flowline", "strips", "register", "profile", "physics", "classify"}
+# Section keys: ("bound", BOUNDS key) | ("int", minimum) | ("choice", options) | ("range", BOUNDS key)
 _SECTIONS = {
-    "register": {"stat": str, "min_samples": int},
-    "profile": {"dx": float, "dz": float, "iceberg_max": float, "z0_within": float,
-                "z0_stat": str, "min_count": int},
-    "physics": {"rho_i": float, "rho_i_range": list, "rho_w": float, "rho_w_range": list,
-                "phi0": float, "phi0_range": list, "z0_error": float, "method": str},
-    "classify": {"window_days": float, "tolerance_m": "nonneg", "min_samples": int,
-                 "rule": str},
+    "register": {"stat": ("choice", ("mean", "median")), "min_samples": ("int", 1)},
+    "profile": {"dx": ("bound", "dx"), "dz": ("bound", "dz"),
+                "iceberg_max": ("bound", "iceberg_max"), "z0_within": ("bound", "z0_within"),
+                "z0_stat": ("choice", ("max", "mean")), "min_count": ("int", 1)},
+    "physics": {"rho_i": ("bound", "rho_i"), "rho_i_range": ("range", "rho_i"),
+                "rho_w": ("bound", "rho_w"), "rho_w_range": ("range", "rho_w"),
+                "phi0": ("bound", "phi0"), "phi0_range": ("range", "phi0"),
+                "z0_error": ("bound", "z0_error"),
+                "method": ("choice", ("interval", "montecarlo"))},
+    "classify": {"window_days": ("bound", "window_days"), "tolerance_m": ("bound", "tolerance_m"),
+                 "min_samples": ("int", 2), "rule": ("choice", ("monotonic", "net"))},
 }
-_PATHS = ("fjord", "rock", "terminus", "geoid", "tide", "positions", "positions_lines", "flowline",
-          "strips")
+_FILES = ("fjord", "rock", "terminus", "geoid", "tide", "positions", "positions_lines", "flowline")
+_DIRS = ("strips",)
+_STRINGS = ("id", "name", "region", "terminus_where")
+
+
+class ConfigError(MelangeError):
+    """A terminus config with problems; ``problems`` holds every (key, message) pair found."""
+
+    def __init__(self, problems: list[tuple[str, str]], path: str | None = None,
+                 checked: dict | None = None):
+        self.problems = list(problems)
+        self.checked = checked or {}  # the paths (and seaward point) that passed, for more checks
+        super().__init__("; ".join(f"{k}: {m}" for k, m in self.problems), path)
+
+    def lines(self) -> list[str]:
+        """One line per problem: ``CONFIG: KEY: message``."""
+        prefix = f"{self.path}: " if self.path else ""
+        return [f"{prefix}{k}: {m}" for k, m in self.problems]
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
 
 
 def terminus_config_from_dict(doc: dict, base_dir, source: str = "") -> TerminusConfig:
-    """Validate a parsed terminus TOML; raise one MelangeError listing every problem."""
+    """Validate a parsed terminus TOML; raise one :class:`ConfigError` listing every problem.
+
+    Every key is checked: unknown and missing keys, types, the accepted ranges of
+    :data:`BOUNDS`, choices, that each file it names is a regular file and ``strips`` a
+    directory (paths relative to ``base_dir``), and the seaward point (EPSG:3413).
+    """
     from pathlib import Path
 
-    problems: list[str] = []
+    problems: list[tuple[str, str]] = []
+
+    def bad(key: str, message: str) -> None:
+        problems.append((key, message))
+
     base = Path(base_dir)
     for key in sorted(set(doc) - _TOP):
-        problems.append(f"unknown key {key!r}")
+        bad(key, "unknown key")
     for key in ("id", "fjord", "seaward", "rock", "mosaic", "terminus"):
         if key not in doc:
-            problems.append(f"missing required key {key!r}")
+            bad(key, "missing (required)")
     if ("geoid" in doc) == ("geoid_height" in doc):
-        problems.append("give exactly one of 'geoid' (grid file) or 'geoid_height' (m)")
+        bad("geoid", "give exactly one of 'geoid' (grid file) or 'geoid_height' (m)")
     if ("tide" in doc) == ("tide_height" in doc):
-        problems.append("give exactly one of 'tide' (CSV) or 'tide_height' (m)")
+        bad("tide", "give exactly one of 'tide' (CSV) or 'tide_height' (m)")
     if "positions_lines" in doc and "flowline" not in doc:
-        problems.append("'positions_lines' needs a 'flowline' to measure positions along")
+        bad("positions_lines", "needs a 'flowline' to measure positions along")
+    for key in _STRINGS:
+        if key in doc and not (isinstance(doc[key], str) and doc[key].strip()):
+            bad(key, f"must be a non-empty string, got {doc[key]!r}")
+    where = doc.get("terminus_where")
+    if isinstance(where, str) and where.strip() and "=" not in where:
+        bad("terminus_where", f"must be FIELD=VALUE, got {where!r}")
 
-    def resolve(p):
+    def resolve(p: str) -> str:
         q = Path(p)
         return str(q if q.is_absolute() else (base / q).resolve())
 
-    paths = {}
-    for key in _PATHS:
+    def check_path(key: str, value, want_dir: bool = False) -> str | None:
+        if not isinstance(value, str) or not value.strip():
+            bad(key, f"must be a path string, got {value!r}")
+            return None
+        path = Path(resolve(value))
+        if not path.exists():
+            bad(key, f"not found: {path}")
+        elif want_dir:
+            if not path.is_dir():
+                bad(key, f"not a directory: {path}")
+        elif path.is_dir():
+            if path.suffix.lower() != ".gdb":  # an Esri FileGDB is a folder
+                bad(key, f"is a directory, not a file: {path}")
+        elif not path.is_file():
+            bad(key, f"not a regular file (a FIFO, socket or device): {path}")
+        elif path.stat().st_size == 0:
+            bad(key, f"is empty (0 bytes): {path}")
+        return str(path)
+
+    paths: dict[str, str | None] = {}
+    for key in _FILES + _DIRS:
         if key in doc:
-            if not isinstance(doc[key], str):
-                problems.append(f"{key!r} must be a path string")
-                continue
-            paths[key] = resolve(doc[key])
-            if not Path(paths[key]).exists():
-                problems.append(f"{key} file not found: {paths[key]}")
+            paths[key] = check_path(key, doc[key], want_dir=key in _DIRS)
     mosaics = doc.get("mosaic", [])
     mosaics = [mosaics] if isinstance(mosaics, str) else mosaics
-    if not isinstance(mosaics, list) or not all(isinstance(m, str) for m in mosaics):
-        problems.append("'mosaic' must be a path or a list of paths")
+    if not isinstance(mosaics, list) or (not mosaics and "mosaic" in doc):
+        bad("mosaic", "must be a path or a non-empty list of paths")
         mosaics = []
-    mosaics = [resolve(m) for m in mosaics]
-    for m in mosaics:
-        if not Path(m).exists():
-            problems.append(f"mosaic file not found: {m}")
+    mosaics = [m for m in (check_path("mosaic", m) for m in mosaics) if m is not None]
+
     seaward = doc.get("seaward")
-    if seaward is not None and not (
-        isinstance(seaward, list) and len(seaward) == 2
-        and all(isinstance(v, int | float) and math.isfinite(v) for v in seaward)
-    ):
-        problems.append("'seaward' must be [X, Y] in EPSG:3413 metres")
-        seaward = None
-    for key in ("geoid_height", "tide_height"):
-        if key in doc and not isinstance(doc[key], int | float):
-            problems.append(f"{key!r} must be a number (m)")
+    if seaward is not None:
+        if not (isinstance(seaward, list) and len(seaward) == 2 and all(map(_is_number, seaward))):
+            bad("seaward", f"must be [X, Y] in EPSG:3413 metres, got {seaward!r}")
+            seaward = None
+        else:
+            try:
+                seaward = check_pipeline_point(float(seaward[0]), float(seaward[1]), "point")
+            except MelangeError as exc:
+                bad("seaward", exc.message)
+                seaward = None
+    for key, bound in (("geoid_height", "geoid"), ("tide_height", "tide")):
+        if key in doc:
+            try:
+                if not _is_number(doc[key]):
+                    raise MelangeError(f"must be a number (m), got {doc[key]!r}")
+                BOUNDS[bound].check("", doc[key])
+            except MelangeError as exc:
+                bad(key, exc.message)
+
     for section, allowed in _SECTIONS.items():
         sec = doc.get(section, {})
         if not isinstance(sec, dict):
-            problems.append(f"[{section}] must be a table")
+            bad(section, "must be a table")
             continue
         for key, value in sec.items():
+            name = f"{section}.{key}"
             if key not in allowed:
-                problems.append(f"unknown key {key!r} in [{section}]")
-            elif allowed[key] == "nonneg" and not (isinstance(value, int | float) and value >= 0):
-                problems.append(f"[{section}] {key} must be a number >= 0, got {value!r}")
-            elif allowed[key] is float and not (isinstance(value, int | float) and value > 0):
-                problems.append(f"[{section}] {key} must be a positive number, got {value!r}")
-            elif allowed[key] is int and not (isinstance(value, int) and value > 0):
-                problems.append(f"[{section}] {key} must be a positive integer, got {value!r}")
-            elif allowed[key] is list and not (isinstance(value, list) and len(value) == 2):
-                problems.append(f"[{section}] {key} must be [LOW, HIGH], got {value!r}")
-            elif allowed[key] is str and not isinstance(value, str):
-                problems.append(f"[{section}] {key} must be a string, got {value!r}")
+                bad(name, "unknown key")
+                continue
+            kind, arg = allowed[key]
+            if kind == "choice":
+                if value not in arg:
+                    bad(name, f"must be one of {', '.join(arg)}, got {value!r}")
+            elif kind == "int":
+                if not (isinstance(value, int) and not isinstance(value, bool) and value >= arg):
+                    bad(name, f"must be an integer >= {arg}, got {value!r}")
+            elif kind == "bound":
+                if not _is_number(value):
+                    bad(name, f"must be a number, got {value!r}")
+                    continue
+                try:
+                    BOUNDS[arg].check("", value)
+                except MelangeError as exc:
+                    bad(name, exc.message)
+            elif not (isinstance(value, list) and len(value) == 2 and all(map(_is_number, value))):
+                bad(name, f"must be [LOW, HIGH], got {value!r}")
+            else:
+                try:
+                    lo, hi = (BOUNDS[arg].check(n, v) for n, v in zip(("low", "high"), value,
+                                                                       strict=True))
+                    if lo > hi:
+                        raise MelangeError(f"low {lo:g} is above high {hi:g}")
+                except MelangeError as exc:
+                    bad(name, exc.message)
+    physics = doc.get("physics", {})
+    if isinstance(physics, dict) and not any(k.startswith(("physics.rho", "physics.phi"))
+                                             for k, _ in problems):
+        ranges = {}
+        for name, default in (("rho_i", RHO_I), ("rho_w", RHO_W), ("phi0", PHI0)):
+            value = physics.get(name, default.value)
+            lo, hi = physics.get(f"{name}_range", (default.low, default.high))
+            if not lo <= value <= hi:
+                bad(f"physics.{name}", f"{value:g} lies outside its range [{lo:g}, {hi:g}]")
+            ranges[name] = (lo, hi)
+        if ranges["rho_i"][1] >= ranges["rho_w"][0]:
+            bad("physics.rho_i", f"ice density up to {ranges['rho_i'][1]:g} kg/m3 must stay below "
+                                 f"sea-water density from {ranges['rho_w'][0]:g} kg/m3 (rho_w)")
     if problems:
-        raise MelangeError("; ".join(problems), source or None)
+        checked = {k: v for k, v in paths.items() if v and not any(key == k for key, _ in problems)}
+        if "mosaic" not in {key for key, _ in problems}:
+            checked["mosaic"] = tuple(mosaics)
+        if seaward is not None:
+            checked["seaward"] = seaward
+        raise ConfigError(problems, source or None, checked)
     return TerminusConfig(
         id=str(doc["id"]), name=str(doc.get("name", doc["id"])), region=str(doc.get("region", "")),
         fjord=paths["fjord"], seaward=(float(seaward[0]), float(seaward[1])), rock=paths["rock"],
@@ -183,3 +388,56 @@ def terminus_config_from_dict(doc: dict, base_dir, source: str = "") -> Terminus
         flowline=paths.get("flowline"), register=dict(doc.get("register", {})),
         profile=dict(doc.get("profile", {})), physics=dict(doc.get("physics", {})),
         classify=dict(doc.get("classify", {})), source=source)
+
+
+def check_terminus_inputs(checked: dict) -> list[tuple[str, str]]:
+    """Read every input a terminus config names; return (key, problem) pairs, all of them.
+
+    ``checked`` maps config keys to resolved paths (``mosaic`` to a tuple of them) and
+    ``seaward`` to the point, as in :attr:`ConfigError.checked` or
+    :meth:`TerminusConfig.as_dict`. The fjord must be a valid polygon holding the seaward point,
+    line files must hold lines, rasters must open georeferenced, series must read.
+    """
+    from .io.rasters import open_raster
+    from .io.tables import read_tide_csv, read_time_series
+    from .io.vectors import read_lines, read_polygon
+
+    def read_raster(path: str, what: str) -> None:
+        with open_raster(path, what):
+            pass
+
+    readers = {
+        "fjord": lambda p: read_polygon(p),
+        "rock": lambda p: read_lines(p, "rock segments file"),
+        "terminus": lambda p: read_lines(p, "terminus file"),
+        "positions_lines": lambda p: read_lines(p, "terminus lines file"),
+        "flowline": lambda p: read_lines(p, "flowline file"),
+        "geoid": lambda p: read_raster(p, "geoid grid"),
+        "tide": read_tide_csv,
+        "positions": lambda p: read_time_series(p, "position_m", "terminus-position"),
+    }
+    problems: list[tuple[str, str]] = []
+    fjord = None
+    for key, read in readers.items():
+        if not checked.get(key):
+            continue
+        try:
+            result = read(checked[key])
+        except MelangeError as exc:
+            problems.append((key, str(exc)))
+            continue
+        if key == "fjord":
+            fjord = result
+    for path in checked.get("mosaic") or ():
+        try:
+            read_raster(path, "mosaic")
+        except MelangeError as exc:
+            problems.append(("mosaic", str(exc)))
+    seaward = checked.get("seaward")
+    if fjord is not None and seaward is not None:
+        import shapely
+
+        if not fjord.contains(shapely.Point(*seaward)):
+            problems.append(("seaward", f"point {seaward[0]:g},{seaward[1]:g} lies outside the "
+                                        f"fjord polygon {checked['fjord']}"))
+    return problems

@@ -4,20 +4,56 @@ from __future__ import annotations
 
 import click
 
-from .config import PHI0, RHO_I, RHO_W, Z0_ERROR_M, Ranged
+from .config import BOUNDS, PHI0, RHO_I, RHO_W, Z0_ERROR_M, Ranged, check_bound
 
 
 def point_callback(ctx, param, value):
-    """Click callback: ``X,Y`` (EPSG:3413 m) as a float pair, or a usage error."""
+    """Click callback: ``X,Y`` as a float pair inside EPSG:3413's area of use.
+
+    Raises MelangeError (one line naming the option, exit 1) for anything else, including
+    degrees given instead of metres.
+    """
+    from .config import check_pipeline_point
     from .errors import MelangeError
     from .io.vectors import parse_point
 
     if value is None:
         return None
+    name = param.opts[0] if param is not None else "point"
     try:
-        return parse_point(value)
+        return check_pipeline_point(*parse_point(value), name)
     except MelangeError as exc:
-        raise click.BadParameter(str(exc)) from None
+        message = exc.message if exc.message.startswith(name) else f"{name}: {exc.message}"
+        raise MelangeError(message) from None
+
+
+def bounded(key: str):
+    """Click callback checking a float option (or each of a LOW HIGH pair) against BOUNDS[key].
+
+    Out-of-range, NaN and infinite values stop with one line naming the option (exit 1); values
+    above the bound's ``warn_above`` are accepted with a warning.
+    """
+
+    def callback(ctx, param, value):
+        if value is None:
+            return None
+        name = param.opts[0]
+        if isinstance(value, tuple):
+            checked = tuple(check_bound(key, f"{name} {which}", v)
+                            for which, v in zip(("LOW", "HIGH"), value, strict=True))
+            if checked[0] > checked[1]:
+                from .errors import MelangeError
+
+                raise MelangeError(f"{name}: LOW {checked[0]:g} is above HIGH {checked[1]:g}")
+            return checked
+        return check_bound(key, name, value)
+
+    return callback
+
+
+def bound_help(key: str) -> str:
+    """``accepted: [LOW, HIGH] UNIT`` for an option's help text."""
+    return BOUNDS[key].help()
 
 
 overwrite_opt = click.option("--overwrite", is_flag=True,
@@ -26,19 +62,34 @@ json_opt = click.option("--json", "as_json", is_flag=True,
                         help="Print the result as JSON on stdout.")
 
 
+STDOUT = "-"
+
+
 def output_opt(suffix: str, required: bool = False):
-    return click.option("-o", "--output", type=click.Path(dir_okay=False), required=required,
-                        help=f"Output record ({suffix}); written atomically.")
+    """-o/--output; for text records (JSON) ``-o -`` writes the whole record to stdout instead."""
+    text = suffix == "JSON"
+
+    def refuse_stdout(ctx, param, value):
+        if value == STDOUT and not text:
+            raise click.BadParameter(f"a {suffix} output cannot go to stdout; give a file name")
+        return value
+
+    more = "; `-o -` prints it on stdout" if text else ""
+    return click.option("-o", "--output", type=click.Path(dir_okay=False, allow_dash=text), required=required,
+                        callback=refuse_stdout, help=f"Output record ({suffix}); written atomically{more}.")
 
 
 def _rho(name: str, default: Ranged, what: str):
     def deco(f):
+        key = name.replace("-", "_")
         f = click.option(f"--{name}-range", nargs=2, type=float, default=None,
-                         metavar="LOW HIGH",
+                         metavar="LOW HIGH", callback=bounded(key),
                          help=f"Plausible range of {what} (kg/m3) [default: {default.low:g} "
-                              f"{default.high:g}].")(f)
+                              f"{default.high:g}; {bound_help(key)}].")(f)
         return click.option(f"--{name}", type=float, default=None, metavar="KG_M3",
-                            help=f"{what.capitalize()} (kg/m3) [default: {default.value:g}].")(f)
+                            callback=bounded(key),
+                            help=f"{what.capitalize()} (kg/m3) [default: {default.value:g}; "
+                                 f"{bound_help(key)}; ice below sea water].")(f)
     return deco
 
 
@@ -49,15 +100,17 @@ def density_opts(f):
 
 
 z0_error_opt = click.option("--z0-error", type=float, default=None, metavar="M",
+                            callback=bounded("z0_error"),
                             help=f"Vertical accuracy of Z0 (m) [default: {Z0_ERROR_M}, "
-                                 "registered ArcticDEM, paper §3.3].")
+                                 f"registered ArcticDEM, paper §3.3; {bound_help('z0_error')}].")
 
 
 def phi0_opts(f):
     f = click.option("--phi0-range", nargs=2, type=float, default=(PHI0.low, PHI0.high),
-                     show_default=True, metavar="LOW HIGH",
-                     help="Plausible range of the packing density.")(f)
+                     show_default=True, metavar="LOW HIGH", callback=bounded("phi0"),
+                     help=f"Plausible range of the packing density ({bound_help('phi0')}).")(f)
     return click.option("--phi0", type=float, default=PHI0.value, show_default=True,
+                        callback=bounded("phi0"),
                         help="Melange packing density at the terminus, in (0, 1].")(f)
 
 

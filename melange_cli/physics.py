@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .config import PHI0, RHO_I, RHO_W, Z0_ERROR_M, G, Ranged, check_finite, check_ranged
+from .config import BOUNDS, PHI0, RHO_I, RHO_W, Z0_ERROR_M, G, Ranged, check_ranged
 from .errors import MelangeError
 
 
@@ -65,37 +65,38 @@ def make_inputs(
 ) -> Inputs:
     """Check every number and return :class:`Inputs`; raises MelangeError on nonsense.
 
-    Rejects NaN/Inf, negative Z0 or error, non-positive densities, rho_i >= rho_w anywhere in the
-    ranges (melange would not float), and phi0 outside (0, 1].
+    Rejects NaN/Inf, values outside the accepted ranges of ``config.BOUNDS`` (Z0, its error,
+    the densities and their ranges), rho_i >= rho_w anywhere in the ranges (melange would not
+    float), and phi0 outside (0, 1].
     """
-    z0 = check_finite("Z0", z0_m)
-    if z0 < 0:
-        raise MelangeError(f"Z0 must be >= 0 m (a freeboard), got {z0}")
-    err = check_finite("Z0 error", z0_error_m)
-    if err < 0:
-        raise MelangeError(f"Z0 error must be >= 0 m, got {err}")
+    z0 = BOUNDS["z0"].check("Z0", z0_m)
+    err = BOUNDS["z0_error"].check("Z0 error", z0_error_m)
+    rho_i, rho_w = _checked_densities(rho_i, rho_w)
+    for name, v in (("phi0", phi0.value), ("phi0 low", phi0.low), ("phi0 high", phi0.high)):
+        BOUNDS["phi0"].check(name, v)
+    phi0 = check_ranged("phi0", phi0)
+    return Inputs(z0, err, rho_i, rho_w, phi0)
+
+
+def _checked_densities(rho_i: Ranged, rho_w: Ranged) -> tuple[Ranged, Ranged]:
+    """Densities with ranges inside their bounds, ice below sea water over the whole ranges."""
     rho_i = check_ranged("rho_i", rho_i)
     rho_w = check_ranged("rho_w", rho_w)
-    if not 0 < phi0.value <= 1:
-        raise MelangeError(f"phi0 must lie in (0, 1], got {phi0.value}")
-    phi0 = check_ranged("phi0", phi0)
     if rho_i.high >= rho_w.low:
         raise MelangeError(
             f"ice density must stay below sea-water density: rho_i up to {rho_i.high} "
             f">= rho_w from {rho_w.low} kg/m3"
         )
-    if phi0.low <= 0 or phi0.high > 1:
-        raise MelangeError(f"phi0 must lie in (0, 1], got range [{phi0.low}, {phi0.high}]")
-    return Inputs(z0, err, rho_i, rho_w, phi0)
+    for key, r in (("rho_i", rho_i), ("rho_w", rho_w)):
+        for name, v in ((key, r.value), (f"{key} low", r.low), (f"{key} high", r.high)):
+            BOUNDS[key].check(name, v)
+    return rho_i, rho_w
 
 
 def inputs_from_h0(h0_m: float, **kwargs) -> Inputs:
     """Inputs for a given thickness: Z0 = H0 (1 - rho_i/rho_w) at the central densities."""
-    h0 = check_finite("H0", h0_m)
-    if h0 < 0:
-        raise MelangeError(f"H0 must be >= 0 m, got {h0}")
-    rho_i = kwargs.get("rho_i", RHO_I)
-    rho_w = kwargs.get("rho_w", RHO_W)
+    h0 = BOUNDS["h0"].check("H0", h0_m)
+    rho_i, rho_w = _checked_densities(kwargs.get("rho_i", RHO_I), kwargs.get("rho_w", RHO_W))
     return make_inputs(float(freeboard(h0, rho_i.value, rho_w.value)), **kwargs)
 
 

@@ -241,6 +241,7 @@ class Profile:
     z0_by_bins: dict = field(default_factory=dict)
     n_points: int = 0
     n_within: int = 0
+    z0_within_m: float = 200.0  # the Z0 window: distance from the terminus (m)
 
 
 def _mode_profile(hist: np.ndarray, z_edges: np.ndarray, min_count: int):
@@ -364,7 +365,7 @@ class ProfileAccumulator:
             var = max(self.sumsq_within / n - z0 * z0, 0.0)
             spread = float(np.sqrt(var / n))
         return Profile(x_edges, z_edges, main, prof, counts, float(z0), spread, z0_rule, z0_by,
-                       n_points, int(self.n_within))
+                       n_points, int(self.n_within), self.z0_within_m)
 
 
 def compute_profile(

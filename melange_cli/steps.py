@@ -6,6 +6,7 @@ before any work, writes atomically, and raises MelangeError for bad input.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import asdict
 from datetime import UTC, datetime
 from pathlib import Path
@@ -18,6 +19,8 @@ from .errors import MelangeError
 from .io import records
 from .io.rasters import Grid, open_raster, open_strip, raster_bounds, read_window
 from .io.strips import parse_strip_name
+
+log = logging.getLogger(__name__)
 
 PIPELINE_CRS = "EPSG:3413"
 GEOID_STEP_M = 250.0  # the geoid is smooth: evaluate it on a coarse grid, interpolate to pixels
@@ -107,10 +110,11 @@ def _overlaps(a, b) -> bool:
     return not (a[2] < b[0] or a[0] > b[2] or a[3] < b[1] or a[1] > b[3])
 
 
-def sample_raster(src, x: np.ndarray, y: np.ndarray, crs: str = PIPELINE_CRS) -> np.ndarray:
-    """Bilinear samples of ``src`` at points (x, y) given in ``crs``; NaN where not covered."""
+def sample_raster(src, x: np.ndarray, y: np.ndarray, crs: str = PIPELINE_CRS,
+                  band: int = 1) -> np.ndarray:
+    """Bilinear samples of ``src``'s ``band`` at points (x, y) in ``crs``; NaN where not covered."""
     sx, sy = _to_crs(x, y, crs, src.crs.to_string())
-    grid = read_window(src, (sx.min(), sy.min(), sx.max(), sy.max()), margin_px=2)
+    grid = read_window(src, (sx.min(), sy.min(), sx.max(), sy.max()), band=band, margin_px=2)
     if grid is None:
         return np.full(np.shape(x), np.nan)
     return grid.bilinear(sx, sy)
@@ -156,23 +160,28 @@ def geoid_on_block(geo: Grid, block: Grid) -> np.ndarray:
 
 
 class _BlockWriter:
-    """Writes a corrected DEM over the region's window block by block, atomically."""
+    """Writes a corrected DEM over the region's window, block by block, as a Cloud-Optimized GeoTIFF.
 
-    def __init__(self, path: str, src, region, overwrite: bool):
+    Blocks go to ``scratch``, a tiled GeoTIFF; :meth:`close` copies it to ``path`` with GDAL's
+    COG driver (512 px tiles, DEFLATE with the floating-point predictor, overviews averaged
+    over valid pixels down to one tile). Both paths are temporaries of the command's
+    OutputSet, which renames ``path`` into place and removes the rest.
+    """
+
+    def __init__(self, path: str, scratch: str, src, region):
         import rasterio
 
         from .io.rasters import _bounds_in_src, _window
 
-        records.check_output(path, overwrite)
         b, margin = _bounds_in_src(src, region.bounds, PIPELINE_CRS)
         row0, row1, col0, col1 = _window(src, b, margin)
         t = src.transform
-        self.path, self.overwrite = Path(path), overwrite
-        self.tmp = self.path.with_name(f".{self.path.name}.partial")
+        self.path, self.scratch = path, scratch
         self.x0, self.y0, self.res = t.c + col0 * t.a, t.f + row0 * t.e, abs(t.a)
         self.dst = rasterio.open(
-            self.tmp, "w", driver="GTiff", width=col1 - col0, height=row1 - row0, count=1,
-            dtype="float32", crs=src.crs, nodata=-9999.0, compress="deflate", tiled=True,
+            scratch, "w", driver="GTiff", width=col1 - col0, height=row1 - row0, count=1,
+            dtype="float32", crs=src.crs, nodata=-9999.0, compress="deflate", zlevel=1,
+            tiled=True, blockxsize=512, blockysize=512, bigtiff="if_safer",
             transform=rasterio.transform.from_origin(self.x0, self.y0, self.res, self.res))
 
     def write(self, block: Grid, values: np.ndarray) -> None:
@@ -184,17 +193,16 @@ class _BlockWriter:
         self.dst.write(data, 1, window=Window(col, row, data.shape[1], data.shape[0]))
 
     def close(self, tags: dict) -> None:
-        import os
+        from rasterio.shutil import copy
 
         self.dst.update_tags(**tags)
         self.dst.close()
-        records.check_output(self.path, self.overwrite)
-        os.replace(self.tmp, self.path)
+        copy(self.scratch, self.path, driver="COG", compress="DEFLATE", predictor="YES",
+             blocksize=512, overview_resampling="AVERAGE", bigtiff="IF_SAFER")
 
     def abort(self) -> None:
         if not self.dst.closed:
             self.dst.close()
-        self.tmp.unlink(missing_ok=True)
 
 
 # --------------------------------------------------------------------------- geoid
@@ -258,16 +266,25 @@ def run_register(
     write_dem: str | None = None,
     overwrite: bool = False,
     min_samples: int = 30,
+    band: int | str | None = None,
 ) -> dict:
-    """Register a strip to a mosaic on rock segments, add geoid and tide, check sea level."""
+    """Register a strip to a mosaic on rock segments, add geoid and tide, check sea level.
+
+    ``band`` picks the band of a multi-band strip (a number, or a description such as "mean"
+    for a gridded TLS DEM with min/max/mean bands) for every read of it; a single-band strip
+    needs none. The record carries ``strip_checksum`` (:func:`io.rasters.file_checksum`), which
+    :func:`run_profile` compares with its SOURCE.
+    """
+    from .io.rasters import band_index, check_input_file, file_checksum
     from .io.tables import read_tide_csv
     from .io.vectors import read_lines, read_polygon
     from .register import SeaLevelHistogram, estimate_offset, sample_points, tide_at
 
     require_files(strip=strip, mosaic=mosaic, rock_segments=rock, fjord=fjord, geoid=geoid,
                   tide=tide)
-    records.check_output(output, overwrite)
-    records.check_output(write_dem, overwrite)
+    check_input_file(strip, "strip")
+    outputs = records.OutputSet({"-o": output, "--write-dem": write_dem},
+                                (strip, mosaic, rock, fjord, geoid, tide), overwrite)
     if (geoid is None) == (geoid_height is None):
         raise MelangeError("give exactly one of --geoid GRID or --geoid-height M")
     if (tide is None) == (tide_height is None):
@@ -277,6 +294,7 @@ def run_register(
     seg_ids = [str(f.properties.get("id") or f.properties.get("name") or f"segment{i + 1}")
                for i, f in enumerate(segs)]
     with open_strip(strip, "strip") as s_src, open_raster(mosaic, "mosaic") as m_src:
+        b = band_index(s_src, band, strip)
         when, time_source = acquisition_time(strip, time)
         # Tide before any pixel: a series that misses the time fails fast.
         if tide is not None:
@@ -302,76 +320,94 @@ def run_register(
         zm = np.full(x.size, np.nan)
         for i in range(len(lines)):  # one small window per segment, never the whole file
             on = idx == i
-            zs[on] = sample_raster(s_src, x[on], y[on])
+            zs[on] = sample_raster(s_src, x[on], y[on], band=b)
             zm[on] = sample_raster(m_src, x[on], y[on])
         try:
             off = estimate_offset(zs, zm, idx, seg_ids, stat=stat, min_samples=min_samples)
         except MelangeError as exc:
             raise MelangeError(exc.message, strip) from None
+        log.info("register: offset mosaic - strip = %.3f m (%s of %d samples on %d rock segments, "
+                 "std %.2f m)", off.offset_m, stat, off.n_samples, len(off.segments), off.offset_std_m)
+        log.info("register: tide %.3f m at %s (%s)", tide_m, _iso(when), tide_source)
 
         geo, geoid_source = geoid_grid(fjord_poly.bounds, geoid, geoid_height)
+        if geoid is not None:
+            from .config import BOUNDS
+
+            lo, hi = float(np.min(geo.values)), float(np.max(geo.values))
+            if lo < BOUNDS["geoid"].low or hi > BOUNDS["geoid"].high:
+                raise MelangeError(f"geoid heights {lo:g}..{hi:g} m over the fjord are outside "
+                                   f"{BOUNDS['geoid'].interval()} (not metres, or not a geoid?)",
+                                   geoid)
         hist = SeaLevelHistogram()
         n_sum, n_min, n_max, n_pix = 0.0, np.inf, -np.inf, 0
-        dem_out = _BlockWriter(write_dem, s_src, fjord_poly, overwrite) if write_dem else None
-        try:
-            for block, rows, cols, z, _, _ in iter_region_pixels(s_src, fjord_poly):
-                n_block = geoid_on_block(geo, block)
-                corrected = block.values + off.offset_m - n_block - tide_m
+        with outputs as tmp:
+            dem_out = (_BlockWriter(tmp["--write-dem"], outputs.scratch("--write-dem", ".tif"),
+                                    s_src, fjord_poly) if write_dem else None)
+            try:
+                for block, rows, cols, z, _, _ in iter_region_pixels(s_src, fjord_poly, band=b):
+                    n_block = geoid_on_block(geo, block)
+                    corrected = block.values + off.offset_m - n_block - tide_m
+                    if dem_out:
+                        dem_out.write(block, corrected)
+                    n = n_block[rows, cols]
+                    hist.add(corrected[rows, cols])
+                    if z.size:
+                        n_sum += float(n.sum())
+                        n_min, n_max = min(n_min, float(n.min())), max(n_max, float(n.max()))
+                        n_pix += z.size
+                if n_pix == 0:
+                    raise MelangeError("strip has no valid pixels inside the fjord (all nodata)",
+                                       strip)
+                check = hist.check()
+                log.info("register: %d fjord pixels corrected (geoid %.2f..%.2f m); sea-level peak "
+                         "%.2f m (%s)", n_pix, n_min, n_max, check.peak_m, "ok" if check.ok else "flagged")
                 if dem_out:
-                    dem_out.write(block, corrected)
-                n = n_block[rows, cols]
-                hist.add(corrected[rows, cols])
-                if z.size:
-                    n_sum += float(n.sum())
-                    n_min, n_max = min(n_min, float(n.min())), max(n_max, float(n.max()))
-                    n_pix += z.size
-            if n_pix == 0:
-                raise MelangeError("strip has no valid pixels inside the fjord (all nodata)", strip)
-            check = hist.check()
-            if dem_out:
-                dem_out.close(tags={
-                    "ACQUISITION_TIME": _iso(when), "UNITS": "m",
-                    "VERTICAL_DATUM": "sea level at acquisition (strip + offset - geoid - tide)",
-                    "SOURCE": f"melange register {Path(strip).name}"})
-        finally:
-            if dem_out:
-                dem_out.abort()
+                    dem_out.close(tags={
+                        "ACQUISITION_TIME": _iso(when), "UNITS": "m",
+                        "VERTICAL_DATUM": "sea level at acquisition (strip + offset - geoid - tide)",
+                        "SOURCE": f"melange register {Path(strip).name}"})
+            finally:
+                if dem_out:
+                    dem_out.abort()
 
-    name = parse_strip_name(strip)
-    status = "ok" if check.ok else "flagged"
-    rec = {
-        "strip": str(strip),
-        "strip_id": name.strip_id if name else Path(strip).stem,
-        "bitmask": s_src.bitmask,
-        "sensor": name.sensor if name else None,
-        "registered": True,
-        **{k: v for k, v in off.as_dict().items() if k != "segments"},
-        "segments": [asdict(s) for s in off.segments],
-        "geoid_m": n_sum / n_pix,
-        "geoid_min_m": n_min,
-        "geoid_max_m": n_max,
-        "geoid_source": geoid_source,
-        "tide_m": tide_m,
-        "tide_source": tide_source,
-        "acquisition_time": _iso(when),
-        "time_source": time_source,
-        "sea_level_peak_m": check.peak_m,
-        "sea_level_bin_m": check.bin_m,
-        "sea_level_ok": check.ok,
-        "status": status,
-        "reason": None if check.ok else (
-            f"most common corrected fjord elevation {check.peak_m:.2f} m is below sea level"),
-        "n_fjord_pixels": n_pix,
-        "geoid_grid": grid_to_record(geo),
-        "corrected_dem": str(write_dem) if write_dem else None,
-        "provenance": records.provenance(
-            {"strip": strip, "mosaic": mosaic, "rock": rock, "fjord": fjord, "geoid": geoid,
-             "tide": tide},
-            {"stat": stat, "geoid_height": geoid_height, "tide_height": tide_height,
-             "min_samples": min_samples}),
-    }
-    if output:
-        records.write_json(output, rec, overwrite)
+            name = parse_strip_name(strip)
+            status = "ok" if check.ok else "flagged"
+            rec = {
+                "strip": str(strip),
+                "strip_id": name.strip_id if name else Path(strip).stem,
+                "strip_checksum": file_checksum(strip),
+                "band": b,
+                "bitmask": s_src.bitmask,
+                "sensor": name.sensor if name else None,
+                "registered": True,
+                **{k: v for k, v in off.as_dict().items() if k != "segments"},
+                "segments": [asdict(s) for s in off.segments],
+                "geoid_m": n_sum / n_pix,
+                "geoid_min_m": n_min,
+                "geoid_max_m": n_max,
+                "geoid_source": geoid_source,
+                "tide_m": tide_m,
+                "tide_source": tide_source,
+                "acquisition_time": _iso(when),
+                "time_source": time_source,
+                "sea_level_peak_m": check.peak_m,
+                "sea_level_bin_m": check.bin_m,
+                "sea_level_ok": check.ok,
+                "status": status,
+                "reason": None if check.ok else (
+                    f"most common corrected fjord elevation {check.peak_m:.2f} m is below sea level"),
+                "n_fjord_pixels": n_pix,
+                "geoid_grid": grid_to_record(geo),
+                "corrected_dem": str(write_dem) if write_dem else None,
+                "provenance": records.provenance(
+                    {"strip": strip, "mosaic": mosaic, "rock": rock, "fjord": fjord,
+                     "geoid": geoid, "tide": tide},
+                    {"stat": stat, "geoid_height": geoid_height, "tide_height": tide_height,
+                     "min_samples": min_samples, "band": band}),
+            }
+            if output:
+                records.write_json(tmp["-o"], rec, atomic=False)
     return rec
 
 
@@ -401,6 +437,8 @@ def run_profile(
     ``band`` picks the band of a multi-band raster (a number, or a description such as "mean"
     for a gridded TLS DEM with min/max/mean bands).
     """
+    from .config import BOUNDS
+    from .io.rasters import check_input_file
     from .io.vectors import read_lines, read_polygon
     from .profile import (
         Bins,
@@ -413,17 +451,17 @@ def run_profile(
     )
 
     require_files(source=source, terminus=terminus, fjord=fjord, registration=registration)
-    records.check_output(output, overwrite)
-    records.check_output(plot, overwrite)
-    for name, v in (("--dx", dx), ("--dz", dz), ("--z0-within", z0_within),
-                    ("--iceberg-max", iceberg_max)):
-        if not np.isfinite(v) or v <= 0:
-            raise MelangeError(f"{name} must be a positive number, got {v}")
+    check_input_file(source, "source raster")  # before any open: a FIFO would block the reader
+    profile_outputs(output, plot, (source, registration, terminus, fjord), overwrite)
+    for key, v in (("dx", dx), ("dz", dz), ("z0_within", z0_within),
+                   ("iceberg_max", iceberg_max)):
+        BOUNDS[key].check(f"--{key.replace('_', '-')}", v)
 
     reg = None
     if registration:
         reg = records.read_json(registration, ("offset_m", "tide_m", "geoid_grid",
                                                "acquisition_time"), "registration record")
+        check_registration_strip(reg, registration, source)
         when = parse_time(reg["acquisition_time"], registration)
         time_source = f"registration record ({reg.get('time_source', '')})"
     else:
@@ -441,6 +479,8 @@ def run_profile(
         region, inside = seaward_region(fjord_poly, chosen.geometry, seaward)
     except MelangeError as exc:
         raise MelangeError(exc.message, terminus) from None
+    log.info("profile: terminus line by %s %s; seaward region %.2f km2", rule, chosen.properties,
+             region.area / 1e6)
 
     segs = segments_of(inside)
     geo = grid_from_record(reg["geoid_grid"]) if reg is not None else None
@@ -469,6 +509,9 @@ def run_profile(
         prof = acc.finish(z0_stat, min_count)
     except MelangeError as exc:
         raise MelangeError(exc.message, exc.path or source) from None
+    log.info("profile: %d valid pixels seaward, %d binned (%g m x %g m), %d in the Z0 window; "
+             "Z0 = %.2f +- %.2f m (%s within %g m)", n_valid, prof.n_points, dx, dz, prof.n_within,
+             prof.z0_m, prof.z0_spread_m, z0_stat, z0_within)
 
     rec = {
         "z0_m": prof.z0_m,
@@ -498,39 +541,122 @@ def run_profile(
     return rec
 
 
+def check_registration_strip(reg: dict, registration: str, source: str) -> None:
+    """Refuse a registration record made for another strip than ``source``.
+
+    The record's ``strip_checksum`` (written by :func:`run_register`) must equal SOURCE's
+    :func:`io.rasters.file_checksum`. A record without one (older, or not from a raster) is
+    accepted with a warning, as it cannot be checked.
+    """
+    import logging
+
+    from .io.rasters import file_checksum
+
+    recorded = reg.get("strip_checksum")
+    if recorded is None:
+        logging.getLogger(__name__).warning(
+            "%s: registration record has no strip_checksum (written by an older version?); "
+            "cannot check that it belongs to %s", registration, source)
+        return
+    actual = file_checksum(source)
+    if actual != recorded:
+        raise MelangeError(
+            f"registration record is of strip {reg.get('strip', '?')} ({recorded}), not of "
+            f"SOURCE {source} ({actual})", registration)
+
+
+def profile_outputs(output: str | None, plot: str | None, inputs, overwrite: bool = False):
+    """The profile step's outputs (netCDF ``-o``, figure ``--plot``) checked before any work: an
+    OutputSet for :func:`write_profile_outputs`; a figure format matplotlib lacks is refused."""
+    if plot:
+        from .io.figures import figure_format
+
+        figure_format(plot, "--plot")
+    return records.OutputSet({"-o": output, "--plot": plot}, inputs, overwrite)
+
+
+# CF standard names (CF table v80+). The elevations are heights above the sea surface at the
+# acquisition time (strip + offset - geoid N - tide). CF has no name for a height above the
+# instantaneous sea surface; height_above_mean_sea_level is the nearest one and differs from
+# it by the tide at acquisition (the registration's tide_m, recorded in `comment`).
+# surface_altitude (above the geoid, no tide) would differ more; sea_ice_freeboard excludes
+# icebergs, which melange holds. Distances from the terminus have no standard name.
+ELEVATION_STANDARD_NAME = "height_above_mean_sea_level"
+_ELEVATION_COMMENT = ("height above the sea surface at acquisition: strip + offset - geoid - tide "
+                      "(the registration's tide_m); it differs from height above mean sea level "
+                      "by that tide")
+
+
+def _bounds(edges: np.ndarray) -> np.ndarray:
+    """(n, 2) cell bounds from n + 1 edges."""
+    return np.column_stack([edges[:-1], edges[1:]])
+
+
 def write_profile_outputs(prof, rec: dict, output: str | None, plot: str | None, source: str,
                           overwrite: bool = False) -> None:
-    """The profile record as netCDF (CF attributes) and, if asked, its density-map figure."""
+    """The profile record as netCDF (CF-1.8) and, if asked, its density-map figure, both or none.
+
+    The netCDF holds ``density``, ``mode_profile`` and ``count`` on the bin centres
+    ``distance`` and ``elevation`` (with ``distance_bounds``, ``elevation_bounds``), Z0 as
+    the scalar ``z0`` (m) with its ``z0_spread`` (m), the record's scalar keys as global
+    attributes, and ``history`` (UTC time: command line). Elevations carry the CF standard name
+    ``height_above_mean_sea_level`` (see ELEVATION_STANDARD_NAME for why, and the tide caveat).
+    """
     import json
 
-    if output:
-        xc = 0.5 * (prof.distance_edges[:-1] + prof.distance_edges[1:])
-        zc = 0.5 * (prof.elevation_edges[:-1] + prof.elevation_edges[1:])
-        flat = {k: (int(v) if isinstance(v, bool) else v) for k, v in rec.items()
-                if isinstance(v, int | float | str) and v is not None}
-        flat.update(z0_by_bins=json.dumps(prof.z0_by_bins),
-                    terminus_properties=json.dumps(rec["terminus_properties"], default=str),
-                    provenance=json.dumps(rec["provenance"]), Conventions="CF-1.8",
-                    title="melange elevation profile")
-        records.write_netcdf_arrays(
-            output,
-            coords={"distance": (xc, {"long_name": "distance from terminus", "units": "m"}),
-                    "elevation": (zc, {"long_name": "elevation above sea level", "units": "m"})},
-            variables={
-                "density": (("distance", "elevation"), prof.density.astype(np.int32),
-                            {"long_name": "number of pixels per distance and elevation bin",
-                             "units": "1"}),
-                "mode_profile": (("distance",), prof.mode_profile,
-                                 {"long_name": "most common elevation in each distance bin, Z(x)",
-                                  "units": "m"}),
-                "count": (("distance",), prof.counts.astype(np.int64),
-                          {"long_name": "number of pixels per distance bin", "units": "1"}),
-            },
-            attrs=flat, overwrite=overwrite)
-    if plot:
-        from .io.figures import plot_profile
+    prov = rec["provenance"]
+    outputs = profile_outputs(output, plot, [v for v in prov.get("inputs", {}).values() if v],
+                              overwrite)
+    with outputs as tmp:
+        if output:
+            xe, ze = prof.distance_edges, prof.elevation_edges
+            flat = {k: (int(v) if isinstance(v, bool) else v) for k, v in rec.items()
+                    if isinstance(v, int | float | str) and v is not None}
+            flat.update(z0_by_bins=json.dumps(prof.z0_by_bins),
+                        terminus_properties=json.dumps(rec["terminus_properties"], default=str),
+                        provenance=json.dumps(prov), Conventions="CF-1.8",
+                        title="melange elevation profile",
+                        history=f"{prov['created']}: {prov['command']}")
+            height = {"standard_name": ELEVATION_STANDARD_NAME, "units": "m",
+                      "comment": _ELEVATION_COMMENT}
+            records.write_netcdf_arrays(
+                tmp["-o"],
+                coords={
+                    "distance": (0.5 * (xe[:-1] + xe[1:]),
+                                 {"long_name": "distance from the terminus (bin centre)",
+                                  "units": "m", "bounds": "distance_bounds"}),
+                    "elevation": (0.5 * (ze[:-1] + ze[1:]),
+                                  {"long_name": "elevation above sea level (bin centre)",
+                                   "units": "m", "positive": "up", "bounds": "elevation_bounds",
+                                   "standard_name": ELEVATION_STANDARD_NAME,
+                                   "comment": _ELEVATION_COMMENT}),
+                },
+                variables={
+                    "distance_bounds": (("distance", "bnds"), _bounds(xe), {}),
+                    "elevation_bounds": (("elevation", "bnds"), _bounds(ze), {}),
+                    "density": (("distance", "elevation"), prof.density.astype(np.int32),
+                                {"long_name": "number of pixels per distance and elevation bin",
+                                 "units": "1"}),
+                    "mode_profile": (("distance",), prof.mode_profile,
+                                     {**height, "long_name": "most common elevation in each "
+                                                             "distance bin, Z(x)"}),
+                    "count": (("distance",), prof.counts.astype(np.int64),
+                              {"long_name": "number of pixels per distance bin", "units": "1"}),
+                    "z0": ((), np.float64(prof.z0_m),
+                           {**height, "long_name": "melange freeboard at the terminus, Z0",
+                            "ancillary_variables": "z0_spread", "z0_rule": rec["z0_rule"],
+                            "z0_within_m": rec["z0_within_m"]}),
+                    "z0_spread": ((), np.float64(prof.z0_spread_m),
+                                  {"long_name": "spread of Z0: standard deviation over nine bin "
+                                                "choices (rule max) or standard error of the "
+                                                "mean (rule mean)", "units": "m"}),
+                },
+                attrs=flat, atomic=False)
+        if plot:
+            from .io.figures import figure_format, plot_profile
 
-        plot_profile(prof, plot, title=Path(source).name, overwrite=overwrite)
+            plot_profile(prof, tmp["--plot"], title=Path(source).name, atomic=False,
+                         fmt=figure_format(plot))
 
 
 # --------------------------------------------------------------------------- thickness & force
@@ -544,7 +670,7 @@ def run_thickness(
     overwrite: bool = False,
 ) -> dict:
     """H0 = Z0 / (1 − ρi/ρw) with worst-case bounds (docs/design.md)."""
-    records.check_output(output, overwrite)
+    outputs = records.OutputSet({"-o": output}, (profile,), overwrite)
     if (profile is None) == (z0 is None):
         raise MelangeError("give exactly one of PROFILE.nc or --z0 M")
     source = "option --z0"
@@ -562,8 +688,9 @@ def run_thickness(
         "provenance": records.provenance({"profile": profile},
                                          {"z0": z0, "z0_error": z0_error}),
     }
-    if output:
-        records.write_json(output, rec, overwrite)
+    with outputs as tmp:
+        if output:
+            records.write_json(tmp["-o"], rec, atomic=False)
     return rec
 
 
@@ -581,7 +708,7 @@ def run_force(
     overwrite: bool = False,
 ) -> dict:
     """F/W = ½ ρi (1 − ρi/ρw) g φ0 H0² with bounds correlated with the thickness step's."""
-    records.check_output(output, overwrite)
+    outputs = records.OutputSet({"-o": output}, (thickness,), overwrite)
     if sum(v is not None for v in (thickness, h0, z0)) != 1:
         raise MelangeError("give exactly one of THICK.json, --h0 M or --z0 M")
     source = "option --h0" if h0 is not None else "option --z0"
@@ -613,30 +740,49 @@ def run_force(
     if method == "montecarlo":
         out["percentiles"] = [2.5, 97.5]
         out["seed"] = seed
-    if output:
-        records.write_json(output, out, overwrite)
+    with outputs as tmp:
+        if output:
+            records.write_json(tmp["-o"], out, atomic=False)
     return out
 
 
 def run_summarize(catalogs, output: str, plot: str | None = None, overwrite: bool = False):
-    """Concatenate catalog CSVs, write the by-state summary (and Fig. 7b)."""
+    """Concatenate catalog CSVs, write the by-state summary (and Fig. 7b).
+
+    Each strip counts once: a catalog given twice (the same file by any path) is read once, and
+    a strip's row repeated for the same terminus across catalogs is kept from the first; both
+    are logged as warnings.
+    """
+    import logging
+
     import pandas as pd
 
     from .catalog import read_catalog
-    from .summary import summarize
+    from .summary import drop_repeated_strips, summarize
 
+    log = logging.getLogger("melange_cli")
     records.check_output(output, overwrite)
     records.check_output(plot, overwrite)
-    frames = []
+    frames, seen = [], {}
     for c in catalogs:
-        rows = read_catalog(c) if Path(c).exists() else None
-        if rows is None:
+        p = Path(c)
+        if not p.exists():
             raise MelangeError("catalog file not found", c)
-        frames.append(pd.DataFrame(rows))
+        st = p.stat()
+        same = (st.st_dev, st.st_ino)
+        if same in seen:
+            log.warning("%s: the same catalog as %s; counted once", c, seen[same])
+            continue
+        seen[same] = c
+        frames.append(pd.DataFrame(read_catalog(c)))
     df = pd.concat(frames, ignore_index=True)
     missing = {"terminus_id", "state", "z0_m", "h0_m", "fw_n_per_m"} - set(df.columns)
     if missing:
         raise MelangeError(f"catalogs lack column(s) {', '.join(sorted(missing))}")
+    df, repeated = drop_repeated_strips(df)
+    if repeated:
+        log.warning("%d row(s) repeat a strip of the same terminus from an earlier catalog; "
+                    "each strip counted once", repeated)
     out = summarize(df)
     with records.atomic_path(output, overwrite) as tmp:
         out.to_csv(tmp, index=False)

@@ -950,7 +950,8 @@ def _timeseries_row(scan: Path, tmp: Path, correct: bool, terminus, fjord, seawa
                 reg = run_register(str(scan), kw["mosaic"], kw["rock"], fjord, reg_path,
                                    geoid=kw["geoid"], geoid_height=kw["geoid_height"],
                                    tide=kw["tide"], tide_height=kw["tide_height"],
-                                   stat=kw["stat"], min_samples=kw["min_samples"], overwrite=True)
+                                   stat=kw["stat"], min_samples=kw["min_samples"], overwrite=True,
+                                   band=kw["band"])
             prof = _profile_raster(str(scan), terminus, fjord, seaward, None, reg_path, kw["band"],
                                    **prof_kw)
         elif correct and kw["mosaic"] is None:  # offset 0: register and profile in one pass

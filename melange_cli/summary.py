@@ -51,6 +51,17 @@ def _group_row(g, terminus_id, name, region, state) -> dict:
     return row
 
 
+def drop_repeated_strips(df):
+    """``df`` with each strip once per terminus (the first row kept), and the number dropped.
+
+    A strip is its path (``strip``; ``strip_id`` when there is no path column); rows without
+    one are all kept.
+    """
+    key = ["terminus_id", "strip" if "strip" in df.columns else "strip_id"]
+    repeated = df.duplicated(subset=key, keep="first") & df[key].notna().all(axis=1)
+    return df[~repeated].reset_index(drop=True), int(repeated.sum())
+
+
 def summarize(df):
     """Per-terminus and all-termini rows (pandas DataFrame with SUMMARY_COLUMNS)."""
     import pandas as pd

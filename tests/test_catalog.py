@@ -1,8 +1,10 @@
 """Batch catalogs: failure isolation, early skipping, resume, identical results in parallel and on
 a Dask LocalCluster, check-config, summaries."""
 
+import hashlib
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -150,21 +152,6 @@ def test_summary_reproduces_paper_averages():
     assert adv.h0_extreme_m == 138 and ret.h0_extreme_m == 30
 
 
-def test_check_config_reports_every_problem(tmp_path):
-    bad = tmp_path / "bad.toml"
-    bad.write_text('id = "x"\nfjord = "nope.geojson"\ncolour = "blue"\nseaward = [1]\n'
-                   'geoid_height = 40\ntide_height = 0\n[profile]\ndx = -5\n')
-    r = CliRunner().invoke(cli, ["check-config", str(bad)])
-    assert r.exit_code != 0
-    line = r.output.strip()
-    assert len(line.splitlines()) == 1
-    for needle in ("unknown key 'colour'", "missing required key 'rock'", "fjord file not found",
-                   "'seaward' must be", "dx must be a positive number"):
-        assert needle in line, needle
-    ok = CliRunner().invoke(cli, ["check-config", str(CONFIG)])
-    assert ok.exit_code == 0 and "ok" in ok.output
-
-
 def test_bitmask_is_applied(tmp_path):
     """A SETSM *_bitmask.tif beside the strip blanks its non-zero pixels."""
     from melange_cli.steps import run_register
@@ -218,3 +205,221 @@ def test_positions_from_dated_lines_along_a_flowline(tmp_path):
     when = pd.Timestamp(truth["acquisition_time"]).timestamp()
     assert classify(pos.times_s, pos.positions_m, when, window_days=150).state == "retreat"
     assert classify(pos.times_s, pos.positions_m, when, window_days=60).state == "unknown"
+
+
+# --------------------------------------------------------------------------- the transaction log
+def _cli(*args):
+    return CliRunner().invoke(cli, [str(a) for a in args])
+
+
+def _copy(serial, tmp_path, rows=None):
+    """The serial catalog (or some of its rows) and its meta sidecar, copied to tmp_path."""
+    from melange_cli.catalog import meta_path
+
+    out, _ = serial
+    dst = tmp_path / "cat.csv"
+    if rows is None:
+        shutil.copy(out, dst)
+    else:
+        write_catalog(dst, rows)
+    shutil.copy(meta_path(out), meta_path(dst))
+    return dst
+
+
+def _config(tmp_path, name="t.toml", extra="", **values):
+    """The sample config with absolute paths, some keys replaced by ``values``, ``extra`` added."""
+    lines = []
+    for line in CONFIG.read_text().replace("../../", f"{ROOT}/").splitlines():
+        key = line.split("=")[0].strip()
+        lines.append(f"{key} = {json.dumps(str(values[key]))}" if key in values else line)
+    p = tmp_path / name
+    p.write_text("\n".join(lines) + "\n" + extra)
+    return p
+
+
+def test_resume_keeps_rows_of_strips_not_given(serial, strips, tmp_path):
+    _, rows = serial
+    far = next(r for r in rows if r["status"] == "skipped")
+    cat = _copy(serial, tmp_path, [r for r in rows if r is not far])
+    r = _cli("catalog", far["strip"], "--terminus", CONFIG, "-o", cat, "--resume")
+    assert r.exit_code == 0, r.output
+    assert "4 strips (1 skipped)" in r.output
+    after = {a["strip"]: a for a in read_catalog(cat)}
+    assert set(after) == {r["strip"] for r in rows}
+    assert all(after[r["strip"]]["run_time_s"] == r["run_time_s"] for r in rows if r is not far)
+    r = _cli("catalog", strips / "a", "--terminus", CONFIG, "-o", cat, "--resume")
+    assert r.exit_code == 0 and "4 strips (nothing new to run)" in r.output, r.output
+
+
+def test_resume_refuses_another_terminus_config(serial, strips, tmp_path):
+    from melange_cli.catalog import meta_path
+
+    cat = _copy(serial, tmp_path)
+    before = cat.read_bytes()
+    fjord = tmp_path / "fjord.geojson"
+    fjord.write_text((SAMPLE / "fjord.geojson").read_text() + "\n")  # same polygon, other bytes
+    for changed, what in ((_config(tmp_path, "a.toml", "[profile]\ndx = 40.0\n"), "profile"),
+                          (_config(tmp_path, "b.toml", fjord=fjord), "fjord"),
+                          (_config(tmp_path, "c.toml", id="other"), "terminus_id")):
+        r = _cli("catalog", strips, "--terminus", changed, "-o", cat, "--resume")
+        assert r.exit_code == 1 and f"changed: {what}" in r.output, r.output
+        assert "--allow-config-change" in r.output and len(r.output.strip().splitlines()) == 1
+        assert cat.read_bytes() == before
+    r = _cli("catalog", strips, "--terminus", _config(tmp_path, "d.toml"), "-o", cat, "--resume")
+    assert r.exit_code == 0, r.output  # the same config, its paths written otherwise
+    r = _cli("catalog", strips, "--terminus", changed, "-o", cat, "--resume", "--allow-config-change")
+    assert r.exit_code == 0 and "nothing new to run" in r.output, r.output
+    meta_path(cat).unlink()  # an older catalog without a sidecar: its terminus_id is compared
+    r = _cli("catalog", strips, "--terminus", changed, "-o", cat, "--resume")
+    assert r.exit_code == 1 and "changed: terminus_id" in r.output, r.output
+    r = _cli("catalog", strips, "--terminus", CONFIG, "-o", cat, "--allow-config-change")
+    assert r.exit_code == 2 and "--resume" in r.output
+
+
+def test_retry_failed_redoes_failed_rows_once_fixed(tmp_path):
+    d = tmp_path / "strips"
+    d.mkdir()
+    shutil.copy(STRIP, d / STRIP.name)
+    bad = d / _renamed("20190616")
+    bad.write_bytes(b"II*\x00 definitely not a GeoTIFF")
+    cat, cfg = tmp_path / "cat.csv", read_terminus_config(CONFIG)
+    first = {r["strip"]: r for r in run_catalog([d], cfg, cat)}
+    assert first[str(bad)]["status"] == "failed" and first[str(d / STRIP.name)]["status"] == "ok"
+    shutil.copy(STRIP, bad)  # the cause is fixed
+    again = {r["strip"]: r for r in run_catalog([d], cfg, cat, resume=True)}
+    assert again[str(bad)]["status"] == "failed"  # a plain resume keeps failed rows
+    r = _cli("catalog", d, "--terminus", CONFIG, "-o", cat, "--retry-failed")
+    assert r.exit_code == 0 and "2 strips (1 ok)" in r.output, r.output
+    after = {a["strip"]: a for a in read_catalog(cat)}
+    assert after[str(bad)]["status"] == "ok" and after[str(bad)]["z0_m"] is not None
+    ok = str(d / STRIP.name)
+    assert after[ok]["run_time_s"] == first[ok]["run_time_s"]  # not redone
+
+
+def test_same_strip_name_in_two_folders_keeps_both(tmp_path):
+    for sub in ("x", "y"):
+        (tmp_path / sub).mkdir()
+        shutil.copy(STRIP, tmp_path / sub / STRIP.name)
+    rows = run_catalog([tmp_path / "x", tmp_path / "y"], read_terminus_config(CONFIG),
+                       tmp_path / "cat.csv")
+    assert [r["status"] for r in rows] == ["ok", "ok"]
+    assert len({r["records"] for r in rows}) == 2
+    for r in rows:  # the records folder: strip id + 8 hex digits of the SHA-1 of the strip path
+        digest = hashlib.sha1(r["strip"].encode()).hexdigest()[:8]
+        assert Path(r["records"]).name == f"{r['strip_id']}-{digest}"
+        assert json.loads((Path(r["records"]) / "registration.json").read_text())["strip"] == r["strip"]
+
+
+def test_bad_shared_input_stops_before_the_batch(strips, tmp_path):
+    empty = tmp_path / "empty_fjord.geojson"
+    empty.write_text('{"type": "FeatureCollection", "features": []}\n')
+    cat = tmp_path / "cat.csv"
+    r = _cli("catalog", strips, "--terminus", _config(tmp_path, fjord=empty), "-o", cat)
+    assert r.exit_code == 1 and str(empty) in r.output, r.output
+    assert len(r.output.strip().splitlines()) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["empty_fjord.geojson", "t.toml"]
+
+
+def test_unreachable_scheduler_writes_nothing(strips, tmp_path):
+    import socket
+
+    pytest.importorskip("distributed")
+    import dask
+
+    with socket.socket() as s:  # a port that nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    cat = tmp_path / "cat.csv"
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        r = _cli("catalog", strips, "--terminus", CONFIG, "-o", cat, "--scheduler",
+                 f"tcp://127.0.0.1:{port}")
+    assert r.exit_code == 1 and "cannot reach the Dask scheduler" in r.output, r.output
+    assert list(tmp_path.iterdir()) == []  # no CSV, no sidecar, no records: a rerun is not blocked
+
+
+def test_one_run_at_a_time(serial, strips, tmp_path):
+    fcntl = pytest.importorskip("fcntl")
+    import os
+
+    from melange_cli.errors import MelangeError
+
+    _, rows = serial
+    cat = _copy(serial, tmp_path, [r for r in rows if r["status"] != "skipped"])
+    (tmp_path / ".cat.csv.x1.partial.csv").write_text("left by a killed run")
+    records = tmp_path / "cat_records"
+    (records / "some_strip").mkdir(parents=True)
+    (records / "some_strip" / ".force.json.x2.partial.json").write_text("{")
+    fd = os.open(records, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        with pytest.raises(MelangeError, match="another `melange catalog`"):
+            run_catalog([strips], read_terminus_config(CONFIG), cat, resume=True)
+    finally:
+        os.close(fd)
+    after = run_catalog([strips], read_terminus_config(CONFIG), cat, resume=True)
+    assert len(after) == 4 and not (tmp_path / ".cat.csv.x1.partial.csv").exists()
+    assert list((records / "some_strip").iterdir()) == []
+
+
+def test_summarize_counts_each_strip_once(serial, tmp_path, caplog):
+    out, _ = serial
+    twin = tmp_path / "twin.csv"
+    shutil.copy(out, twin)
+    for i, given in enumerate(([out, out], [out, twin])):
+        caplog.clear()
+        r = _cli("summarize", *given, "-o", tmp_path / f"s{i}.csv", "--json")
+        assert r.exit_code == 0, r.output
+        doc = json.loads(r.stdout)
+        allrow = next(x for x in doc["rows"] if x["terminus_id"] == "ALL" and x["state"] == "advance")
+        assert allrow["n_strips"] == 2
+        assert any("counted once" in m for m in caplog.messages), caplog.messages
+
+
+def test_strips_given_as_files_and_globs(serial, strips, tmp_path):
+    from melange_cli.catalog import find_strips
+
+    every = find_strips([strips])
+    a = (strips / "a" / STRIP.name).resolve()
+    assert len(every) == 4 and find_strips([a]) == [a]
+    assert find_strips([str(strips / "**" / "*_dem.tif")]) == every
+    assert find_strips([str(strips / "*_dem.tif"), strips / "a"]) == every
+    assert find_strips([str(strips / "a*")]) == [a]  # a folder that a pattern matches
+    cat = _copy(serial, tmp_path)
+    r = _cli("catalog", strips / "*_dem.tif", a, "--terminus", CONFIG, "-o", cat, "--resume",
+             "--json")
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    assert len(doc["rows"]) == 4 and doc["counts"] == {} and doc["catalog"] == str(cat)
+    for bad in (strips / "nope", strips / "*.nothing"):
+        r = _cli("catalog", bad, "--terminus", CONFIG, "-o", tmp_path / "x.csv")
+        assert r.exit_code == 1 and len(r.output.strip().splitlines()) == 1, r.output
+
+
+def test_strict_exit_status(serial, strips, tmp_path):
+    cat = _copy(serial, tmp_path)
+    given = ("catalog", strips, "--terminus", CONFIG, "-o", cat, "--resume")
+    assert _cli(*given).exit_code == 0
+    r = _cli(*given, "--strict")
+    assert r.exit_code == 3 and "1 failed row" in r.output, r.output
+    text = _cli("catalog", "--help").output
+    assert "Exit status" in text and "--retry-failed" in text and "--strict" in text
+
+
+def test_csv_dtypes_are_stable(serial, tmp_path):
+    from melange_cli.catalog import catalog_frame
+
+    out, _ = serial
+    raw = pd.read_csv(out, dtype=str, keep_default_na=False)
+    ok, rest = raw[raw.status == "ok"], raw[raw.status != "ok"]
+    for c in ("n_points", "n_samples"):  # integers, never 123.0 beside the empty cells
+        assert ok[c].str.fullmatch(r"\d+").all() and (rest[c] == "").all()
+    assert set(ok.sea_level_ok) <= {"True", "False"} and (rest.sea_level_ok == "").all()
+    rows = read_catalog(out)
+    assert all(type(r["n_points"]) is int and type(r["sea_level_ok"]) is bool
+               for r in rows if r["status"] == "ok")
+    assert all(r["n_points"] is None for r in rows if r["status"] != "ok")
+    df = catalog_frame(rows)
+    assert str(df.n_points.dtype) == "Int64" and str(df.sea_level_ok.dtype) == "boolean"
+    again = tmp_path / "again.csv"
+    write_catalog(again, rows)
+    assert again.read_bytes() == out.read_bytes()

@@ -214,7 +214,7 @@ def test_nodata_over_the_fjord_in_profile(run, tmp_path):
     d, _ = run
     strip = _copy_strip(tmp_path, lambda a, nd: np.full_like(a, nd))
     out = tmp_path / "p.nc"
-    r = invoke(*profile_args(out, d / "registration.json", source=strip))
+    r = invoke(*profile_args(out, None, source=strip))  # the sample's registration is of another strip
     assert_clean_failure(r, strip.name, "no valid pixels", out=out)
 
 

@@ -118,3 +118,15 @@ def test_one_pass_equals_register_then_profile(series):
         assert reg1[k] == pytest.approx(reg2[k], rel=1e-12), k
     for k in ("z0_m", "z0_spread_m", "n_points", "n_within"):
         assert prof1[k] == pytest.approx(prof2[k], rel=1e-9), k
+
+
+def test_timeseries_json_rows_match_the_csv(series, tmp_path):
+    d, _ = series
+    out = tmp_path / "z0.csv"
+    res = _run(d, out, "--json", "--no-progress")
+    assert res.exit_code == 0, res.output
+    rows = json.loads(res.stdout)["rows"]
+    df = pd.read_csv(out)
+    assert [r["file"] for r in rows] == list(df.file)
+    ok = [r for r in rows if r["status"] == "ok"]
+    assert [r["z0_m"] for r in ok] == pytest.approx(list(df[df.status == "ok"].z0_m))

@@ -20,6 +20,7 @@ a numeric time is POSIX seconds, a text time ISO 8601), ``atl06`` (HDF5 with
 from __future__ import annotations
 
 import functools
+import logging
 import re
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -30,8 +31,11 @@ from typing import NamedTuple
 import numpy as np
 
 from ..errors import MelangeError
+from ..extras import require
 from .rasters import band_index as raster_band  # noqa: F401  (the gridded-TLS band picker)
 from .records import atomic_path
+
+log = logging.getLogger(__name__)
 
 PIPELINE_CRS = "EPSG:3413"
 DEFAULT_CHUNK = 2_000_000
@@ -96,7 +100,7 @@ def _head(path: Path, n: int = 4096) -> bytes:
 
 
 def _is_atl06(path: Path) -> bool:
-    import h5py
+    h5py = require("h5py", "reading ICESat-2 ATL06 granules")
 
     try:
         with h5py.File(path, "r") as f:
@@ -140,11 +144,9 @@ def detect_kind(path: str | Path) -> str:
     MelangeError
         The file is missing, unreadable, or its suffix promises a format its bytes do not hold.
     """
-    p = Path(path)
-    if not p.exists():
-        raise MelangeError("source file not found", p)
-    if p.is_dir():
-        raise MelangeError("source is a directory, not a file", p)
+    from .rasters import check_input_file
+
+    p = check_input_file(path, "source")  # before opening: a FIFO would block the read below
     head = _head(p)
     suffix = p.suffix.lower()
     if head[:4] == b"LASF":
@@ -449,14 +451,14 @@ def points_time(path: str | Path, kind: str | None = None, src_crs: str | None =
 
 # --------------------------------------------------------------------------- LAS / LAZ
 def _laspy():
-    import laspy
+    laspy = require("laspy", "reading LAS/LAZ point clouds")
 
     return laspy
 
 
 def _las_errors() -> tuple:
     """Exception types laspy and its LAZ backends raise for unreadable or corrupt files."""
-    import laspy
+    laspy = _laspy()
 
     errs = [laspy.errors.LaspyException, OSError, ValueError, EOFError]
     try:
@@ -699,6 +701,7 @@ def _iter_csv(p: Path, src_crs, bbox, chunk_size, subsample, stats) -> Iterator[
         return
     k = max(int(subsample), 1)
     seen = 0
+    n_located = n_no_z = 0  # rows with finite x, y; of those, rows without a z value
     ix, iy, iz = layout.cols
     for frame in _csv_frames(p, layout, chunk_size):
         start = (-seen) % k
@@ -707,17 +710,27 @@ def _iter_csv(p: Path, src_crs, bbox, chunk_size, subsample, stats) -> Iterator[
             frame = frame.iloc[start::k]
         x = frame[ix].to_numpy(float)
         y = frame[iy].to_numpy(float)
+        z = frame[iz].to_numpy(float)
         stats.n_read += x.size
         keep = np.isfinite(x) & np.isfinite(y)
+        no_z = keep & ~np.isfinite(z)
+        n_located += int(np.count_nonzero(keep))
+        n_no_z += int(np.count_nonzero(no_z))
+        keep &= ~no_z
         stats.n_dropped += int(x.size - np.count_nonzero(keep))
         if b is not None:
             keep &= _in_box(x, y, b)
         idx = np.flatnonzero(keep)
         if idx.size == 0:
             continue
-        z = frame[iz].to_numpy(float)[idx] * z_factor
         t = _csv_times(frame, layout, p)[idx]
-        yield from _finish_chunk(x[idx], y[idx], z, t, crs, bbox, stats)
+        yield from _finish_chunk(x[idx], y[idx], z[idx] * z_factor, t, crs, bbox, stats)
+    if n_no_z and n_no_z == n_located:
+        raise MelangeError(f"no row has a z value (all {n_no_z} rows with x, y lack one)", p)
+    if n_no_z:
+        note = f"{n_no_z} rows without a z value skipped"
+        stats.notes.append(note)
+        log.warning("%s: %s", p, note)
 
 
 # --------------------------------------------------------------------------- ATL06
@@ -812,7 +825,7 @@ def read_atl06(path: str | Path, beams=None, bbox_3413=None, use_granule_geoid: 
     MelangeError
         Not HDF5, no ``gt*/land_ice_segments`` groups, a required dataset missing.
     """
-    import h5py
+    h5py = require("h5py", "reading ICESat-2 ATL06 granules")
 
     p = Path(path)
     stats = stats if stats is not None else ReadStats()

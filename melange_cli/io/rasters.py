@@ -6,6 +6,8 @@ Arrays come back as float64 with NaN where the file has nodata.
 
 from __future__ import annotations
 
+import os
+import stat
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -18,6 +20,49 @@ from ..errors import MelangeError
 from .records import NETCDF_LOCK, atomic_path
 
 GEOID_VARIABLES = ("geoid", "geoid_h", "N", "undulation", "geoid_height")
+CHECKSUM_SPAN = 1 << 20  # bytes hashed at each end of a file for its checksum
+
+
+def check_input_file(path: str | Path, what: str = "input") -> Path:
+    """``path`` as a Path, refused unless it is a non-empty regular file.
+
+    Checked with ``os.stat`` before anything opens it: a FIFO or device would block a reader
+    forever, a directory or an empty file would give an obscure library error.
+    """
+    p = Path(path)
+    try:
+        st = os.stat(p)
+    except FileNotFoundError:
+        raise MelangeError(f"{what} file not found", p) from None
+    except OSError as exc:
+        raise MelangeError(f"cannot read {what}: {exc.strerror}", p) from None
+    if stat.S_ISDIR(st.st_mode):
+        raise MelangeError(f"{what} is a directory, not a file", p)
+    if not stat.S_ISREG(st.st_mode):
+        raise MelangeError(f"{what} is not a regular file (a FIFO, socket or device)", p)
+    if st.st_size == 0:
+        raise MelangeError(f"{what} is empty (0 bytes)", p)
+    return p
+
+
+def file_checksum(path: str | Path) -> str:
+    """A cheap identity of a file: blake2b of its size and its first and last MiB.
+
+    Returned as ``blake2b:<size>:<hex>``; enough to tell one strip from another without
+    reading GBs.
+    """
+    import hashlib
+
+    p = Path(path)
+    size = p.stat().st_size
+    h = hashlib.blake2b(digest_size=16)
+    h.update(size.to_bytes(8, "little"))
+    with p.open("rb") as f:
+        h.update(f.read(CHECKSUM_SPAN))
+        if size > CHECKSUM_SPAN:
+            f.seek(max(size - CHECKSUM_SPAN, CHECKSUM_SPAN))
+            h.update(f.read(CHECKSUM_SPAN))
+    return f"blake2b:{size}:{h.hexdigest()}"
 
 
 @dataclass(frozen=True)
@@ -157,8 +202,7 @@ def open_raster(path: str | Path, what: str = "raster") -> Iterator:
     from rasterio.errors import NotGeoreferencedWarning, RasterioIOError
 
     path = str(path)
-    if not Path(path).exists():
-        raise MelangeError(f"{what} file not found", path)
+    check_input_file(path, what)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", NotGeoreferencedWarning)
@@ -175,15 +219,36 @@ def open_raster(path: str | Path, what: str = "raster") -> Iterator:
                     )
                 src.close()
                 src = rasterio.open(pick)
-    except RasterioIOError as exc:
-        raise MelangeError(f"cannot read {what}: {str(exc).splitlines()[0]}", path) from None
+    except (RasterioIOError, rasterio.errors.RasterioError) as exc:
+        raise MelangeError(f"cannot read {what}: not a readable GeoTIFF or netCDF raster "
+                           f"({_first_line(exc)})", path) from None
     if src.crs is None and src.driver == "netCDF" and _has_lonlat_axes(path):
         src = _WithCRS(src, "EPSG:4326")  # CF lat/lon axes without a grid mapping
     try:
         _check_georeferencing(src, path)
+        _check_complete(src, path, what)
         yield src
     finally:
         src.close()
+
+
+def _check_complete(src, path: str, what: str) -> None:
+    """Refuse a GeoTIFF whose last data block ends beyond the end of the file (cut short).
+
+    A truncated file opens (its header is at the start) and fails only when its missing blocks
+    are read; the last block's offset and size (TIFF tags, header only) tell it up front.
+    """
+    if src.driver != "GTiff":
+        return
+    size = os.stat(path).st_size
+    bh, bw = src.block_shapes[0]
+    last = f"{-(-src.width // bw) - 1}_{-(-src.height // bh) - 1}"
+    for band in sorted({1, src.count}):
+        offset = src.get_tag_item(f"BLOCK_OFFSET_{last}", "TIFF", bidx=band)
+        nbytes = src.get_tag_item(f"BLOCK_SIZE_{last}", "TIFF", bidx=band)
+        if offset and nbytes and int(offset) + int(nbytes) > size:
+            raise MelangeError(f"truncated or corrupt: the {what} file has {size} bytes but its "
+                               f"last block ends at byte {int(offset) + int(nbytes)}", path)
 
 
 class _WithCRS:
@@ -242,7 +307,12 @@ def open_strip(path: str | Path, what: str = "strip") -> Iterator:
             return
         import rasterio
 
-        mask = rasterio.open(mask_path)
+        check_input_file(mask_path, "bitmask")
+        try:
+            mask = rasterio.open(mask_path)
+        except rasterio.errors.RasterioError as exc:
+            raise MelangeError(f"cannot read bitmask: not a readable GeoTIFF ({_first_line(exc)})",
+                               mask_path) from None
         if (mask.width, mask.height) != (src.width, src.height) or mask.transform != src.transform:
             mask.close()
             raise MelangeError("bitmask grid differs from its strip's grid", mask_path)
@@ -284,11 +354,25 @@ def _window(src, bounds: tuple[float, float, float, float], margin_px: int = 1):
     return row0, row1, col0, col1
 
 
+def _first_line(exc: BaseException) -> str:
+    """The first line of an error, or of its GDAL cause when rasterio only points to it."""
+    text = str(exc).strip()
+    if "previous exception" in text and exc.__cause__ is not None:
+        text = str(exc.__cause__).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
 def _read_rows(src, row0: int, row1: int, col0: int, col1: int, band: int = 1) -> Grid:
+    from rasterio.errors import RasterioError
     from rasterio.windows import Window
 
     window = Window(col0, row0, col1 - col0, row1 - row0)
-    values = _nodata_to_nan(src.read(band, window=window, masked=False), src.nodata)
+    try:
+        raw = src.read(band, window=window, masked=False)
+    except RasterioError as exc:  # a truncated or damaged file fails only when its blocks are read
+        raise MelangeError(f"truncated or corrupt: rows {row0}..{row1} of band {band} cannot be "
+                           f"read ({_first_line(exc)})", getattr(src, "name", None)) from None
+    values = _nodata_to_nan(raw, src.nodata)
     t = src.window_transform(window)
     dx, dy, y0 = t.a, -t.e, t.f
     if dy < 0:  # south-up raster: flip to north-up
@@ -346,7 +430,8 @@ def band_index(src, band: int | str | None, path: str | Path | None = None) -> i
         k = int(text)
         if 1 <= k <= count:
             return k
-        raise MelangeError(f"--band {k}: raster has bands 1..{count} ({listing})", path)
+        raise MelangeError(f"--band {k}: no such band; the raster has {count} "
+                           f"band{'s' if count != 1 else ''} (bands 1..{count}: {listing})", path)
     matches = [i + 1 for i, d in enumerate(descs) if d == text]
     if len(matches) == 1:
         return matches[0]

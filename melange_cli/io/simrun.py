@@ -27,13 +27,14 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MelangeError
+from ..extras import require
 from ..simulate.engine import RESTART_ARRAYS as _RESTART_ARRAYS
 from .records import NETCDF_LOCK, _clean, write_netcdf
 
 
 def to_dataset(rec: dict):
     """The run record (from :meth:`melange_cli.simulate.protocol.Run.record`) as an xarray Dataset."""
-    import xarray as xr
+    xr = require("xarray", "writing a simulate run file")
 
     ser = rec["series"]
     nt = len(ser["time_s"])
@@ -142,7 +143,7 @@ def write_run(path: str | Path, rec: dict, overwrite: bool = True) -> None:
 
 def read_run(path: str | Path) -> dict:
     """Read a run file back into the record layout used by the driver."""
-    import xarray as xr
+    xr = require("xarray", "reading a simulate run file")
 
     p = Path(path)
     if not p.exists():

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MelangeError
+from ..extras import require
 from ..synth_tls import SCAN_CRS, TLSScene, TLSSpec, TruthAccumulator, iso, make_atl06_tracks
 from .points import ADJUSTED_GPS_OFFSET, posix_to_gps
 from .records import atomic_path, write_json
@@ -49,7 +50,7 @@ class LasWriter:
 
     def __init__(self, path: str | Path, crs: str, origin: tuple[float, float, float],
                  compress: bool | None = None, overwrite: bool = False):
-        import laspy
+        laspy = require("laspy", "writing LAS/LAZ scans")
         from pyproj import CRS
 
         self.path = Path(path)
@@ -70,7 +71,7 @@ class LasWriter:
         self.n = 0
 
     def write(self, x, y, z, t) -> None:
-        import laspy
+        laspy = require("laspy", "writing LAS/LAZ scans")
 
         pts = laspy.ScaleAwarePointRecord.zeros(len(x), header=self.header)
         pts.x, pts.y, pts.z = x, y, z
@@ -325,7 +326,7 @@ def write_tls_scene(out_dir: str | Path, spec: TLSSpec | None = None, formats=("
 
 def write_atl06(path: str | Path, tracks: dict, overwrite: bool = False) -> None:
     """An ATL06-layout HDF5 granule from :func:`melange_cli.synth_tls.make_atl06_tracks`."""
-    import h5py
+    h5py = require("h5py", "writing ATL06 granules")
 
     fill = np.float32(3.4028235e38)
     with atomic_path(path, overwrite) as tmp:

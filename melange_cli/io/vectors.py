@@ -34,6 +34,10 @@ def read_features(path: str | Path, what: str = "vector file", layer: str | None
     p = Path(path)
     if not p.exists():
         raise MelangeError(f"{what} not found", p)
+    if not (p.is_dir() and p.suffix.lower() == ".gdb"):  # an Esri FileGDB is a folder
+        from .rasters import check_input_file
+
+        check_input_file(p, what)
     try:
         meta, _, wkb, fields = pyogrio.raw.read(p, layer=layer)
     except Exception as exc:  # pyogrio raises several error types for unreadable data
@@ -51,6 +55,11 @@ def read_features(path: str | Path, what: str = "vector file", layer: str | None
     if src_crs != CRS.from_user_input(PIPELINE_CRS):
         tr = Transformer.from_crs(src_crs, PIPELINE_CRS, always_xy=True)
         geoms = shapely.transform(geoms, lambda xy: np.column_stack(tr.transform(xy[:, 0], xy[:, 1])))
+        if not np.isfinite(shapely.get_coordinates(geoms)).all():
+            hint = (" (EPSG:3413 metres in a GeoJSON without a crs member? RFC 7946 GeoJSON is "
+                    "lon/lat)" if p.suffix.lower() in (".geojson", ".json") else "")
+            raise MelangeError(f"{what}: coordinates do not transform from {src_crs.to_string()} "
+                               f"to EPSG:3413{hint}", p)
     names = list(meta["fields"])
     out = []
     for i, g in enumerate(geoms):
@@ -73,17 +82,24 @@ def _py(v):
 
 
 def read_polygon(path: str | Path, what: str = "fjord polygon"):
-    """The union of all polygon features of ``path`` (EPSG:3413)."""
-    import shapely
+    """The union of all polygon features of ``path`` (EPSG:3413).
 
-    polys = [f.geometry for f in read_features(path, what)
+    An invalid polygon (self-intersecting, a ring that crosses itself or another) is refused
+    with shapely's reason rather than repaired: a repaired fjord silently differs from the one
+    drawn, and later steps would blame the strip.
+    """
+    import shapely
+    from shapely.validation import explain_validity
+
+    feats = [f for f in read_features(path, what)
              if f.geometry.geom_type in ("Polygon", "MultiPolygon")]
-    if not polys:
+    if not feats:
         raise MelangeError(f"{what} holds no polygon", path)
-    poly = shapely.union_all(polys)
-    if not poly.is_valid:
-        poly = shapely.make_valid(poly)
-    return poly
+    for i, f in enumerate(feats):
+        if not f.geometry.is_valid:
+            raise MelangeError(f"{what} is not a valid polygon (feature {i + 1}: "
+                               f"{explain_validity(f.geometry)}, EPSG:3413 m)", path)
+    return shapely.union_all([f.geometry for f in feats])
 
 
 def read_lines(path: str | Path, what: str = "line file") -> list:

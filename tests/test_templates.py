@@ -1,0 +1,26 @@
+"""`melange templates`: the shipped run configs and terminus template, listed and copied out."""
+
+from __future__ import annotations
+
+from click.testing import CliRunner
+
+from melange_cli.cli import cli
+from melange_cli.simulate.config import load
+
+
+def test_templates_are_listed_and_copied(tmp_path):
+    res = CliRunner().invoke(cli, ["templates"])
+    assert res.exit_code == 0
+    names = {line.split("\t")[0] for line in res.output.splitlines()}
+    assert {"small_demo.toml", "paper_thick_rugged.toml", "TEMPLATE.toml.example"} <= names
+    res = CliRunner().invoke(cli, ["templates", "small_demo.toml", "-o", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    assert load(tmp_path / "small_demo.toml").run.name  # a run config the simulator reads
+    again = CliRunner().invoke(cli, ["templates", "small_demo.toml", "-o", str(tmp_path)])
+    assert again.exit_code == 1 and "--overwrite" in again.output
+
+
+def test_an_unknown_template_is_named(tmp_path):
+    res = CliRunner().invoke(cli, ["templates", "nope.toml", "-o", str(tmp_path)])
+    assert res.exit_code == 1 and "no template nope.toml; there are" in res.output
+    assert not list(tmp_path.iterdir())
