@@ -159,6 +159,21 @@ def fill_row(row: dict, reg: dict | None, prof: dict, thick: dict, force: dict) 
     return row
 
 
+def _check_chain(d: Path, reg: dict | None, prof: dict, thick: dict, force: dict) -> None:
+    """Refuse a folder whose records are not one chain: each step's numbers must be those the
+    step before it wrote (Z0 from the profile, H0 from the thickness, the acquisition time)."""
+    links = [("thickness.json", thick.get("z0_m"), "profile.nc", prof.get("z0_m"), "Z0"),
+             ("force.json", force.get("z0_m"), "thickness.json", thick.get("z0_m"), "Z0"),
+             ("force.json", force.get("h0_m"), "thickness.json", thick.get("h0_m"), "H0")]
+    for later, a, earlier, b, what in links:
+        if a is not None and b is not None and not np.isclose(float(a), float(b), rtol=1e-9, atol=1e-9):
+            raise MelangeError(f"{later} is not of {earlier} ({what} {float(a):.4g} vs {float(b):.4g} m); "
+                               "a report joins one strip's records", d)
+    times = (reg or {}).get("acquisition_time"), prof.get("acquisition_time")
+    if None not in times and times[0] != times[1]:
+        raise MelangeError(f"profile.nc is not of registration.json (acquired {times[1]} vs {times[0]})", d)
+
+
 def run_report(directory: str, output: str, truth: str | None = None,
                overwrite: bool = False) -> dict:
     """One catalog row from a folder holding registration.json, profile.nc, thickness.json and
@@ -174,6 +189,7 @@ def run_report(directory: str, output: str, truth: str | None = None,
     prof = records.read_netcdf_attrs(d / "profile.nc", ("z0_m",))
     thick = records.read_json(d / "thickness.json", ("h0_m",), "thickness record")
     force = records.read_json(d / "force.json", ("fw_n_per_m",), "force record")
+    _check_chain(d, reg, prof, thick, force)
     row = dict.fromkeys(COLUMNS)
     row.update(strip=(reg or {}).get("strip"), strip_id=(reg or {}).get("strip_id"),
                version=package_version(), records=str(d))

@@ -130,6 +130,18 @@ def test_report_row(run, truth, tmp_path):
     assert row["status"] == "ok" and abs(row["error_offset_m"]) < 0.05
 
 
+def test_report_refuses_records_of_different_strips(run, tmp_path):
+    """A force record of another thickness (here H0 = 60 m given by hand) is not joined."""
+    d, _ = run
+    mixed = tmp_path / "mixed"
+    shutil.copytree(d, mixed)
+    (mixed / "force.json").unlink()
+    assert invoke("force", "--h0", "60", "-o", mixed / "force.json").exit_code == 0
+    out = tmp_path / "cat.csv"
+    r = invoke("report", mixed, "-o", out)
+    assert_clean_failure(r, "mixed", "force.json is not of thickness.json", out=out)
+
+
 @pytest.mark.parametrize("cmd", ["", "register", "profile", "thickness", "force", "report", "synth"])
 def test_help(cmd):
     r = invoke(*([cmd] if cmd else []), "--help")

@@ -272,6 +272,11 @@ def test_write_dem_is_a_cloud_optimized_geotiff_of_the_corrected_dem(runs):
         assert c.compression.name.lower() == "deflate"
         assert c.tags()["ACQUISITION_TIME"] == reg["acquisition_time"]
         got = c.read(1, masked=True)
+    from rio_cogeo.cogeo import cog_validate  # `rio cogeo validate` (the dev extra)
+
+    valid, errors, warnings = cog_validate(str(d / "dem.tif"), strict=True)
+    assert valid and not errors and not warnings, (errors, warnings)
+    with rasterio.open(d / "dem.tif") as c:
         bounds, res, crs = c.bounds, c.res[0], c.crs.to_string()
     with rasterio.open(STRIP) as s:
         win = rasterio.windows.from_bounds(*bounds, transform=s.transform)
