@@ -181,7 +181,9 @@ def run_report(directory: str, output: str, truth: str | None = None,
     from .io import records
     from .versions import package_version
 
-    records.check_output(output, overwrite)
+    to_stdout = output == "-"
+    if not to_stdout:
+        records.check_output(output, overwrite)
     d = Path(directory)
     reg_path = d / "registration.json"
     reg = (records.read_json(reg_path, ("offset_m",), "registration record")
@@ -200,8 +202,12 @@ def run_report(directory: str, output: str, truth: str | None = None,
             if key in t and row.get(key) is not None:
                 row[f"truth_{key}"] = t[key]
                 row[f"error_{key}"] = row[key] - t[key]
+    frame = catalog_frame([row], columns=list(row))
+    if to_stdout:
+        sys.stdout.write(frame.to_csv(index=False))
+        return row
     with records.atomic_path(output, overwrite) as tmp:
-        catalog_frame([row], columns=list(row)).to_csv(tmp, index=False)
+        frame.to_csv(tmp, index=False)
     return row
 
 

@@ -554,7 +554,7 @@ def catalog(ctx, strips, terminus_cfg, output, jobs, scheduler, resume, retry_fa
 @cli.command()
 @click.argument("catalogs", nargs=-1, required=True, type=click.Path(dir_okay=False),
                 metavar="CATALOG.csv...")
-@output_opt("CSV", required=True)
+@output_opt("CSV", required=True, stdout=True)
 @click.option("--plot", type=click.Path(dir_okay=False),
               help="Figure like the paper's Fig. 7b (Z0, H0, F/W by terminus state).")
 @overwrite_opt
@@ -576,12 +576,14 @@ def summarize(catalogs, output, plot, overwrite, as_json):
     from .steps import run_summarize
 
     df = run_summarize(catalogs, output, plot, overwrite)
+    aside = as_json or output == "-"  # stdout carries data: the human lines go to stderr
     for _, r in df[df["terminus_id"] == "ALL"].iterrows():
         if r["n_strips"]:
             click.echo(f"{r['state']}: {r['n_strips']} strips, H0 {r['h0_m']:.0f} "
                        f"(+{r['h0_high_m'] - r['h0_m']:.0f}, -{r['h0_m'] - r['h0_low_m']:.0f}) m, "
-                       f"F/W {r['fw_n_per_m']:.2e} N/m", err=as_json)
-    click.echo(f"summary written to {output}", err=as_json)
+                       f"F/W {r['fw_n_per_m']:.2e} N/m", err=aside)
+    if output != "-":
+        click.echo(f"summary written to {output}", err=aside)
     if as_json:
         from .io.records import dumps
 
@@ -593,7 +595,7 @@ def summarize(catalogs, output, plot, overwrite, as_json):
 @click.argument("directory", type=click.Path(file_okay=False, exists=True))
 @click.option("--truth", type=click.Path(dir_okay=False),
               help="truth.json of a generated scene: adds truth_* and error_* columns.")
-@output_opt("CSV", required=True)
+@output_opt("CSV", required=True, stdout=True)
 @overwrite_opt
 def report(directory, truth, output, overwrite):
     """Collect DIRECTORY's registration.json, profile.nc, thickness.json and force.json into a
@@ -609,14 +611,15 @@ def report(directory, truth, output, overwrite):
     from .io.records import check_outputs
 
     names = ("registration.json", "profile.nc", "thickness.json", "force.json")
-    check_outputs({"-o": output}, (truth, *(Path(directory) / n for n in names)), overwrite)
+    check_outputs({"-o": None if output == "-" else output}, (truth, *(Path(directory) / n for n in names)),
+                  overwrite)
     row = run_report(directory, output, truth, overwrite)
     keys = ("offset_m", "z0_m", "h0_m", "fw_n_per_m")
     summary = ", ".join(f"{k}={row[k]:.4g}" for k in keys if row.get(k) is not None)
     if truth:
         summary += "; errors vs truth: " + ", ".join(
             f"{k[6:]}={row[k]:+.3f}" for k in row if k.startswith("error_"))
-    click.echo(f"{output}: {summary}")
+    click.echo(f"{output}: {summary}", err=output == "-")
 
 
 @cli.command()

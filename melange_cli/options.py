@@ -65,9 +65,10 @@ json_opt = click.option("--json", "as_json", is_flag=True,
 STDOUT = "-"
 
 
-def output_opt(suffix: str, required: bool = False):
-    """-o/--output; for text records (JSON) ``-o -`` writes the whole record to stdout instead."""
-    text = suffix == "JSON"
+def output_opt(suffix: str, required: bool = False, stdout: bool | None = None):
+    """-o/--output; with ``stdout`` (default: for JSON records) ``-o -`` writes the whole output to
+    stdout instead of a file."""
+    text = suffix == "JSON" if stdout is None else stdout
 
     def refuse_stdout(ctx, param, value):
         if value == STDOUT and not text:

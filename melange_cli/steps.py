@@ -7,6 +7,7 @@ before any work, writes atomically, and raises MelangeError for bad input.
 from __future__ import annotations
 
 import logging
+import sys
 from dataclasses import asdict
 from datetime import UTC, datetime
 from pathlib import Path
@@ -761,8 +762,12 @@ def run_summarize(catalogs, output: str, plot: str | None = None, overwrite: boo
     from .summary import drop_repeated_strips, summarize
 
     log = logging.getLogger("melange_cli")
-    records.check_output(output, overwrite)
-    records.check_output(plot, overwrite)
+    to_stdout = output == "-"
+    if plot:
+        from .io.figures import figure_format, plot_summary
+
+        fmt = figure_format(plot, "--plot")
+    outs = records.OutputSet({"-o": None if to_stdout else output, "--plot": plot}, catalogs, overwrite)
     frames, seen = [], {}
     for c in catalogs:
         p = Path(c)
@@ -784,10 +789,11 @@ def run_summarize(catalogs, output: str, plot: str | None = None, overwrite: boo
         log.warning("%d row(s) repeat a strip of the same terminus from an earlier catalog; "
                     "each strip counted once", repeated)
     out = summarize(df)
-    with records.atomic_path(output, overwrite) as tmp:
-        out.to_csv(tmp, index=False)
-    if plot:
-        from .io.figures import plot_summary
-
-        plot_summary(df, plot, overwrite)
+    with outs as tmp:  # the CSV and the figure appear together or not at all
+        if not to_stdout:
+            out.to_csv(tmp["-o"], index=False)
+        if plot:
+            plot_summary(df, tmp["--plot"], atomic=False, fmt=fmt)
+    if to_stdout:
+        sys.stdout.write(out.to_csv(index=False))
     return out

@@ -126,6 +126,12 @@ def test_summarize_cli(serial, tmp_path):
     assert allrow.z0_mean_m == pytest.approx(ok.z0_m.mean())
     assert allrow.h0_low_m < allrow.h0_m < allrow.h0_high_m
     assert (tmp_path / "f.png").stat().st_size > 5000
+    piped = CliRunner().invoke(cli, ["summarize", str(out), "-o", "-"])  # the same CSV on stdout
+    assert piped.exit_code == 0 and piped.stdout == (tmp_path / "s.csv").read_text()
+    bad = CliRunner().invoke(cli, ["summarize", str(out), "-o", str(tmp_path / "t.csv"), "--plot",
+                                   str(tmp_path / "f.xyz")])  # fmt: skip
+    assert bad.exit_code == 1 and "cannot write .xyz figures" in bad.output
+    assert not (tmp_path / "t.csv").exists()  # a failing figure leaves no data file
 
 
 def test_summary_reproduces_paper_averages():

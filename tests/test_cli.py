@@ -128,6 +128,8 @@ def test_report_row(run, truth, tmp_path):
     assert r.exit_code == 0, r.output
     row = pd.read_csv(tmp_path / "cat.csv").iloc[0]
     assert row["status"] == "ok" and abs(row["error_offset_m"]) < 0.05
+    piped = invoke("report", d, "-o", "-")
+    assert piped.exit_code == 0 and piped.stdout.splitlines()[0].startswith("terminus_id,")
 
 
 def test_report_refuses_records_of_different_strips(run, tmp_path):

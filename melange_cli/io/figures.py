@@ -83,7 +83,8 @@ def _power_of_ten(value: float) -> int:
     return int(np.floor(np.log10(value))) if value > 0 and np.isfinite(value) else 0
 
 
-def plot_summary(catalog, path: str | Path, overwrite: bool = False) -> None:
+def plot_summary(catalog, path: str | Path, overwrite: bool = False, *, atomic: bool = True,
+                 fmt: str | None = None) -> None:
     """Paper Fig. 7b: Z0 of every usable strip against its date, one colour per terminus, filled
     triangles advancing and open circles retreating; the mean Z0 of each state over all termini
     as a line with its error band (± the Z0 error), and secondary axes for H0 and F/W (central
@@ -137,4 +138,4 @@ def plot_summary(catalog, path: str | Path, overwrite: bool = False) -> None:
               title="state / terminus", title_fontsize=7)
     fig.suptitle(f"{len(use)} strips over {len(termini)} termini ({(use['state'] == 'advance').sum()} "
                  f"advance, {(use['state'] == 'retreat').sum()} retreat)", fontsize=9)
-    _save(fig, path, overwrite)
+    _save(fig, path, overwrite, atomic, fmt)
