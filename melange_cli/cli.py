@@ -358,7 +358,7 @@ def thickness(profile_nc, z0, z0_error, rho_i, rho_i_range, rho_w, rho_w_range, 
               show_default=True,
               help="interval: worst case at the input extremes (the paper's); montecarlo: "
                    "2.5–97.5 percentiles with triangular input distributions.")
-@click.option("--seed", type=int, default=0, show_default=True, help="Monte Carlo seed.")
+@click.option("--seed", type=click.IntRange(0), default=0, show_default=True, help="Monte Carlo seed.")
 @z0_error_opt
 @density_opts
 @output_opt("JSON")
@@ -624,7 +624,7 @@ def report(directory, truth, output, overwrite):
 
 @cli.command()
 @click.argument("out_dir", type=click.Path(file_okay=False))
-@click.option("--seed", type=int, default=1, show_default=True, help="Random seed.")
+@click.option("--seed", type=click.IntRange(0), default=1, show_default=True, help="Random seed.")
 @click.option("--size", type=click.Choice(["small", "large"]), default="small", show_default=True,
               help="small: the committed sample (a few MB); large: a 15 km x 4 km melange at 2 m "
                    "(~15 M pixels) with a 50 km x 50 km 2 m mosaic tile, for benchmarks.")

@@ -473,9 +473,12 @@ def run_profile(
 
     fjord_poly = read_polygon(fjord)
     lines = read_lines(terminus, "terminus file")
-    chosen, rule = select_terminus(lines, fjord_poly,
-                                   None if when is None else datetime.fromtimestamp(when, UTC),
-                                   terminus_where)
+    try:
+        chosen, rule = select_terminus(lines, fjord_poly,
+                                       None if when is None else datetime.fromtimestamp(when, UTC),
+                                       terminus_where)
+    except MelangeError as exc:
+        raise MelangeError(exc.message, exc.path or terminus) from None
     try:
         region, inside = seaward_region(fjord_poly, chosen.geometry, seaward)
     except MelangeError as exc:

@@ -663,13 +663,13 @@ class _ProfileRun:
 
         fjord_poly = read_polygon(fjord)
         lines = read_lines(terminus, "terminus file")
-        self.chosen, self.rule = select_terminus(
-            lines, fjord_poly, None if when is None else datetime.fromtimestamp(when, UTC),
-            terminus_where)
         try:
+            self.chosen, self.rule = select_terminus(
+                lines, fjord_poly, None if when is None else datetime.fromtimestamp(when, UTC),
+                terminus_where)
             region, inside_line = seaward_region(fjord_poly, self.chosen.geometry, seaward)
         except MelangeError as exc:
-            raise MelangeError(exc.message, terminus) from None
+            raise MelangeError(exc.message, exc.path or terminus) from None
         segs = segments_of(inside_line)
         self.box = region.bounds
         _check_cloud_overlap(source, kind, src_crs, self.box, "the seaward part of the fjord")

@@ -465,3 +465,19 @@ def test_fifo_refused_without_hanging(role, tmp_path, out):
     assert r.returncode == 1, text
     assert len(text.splitlines()) == 1 and str(fifo) in text and "not a regular file" in text, text
     assert list(out.iterdir()) == []
+
+
+# --------------------------------------------------------------------------- a sweep of odd inputs
+def test_an_undated_terminus_file_is_named(tmp_path):
+    undated = tmp_path / "undated.geojson"
+    undated.write_text((SAMPLE / "terminus.geojson").read_text().replace('"date"', '"datum"'))
+    (tmp_path / "out").mkdir()
+    r = invoke(*profile_args(tmp_path / "out" / "p.nc", None, **{"--terminus": undated}))
+    assert_refused(r, "undated.geojson", "not all are dated", out_dir=tmp_path / "out")
+
+
+@pytest.mark.parametrize("args", [["synth", "SCENE", "--seed", "-1"], ["force", "--h0", "60", "--method",
+                                   "montecarlo", "--seed", "-3"]])  # fmt: skip
+def test_negative_seeds_are_usage_errors(tmp_path, args):
+    r = CliRunner().invoke(cli, [str(tmp_path / a) if a == "SCENE" else a for a in args])
+    assert r.exit_code == 2 and "--seed" in r.output and "unexpected" not in r.output
