@@ -9,7 +9,7 @@ LATEST := .venv-latest
 SCENE  := sample_data/scene_small
 DEMO   := demo_output
 
-.PHONY: venv demo test test-fast test-latest lock bench-compile bench bench-campaign bench-simulate bench-simulate-piles simulate-validation campaign catalogs campaign-catalogs lint clean
+.PHONY: venv demo test test-slow test-fast test-latest lock bench-compile bench bench-campaign bench-simulate bench-simulate-piles simulate-validation campaign catalogs campaign-catalogs lint clean
 
 # Batch catalogs: one per terminus config, in parallel with `make -j`, then the summary.
 TERMINI  ?= config/termini
@@ -44,12 +44,17 @@ demo: $(STAMP)
 	@echo "thickness.json, force.json), profile.png, demo_vs_truth.csv, catalog.csv with"
 	@echo "catalog_records/, summary.csv and summary.png"
 
+# the suite but the tests marked slow (under 10 minutes with the install, on 2 cores)
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
-
-# for edits: everything but the tests marked slow
-test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not slow"
+
+# the slow tests: a catalog killed at 24 points, the true-cube kernels, long physics runs (CI runs them)
+test-slow: $(STAMP)
+	$(BIN)/python -m pytest -q -m slow
+
+# for edits of the pipeline: no slow and no simulator tests (a minute or two)
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not slow and not simulate"
 
 # The suite against the newest release of every dependency, in its own venv: prints the versions
 # that differ from the lock, then the tests (failures listed at the end).
@@ -62,7 +67,7 @@ test-latest:
 	{ echo "# pip constraints: the versions the test suite last passed with (make lock; Python 3.11)"; \
 	  $(LATEST)/bin/python -m pip freeze --exclude-editable | grep -v '^melange'; } > $(LATEST)/versions.txt
 	@echo "newest releases that differ from $(LOCK):"; diff $(LOCK) $(LATEST)/versions.txt | grep '^[<>]' || echo "  none"
-	$(LATEST)/bin/python -m pytest -q -rf -p no:cacheprovider
+	$(LATEST)/bin/python -m pytest -q -rf -p no:cacheprovider -m "not slow"
 
 # adopt the newest releases as the lock, once the suite passes with them
 lock: test-latest

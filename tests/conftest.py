@@ -26,3 +26,14 @@ def real(realdata: Path, rel: str) -> Path:
     if not p.exists():
         pytest.skip(f"{rel} is absent from realdata")
     return p
+
+
+def pytest_collection_modifyitems(config, items):
+    """Markers by rule: every simulator test is ``simulate``; a true-cube (``box``) case is also
+    ``slow``, since the box step kernels take about two minutes to compile on a cold cache."""
+    for item in items:
+        if Path(item.fspath).name.startswith("test_simulate"):
+            item.add_marker(pytest.mark.simulate)
+            params = getattr(item, "callspec", None)
+            if params is not None and "box" in params.params.values():
+                item.add_marker(pytest.mark.slow)

@@ -490,6 +490,7 @@ def test_sample_and_hold_buoyancy_lag():
 
 
 # ----------------------------------------------------------------------------- true cubes (boxes)
+@pytest.mark.slow  # true-cube kernels
 def test_box_face_collision_matches_hertz_with_the_inscribed_radius():
     """Two aligned 35.4 m cubes meet face to face: four vertices in contact, each a Hertz contact
     of radius R/16, together one contact of R* = a/4 (inscribed spheres a/2): the closed form."""
