@@ -224,7 +224,10 @@ def test_output_set_restores_signal_handlers(tmp_path):
 
 
 _SLOW_REGISTER = """
-import sys, time
+import signal, sys, time
+# a shell that starts a job in the background ignores SIGINT for it, and Python keeps an ignored
+# SIGINT; a user's Ctrl-C reaches a foreground command, so restore the handler Python installs
+signal.signal(signal.SIGINT, signal.default_int_handler)
 from melange_cli import steps
 write = steps._BlockWriter.write
 def slow(self, block, values):
