@@ -21,6 +21,7 @@ from melange_cli.cli import cli
 from melange_cli.errors import MelangeError
 from melange_cli.io.vectors import read_polygon
 from tests.conftest import SAMPLE
+from tests.test_cli import profile_args, register_args
 
 pytestmark = pytest.mark.skipif(not (SAMPLE / "truth.json").exists(), reason="no sample scene")
 
@@ -30,33 +31,6 @@ MELANGE = Path(sys.executable).with_name("melange")
 
 def invoke(*args):
     return CliRunner().invoke(cli, [str(a) for a in args], catch_exceptions=False)
-
-
-def register_args(out, strip=None, **over):
-    opts = {"--mosaic": SAMPLE / "mosaic_10m.tif", "--rock": SAMPLE / "rock_segments.geojson",
-            "--fjord": SAMPLE / "fjord.geojson", "--geoid": SAMPLE / "geoid_egm_like.tif",
-            "--tide": SAMPLE / "tide.csv"}
-    opts.update(over)
-    args = ["register", strip or STRIP]
-    for k, v in opts.items():
-        if v is not None:
-            args += [k, v]
-    return args + ["-o", out]
-
-
-def seaward():
-    return (SAMPLE / "seaward.txt").read_text().strip()
-
-
-def profile_args(out, reg, source=None, **over):
-    opts = {"--terminus": SAMPLE / "terminus.geojson", "--fjord": SAMPLE / "fjord.geojson",
-            "--seaward": seaward(), "--registration": reg}
-    opts.update(over)
-    args = ["profile", source or STRIP]
-    for k, v in opts.items():
-        if v is not None:
-            args += [k, v]
-    return args + ["-o", out]
 
 
 def assert_refused(result, *needles, out_dir=None):
