@@ -78,6 +78,8 @@ lock: test-latest
 bench-compile: $(STAMP)
 	$(BIN)/python benchmarks/bench_compile.py $(if $(AGAINST),--against $(AGAINST))
 
+# register + profile on the 15 M-pixel strip. Every benchmark appends its rows to one CSV in
+# benchmarks/results/ (date, commit, machine columns); benchmarks/results/README.md has the figures.
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_pipeline.py
 

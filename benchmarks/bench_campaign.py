@@ -2,14 +2,13 @@
 -j 1 and -j 2, wall time, peak memory and per-strip time; results checked against the truth.
 
 Usage: python benchmarks/bench_campaign.py [--campaign benchmarks/data/campaign] [--termini N]
-Writes benchmarks/results/campaign.csv and campaign.md.
+Appends one row per -j to benchmarks/results/campaign.csv (date, commit, machine) and prints a summary.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import platform
 import shutil
 import subprocess
 import sys
@@ -20,6 +19,8 @@ import pandas as pd
 
 ROOT = Path(__file__).resolve().parents[1]
 MELANGE = str(Path(sys.executable).with_name("melange"))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from _results import append_rows, machine  # noqa: E402
 
 
 def markdown(df: pd.DataFrame) -> str:
@@ -94,19 +95,23 @@ def main(argv=None) -> int:
     off_err = (good.offset_m - good.offset_m_true).abs()
     state_agree = float((good.state == good.state_true).mean())
     broken = m[m.broken.notna() & (m.broken != "")]
+    checks = {  # the same for both -j rows
+        "catalogs_identical": identical,
+        "z0_abs_error_median_m": round(z0_err.median(), 3),
+        "z0_abs_error_max_m": round(z0_err.max(), 3),
+        "offset_abs_error_median_m": round(off_err.median(), 3),
+        "offset_abs_error_max_m": round(off_err.max(), 3),
+        "state_agreement": round(state_agree, 3),
+    }
     df = pd.DataFrame(rows)
-    res = ROOT / "benchmarks/results"
-    res.mkdir(exist_ok=True)
-    df.to_csv(res / "campaign.csv", index=False)
+    append_rows(ROOT / "benchmarks/results/campaign.csv", [{**r, **checks} for r in rows])
     summary = pd.read_csv(camp / "catalogs_j1" / "summary.csv")
     allrows = summary[summary.terminus_id == "ALL"][["state", "n_strips", "z0_mean_m", "h0_m",
                                                      "h0_low_m", "h0_high_m", "fw_n_per_m"]]
-    cpu = next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
-                if ln.startswith("model name")), platform.processor())
     md = [
         "# Synthetic 32-terminus campaign (`melange catalog` per terminus, then `summarize`)", "",
-        f"Machine: {os.cpu_count()} cores, {cpu}; {time.strftime('%Y-%m-%d')}. "
-        "Command: `.venv/bin/python benchmarks/bench_campaign.py` (`make bench-campaign`).", "",
+        f"Machine: {machine()}; {time.strftime('%Y-%m-%d')}. Rows appended to "
+        "benchmarks/results/campaign.csv.", "",
         markdown(df), "",
         f"- -j 1 and -j 2 catalogs identical (all columns but run time and record paths): "
         f"**{identical}**.",
@@ -118,7 +123,6 @@ def main(argv=None) -> int:
         "(with -j 2 the main process; each worker is a separate process of similar size).",
         "", "All-termini summary (-j 1):", "", markdown(allrows), "",
     ]
-    (res / "campaign.md").write_text("\n".join(md))
     print("\n".join(md))
     return 0
 

@@ -1,10 +1,9 @@
 """Benchmark of ``melange register`` + ``melange profile`` on the 15 M-pixel benchmark strip.
 
 Every measurement is a subprocess (the CLI, or ``benchmarks/plain.py`` for the naive baseline):
-wall time from the parent, CPU time and peak RSS from ``os.wait4`` on the child. Results go to
-``benchmarks/results/pipeline.csv`` (one row per measurement) and ``pipeline.md`` (tables and a
-short interpretation); ``--quick`` writes ``pipeline_quick.*`` so the committed full results are
-not overwritten.
+wall time from the parent, CPU time and peak RSS from ``os.wait4`` on the child. One row per
+measurement is appended to ``benchmarks/results/pipeline.csv`` (with date, commit, machine and
+``variant`` = full or quick); the tables and a short interpretation are printed.
 
 Experiments (see benchmarks/README.md):
 
@@ -28,7 +27,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import csv
 import glob
 import json
 import os
@@ -51,6 +49,8 @@ ROOT = HERE.parent
 PY = sys.executable
 MELANGE = str(Path(PY).with_name("melange"))
 PLAIN_LIMIT_BYTES = 20 * 1024**3  # refuse / cap the naive baseline above this
+sys.path.insert(0, str(HERE))
+from _results import append_rows  # noqa: E402
 
 COLUMNS = ["experiment", "parameter", "value", "step", "rep", "threads", "wall_s", "cpu_s",
            "peak_rss_mb", "load1", "z0_m", "z0_error_m", "offset_m", "offset_error_m", "n_points",
@@ -143,13 +143,13 @@ def ensure_scene(data: Path, name: str, resolution: float, rows: list) -> Scene:
     path = data / name
     if not (path / "truth.json").exists():
         log(f"generating {path} (strip {resolution:g} m) …")
-        cmd = [PY, "-m", "melange_cli.io.scene", str(path), "--seed", "1", "--size", "large",
-               "--strip-resolution", str(resolution), "--overwrite"]
+        cmd = [MELANGE, "synth", "strips", str(path), "--seed", "1", "--size", "large",
+               "--strip-resolution", f"{resolution:g}", "--overwrite"]
         r = run_child(cmd, 2, data / "pipeline_numba_cache", timeout_s=1200)
         if r["rc"] != 0:
             raise SystemExit(f"scene generation failed: {r['stderr'][-2000:]}")
         rows.append(row("scene", "strip_resolution_m", resolution, r, step="generate", threads=2,
-                        scene=name, notes="python -m melange_cli.io.scene --size large"))
+                        scene=name, notes="melange synth strips --size large"))
     return Scene(path)
 
 
@@ -232,11 +232,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--results", default=str(HERE / "results"), help="output directory")
     ap.add_argument("--skip-plain", action="store_true", help="do not run the naive baseline")
     ap.add_argument("--report-only", action="store_true",
-                    help="rewrite the markdown from the last run's saved measurements (no runs)")
+                    help="print the tables again from the last run's saved measurements (no runs)")
     a = ap.parse_args(argv)
     if a.report_only:
         return rewrite_report(Path(a.data) / ("pipeline_run_quick" if a.quick else "pipeline_run")
-                              / "summary.pkl", Path(a.results))
+                              / "summary.pkl")
     quick = a.quick
     reps = a.reps or (1 if quick else 3)
     thread_list = [1] if quick else [1, 2]
@@ -370,29 +370,21 @@ def main(argv: list[str] | None = None) -> int:
 
     total = time.perf_counter() - t_start
     info["load_end"] = os.getloadavg()
-    stem = "pipeline_quick" if quick else "pipeline"
-    with open(results / f"{stem}.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, COLUMNS)
-        w.writeheader()
-        w.writerows(rows)
+    append_rows(results / "pipeline.csv", [{"variant": "quick" if quick else "full", **r} for r in rows])
     with open(work / "summary.pkl", "wb") as f:
         pickle.dump({"info": info, "command": command, "total": total, "scene": str(scene.path),
                      "summary": summary, "quick": quick, "reps": reps, "threads": thread_list}, f)
-    md = report(info, command, total, scene, summary, quick, reps, thread_list)
-    (results / f"{stem}.md").write_text(md)
-    log(f"done in {total:.0f} s: {results / (stem + '.csv')}, {results / (stem + '.md')}")
-    print(md)
+    log(f"done in {total:.0f} s: {len(rows)} rows appended to {results / 'pipeline.csv'}")
+    print(report(info, command, total, scene, summary, quick, reps, thread_list))
     return 0
 
 
-def rewrite_report(pkl: Path, results: Path) -> int:
-    """Markdown again from the measurements saved by the last run (for editing the report)."""
+def rewrite_report(pkl: Path) -> int:
+    """Print the tables again from the measurements saved by the last run (for editing the report)."""
     with open(pkl, "rb") as f:
         d = pickle.load(f)
-    md = report(d["info"], d["command"], d["total"], Scene(Path(d["scene"])), d["summary"], d["quick"],
-                d["reps"], d["threads"])
-    (results / f"{'pipeline_quick' if d['quick'] else 'pipeline'}.md").write_text(md)
-    print(md)
+    print(report(d["info"], d["command"], d["total"], Scene(Path(d["scene"])), d["summary"], d["quick"],
+                 d["reps"], d["threads"]))
     return 0
 
 

@@ -4,11 +4,12 @@
 .venv/bin/python benchmarks/bench_points.py            # full: 1e6, 1e7 files (LAS, LAZ), 1e8 on the fly
 .venv/bin/python benchmarks/bench_points.py --quick    # 1e6 only, short sweeps
 .venv/bin/python benchmarks/bench_points.py --file-1e8 # also write and read a real 1e8-point LAZ
-.venv/bin/python benchmarks/bench_points.py --report-only
+.venv/bin/python benchmarks/bench_points.py --report-only   # the tables of the last run again
 ```
 
-Writes ``results/points.csv`` and ``results/points.md`` (``points_quick.*`` with --quick).
-Scans are synthetic (:mod:`melange_cli.synth_tls`, UTM 24N, ellipsoidal heights) and kept in
+Appends one row per measurement to ``results/points.csv`` (date, commit, machine, ``variant`` =
+full or quick) and prints the tables.
+Scans are synthetic (:mod:`melange_cli.synthetic.tls`, UTM 24N, ellipsoidal heights) and kept in
 ``data/points/`` (git-ignored). Every measurement runs in a fresh subprocess; wall time from the
 parent, CPU time and peak RSS (VmHWM) from the child itself; ``points/s`` is measured after a
 warm-up on a small scan in the same child (imports, numba cache loads). Z0 errors are against the
@@ -21,17 +22,17 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import time
-from datetime import UTC, datetime
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "benchmarks" / "data" / "points"
 RESULTS = ROOT / "benchmarks" / "results"
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from _results import append_rows  # noqa: E402
 
 WARM = 50_000  # rays of the warm-up scan
 COLUMNS = ("experiment", "size", "format", "mode", "chunk_size", "subsample", "wall_s", "cpu_s",
@@ -46,8 +47,8 @@ def _tag(n: int) -> str:
 def ensure_scans(sizes, formats, log) -> dict:
     """Write the scene vectors/geoid/tide once and one scan per size and format; return truths."""
     from melange_cli.io.records import write_json
-    from melange_cli.io.tls_scene import write_geoid, write_scan, write_tide, write_vectors
-    from melange_cli.synth_tls import TLSScene, TLSSpec
+    from melange_cli.synthetic.tls import TLSScene, TLSSpec
+    from melange_cli.synthetic.write_tls import write_geoid, write_scan, write_tide, write_vectors
 
     DATA.mkdir(parents=True, exist_ok=True)
     base = TLSScene(TLSSpec(seed=0))
@@ -138,7 +139,7 @@ def _onthefly(spec, seaward, np) -> dict:
     from melange_cli.profile import Bins, ProfileAccumulator, max_distance, seaward_region, segments_of
     from melange_cli.steps import geoid_grid
     from melange_cli.steps_points import PointBatch, PointProfiler
-    from melange_cli.synth_tls import TLSScene, TLSSpec, TruthAccumulator
+    from melange_cli.synthetic.tls import TLSScene, TLSSpec, TruthAccumulator
 
     scene = TLSScene(TLSSpec(seed=0, n_points=int(spec["n"])))
     fjord = read_polygon(DATA / "fjord.geojson")
@@ -220,16 +221,16 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--file-1e8", action="store_true", help="write and read a real 1e8-ray LAZ")
-    ap.add_argument("--report-only", action="store_true")
+    ap.add_argument("--report-only", action="store_true", help="print the last run's tables from points.csv")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child:
         _child_main(a.child)
         return 0
-    stem = "points_quick" if a.quick else "points"
-    csv_path, md_path = RESULTS / f"{stem}.csv", RESULTS / f"{stem}.md"
+    variant = "quick" if a.quick else "full"
+    csv_path = RESULTS / "points.csv"
     if a.report_only:
-        write_report(csv_path, md_path, json.loads((RESULTS / f"{stem}_meta.json").read_text()))
+        print(report(csv_path, variant))
         return 0
 
     def log(msg):
@@ -303,19 +304,10 @@ def main() -> int:
         add("onthefly", 100_000_000, "-", "chunked", 2_000_000, 1, res,
             f"generated in chunks, not written; generation {res['gen_s']:.0f} s not counted; "
             f"truth of these rays {res['truth_z0_m']:.4f} m", truth=res["truth_z0_m"])
-    load1 = os.getloadavg()
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    import pandas as pd
-
-    pd.DataFrame(rows, columns=list(COLUMNS)).to_csv(csv_path, index=False)
-    meta = {"date": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"), "machine": platform.node(),
-            "cpus": os.cpu_count(), "python": platform.python_version(), "load_start": load0,
-            "load_end": load1, "total_s": time.time() - t_start,
-            "command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]),
-            "file_1e8": bool(a.file_1e8)}
-    (RESULTS / f"{stem}_meta.json").write_text(json.dumps(meta, indent=1))
-    write_report(csv_path, md_path, meta)
-    log(f"wrote {csv_path} and {md_path} in {meta['total_s'] / 60:.1f} min")
+    append_rows(csv_path, [{"variant": variant, **{c: r[c] for c in COLUMNS}} for r in rows])
+    log(f"{len(rows)} rows appended to {csv_path} in {(time.time() - t_start) / 60:.1f} min (load average "
+        f"{load0[0]:.1f} at the start, {os.getloadavg()[0]:.1f} at the end)")
+    print(report(csv_path, variant))
     return 0
 
 
@@ -328,36 +320,24 @@ def _fmt(v, spec):
     return format(v, spec)
 
 
-def write_report(csv_path: Path, md_path: Path, meta: dict) -> None:
+def report(csv_path: Path, variant: str) -> str:
+    """The tables of the last ``variant`` run in ``csv_path`` (the rows of its latest date)."""
     import pandas as pd
 
     df = pd.read_csv(csv_path)
+    df = df[df.variant == variant]
+    df = df[df.date == df.date.max()]
     df = df.astype(object).where(df.notna(), None)
-    L = [f"# Point-cloud profile benchmark ({'quick' if 'quick' in csv_path.name else 'full'})", "",
-         f"{meta['date']}, `{meta['command']}`, {meta['cpus']} CPUs (shared; load average "
-         f"{meta['load_start'][0]:.1f} at the start, {meta['load_end'][0]:.1f} at the end), Python "
-         f"{meta['python']}, total {meta['total_s'] / 60:.1f} min. Every number is one fresh "
+    file_1e8 = bool(((df["size"] >= 100_000_000) & (df.experiment != "onthefly")).any())
+    L = [f"# Point-cloud profile benchmark ({variant})", "",
+         f"{df.date.iloc[0]}, commit {df.commit.iloc[0]}, {df.machine.iloc[0]}. Every number is one fresh "
          "subprocess; `points/s` = points read / in-process time of the step (imports and "
          "start-up excluded, measured after a warm-up on a 50 k-ray scan in the same child), wall "
          "and peak RSS (VmHWM) are the whole subprocess. Synthetic scans of the Helheim TLS scene "
-         "(`melange_cli.synth_tls`: UTM 24N, ellipsoidal heights, ~40 % of the returns on the "
+         "(`melange_cli.synthetic.tls`: UTM 24N, ellipsoidal heights, ~40 % of the returns on the "
          "seaward side of the terminus). Children run with `OMP_WAIT_POLICY=PASSIVE`: with the "
          "default (active) OpenMP wait policy numba's parallel kernels were up to 50x slower on "
          "this oversubscribed machine.", ""]
-    if "quick" not in csv_path.name:
-        L += [
-            "**In short (full run of 2026-12-12).** Chunked reading keeps the peak memory flat: "
-            "~440 MB at 10^6 points, ~680 MB at 10^7 and ~720 MB at 10^8 (the chunk is 2 M points; "
-            "the import floor is ~150 MB), against 1.8–1.9 GB for 10^7 points read as one chunk. "
-            "Throughput through `profile` is ~1.6 M points/s from LAS and ~0.8 M points/s from LAZ "
-            "(LAZ decoding, lazrs on both cores, is then the largest cost: reading alone runs at "
-            "0.8 M points/s), i.e. ~2 min for a 10^8-point LAZ scan; without any file decoding "
-            "(points generated on the fly) the transformation + profile run at ~4 M points/s. The "
-            "chunk size does not change Z0 (identical to 1e-6 m); subsampling every 2nd–1000th "
-            "point changes it by at most 0.011 m, every 10000th (120 points in the window) by "
-            "0.03 m. The +0.016 m Z0 error of the full clouds is physical, not numerical: the "
-            "generator moves floating points with the tide at each point's own time during the "
-            "10-minute scan, the pipeline removes the tide at the scan's (median) time.", ""]
     base = df[df.experiment == "baseline"]
     floor = float(base.peak_rss_mb.iloc[0]) if len(base) else None
     L += ["## Throughput and memory", "",
@@ -405,11 +385,11 @@ def write_report(csv_path: Path, md_path: Path, meta: dict) -> None:
           "- Z0 error is against the generator's truth for the same rays; chunking changes the "
           "result only by floating-point summation order.",
           "- 10^8 points: " + ("a real 1.2 GB LAZ file (written once in ~6.5 min, kept in "
-                               "`data/points/`) and also " if meta.get("file_1e8") else "")
+                               "`data/points/`) and also " if file_1e8 else "")
           + "rays generated on the fly in 2 M-ray chunks (UTM coordinates produced, transformed "
           "back to EPSG:3413 and profiled exactly as a file's chunk; only the decoding is "
           "missing; the generation time is not counted).", ""]
-    md_path.write_text("\n".join(L))
+    return "\n".join(L)
 
 
 if __name__ == "__main__":

@@ -13,13 +13,14 @@ Usage::
     .venv/bin/python benchmarks/bench_simulate.py                      # full: N = 1k, 4k, 15k
     .venv/bin/python benchmarks/bench_simulate.py --n 1000 --steps 50  # quick
 
-Writes ``benchmarks/results/simulate.csv``, ``simulate_bench.md`` and ``simulate_packing.{csv,md}``.
+Appends one row per engine, mode, N and thread count to ``benchmarks/results/simulate.csv`` (``variant``
+labels the run, ``--variant``) and one row per mode to ``simulate_packing.csv``, with date, commit and
+machine, and prints the tables.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import platform
@@ -35,6 +36,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from _results import append_rows  # noqa: E402
+
 A = 35.4  # cube side (m)
 D = 2 * (3 * A**3 / (4 * np.pi)) ** (1 / 3)  # volume-equivalent sphere diameter (m)
 
@@ -291,7 +295,7 @@ def lammps(n: int, steps: int, ranks: int) -> dict | None:
 
 
 def run_packing(modes: list[str]) -> None:
-    """Packing density of each contact mode (one subprocess each); writes simulate_packing.{csv,md}."""
+    """Packing density of each contact mode (one subprocess each), appended to simulate_packing.csv."""
     pack = []
     for mode in modes:
         out = subprocess.run(
@@ -305,11 +309,7 @@ def run_packing(modes: list[str]) -> None:
             continue
         pack.append(json.loads(out.stdout.strip().splitlines()[-1]))
         print(f"packing {mode}: phi = {pack[-1]['phi']:.3f}", flush=True)
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    with open(RESULTS / "simulate_packing.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(pack[0]))
-        w.writeheader()
-        w.writerows(pack)
+    append_rows(RESULTS / "simulate_packing.csv", pack)
     lines = [
         f"# packing density of the contact modes ({time.strftime('%Y-%m-%d %H:%M')})",
         "",
@@ -325,7 +325,6 @@ def run_packing(modes: list[str]) -> None:
             f"| {p['mode']} | {p['phi']:.3f} | {p['settle_sim_s']:.0f} | {p['max_speed_end']:.1e} | "
             f"{p['max_overlap']:.3f} | {p['settle_wall_s']:.0f} |"
         )
-    (RESULTS / "simulate_packing.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 
@@ -333,7 +332,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", default="1000,4000,15000")
     ap.add_argument("--modes", default="sphere,cube,cube3,box")
-    ap.add_argument("--tag", default="", help="suffix of the result files (simulate{TAG}.csv, ...)")
+    ap.add_argument("--variant", default="standard", help="label of this run's rows (column variant)")
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--no-lammps", action="store_true")
@@ -399,41 +398,31 @@ def main() -> None:
                     )
     if not args.no_packing:
         run_packing(args.modes.split(","))
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    with open(RESULTS / f"simulate{args.tag}.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(
-            [
-                "engine",
-                "mode",
-                "physics",
-                "n",
-                "threads_or_ranks",
-                "steps",
-                "ms_per_step",
-                "particle_steps_per_s",
-                "ratio_to_lammps_same_n_threads",
-            ]
+    lam = {(r["n"], r["threads"]): r["ms_per_step"] for r in rows if r["engine"] == "lammps"}
+    out = []
+    for r in rows:
+        ref = lam.get((r["n"], r["threads"]))
+        ratio = r["ms_per_step"] / ref if ref and r["engine"] == "melange" and r["mode"] == "sphere" else None
+        timers = r.get("timers_ms_per_step")
+        out.append(
+            {
+                "variant": args.variant,
+                "engine": r["engine"],
+                "mode": r["mode"],
+                "physics": r.get("physics", "bare"),
+                "n": r["n"],
+                "threads_or_ranks": r["threads"],
+                "steps": r["steps"],
+                "ms_per_step": f"{r['ms_per_step']:.4f}",
+                "particle_steps_per_s": f"{r['particle_steps_per_s']:.4g}",
+                "ratio_to_lammps_same_n_threads": "" if ratio is None else f"{ratio:.2f}",
+                "pairs": r.get("pairs", ""),
+                "contacts": r.get("contacts", ""),
+                "builds": r.get("builds", ""),
+                "sections_ms": json.dumps({k: round(v, 3) for k, v in timers.items()}) if timers else "",
+            }
         )
-        lam = {(r["n"], r["threads"]): r["ms_per_step"] for r in rows if r["engine"] == "lammps"}
-        for r in rows:
-            ref = lam.get((r["n"], r["threads"]))
-            ratio = (
-                r["ms_per_step"] / ref if ref and r["engine"] == "melange" and r["mode"] == "sphere" else ""
-            )
-            w.writerow(
-                [
-                    r["engine"],
-                    r["mode"],
-                    r.get("physics", "bare"),
-                    r["n"],
-                    r["threads"],
-                    r["steps"],
-                    f"{r['ms_per_step']:.4f}",
-                    f"{r['particle_steps_per_s']:.4g}",
-                    f"{ratio:.2f}" if ratio != "" else "",
-                ]
-            )
+    append_rows(RESULTS / "simulate.csv", out)
     lines = [
         f"# simulate benchmark ({time.strftime('%Y-%m-%d %H:%M')})",
         "",
@@ -469,7 +458,6 @@ def main() -> None:
                 f"- {r['mode']} {r['physics']} N={r['n']} threads={r['threads']}: {t}; pairs {r['pairs']}, "
                 f"contacts {r['contacts']}, builds {r['builds']}"
             )
-    (RESULTS / f"simulate_bench{args.tag}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 

@@ -14,13 +14,13 @@ Usage::
     git worktree add /tmp/before <commit>
     .venv/bin/python benchmarks/bench_simulate_piles.py --tree /tmp/before
 
-Writes ``benchmarks/results/simulate_piles.{csv,md}``.
+Appends one row per pile and code (``this``, ``other``) to ``benchmarks/results/simulate_piles.csv``
+(date, commit, machine; ``code_commit`` is the timed checkout's commit) and prints the table.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import subprocess
 import sys
@@ -31,6 +31,8 @@ ROOT = Path(__file__).resolve().parents[1]
 WORK = ROOT / "benchmarks" / "data" / "simulate"
 RESULTS = ROOT / "benchmarks" / "results"
 PILES = ("paper_thick_straight", "paper_thick_rugged", "reduced_thick_rugged", "reduced75_cube")
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from _results import append_rows, commit  # noqa: E402
 
 
 def worker(tree: str, nc: str, steps: int) -> dict:
@@ -98,15 +100,26 @@ def main() -> None:
                     best[key] = r
     if not best:
         sys.exit("no run files to time")
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    with open(RESULTS / "simulate_piles.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        cols = ["icebergs", "contact_spheres", "shape", "ms_per_step", "builds", "build_ms", "sections_ms"]
-        w.writerow(["pile", "code", *cols])
-        for (pile, label), r in best.items():
-            row = {**r, "ms_per_step": f"{r['ms_per_step']:.4f}", "build_ms": f"{r['build_ms']:.2f}",
-                   "sections_ms": json.dumps(r["sections_ms"])}  # fmt: skip
-            w.writerow([pile, label, *(row[c] for c in cols)])
+    commits = {"this": commit()} | ({"other": _commit_of(trees["other"])} if args.tree else {})
+    rows = []
+    for (pile, label), r in best.items():
+        rows.append(
+            {
+                "pile": pile,
+                "code": label,
+                "code_commit": commits[label],
+                "steps": args.steps,
+                "rounds": args.rounds,
+                "icebergs": r["icebergs"],
+                "contact_spheres": r["contact_spheres"],
+                "shape": r["shape"],
+                "ms_per_step": f"{r['ms_per_step']:.4f}",
+                "builds": r["builds"],
+                "build_ms": f"{r['build_ms']:.2f}",
+                "sections_ms": json.dumps(r["sections_ms"]),
+            }
+        )
+    append_rows(RESULTS / "simulate_piles.csv", rows)
     lines = [
         f"# engine on real piles ({time.strftime('%Y-%m-%d %H:%M')}), 1 thread, {args.steps} steps, "
         f"best of {args.rounds}",
@@ -128,8 +141,12 @@ def main() -> None:
             if (pile, "this") in best and (pile, "other") in best:
                 ratio = best[(pile, "other")]["ms_per_step"] / best[(pile, "this")]["ms_per_step"]
                 lines.append(f"| {pile} | {ratio:.2f}x |")
-    (RESULTS / "simulate_piles.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
+
+
+def _commit_of(tree: str) -> str:
+    out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=tree, capture_output=True, text=True)
+    return out.stdout.strip() or "unknown"
 
 
 if __name__ == "__main__":

@@ -30,8 +30,8 @@ import numpy as np
 import pandas as pd
 
 from melange_cli.classify import classify
-from melange_cli.io.scene import write_scene
-from melange_cli.synth import SceneSpec
+from melange_cli.synthetic.strips import SceneSpec
+from melange_cli.synthetic.write_strips import write_scene
 
 REGIONS = ("NW", "CW", "SE", "CE")
 DAY = 86400.0

@@ -21,18 +21,16 @@ Usage::
     .venv/bin/python benchmarks/sim_validation.py walls [--names A,B]
 
 ``run`` writes ``<work>/<name>.toml``, ``<name>.nc``, ``<name>/`` (figures, summary.json, log) and
-skips runs whose run file is complete.  ``report`` writes ``benchmarks/results/simulate_validation.csv``,
-``simulate_validation.md`` and figures ``simulate_fig5a.png``, ``simulate_fig5b.png``,
-``simulate_study.png``, ``simulate_thickness.png`` and ``simulate_<name>_views.png``.  ``walls``
-writes ``simulate_wall_forces.{md,csv}``: where along the fjord the bulges and side walls hold the
-melange, from each complete paper-scale run's last snapshot.
+skips runs whose run file is complete.  ``report`` appends one row per run file to
+``benchmarks/results/simulate_validation.csv`` (date, commit, machine), prints the tables, draws
+``docs/figures/simulate_{fig5a,fig5b,study,thickness}.png`` and ``<work>/<name>_views.png``.
+``walls`` appends to ``benchmarks/results/simulate_wall_forces.csv`` where along the fjord the bulges
+and side walls hold the melange, from each complete paper-scale run's last snapshot.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
-import json
 import shutil
 import subprocess
 import sys
@@ -54,7 +52,11 @@ from melange_cli.simulate.diagnostics import (  # noqa: E402
     side_wall_stress_ratio,
 )
 
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from _results import append_rows  # noqa: E402
+
 RESULTS = ROOT / "benchmarks" / "results"
+FIGURES = ROOT / "docs" / "figures"
 WORK = ROOT / "benchmarks" / "data" / "simulate"
 CFG = ROOT / "config" / "simulate"
 SOFT = {"contact.youngs_modulus": 2.6e7, "numerics.dt": 0.02}  # 10 x Table 1, the study's stiffness
@@ -273,8 +275,7 @@ def steady_glacio(rec: dict) -> float | None:
     push = ser["phase"] == 2
     size = np.asarray(rec["size"], float)
     rho_i, rho_w, g = cfg["particles"]["density"], cfg["water"]["density"], cfg["water"]["gravity"]
-    params = np.zeros(K.NPARAM)
-    params[K.P_RHOW], params[K.P_G] = rho_w, g
+    params = K.FluidParams(gravity=(0.0, 0.0, -g), rho_w=rho_w, g=g, drag=False).to_vector()
     mode = 0 if cfg["water"]["buoyancy"] == "surrogate" else 1
     vals = []
     for sn in rec["snapshots"]:
@@ -363,6 +364,12 @@ def row_of(name: str, rec: dict) -> dict:
         "H_at_1km": h_at(1000.0),
         "H_at_2km": h_at(2000.0),
         "H_at_4km": h_at(4000.0),
+        "H0_settled_m": s.get("initial", {}).get("H0_settled_m"),
+        "phi0_settled": s.get("initial", {}).get("phi0_settled"),
+        "settle_time_s": s.get("initial", {}).get("settle_time_s"),
+        "stress_ratio_settled": s.get("initial", {}).get("stress_ratio_settled"),
+        "predicted_max_overlap": s.get("overlap_estimate", {}).get("predicted_max_overlap"),
+        "warnings": "; ".join(s.get("warnings", [])),
     }
 
 
@@ -395,11 +402,7 @@ def cmd_report(args) -> None:
             if ref and r["F_W_mean"] and (r["group"] == "study" or r["run"] == "reduced_thick_straight")
             else None
         )
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    with open(RESULTS / "simulate_validation.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    append_rows(RESULTS / "simulate_validation.csv", rows)
     head = (
         "| run | N | shape | walls | E (MPa) | dt (s) | S | local damping | wall time | ms/step "
         "| F/W (10^6 N/m) | H0 (m) | phi0 | F/W / Eq.5 | Eq.5 at phi0 0.5 / 1.0 (10^6 N/m) "
@@ -461,8 +464,8 @@ def cmd_report(args) -> None:
                 f"{_fmt(r['H0_mean'], '.0f')} | {_fmt(r['F_W_over_eq5'], '.2f')} | "
                 f"{_fmt(r['dudx_first_km_per_s'] * 86400 if r['dudx_first_km_per_s'] else None, '.3f')} |"
             )
-    (RESULTS / "simulate_validation.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
+    FIGURES.mkdir(parents=True, exist_ok=True)
 
     # Fig. 5a: F/W(t)
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.2), sharey=False)
@@ -485,7 +488,7 @@ def cmd_report(args) -> None:
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(RESULTS / "simulate_fig5a.png", dpi=120)
+    fig.savefig(FIGURES / "simulate_fig5a.png", dpi=120)
     plt.close(fig)
 
     # Fig. 5b: steady F/W against H0 with Eq. 5 at phi0 = 0.5 and 1.0; all runs (log axes) and the
@@ -534,7 +537,7 @@ def cmd_report(args) -> None:
         panel.set_xlabel("steady H0 (m)")
         panel.set_ylabel("steady F/W (10$^6$ N/m)")
     fig.tight_layout()
-    fig.savefig(RESULTS / "simulate_fig5b.png", dpi=120)
+    fig.savefig(FIGURES / "simulate_fig5b.png", dpi=120)
     plt.close(fig)
 
     # thickness decreasing seaward: steady H(x)
@@ -548,7 +551,7 @@ def cmd_report(args) -> None:
     ax.set_ylabel("steady thickness H(x) (m)")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(RESULTS / "simulate_thickness.png", dpi=120)
+    fig.savefig(FIGURES / "simulate_thickness.png", dpi=120)
     plt.close(fig)
 
     if study:
@@ -567,17 +570,11 @@ def cmd_report(args) -> None:
         ax.set_ylabel("steady F/W (10$^6$ N/m)")
         ax.set_title("reduced straight run: speed-up, dt and stiffness")
         fig.tight_layout()
-        fig.savefig(RESULTS / "simulate_study.png", dpi=120)
+        fig.savefig(FIGURES / "simulate_study.png", dpi=120)
         plt.close(fig)
     for n, rec in runs.items():
         if RUNS[n][0] in ("validation", "cube", "box") and rec["snapshots"] and rec["status"] == "complete":
-            plot_views(rec, RESULTS / f"simulate_{n}_views.png")
-    json.dump(
-        {n: r["summary"] for n, r in runs.items()},
-        open(RESULTS / "simulate_validation.json", "w"),
-        indent=1,
-        default=float,
-    )
+            plot_views(rec, work / f"{n}_views.png")
 
 
 WALL_BINS = (0.0, 175.0, 325.0, 500.0, 1000.0, 1500.0, 2000.0, 3000.0, 6000.0)  # m from the terminus
@@ -643,12 +640,7 @@ def cmd_walls(args) -> None:
                 {"run": n, "force": part, "F_W": w["F_W"], "drag": w["drag"]}
                 | dict(zip(bands, vals, strict=True))
             )
-    (RESULTS / "simulate_wall_forces.md").write_text("\n".join(lines) + "\n")
-    with open(RESULTS / "simulate_wall_forces.csv", "w", newline="") as f:
-        if rows:
-            out = csv.DictWriter(f, fieldnames=list(rows[0]))
-            out.writeheader()
-            out.writerows(rows)
+    append_rows(RESULTS / "simulate_wall_forces.csv", rows)
     print("\n".join(lines))
 
 

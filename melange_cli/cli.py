@@ -13,6 +13,7 @@ import click
 
 from .cli_points import point_source_options, timeseries
 from .cli_simulate import simulate
+from .cli_synth import synth
 from .errors import MelangeError
 from .options import (
     STDOUT,
@@ -187,37 +188,22 @@ def register(strip, mosaic, rock, fjord, geoid, geoid_height, tide, tide_height,
           --rock rock_segments.geojson --fjord fjord.geojson --geoid EGM2008.tif \\
           --tide tide.csv -o reg.json
     """
-    from .io.points import detect_kind
+    from .pipeline.register import RegisterOptions
+    from .pipeline.run import run_register
+    from .sources import SourceOptions
 
     output, to_stdout = (None, True) if output == STDOUT else (output, False)
     if output is None and not as_json and not to_stdout:
         raise click.UsageError("give -o REG.json and/or --json")
-    if detect_kind(strip) == "raster":
-        from .steps import run_register
-
-        missing = [n for n, v in (("--mosaic", mosaic), ("--rock", rock), ("--fjord", fjord))
-                   if v is None]
-        if missing:
-            raise click.UsageError(f"a strip needs {', '.join(missing)}")
-        rec = run_register(strip, mosaic, rock, fjord, output, geoid=geoid,
-                           geoid_height=geoid_height, tide=tide, tide_height=tide_height,
-                           time=time_, stat=stat, write_dem=write_dem, overwrite=overwrite,
-                           min_samples=min_samples, band=band)
-    else:
-        from .io.records import check_outputs
-        from .steps_points import run_register_points
-
-        check_outputs({"-o": output}, (strip, mosaic, rock, fjord, geoid, tide), overwrite)
-        rec = run_register_points(strip, output, geoid=geoid, geoid_height=geoid_height, tide=tide,
-                                  tide_height=tide_height, time=time_, mosaic=mosaic, rock=rock,
-                                  fjord=fjord, src_crs=src_crs, overwrite=overwrite, stat=stat,
-                                  min_samples=min_samples, beams=beams,
-                                  use_granule_geoid=use_granule_geoid,
-                                  use_granule_tide=use_granule_tide, chunk_size=chunk_size)
+    opts = RegisterOptions(mosaic=mosaic, rock=rock, fjord=fjord, geoid=geoid,
+                           geoid_height=geoid_height, granule_geoid=use_granule_geoid, tide=tide,
+                           tide_height=tide_height, granule_tide=use_granule_tide, time=time_,
+                           stat=stat, min_samples=min_samples)
+    rec = run_register(strip, opts, output, SourceOptions(src_crs=src_crs, band=band, beams=beams,
+                                                          chunk_size=chunk_size),
+                       write_dem=write_dem, overwrite=overwrite)
     _emit(rec if to_stdout else {k: v for k, v in rec.items() if k not in ("geoid_grid", "provenance")},
           as_json or to_stdout)
-    if rec["status"] != "ok":
-        log.warning("%s: %s", strip, rec["reason"])
 
 
 # --------------------------------------------------------------------------- profile
@@ -283,27 +269,19 @@ def profile(source, registration, terminus, terminus_where, fjord, seaward, time
       melange profile STRIP.tif --registration reg.json --terminus termini.shp \\
           --fjord fjord.geojson --seaward 312000,-2579000 -o profile.nc --plot profile.png
     """
-    from .io.points import detect_kind
+    from .pipeline.profile import ProfileOptions
+    from .pipeline.run import run_profile
+    from .sources import SourceOptions
 
     if output is None and not as_json:
         raise click.UsageError("give -o PROFILE.nc and/or --json")
-    kw = dict(registration=registration, terminus_where=terminus_where, time=time_, dx=dx, dz=dz,
-              iceberg_max=iceberg_max, plot=plot, overwrite=overwrite, min_count=min_count,
-              subsample=subsample)
-    if detect_kind(source) == "raster":
-        from .steps import run_profile
-
-        rec = run_profile(source, terminus, fjord, seaward, output, band=band,
-                          z0_within=z0_within or 200.0, z0_stat=z0_stat or "max", **kw)
-    else:
-        from .steps import profile_outputs
-        from .steps_points import run_profile_points
-
-        profile_outputs(output, plot, (source, registration, terminus, fjord), overwrite)
-        rec = run_profile_points(source, terminus, fjord, seaward, output,
-                                 z0_within=z0_within or 1000.0, z0_stat=z0_stat or "mean",
-                                 src_crs=src_crs, beams=beams, use_granule_geoid=use_granule_geoid,
-                                 use_granule_tide=use_granule_tide, chunk_size=chunk_size, **kw)
+    opts = ProfileOptions(terminus_where=terminus_where, time=time_, dx=dx, dz=dz,
+                          iceberg_max=iceberg_max, z0_within=z0_within, z0_stat=z0_stat,
+                          min_count=min_count, granule_geoid=use_granule_geoid,
+                          granule_tide=use_granule_tide)
+    rec = run_profile(source, terminus, fjord, seaward, output, opts, registration,
+                      SourceOptions(src_crs=src_crs, band=band, beams=beams, chunk_size=chunk_size,
+                                    subsample=subsample), plot=plot, overwrite=overwrite)
     _emit(rec, as_json, ("z0_m", "z0_spread_m", "n_points"))
 
 
@@ -337,12 +315,12 @@ def thickness(profile_nc, z0, z0_error, rho_i, rho_i_range, rho_w, rho_w_range, 
       melange thickness --z0 6.887 --json       # H0 = 60.0 (+21.1, −22.3) m
     """
     from .config import RHO_I, RHO_W, Z0_ERROR_M
-    from .steps import run_thickness
+    from .pipeline.force import PhysicsOptions, run_thickness
 
     ri, rw = _densities(rho_i, rho_i_range, rho_w, rho_w_range)
     output, to_stdout = (None, True) if output == STDOUT else (output, False)
-    rec = run_thickness(profile_nc, z0, output, Z0_ERROR_M if z0_error is None else z0_error,
-                        ri or RHO_I, rw or RHO_W, overwrite)
+    opts = PhysicsOptions(Z0_ERROR_M if z0_error is None else z0_error, ri or RHO_I, rw or RHO_W)
+    rec = run_thickness(profile_nc, z0, output, opts, overwrite)
     _emit(rec, output is None or as_json, None if to_stdout else ("z0_m", "h0_m", "h0_low_m", "h0_high_m"))
 
 
@@ -379,15 +357,67 @@ def force(thick_json, h0, z0, phi0, phi0_range, method, seed, z0_error, rho_i, r
       melange force --h0 60 --json     # F/W = 1.66 (+1.25, −1.06) × 10^6 N/m
     """
     from .config import PHI0
-    from .steps import run_force
+    from .pipeline.force import PhysicsOptions, run_force
 
     ri, rw = _densities(rho_i, rho_i_range, rho_w, rho_w_range)
     output, to_stdout = (None, True) if output == STDOUT else (output, False)
-    rec = run_force(thick_json, h0, z0, output, ranged(phi0, tuple(phi0_range), PHI0),
-                    method=method, z0_error=z0_error, rho_i=ri, rho_w=rw, seed=seed,
-                    overwrite=overwrite)
+    opts = PhysicsOptions(phi0=ranged(phi0, tuple(phi0_range), PHI0), method=method, seed=seed)
+    rec = run_force(thick_json, h0, z0, output, opts, overwrite, z0_error=z0_error, rho_i=ri,
+                    rho_w=rw)
     keys = None if to_stdout else ("h0_m", "fw_n_per_m", "fw_low_n_per_m", "fw_high_n_per_m", "method")
     _emit(rec, output is None or as_json, keys)
+
+
+# --------------------------------------------------------------------------- the fused run
+@cli.command("run")
+@click.argument("source", type=click.Path(dir_okay=False))
+@click.option("--terminus-config", "terminus_cfg", required=True, type=click.Path(dir_okay=False),
+              help="Terminus config TOML (config/termini/<id>.toml), the file `catalog` reads.")
+@click.option("-o", "--output", "out_dir", required=True, type=click.Path(file_okay=False),
+              help="Folder for the four records (made if missing).")
+@click.option("--plot/--no-plot", default=True, show_default=True,
+              help="Also draw profile.png (the density map with the mode profile).")
+@click.option("--src-crs", metavar="CRS", help="CRS of a point file's coordinates (see `profile`).")
+@click.option("--band", metavar="N|NAME", help="Band of a multi-band raster source.")
+@click.option("--subsample", type=click.IntRange(1), default=1, show_default=True,
+              help="Use every n-th pixel in each direction (quick looks).")
+@overwrite_opt
+@json_opt
+def run_cmd(source, terminus_cfg, out_dir, plot, src_crs, band, subsample, overwrite, as_json):
+    """Register, profile, thickness and force of SOURCE in one pass over its pixels or points.
+
+    SOURCE is any source `register` and `profile` take (a DEM strip, a gridded scan, LAS/LAZ,
+    text points, ATL06). The terminus config gives the fjord, seaward point, rock segments,
+    mosaic, terminus lines, geoid, tide and the step settings, as for `catalog`. Writes
+    registration.json, profile.nc (+ profile.png), thickness.json and force.json into -o DIR,
+    all or none, with the numbers the four step commands give; each block of SOURCE is read
+    once (a point cloud registered to a mosaic takes a second pass: its offset comes from the
+    points near the rock).
+
+    \b
+    --json prints z0_m, h0_m, fw_n_per_m (N/m), offset_m and status.
+
+    \b
+    Example:
+      melange run SETSM_..._2m_lsf_seg1_dem.tif --terminus-config config/termini/helheim.toml \\
+          -o records/2019-06-15
+    """
+    from .io.configs import read_terminus_config
+    from .pipeline.run import options_from_config, run_source
+    from .sources import SourceOptions
+
+    cfg = read_terminus_config(terminus_cfg)
+    recs = run_source(source, options_from_config(cfg), out_dir,
+                      SourceOptions(src_crs=src_crs, band=band, subsample=subsample), plot=plot,
+                      overwrite=overwrite)
+    reg, force = recs["registration"], recs["force"]
+    summary = {"z0_m": force["z0_m"], "h0_m": force["h0_m"], "fw_n_per_m": force["fw_n_per_m"],
+               "offset_m": reg["offset_m"], "status": reg["status"]}
+    if as_json:
+        _emit(summary, True)
+    else:
+        click.echo(f"{out_dir}: Z0 {summary['z0_m']:.2f} m, H0 {summary['h0_m']:.1f} m, "
+                   f"F/W {summary['fw_n_per_m']:.3g} N/m ({reg['status']})")
 
 
 # --------------------------------------------------------------------------- batches
@@ -494,8 +524,8 @@ def catalog(ctx, strips, terminus_cfg, output, jobs, scheduler, resume, retry_fa
     import signal
     import threading
 
-    from .catalog import run_catalog
     from .io.configs import read_terminus_config
+    from .pipeline.catalog import run_catalog
 
     if allow_config_change and not (resume or retry_failed):
         raise click.UsageError("--allow-config-change goes with --resume or --retry-failed")
@@ -573,7 +603,7 @@ def summarize(catalogs, output, plot, overwrite, as_json):
     Example:
       melange summarize catalogs/*.csv -o summary.csv --plot fig7b.png
     """
-    from .steps import run_summarize
+    from .pipeline.catalog import run_summarize
 
     df = run_summarize(catalogs, output, plot, overwrite)
     aside = as_json or output == "-"  # stdout carries data: the human lines go to stderr
@@ -590,7 +620,7 @@ def summarize(catalogs, output, plot, overwrite, as_json):
         click.echo(dumps({"summary": str(output), "rows": df.to_dict("records")}))
 
 
-# --------------------------------------------------------------------------- report & synth
+# --------------------------------------------------------------------------- report
 @cli.command()
 @click.argument("directory", type=click.Path(file_okay=False, exists=True))
 @click.option("--truth", type=click.Path(dir_okay=False),
@@ -607,8 +637,8 @@ def report(directory, truth, output, overwrite):
     """
     from pathlib import Path
 
-    from .catalog import run_report
     from .io.records import check_outputs
+    from .pipeline.catalog import run_report
 
     names = ("registration.json", "profile.nc", "thickness.json", "force.json")
     check_outputs({"-o": None if output == "-" else output}, (truth, *(Path(directory) / n for n in names)),
@@ -620,47 +650,6 @@ def report(directory, truth, output, overwrite):
         summary += "; errors vs truth: " + ", ".join(
             f"{k[6:]}={row[k]:+.3f}" for k in row if k.startswith("error_"))
     click.echo(f"{output}: {summary}", err=output == "-")
-
-
-@cli.command()
-@click.argument("out_dir", type=click.Path(file_okay=False))
-@click.option("--seed", type=click.IntRange(0), default=1, show_default=True, help="Random seed.")
-@click.option("--size", type=click.Choice(["small", "large"]), default="small", show_default=True,
-              help="small: the committed sample (a few MB); large: a 15 km x 4 km melange at 2 m "
-                   "(~15 M pixels) with a 50 km x 50 km 2 m mosaic tile, for benchmarks.")
-@click.option("--resolution", type=click.Choice(["2", "4", "8"]), default="2", show_default=True,
-              help="Strip resolution (m).")
-@click.option("--angle", type=float, default=30.0, show_default=True,
-              help="Fjord axis angle to the x axis (degrees).")
-@click.option("--curvature", type=float, default=0.0, show_default=True,
-              help="Fjord centreline curvature (1/km); 0 = straight.")
-@click.option("--obliquity", type=float, default=15.0, show_default=True,
-              help="Terminus angle to the fjord cross-section (degrees).")
-@click.option("--noise", type=float, default=0.5, show_default=True, help="Strip noise std (m).")
-@click.option("--offset", type=float, default=None, help="True mosaic − strip offset (m).")
-@click.option("--z0", type=float, default=None, help="True melange freeboard at the terminus (m).")
-@overwrite_opt
-def synth(out_dir, seed, size, resolution, angle, curvature, obliquity, noise, offset, z0,
-          overwrite):
-    """Generate a synthetic scene with its ground truth (truth.json) in OUT_DIR.
-
-    EPSG:3413 at Helheim: reference mosaic, a SETSM-named strip with a known offset, noise and
-    nodata holes, bedrock walls, a glacier with a terminus cliff, a melange wedge with icebergs,
-    open water, a geoid grid (EPSG:4326 GeoTIFF and EPSG:3413 netCDF), a tide CSV, rock segments,
-    fjord polygon, dated terminus lines and the seaward point. Deterministic for a seed.
-
-    \b
-    Example:
-      melange synth scene --seed 3 --angle 50 --curvature 0.05
-    """
-    from .io.scene import write_scene
-    from .synth import SceneSpec
-
-    spec = SceneSpec(seed=seed, size=size, strip_resolution_m=float(resolution),
-                     fjord_angle_deg=angle, curvature_per_km=curvature,
-                     terminus_obliquity_deg=obliquity, noise_m=noise, offset_m=offset, z0_m=z0)
-    path = write_scene(spec, out_dir, overwrite=overwrite)
-    click.echo(f"scene written to {path}")
 
 
 @cli.command()
@@ -692,6 +681,7 @@ def templates(names, out_dir, overwrite):
 
 cli.add_command(timeseries)
 cli.add_command(simulate)
+cli.add_command(synth)
 
 
 def main() -> None:

@@ -88,8 +88,8 @@ def point_source_options(f):
               help="CSV of calving periods (start, end UTC ISO 8601 [, type]) shaded in --plot.")
 @click.option("--plot", type=click.Path(dir_okay=False),
               help="Figure of Z0 against time (PNG/PDF/SVG), like the paper's Fig. 1b.")
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
-              help="Output CSV, one row per scan.")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, allow_dash=True),
+              help="Output CSV, one row per scan ('-': stdout, the summary lines on stderr).")
 @click.option("--overwrite", is_flag=True, help="Replace existing outputs.")
 @click.option("--progress/--no-progress", default=True, show_default=True,
               help="Progress bar on stderr.")
@@ -119,7 +119,10 @@ def timeseries(scans_dir, terminus, terminus_where, fjord, seaward, pattern, geo
           --seaward 312700,-2576500 --geoid geoid.tif --tide tide.csv \\
           -o z0_timeseries.csv --plot z0.png --calving calving.csv
     """
-    from .steps_points import run_timeseries
+    from .pipeline.profile import ProfileOptions
+    from .pipeline.register import RegisterOptions
+    from .pipeline.timeseries import run_timeseries
+    from .sources import SourceOptions
 
     bar = None
 
@@ -131,20 +134,22 @@ def timeseries(scans_dir, terminus, terminus_where, fjord, seaward, pattern, geo
             bar = click.progressbar(length=n, label="scans", file=sys.stderr,
                                     item_show_func=lambda s: s or "")
             bar.__enter__()
-        if i > 0:
-            bar.update(1, name)
-        else:
-            bar.update(0, name)
+        bar.update(1 if i > 0 else 0, name)
 
+    if as_json and output == "-":
+        raise click.UsageError("-o - and --json both write to stdout; give one")
+    reg_opts = RegisterOptions(mosaic=mosaic, rock=rock, fjord=fjord, geoid=geoid,
+                               geoid_height=geoid_height, granule_geoid=use_granule_geoid, tide=tide,
+                               tide_height=tide_height, granule_tide=use_granule_tide,
+                               rock_buffer=rock_buffer)
+    prof_opts = ProfileOptions(terminus_where=terminus_where, dx=dx, dz=dz, iceberg_max=iceberg_max,
+                               z0_within=z0_within, z0_stat=z0_stat, min_count=min_count)
+    source_opts = SourceOptions(src_crs=src_crs, band=band, beams=beams, chunk_size=chunk_size,
+                                subsample=subsample)
     try:
-        rows = run_timeseries(
-            scans_dir, terminus, fjord, seaward, output, plot=plot, calving=calving,
-            pattern=pattern, geoid=geoid, geoid_height=geoid_height, tide=tide,
-            tide_height=tide_height, mosaic=mosaic, rock=rock, src_crs=src_crs, band=band,
-            beams=beams, use_granule_geoid=use_granule_geoid, use_granule_tide=use_granule_tide,
-            terminus_where=terminus_where, dx=dx, dz=dz, iceberg_max=iceberg_max,
-            z0_within=z0_within, z0_stat=z0_stat, min_count=min_count, rock_buffer=rock_buffer,
-            chunk_size=chunk_size, subsample=subsample, overwrite=overwrite, progress=report)
+        rows = run_timeseries(scans_dir, terminus, fjord, seaward, output, reg_opts, prof_opts,
+                              source_opts, plot=plot, calving=calving, pattern=pattern,
+                              overwrite=overwrite, progress=report)
     finally:
         if bar is not None:
             bar.__exit__(None, None, None)
@@ -153,7 +158,8 @@ def timeseries(scans_dir, terminus, terminus_where, fjord, seaward, pattern, geo
         from .io.records import dumps
 
         click.echo(dumps({"rows": rows}))
-    click.echo(f"{output}: {len(rows)} scans, {n_ok} with Z0, {len(rows) - n_ok} failed", err=as_json)
+    click.echo(f"{output}: {len(rows)} scans, {n_ok} with Z0, {len(rows) - n_ok} failed",
+               err=as_json or output == "-")
     for r in rows:
         if r["status"] == "failed":
             click.echo(f"  failed: {r['file']}: {r['reason']}", err=True)

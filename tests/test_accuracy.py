@@ -4,9 +4,12 @@ import json
 
 import pytest
 
-from melange_cli.io.scene import write_scene
-from melange_cli.steps import run_force, run_profile, run_register, run_thickness
-from melange_cli.synth import SceneSpec
+from melange_cli.pipeline.force import run_force, run_thickness
+from melange_cli.pipeline.profile import ProfileOptions
+from melange_cli.pipeline.register import RegisterOptions
+from melange_cli.pipeline.run import run_profile, run_register
+from melange_cli.synthetic.strips import SceneSpec
+from melange_cli.synthetic.write_strips import write_scene
 
 GEOMETRIES = {
     "oblique": dict(seed=2, fjord_angle_deg=37.0, terminus_obliquity_deg=25.0),
@@ -32,8 +35,9 @@ def test_pipeline_recovers_truth(scene, tmp_path):
     d, truth = scene
     f = _files(d, truth)
     geoid = f["geoid_nc"] if truth["spec"]["seed"] % 2 else f["geoid_tif"]  # both grid kinds
-    reg = run_register(f["strip"], f["mosaic"], f["rock_segments"], f["fjord"],
-                       str(tmp_path / "reg.json"), geoid=geoid, tide=f["tide"])
+    reg = run_register(f["strip"], RegisterOptions(mosaic=f["mosaic"], rock=f["rock_segments"],
+                                                   fjord=f["fjord"], geoid=geoid, tide=f["tide"]),
+                       str(tmp_path / "reg.json"))
     assert reg["offset_m"] == pytest.approx(truth["offset_m"], abs=0.05)
     assert reg["tide_m"] == pytest.approx(truth["tide_m"], abs=1e-6)
     assert reg["geoid_m"] == pytest.approx(truth["geoid_m"], abs=0.02)
@@ -41,7 +45,7 @@ def test_pipeline_recovers_truth(scene, tmp_path):
     x, y = truth["seaward_xy"]
     for dz in (0.25, 0.5, 1.0):
         prof = run_profile(f["strip"], f["terminus"], f["fjord"], (x, y), None,
-                           registration=str(tmp_path / "reg.json"), dz=dz)
+                           ProfileOptions(dz=dz), registration=str(tmp_path / "reg.json"))
         assert abs(prof["z0_m"] - truth["z0_m"]) <= dz, (dz, prof["z0_m"], truth["z0_m"])
         assert prof["terminus_properties"]["date"].startswith(truth["terminus_date"])
     th = run_thickness(None, prof["z0_m"], None)
@@ -53,7 +57,8 @@ def test_pipeline_recovers_truth(scene, tmp_path):
 def test_median_statistic_and_constant_corrections(scene, tmp_path):
     d, truth = scene
     f = _files(d, truth)
-    reg = run_register(f["strip"], f["mosaic"], f["rock_segments"], f["fjord"], None,
-                       geoid_height=truth["geoid_m"], tide_height=truth["tide_m"], stat="median")
+    reg = run_register(f["strip"], RegisterOptions(
+        mosaic=f["mosaic"], rock=f["rock_segments"], fjord=f["fjord"], geoid_height=truth["geoid_m"],
+        tide_height=truth["tide_m"], stat="median"), None)
     assert reg["offset_m"] == pytest.approx(truth["offset_m"], abs=0.05)
     assert reg["geoid_source"].startswith("constant") and reg["tide_source"] == "constant"

@@ -12,9 +12,9 @@ import pytest
 import rasterio
 from click.testing import CliRunner
 
-from melange_cli.catalog import COLUMNS, read_catalog, run_catalog, write_catalog
 from melange_cli.cli import cli
 from melange_cli.io.configs import read_terminus_config
+from melange_cli.pipeline.catalog import COLUMNS, read_catalog, run_catalog, write_catalog
 from tests.conftest import ROOT, SAMPLE
 
 CONFIG = ROOT / "config" / "termini" / "sample_helheim.toml"
@@ -160,7 +160,8 @@ def test_summary_reproduces_paper_averages():
 
 def test_bitmask_is_applied(tmp_path):
     """A SETSM *_bitmask.tif beside the strip blanks its non-zero pixels."""
-    from melange_cli.steps import run_register
+    from melange_cli.pipeline.register import RegisterOptions
+    from melange_cli.pipeline.run import run_register
 
     shutil.copy(STRIP, tmp_path / STRIP.name)
     shutil.copy(next(SAMPLE.glob("*_meta.txt")), tmp_path)
@@ -171,11 +172,12 @@ def test_bitmask_is_applied(tmp_path):
     prof.update(dtype="uint8", nodata=None)
     with rasterio.open(tmp_path / STRIP.name.replace("_dem.tif", "_bitmask.tif"), "w", **prof) as dst:
         dst.write(mask, 1)
-    args = (str(SAMPLE / "mosaic_10m.tif"), str(SAMPLE / "rock_segments.geojson"),
-            str(SAMPLE / "fjord.geojson"), None)
-    kw = dict(geoid=str(SAMPLE / "geoid_egm_like.tif"), tide=str(SAMPLE / "tide.csv"))
-    full = run_register(str(STRIP), *args, **kw)
-    half = run_register(str(tmp_path / STRIP.name), *args, **kw)
+    opts = RegisterOptions(mosaic=str(SAMPLE / "mosaic_10m.tif"),
+                           rock=str(SAMPLE / "rock_segments.geojson"),
+                           fjord=str(SAMPLE / "fjord.geojson"),
+                           geoid=str(SAMPLE / "geoid_egm_like.tif"), tide=str(SAMPLE / "tide.csv"))
+    full = run_register(str(STRIP), opts, None)
+    half = run_register(str(tmp_path / STRIP.name), opts, None)
     assert half["bitmask"].endswith("_bitmask.tif") and full["bitmask"] is None
     assert 0 < half["n_fjord_pixels"] < 0.8 * full["n_fjord_pixels"]
     assert half["n_samples"] < full["n_samples"]
@@ -186,9 +188,9 @@ def test_positions_from_dated_lines_along_a_flowline(tmp_path):
     import shapely
     from shapely.geometry import LineString, shape
 
-    from melange_cli.catalog import load_positions
     from melange_cli.classify import classify
     from melange_cli.config import terminus_config_from_dict
+    from melange_cli.pipeline.catalog import load_positions
 
     truth = json.loads((SAMPLE / "truth.json").read_text())
     fjord = shape(json.loads((SAMPLE / "fjord.geojson").read_text())["features"][0]["geometry"])
@@ -220,7 +222,7 @@ def _cli(*args):
 
 def _copy(serial, tmp_path, rows=None):
     """The serial catalog (or some of its rows) and its meta sidecar, copied to tmp_path."""
-    from melange_cli.catalog import meta_path
+    from melange_cli.pipeline.catalog import meta_path
 
     out, _ = serial
     dst = tmp_path / "cat.csv"
@@ -258,7 +260,7 @@ def test_resume_keeps_rows_of_strips_not_given(serial, strips, tmp_path):
 
 
 def test_resume_refuses_another_terminus_config(serial, strips, tmp_path):
-    from melange_cli.catalog import meta_path
+    from melange_cli.pipeline.catalog import meta_path
 
     cat = _copy(serial, tmp_path)
     before = cat.read_bytes()
@@ -382,7 +384,7 @@ def test_summarize_counts_each_strip_once(serial, tmp_path, caplog):
 
 
 def test_strips_given_as_files_and_globs(serial, strips, tmp_path):
-    from melange_cli.catalog import find_strips
+    from melange_cli.pipeline.catalog import find_strips
 
     every = find_strips([strips])
     a = (strips / "a" / STRIP.name).resolve()
@@ -412,7 +414,7 @@ def test_strict_exit_status(serial, strips, tmp_path):
 
 
 def test_csv_dtypes_are_stable(serial, tmp_path):
-    from melange_cli.catalog import catalog_frame
+    from melange_cli.pipeline.catalog import catalog_frame
 
     out, _ = serial
     raw = pd.read_csv(out, dtype=str, keep_default_na=False)

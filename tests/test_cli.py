@@ -316,9 +316,9 @@ def test_existing_output_not_overwritten(run, tmp_path):
 
 def test_synth_command_writes_a_scene(tmp_path):
     out = tmp_path / "scene"
-    r = invoke("synth", out, "--seed", "7", "--angle", "55", "--curvature", "0.05")
+    r = invoke("synth", "strips", out, "--seed", "7", "--angle", "55", "--curvature", "0.05")
     assert r.exit_code == 0, r.output
     truth = json.loads((out / "truth.json").read_text())
     assert truth["spec"]["seed"] == 7 and truth["spec"]["fjord_angle_deg"] == 55
     assert (out / truth["files"]["strip"]).exists()
-    assert_clean_failure(invoke("synth", out, "--seed", "7"), "--overwrite")
+    assert_clean_failure(invoke("synth", "strips", out, "--seed", "7"), "--overwrite")

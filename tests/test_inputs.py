@@ -77,8 +77,8 @@ def _copy_strip(dst: Path, edit=None, crs=None) -> Path:
 @pytest.fixture(scope="module")
 def tls(tmp_path_factory):
     """A TLS scene with a gridded min/max/mean DEM (100 m cells)."""
-    from melange_cli.io.tls_scene import write_tls_scene
-    from melange_cli.synth_tls import TLSSpec
+    from melange_cli.synthetic.tls import TLSSpec
+    from melange_cli.synthetic.write_tls import write_tls_scene
 
     d = tmp_path_factory.mktemp("tls")
     truth = write_tls_scene(d, TLSSpec(seed=3, n_points=60_000, offset_m=0.6), formats=("csv",),
@@ -450,8 +450,9 @@ def test_an_undated_terminus_file_is_named(tmp_path):
     assert_refused(r, "undated.geojson", "not all are dated", out_dir=tmp_path / "out")
 
 
-@pytest.mark.parametrize("args", [["synth", "SCENE", "--seed", "-1"], ["force", "--h0", "60", "--method",
-                                   "montecarlo", "--seed", "-3"]])  # fmt: skip
+@pytest.mark.parametrize("args", [["synth", "strips", "SCENE", "--seed", "-1"],
+                                  ["force", "--h0", "60", "--method", "montecarlo",
+                                   "--seed", "-3"]])  # fmt: skip
 def test_negative_seeds_are_usage_errors(tmp_path, args):
     r = CliRunner().invoke(cli, [str(tmp_path / a) if a == "SCENE" else a for a in args])
     assert r.exit_code == 2 and "--seed" in r.output and "unexpected" not in r.output

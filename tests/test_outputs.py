@@ -16,11 +16,12 @@ import pytest
 import rasterio
 from click.testing import CliRunner
 
-from melange_cli import steps
 from melange_cli.cli import cli
 from melange_cli.errors import MelangeError
+from melange_cli.geo import geoid_on_block
 from melange_cli.io import records
 from melange_cli.io.rasters import Grid
+from melange_cli.pipeline.corrections import grid_from_record
 from tests.conftest import ROOT, SAMPLE
 
 pytestmark = pytest.mark.skipif(not (SAMPLE / "truth.json").exists(), reason="no sample scene")
@@ -55,7 +56,9 @@ def no_work(monkeypatch):
     def boom(*a, **k):
         raise AssertionError("the command started work before refusing its outputs")
 
-    monkeypatch.setattr(steps, "iter_region_pixels", boom)
+    from melange_cli.pipeline import run
+
+    monkeypatch.setattr(run, "feed", boom)
 
 
 @pytest.fixture(scope="module")
@@ -228,12 +231,12 @@ import signal, sys, time
 # a shell that starts a job in the background ignores SIGINT for it, and Python keeps an ignored
 # SIGINT; a user's Ctrl-C reaches a foreground command, so restore the handler Python installs
 signal.signal(signal.SIGINT, signal.default_int_handler)
-from melange_cli import steps
-write = steps._BlockWriter.write
+from melange_cli.io.cog import CogBlockWriter
+write = CogBlockWriter.write
 def slow(self, block, values):
     time.sleep(0.3)
     write(self, block, values)
-steps._BlockWriter.write = slow
+CogBlockWriter.write = slow
 from melange_cli.cli import main
 sys.argv = ["melange", *sys.argv[1:]]
 main()
@@ -286,7 +289,7 @@ def test_write_dem_is_a_cloud_optimized_geotiff_of_the_corrected_dem(runs):
         z = s.read(1, window=win.round_offsets().round_lengths()).astype(float)
         z[z == s.nodata] = np.nan
     block = Grid(z, bounds.left, bounds.top, res, res, crs)
-    n = steps.geoid_on_block(steps.grid_from_record(reg["geoid_grid"]), block)
+    n = geoid_on_block(grid_from_record(reg["geoid_grid"]), block)
     expected = z + reg["offset_m"] - n - reg["tide_m"]
     valid = np.isfinite(expected)
     np.testing.assert_array_equal(~got.mask, valid)
@@ -335,7 +338,7 @@ def test_provenance_has_size_and_checksum_of_every_input_file(runs):
     d = runs[0o022]
     assert STRIP.stat().st_size > 2 << 20  # the ends rule, not the whole file
     files = json.loads((d / "registration.json").read_text())["provenance"]["input_files"]
-    assert set(files) == {"strip", "mosaic", "rock", "fjord", "geoid", "tide"}
+    assert set(files) == {"source", "mosaic", "rock", "fjord", "geoid", "tide"}
     for f in files.values():
         p = Path(f["path"])
         assert f["size_bytes"] == p.stat().st_size

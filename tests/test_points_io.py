@@ -11,7 +11,6 @@ from pyproj import Transformer  # noqa: E402
 from melange_cli.errors import MelangeError  # noqa: E402
 from melange_cli.io.points import (  # noqa: E402
     ReadStats,
-    detect_kind,
     gps_to_posix,
     iter_points,
     las_bounds_3413,
@@ -22,6 +21,7 @@ from melange_cli.io.points import (  # noqa: E402
     read_calving_periods,
     time_from_name,
 )
+from melange_cli.sources import detect_kind  # noqa: E402
 from tests.conftest import real  # noqa: E402
 
 ATL06 = "icesat2/janmayen/ATL06_20210513184226_07631103_005_01.h5"

@@ -12,10 +12,13 @@ import pytest  # noqa: E402
 
 from melange_cli.errors import MelangeError  # noqa: E402
 from melange_cli.io.records import write_json  # noqa: E402
-from melange_cli.io.tls_scene import CsvWriter, write_atl06, write_tls_scene  # noqa: E402
 from melange_cli.io.vectors import parse_point  # noqa: E402
-from melange_cli.steps_points import run_profile_points, run_register_points  # noqa: E402
-from melange_cli.synth_tls import TLSScene, TLSSpec, make_atl06_tracks  # noqa: E402
+from melange_cli.pipeline.profile import ProfileOptions  # noqa: E402
+from melange_cli.pipeline.register import RegisterOptions  # noqa: E402
+from melange_cli.pipeline.run import run_profile, run_register  # noqa: E402
+from melange_cli.sources import SourceOptions  # noqa: E402
+from melange_cli.synthetic.tls import TLSScene, TLSSpec, make_atl06_tracks  # noqa: E402
+from melange_cli.synthetic.write_tls import CsvWriter, write_atl06, write_tls_scene  # noqa: E402
 
 # the keys steps.run_register writes (README, cli.py): a point registration carries them all
 REGISTER_KEYS = {"offset_m", "offset_std_m", "offset_nmad_m", "n_samples", "segments", "geoid_m",
@@ -27,6 +30,28 @@ PROFILE_KEYS = {"z0_m", "z0_spread_m", "n_points", "n_within", "z0_rule", "z0_wi
                 "iceberg_max_m", "z0_by_bins", "terminus_rule", "terminus_properties",
                 "acquisition_time", "time_source", "registration", "registration_status", "provenance"}
 OFFSET = 0.6
+SOURCE_KEYS = ("src_crs", "band", "beams", "chunk_size", "subsample")
+
+
+def _split(kw: dict, option_class) -> tuple[dict, dict]:
+    """The keyword arguments of the old point-step functions, split into the options records."""
+    kw = {("granule_" + k[len("use_granule_"):] if k.startswith("use_granule_") else k): v
+          for k, v in kw.items()}
+    src = {k: kw.pop(k) for k in SOURCE_KEYS if k in kw}
+    return option_class(**kw), src
+
+
+def run_register_points(source, output, overwrite=False, **kw):
+    opts, src = _split(kw, RegisterOptions)
+    return run_register(source, opts, output, SourceOptions(**src), overwrite=overwrite)
+
+
+def run_profile_points(source, terminus, fjord, seaward, output, registration=None,
+                       registration_record=None, plot=None, overwrite=False, **kw):
+    opts, src = _split(kw, ProfileOptions)
+    return run_profile(source, terminus, fjord, seaward, output, opts, registration,
+                       SourceOptions(**src), plot=plot, overwrite=overwrite,
+                       registration_record=registration_record)
 FORMATS = ("las", "laz", "csv", "csv3413")
 
 
@@ -117,27 +142,22 @@ def test_chunk_size_and_record_in_memory(scene):
 
 
 def test_gridded_dem_band(scene, tmp_path):
-    import inspect
-
     import rasterio
 
-    from melange_cli import steps
     from melange_cli.io.points import raster_band
 
     d, truth, _ = scene
     dem = truth["files"]["dem100m"]
     with rasterio.open(dem) as src:
         assert src.count == 3 and raster_band(src, "mean") == 3 and src.res == (100.0, 100.0)
-    if "band" not in inspect.signature(steps.run_profile).parameters:
-        term, fjord, sea = _args(d)
-        with pytest.raises(MelangeError, match="--band needs"):
-            run_profile_points(dem, str(term), str(fjord), sea, None, band="mean")
-        pytest.skip("steps.run_profile has no band parameter yet (see the report)")
-    reg, reg_path = _register(d, truth["files"]["laz"], tmp_path)
+    reg, reg_path = _register(d, dem, tmp_path, band="mean", mosaic=None, rock=None)
+    assert reg["band"] == 3 and not reg["registered"]
     term, fjord, sea = _args(d)
     rec = run_profile_points(dem, str(term), str(fjord), sea, None, registration=str(reg_path),
                              band="mean", z0_stat="mean", z0_within=1000.0, min_count=1)
-    assert abs(rec["z0_m"] - truth["z0_m"]) < 0.6  # 100 m cells average unevenly sampled points
+    # not registered: the scan's heights sit OFFSET below the mosaic's; 100 m cells average
+    # unevenly sampled points
+    assert abs(rec["z0_m"] + OFFSET - truth["z0_m"]) < 0.6
 
 
 # --------------------------------------------------------------------------- ATL06 tracks
@@ -225,7 +245,7 @@ def test_cloud_misses_the_fjord(scene, tmp_path):
         _register(d, tmp_path / "far.csv", tmp_path, mosaic=None, rock=None)
     # a LAS elsewhere fails on its header bounds before any point is read
     las = tmp_path / "far.las"
-    from melange_cli.io.tls_scene import LasWriter
+    from melange_cli.synthetic.write_tls import LasWriter
 
     lw = LasWriter(las, "EPSG:32624", (500000.0, 7300000.0, 0.0))
     from pyproj import Transformer

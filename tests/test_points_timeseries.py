@@ -11,7 +11,7 @@ from click.testing import CliRunner  # noqa: E402
 
 from melange_cli.cli import MelangeGroup  # noqa: E402
 from melange_cli.cli_points import timeseries  # noqa: E402
-from melange_cli.io.tls_scene import write_tls_series  # noqa: E402
+from melange_cli.synthetic.write_tls import write_tls_series  # noqa: E402
 
 TIMES = ["2020-01-03T12:00:00Z", "2019-11-30T06:00:00Z", "2020-05-31T00:00:00Z"]
 Z0S = [10.0, 15.5, 9.4]
@@ -89,30 +89,24 @@ def test_help():
 
 
 def test_one_pass_equals_register_then_profile(series):
-    """The batch reads each scan once (no mosaic); the records equal the two-step ones."""
+    """The fused pass reads each scan once (no mosaic); the records equal the two-step ones."""
     from melange_cli.io.vectors import parse_point
-    from melange_cli.steps_points import (
-        _register_and_profile,
-        run_profile_points,
-        run_register_points,
-    )
+    from melange_cli.pipeline.profile import ProfileOptions
+    from melange_cli.pipeline.register import RegisterOptions
+    from melange_cli.pipeline.run import measure, run_profile, run_register
+    from melange_cli.sources import SourceOptions, open_source
 
     d, truths = series
     src = truths[1]["files"]["laz"]
-    kw = dict(geoid=str(d / "geoid_3413.tif"), geoid_height=None, tide=str(d / "tide.csv"),
-              tide_height=None, src_crs=None, stat="mean", min_samples=30, rock_buffer=10.0,
-              beams=None, use_granule_geoid=False, use_granule_tide=False, chunk_size=7_000,
-              subsample=1)
-    sea = parse_point((d / "seaward.txt").read_text())
-    reg1, prof1 = _register_and_profile(src, "las", str(d / "terminus.geojson"),
-                                        str(d / "fjord.geojson"), sea, kw,
-                                        dict(terminus_where=None, dx=50.0, dz=0.5, iceberg_max=30.0,
-                                             z0_within=1000.0, z0_stat="mean", min_count=5,
-                                             subsample=1))
-    reg2 = run_register_points(src, None, geoid=kw["geoid"], tide=kw["tide"],
+    reg_opts = RegisterOptions(geoid=str(d / "geoid_3413.tif"), tide=str(d / "tide.csv"),
                                fjord=str(d / "fjord.geojson"))
-    prof2 = run_profile_points(src, str(d / "terminus.geojson"), str(d / "fjord.geojson"), sea, None,
-                               registration_record=reg2)
+    prof_opts = ProfileOptions(z0_within=1000.0, z0_stat="mean")
+    sea = parse_point((d / "seaward.txt").read_text())
+    terminus, fjord = str(d / "terminus.geojson"), str(d / "fjord.geojson")
+    with open_source(src, SourceOptions(chunk_size=7_000)) as s:
+        reg1, prof1, _ = measure(s, reg_opts, terminus, fjord, sea, prof_opts)
+    reg2 = run_register(src, reg_opts, None)
+    prof2 = run_profile(src, terminus, fjord, sea, None, prof_opts, registration_record=reg2)
     assert reg1["acquisition_time"] == reg2["acquisition_time"]
     for k in ("geoid_m", "tide_m", "sea_level_peak_m", "n_fjord_points"):
         assert reg1[k] == pytest.approx(reg2[k], rel=1e-12), k

@@ -8,6 +8,7 @@ from shapely.geometry import LineString
 
 from melange_cli.errors import MelangeError
 from melange_cli.io.tables import read_tide_csv
+from melange_cli.pipeline.corrections import geoid_grid
 from melange_cli.register import (
     estimate_offset,
     nmad,
@@ -15,7 +16,6 @@ from melange_cli.register import (
     sea_level_check,
     tide_at,
 )
-from melange_cli.steps import geoid_grid
 from tests.conftest import real
 
 

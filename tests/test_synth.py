@@ -1,4 +1,4 @@
-"""Tests of the synthetic scene generator (melange_cli.synth) and its writer (melange_cli.io.scene)."""
+"""Tests of the strip scene generator (melange_cli.synthetic.strips) and its writer (write_strips)."""
 
 from __future__ import annotations
 
@@ -13,9 +13,7 @@ import numpy as np
 import pytest
 
 from melange_cli.errors import MelangeError
-from melange_cli.io.scene import main as scene_main
-from melange_cli.io.scene import write_scene
-from melange_cli.synth import (
+from melange_cli.synthetic.strips import (
     GLACIER,
     MELANGE,
     NODATA,
@@ -25,6 +23,7 @@ from melange_cli.synth import (
     SceneSpec,
     make_scene,
 )
+from melange_cli.synthetic.write_strips import write_scene
 
 rasterio = pytest.importorskip("rasterio")
 
@@ -480,14 +479,6 @@ def test_same_seed_same_bytes_and_overwrite_refused(tmp_path, scene_dir):
     empty = tmp_path / "empty"
     empty.mkdir()
     assert write_scene(small, empty) == empty
-
-
-def test_module_command_line(tmp_path, capsys):
-    out = tmp_path / "cli"
-    assert scene_main([str(out), "--seed", "2", "--strip-resolution", "8"]) == 0
-    assert (out / "truth.json").exists()
-    assert scene_main([str(out), "--seed", "2"]) == 1
-    assert "not empty" in capsys.readouterr().err
 
 
 # What each committed file's numbers must hold to, across installs (numpy, pyproj and GDAL releases

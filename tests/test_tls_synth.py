@@ -9,8 +9,7 @@ import laspy  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from melange_cli.io.tls_scene import write_tls_scene  # noqa: E402
-from melange_cli.synth_tls import (  # noqa: E402
+from melange_cli.synthetic.tls import (  # noqa: E402
     BERG,
     MELANGE,
     ROCK,
@@ -19,6 +18,7 @@ from melange_cli.synth_tls import (  # noqa: E402
     TruthAccumulator,
     make_atl06_tracks,
 )
+from melange_cli.synthetic.write_tls import write_tls_scene  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,7 @@ CRS: a LAS file's GeoKeyDirectory or WKT VLR, a text file's ``# crs: …`` comme
 sidecar ``.prj`` (WKT), else ``--src-crs`` (which overrides the file's). Heights in a CRS whose
 vertical (or, without one, horizontal) unit is not the metre are converted to metres.
 
-Kinds (:func:`detect_kind`): ``las`` (LASF signature, LAS or LAZ), ``csv`` (text with
+Kinds (:func:`melange_cli.sources.detect_kind`): ``las`` (LASF signature, LAS or LAZ), ``csv`` (text with
 ``x,y,z[,time]`` columns: comma, semicolon or whitespace separated, with or without a header;
 a numeric time is POSIX seconds, a text time ISO 8601), ``atl06`` (HDF5 with
 ``gt*/land_ice_segments``), ``raster`` (anything else: GeoTIFF/netCDF through rasterio).
@@ -33,7 +33,6 @@ import numpy as np
 from ..errors import MelangeError
 from ..extras import require
 from .rasters import band_index as raster_band  # noqa: F401  (the gridded-TLS band picker)
-from .records import atomic_path
 
 log = logging.getLogger(__name__)
 
@@ -41,11 +40,6 @@ PIPELINE_CRS = "EPSG:3413"
 DEFAULT_CHUNK = 2_000_000
 KINDS = ("las", "csv", "atl06", "raster")
 
-LAS_SUFFIXES = (".las", ".laz")
-TEXT_SUFFIXES = (".csv", ".xyz", ".txt", ".pts")
-HDF5_SUFFIXES = (".h5", ".hdf5", ".he5")
-HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
-RASTER_SIGNATURES = (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+", b"CDF\x01", b"CDF\x02")
 
 LAS_NOISE_CLASSES = (7, 18)  # ASPRS low and high noise: dropped with withheld points
 
@@ -91,7 +85,8 @@ class ReadStats:
 
 
 # --------------------------------------------------------------------------- kind detection
-def _head(path: Path, n: int = 4096) -> bytes:
+def read_head(path: Path, n: int = 4096) -> bytes:
+    """The first ``n`` bytes of a file (MelangeError naming it when unreadable)."""
     try:
         with path.open("rb") as f:
             return f.read(n)
@@ -132,38 +127,10 @@ def _looks_like_point_text(head: bytes) -> bool:
     return False
 
 
-def detect_kind(path: str | Path) -> str:
-    """What a SOURCE file is: ``"las"``, ``"csv"``, ``"atl06"`` or ``"raster"``.
+def _detect_kind(path) -> str:
+    from ..sources import detect_kind
 
-    Decided from the file's signature (LASF, HDF5, TIFF, netCDF) and, for text, its suffix or
-    first data line. A ``.las``/``.laz`` file without the LASF signature, or a ``.h5`` file that
-    is not HDF5, is an error rather than a raster.
-
-    Raises
-    ------
-    MelangeError
-        The file is missing, unreadable, or its suffix promises a format its bytes do not hold.
-    """
-    from .rasters import check_input_file
-
-    p = check_input_file(path, "source")  # before opening: a FIFO would block the read below
-    head = _head(p)
-    suffix = p.suffix.lower()
-    if head[:4] == b"LASF":
-        return "las"
-    if head[:8] == HDF5_SIGNATURE:
-        if suffix in HDF5_SUFFIXES or _is_atl06(p):
-            return "atl06"
-        return "raster"  # netCDF-4 grid
-    if suffix in LAS_SUFFIXES:
-        raise MelangeError("not a LAS/LAZ file (no LASF signature)", p)
-    if suffix in HDF5_SUFFIXES:
-        raise MelangeError("not an HDF5 file (no HDF5 signature)", p)
-    if any(head.startswith(s) for s in RASTER_SIGNATURES):
-        return "raster"
-    if suffix in TEXT_SUFFIXES or _looks_like_point_text(head):
-        return "csv"
-    return "raster"
+    return detect_kind(path)
 
 
 # --------------------------------------------------------------------------- CRS handling
@@ -404,7 +371,7 @@ def points_time(path: str | Path, kind: str | None = None, src_crs: str | None =
     name (:func:`time_from_name`), then the LAS header's creation date (12:00 UTC assumed).
     """
     p = Path(path)
-    kind = kind or detect_kind(p)
+    kind = kind or _detect_kind(p)
     if kind == "las":
         laspy = _laspy()
         try:
@@ -590,7 +557,7 @@ _T_NAMES = ("time", "t", "timestamp", "datetime", "date", "posix_time", "utc")
 
 
 def _csv_layout(p: Path) -> _CsvLayout:
-    head = _head(p, 65536)
+    head = read_head(p, 65536)
     try:
         text = head.decode("utf-8")
     except UnicodeDecodeError:
@@ -909,7 +876,7 @@ def iter_points(
     Parameters
     ----------
     path : str or Path
-        LAS/LAZ, CSV/XYZ text or ATL06 HDF5 (see :func:`detect_kind`).
+        LAS/LAZ, CSV/XYZ text or ATL06 HDF5 (see :func:`melange_cli.sources.detect_kind`).
     src_crs : str, optional
         CRS of the file's coordinates (``EPSG:32624``, WKT, PROJ); overrides the file's own.
         ATL06 is always WGS84 latitude/longitude.
@@ -930,7 +897,7 @@ def iter_points(
         x, y (EPSG:3413 m), z (m, ellipsoidal as stored, times the unit factor), t (POSIX s).
     """
     p = Path(path)
-    kind = kind or detect_kind(p)
+    kind = kind or _detect_kind(p)
     stats = stats if stats is not None else ReadStats()
     if chunk_size < 1:
         raise MelangeError(f"chunk size must be positive, got {chunk_size}")
@@ -951,7 +918,7 @@ def point_bounds_3413(path: str | Path, src_crs: str | None = None, kind: str | 
                       beams=None) -> tuple[float, float, float, float]:
     """EPSG:3413 bounds of a point file: the LAS header, else one pass over the points."""
     p = Path(path)
-    kind = kind or detect_kind(p)
+    kind = kind or _detect_kind(p)
     if kind == "las":
         return las_bounds_3413(p, src_crs)
     lo = np.array([np.inf, np.inf])
@@ -998,10 +965,11 @@ def read_calving_periods(path: str | Path) -> list[tuple[float, float, str]]:
 
 
 def plot_z0_timeseries(times: np.ndarray, z0: np.ndarray, spread: np.ndarray, flagged: np.ndarray,
-                       path: str | Path, calving=None, title: str = "", overwrite: bool = False) -> None:
+                       path: str | Path, calving=None, title: str = "", fmt: str | None = None) -> None:
     """Z0 (m) against time like paper Fig. 1b: dots with their spread, calving windows shaded.
 
     ``times`` POSIX s; ``flagged`` marks scans whose sea-level check failed (open markers).
+    Written straight to ``path`` (a temporary of the caller's OutputSet) in format ``fmt``.
     """
     import matplotlib
 
@@ -1035,6 +1003,5 @@ def plot_z0_timeseries(times: np.ndarray, z0: np.ndarray, spread: np.ndarray, fl
     ax.grid(alpha=0.3)
     if ax.get_legend_handles_labels()[0]:
         ax.legend(loc="best", fontsize=8)
-    with atomic_path(path, overwrite) as tmp:
-        fig.savefig(tmp, dpi=120, format=Path(path).suffix.lstrip(".") or "png")
+    fig.savefig(path, dpi=120, format=fmt or Path(path).suffix.lstrip(".") or "png")
     plt.close(fig)

@@ -1,0 +1,65 @@
+"""Coordinate helpers shared by the sources and the pipeline: CRS transforms, boxes, geoid lattices.
+
+Everything in EPSG:3413 (m) unless a CRS is named.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+PIPELINE_CRS = "EPSG:3413"
+
+Box = tuple[float, float, float, float]
+
+
+@functools.lru_cache(maxsize=32)
+def transformer(src_crs: str, dst_crs: str):
+    """A pyproj Transformer (x, y order), or None when the two CRSs are the same."""
+    from pyproj import CRS, Transformer
+
+    if CRS.from_user_input(src_crs) == CRS.from_user_input(dst_crs):
+        return None
+    return Transformer.from_crs(src_crs, dst_crs, always_xy=True)
+
+
+def to_crs(x, y, src_crs: str, dst_crs: str) -> tuple[np.ndarray, np.ndarray]:
+    tr = transformer(src_crs, dst_crs)
+    if tr is None:
+        return np.asarray(x, float), np.asarray(y, float)
+    px, py = tr.transform(x, y)
+    return np.asarray(px), np.asarray(py)
+
+
+def geometry_to_crs(geom, dst_crs: str, src_crs: str = PIPELINE_CRS):
+    import shapely
+
+    tr = transformer(src_crs, dst_crs)
+    if tr is None:
+        return geom
+    return shapely.transform(geom, lambda xy: np.column_stack(tr.transform(xy[:, 0], xy[:, 1])))
+
+
+def boxes_overlap(a: Box, b: Box) -> bool:
+    return not (a[2] < b[0] or a[0] > b[2] or a[3] < b[1] or a[1] > b[3])
+
+
+def union_bounds(*boxes: Box | None) -> Box | None:
+    """The box holding every given box (None entries ignored; None if none given)."""
+    given = [b for b in boxes if b is not None]
+    if not given:
+        return None
+    a = np.array(given, float)
+    return float(a[:, 0].min()), float(a[:, 1].min()), float(a[:, 2].max()), float(a[:, 3].max())
+
+
+def geoid_on_block(geo, block) -> np.ndarray:
+    """N (m) at every pixel of ``block`` from the coarse grid ``geo`` (both ``Grid``): separable
+    on the lattice when both are in the same CRS, else point by point."""
+    xc, yc = block.centres()
+    if transformer(block.crs, geo.crs) is None:
+        return geo.bilinear_lattice(xc, yc)
+    gx, gy = np.meshgrid(xc, yc)
+    x, y = to_crs(gx.ravel(), gy.ravel(), block.crs, geo.crs)
+    return geo.bilinear(x, y).reshape(block.shape)

@@ -1,0 +1,761 @@
+"""Batch catalog: every strip of a terminus through register → profile → thickness → force.
+
+One CSV row per strip (the steps' JSON keys plus status and reason), per-strip records in a
+predictable tree beside the CSV, failure isolation (a bad strip gets a failed row), early
+skipping of strips that miss the fjord (from the raster bounds), and the same results whether
+strips run in one process, in ``-j N`` worker processes or on a Dask distributed cluster.
+
+The CSV is a transaction log. A strip's row is added only once its records are complete, by
+rewriting the whole CSV atomically, so a run stopped at any moment (Ctrl-C, SIGTERM, SIGKILL,
+an OOM kill) leaves a valid catalog of finished strips; nothing is written before the batch has
+started (inputs checked, scheduler reached). ``--resume`` keeps every row, also those of strips
+it was not given, and redoes only the strips without one (``--retry-failed``: also the failed
+ones), after checking that the terminus config is the one the catalog was made with (kept in
+``<csv>.meta.json``). Worker processes die with the catalog process; one catalog is written by
+one run at a time (a lock on its records folder); a new run removes the temporary files a
+killed one left.
+"""
+
+from __future__ import annotations
+
+import glob
+import hashlib
+import json
+import logging
+import os
+import shutil
+import sys
+import time
+from collections import Counter
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import closing, contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..config import TerminusConfig
+from ..errors import MelangeError
+
+log = logging.getLogger("melange_cli")
+
+COLUMNS = (
+    "terminus_id", "terminus_name", "region", "strip_id", "sensor", "acquisition_time",
+    "time_source", "state", "state_detail", "offset_m", "offset_std_m", "offset_nmad_m",
+    "n_samples", "geoid_m", "tide_m", "sea_level_peak_m", "sea_level_ok", "z0_m", "z0_spread_m",
+    "h0_m", "h0_low_m", "h0_high_m", "fw_n_per_m", "fw_low_n_per_m", "fw_high_n_per_m", "method",
+    "n_points", "status", "reason", "run_time_s", "version", "strip", "bitmask", "records",
+)
+# Stable CSV dtypes: counts stay integers (nullable Int64, never "123.0" beside a failed row's
+# empty cell), the sea-level check a nullable boolean, text stays text; the rest are floats.
+INT_COLUMNS = ("n_samples", "n_points")
+BOOL_COLUMNS = ("sea_level_ok",)
+TEXT_COLUMNS = (
+    "terminus_id", "terminus_name", "region", "strip_id", "sensor", "acquisition_time",
+    "time_source", "state", "state_detail", "method", "status", "reason", "version", "strip",
+    "bitmask", "records",
+)
+STRIP_GLOB = "*_dem.tif"
+
+
+def _strips_below(folder: Path) -> set[Path]:
+    return {q.resolve() for q in folder.rglob(STRIP_GLOB) if q.is_file()}
+
+
+def find_strips(inputs: Iterable[str | Path]) -> list[Path]:
+    """The strips named by ``inputs``, resolved, sorted, de-duplicated.
+
+    Each input is a folder (every ``*_dem.tif`` below it, recursive), a strip file (taken as
+    given), or a glob pattern such as ``strips/2019*/*_dem.tif`` (``**`` recurses): the
+    ``*_dem.tif`` files it matches and the strips below the folders it matches.
+    """
+    found: set[Path] = set()
+    for item in inputs:
+        text = os.path.expanduser(str(item))
+        p = Path(text)
+        if p.is_dir():
+            found.update(_strips_below(p))
+        elif p.is_file():
+            found.add(p.resolve())
+        elif any(c in text for c in "*?["):
+            matches = [Path(m) for m in sorted(glob.glob(text, recursive=True))]
+            hits = {m.resolve() for m in matches if m.is_file() and m.match(STRIP_GLOB)}
+            for m in matches:
+                if m.is_dir():
+                    hits.update(_strips_below(m))
+            if not hits:
+                raise MelangeError(f"pattern matches no {STRIP_GLOB} strip", text)
+            found.update(hits)
+        else:
+            raise MelangeError("no such strip file or folder", p)
+    return sorted(found)
+
+
+def _strip_id(strip: str | Path) -> str:
+    from ..io.strips import parse_strip_name
+
+    name = parse_strip_name(strip)
+    return name.strip_id if name else Path(strip).stem
+
+
+def strip_keys(strips: Iterable[str | Path]) -> dict[str, str]:
+    """Records folder name of each strip (by its path): the strip id, unique among ``strips``.
+
+    Two strips with the same SETSM name in different folders both get the id plus ``-`` and
+    the first 8 hex digits of the SHA-1 of their resolved path, so neither overwrites the other.
+    """
+    ids = {str(s): _strip_id(s) for s in strips}
+    count = Counter(ids.values())
+    return {s: (i if count[i] == 1 else f"{i}-{hashlib.sha1(s.encode()).hexdigest()[:8]}")
+            for s, i in ids.items()}
+
+
+@dataclass(frozen=True)
+class Positions:
+    """Terminus-position series for the advance/retreat classification."""
+
+    times_s: np.ndarray
+    positions_m: np.ndarray
+    source: str
+
+
+def _empty_row(cfg: TerminusConfig, strip: Path) -> dict:
+    from ..io.strips import parse_strip_name
+    from ..versions import package_version
+
+    name = parse_strip_name(strip)
+    row = dict.fromkeys(COLUMNS)
+    row.update(terminus_id=cfg.id, terminus_name=cfg.name, region=cfg.region,
+               strip_id=name.strip_id if name else strip.stem,
+               sensor=name.sensor if name else None, strip=str(strip), version=package_version())
+    return row
+
+
+def fill_row(row: dict, reg: dict | None, prof: dict, thick: dict, force: dict) -> dict:
+    """Copy the four step records' keys into a catalog row (status and reason from register)."""
+    for rec in (prof, thick, force, reg or {}):  # the registration's time and source win
+        row.update({k: rec[k] for k in COLUMNS if k in rec and k not in ("status", "reason")})
+    row["status"] = (reg or {}).get("status", "ok")
+    row["reason"] = (reg or {}).get("reason")
+    return row
+
+
+def _check_chain(d: Path, reg: dict | None, prof: dict, thick: dict, force: dict) -> None:
+    """Refuse a folder whose records are not one chain: each step's numbers must be those the
+    step before it wrote (Z0 from the profile, H0 from the thickness, the acquisition time)."""
+    links = [("thickness.json", thick.get("z0_m"), "profile.nc", prof.get("z0_m"), "Z0"),
+             ("force.json", force.get("z0_m"), "thickness.json", thick.get("z0_m"), "Z0"),
+             ("force.json", force.get("h0_m"), "thickness.json", thick.get("h0_m"), "H0")]
+    for later, a, earlier, b, what in links:
+        if a is not None and b is not None and not np.isclose(float(a), float(b), rtol=1e-9, atol=1e-9):
+            raise MelangeError(f"{later} is not of {earlier} ({what} {float(a):.4g} vs {float(b):.4g} m); "
+                               "a report joins one strip's records", d)
+    times = (reg or {}).get("acquisition_time"), prof.get("acquisition_time")
+    if None not in times and times[0] != times[1]:
+        raise MelangeError(f"profile.nc is not of registration.json (acquired {times[1]} vs {times[0]})", d)
+
+
+def run_report(directory: str, output: str, truth: str | None = None,
+               overwrite: bool = False) -> dict:
+    """One catalog row from a folder holding registration.json, profile.nc, thickness.json and
+    force.json (as `make demo` writes), with truth_* and error_* columns from a truth.json."""
+    from ..io import records
+    from ..versions import package_version
+
+    to_stdout = output == "-"
+    if not to_stdout:
+        records.check_output(output, overwrite)
+    d = Path(directory)
+    reg_path = d / "registration.json"
+    reg = (records.read_json(reg_path, ("offset_m",), "registration record")
+           if reg_path.exists() else None)
+    prof = records.read_netcdf_attrs(d / "profile.nc", ("z0_m",))
+    thick = records.read_json(d / "thickness.json", ("h0_m",), "thickness record")
+    force = records.read_json(d / "force.json", ("fw_n_per_m",), "force record")
+    _check_chain(d, reg, prof, thick, force)
+    row = dict.fromkeys(COLUMNS)
+    row.update(strip=(reg or {}).get("strip"), strip_id=(reg or {}).get("strip_id"),
+               version=package_version(), records=str(d))
+    fill_row(row, reg, prof, thick, force)
+    if truth:
+        t = records.read_json(truth, ("z0_m",), "truth file")
+        for key in ("offset_m", "tide_m", "geoid_m", "z0_m"):
+            if key in t and row.get(key) is not None:
+                row[f"truth_{key}"] = t[key]
+                row[f"error_{key}"] = row[key] - t[key]
+    frame = catalog_frame([row], columns=list(row))
+    if to_stdout:
+        sys.stdout.write(frame.to_csv(index=False))
+        return row
+    with records.atomic_path(output, overwrite) as tmp:
+        frame.to_csv(tmp, index=False)
+    return row
+
+
+def process_strip(strip: str | Path, cfg: TerminusConfig, records_root: str | Path,
+                  positions: Positions | None = None, overwrite: bool = False,
+                  key: str | None = None) -> dict:
+    """The fused run (:func:`melange_cli.pipeline.run.run_source`) on one strip, as its catalog
+    row; never raises for bad input.
+
+    Records go to ``records_root/<key>/`` (``key`` defaults to the strip id; see
+    `strip_keys`), emptied first of what an interrupted attempt left; a MelangeError becomes a
+    ``failed`` row with the reason, a strip whose bounds miss the fjord a ``skipped`` row (no
+    pixel read).
+    """
+    from ..classify import classify
+    from ..geo import boxes_overlap
+    from ..io.vectors import read_polygon
+    from ..sources import open_source
+    from ..times import parse_time
+    from .run import options_from_config, run_source
+
+    t0 = time.perf_counter()
+    strip = Path(strip)
+    row = _empty_row(cfg, strip)
+    out = Path(records_root) / (key or row["strip_id"])
+    row["records"] = str(out)
+    try:
+        if out.exists():
+            shutil.rmtree(out)
+        fjord = read_polygon(cfg.fjord)
+        with open_source(strip) as src:
+            bounds = src.bounds()
+        if bounds is not None and not boxes_overlap(bounds, fjord.bounds):
+            row.update(status="skipped", reason="strip bounds do not reach the fjord")
+            return row
+        recs = run_source(str(strip), options_from_config(cfg), out, overwrite=overwrite)
+        fill_row(row, recs["registration"], recs["profile"], recs["thickness"], recs["force"])
+        if positions is not None:
+            when = parse_time(recs["registration"]["acquisition_time"])
+            st = classify(positions.times_s, positions.positions_m, when, **cfg.classify)
+            row["state"], row["state_detail"] = st.state, st.detail
+        else:
+            row["state"], row["state_detail"] = "unknown", "no terminus-position series"
+    except MelangeError as exc:
+        row.update(status="failed", reason=str(exc))
+    except Exception as exc:  # a batch never dies on one strip; the reason is kept
+        row.update(status="failed", reason=f"unexpected {type(exc).__name__}: {exc}")
+    finally:
+        row["run_time_s"] = round(time.perf_counter() - t0, 3)
+    return row
+
+
+def load_positions(cfg: TerminusConfig) -> Positions | None:
+    """The terminus-position series of a config: a CSV, or dated lines along a flowline."""
+    if cfg.positions:
+        from ..io.tables import read_time_series
+
+        secs, vals = read_time_series(cfg.positions, "position_m", "terminus-position")
+        return Positions(secs, vals, cfg.positions)
+    if cfg.positions_lines:
+        import pandas as pd
+
+        from ..classify import positions_from_lines
+        from ..io.vectors import read_lines
+        from ..profile import _feature_date
+
+        feats = read_lines(cfg.positions_lines, "terminus lines")
+        flow = read_lines(cfg.flowline, "flowline")[0].geometry
+        dates = [_feature_date(f.properties) for f in feats]
+        keep = [i for i, d in enumerate(dates) if d is not None]
+        if len(keep) < 2:
+            raise MelangeError("fewer than two dated terminus lines", cfg.positions_lines)
+        pos = positions_from_lines([feats[i].geometry for i in keep], flow)
+        secs = np.array([pd.Timestamp(dates[i]).timestamp() for i in keep])
+        order = np.argsort(secs)
+        return Positions(secs[order], pos[order], cfg.positions_lines)
+    return None
+
+
+
+def check_shared_inputs(cfg: TerminusConfig) -> None:
+    """Read the inputs every strip shares once, before the batch; raise naming a bad file.
+
+    The fjord polygon, rock segments, terminus lines, mosaic tile(s), geoid grid (it must cover
+    the fjord) and tide CSV. A bad shared file would otherwise turn every strip into a failed row.
+    """
+    from ..io.rasters import open_raster
+    from ..io.tables import read_tide_csv
+    from ..io.vectors import read_lines, read_polygon
+    from .corrections import geoid_grid
+
+    fjord = read_polygon(cfg.fjord)
+    read_lines(cfg.rock, "rock segments")
+    read_lines(cfg.terminus, "terminus lines")
+    for m in cfg.mosaic:
+        with open_raster(m, "mosaic"):
+            pass
+    geoid_grid(fjord.bounds, cfg.geoid, cfg.geoid_height)
+    if cfg.tide is not None:
+        read_tide_csv(cfg.tide)
+
+
+# --------------------------------------------------------------------------- config identity
+_INPUT_KEYS = ("fjord", "rock", "terminus", "geoid", "tide", "positions", "positions_lines",
+               "flowline")
+_HASH_LIMIT_BYTES = 64 * 2**20  # larger inputs (mosaic tiles) are identified by name and size
+
+
+def _file_digest(path: str) -> str:
+    p = Path(path)
+    size = p.stat().st_size
+    if size > _HASH_LIMIT_BYTES:
+        return f"{p.name}, {size} bytes"
+    h = hashlib.sha256()
+    with p.open("rb") as f:
+        for chunk in iter(lambda: f.read(2**20), b""):
+            h.update(chunk)
+    return f"sha256:{h.hexdigest()}"
+
+
+def config_identity(cfg: TerminusConfig) -> dict:
+    """What identifies the terminus config a catalog is made with (stored in ``<csv>.meta.json``).
+
+    ``settings``: every resolved value of the config except file paths (so moving the data keeps
+    the identity); ``inputs``: the SHA-256 of each input file's content (name and size for files
+    over 64 MiB); ``config_sha256``: the SHA-256 of both.
+    """
+    skip = {*_INPUT_KEYS, "mosaic", "strips", "source"}
+    settings = json.loads(json.dumps(  # unset keys left out: a key added later changes nothing
+        {k: v for k, v in cfg.as_dict().items() if k not in skip and v not in (None, {}, [], "")},
+        sort_keys=True, default=str))
+    inputs = {k: _file_digest(getattr(cfg, k)) for k in _INPUT_KEYS if getattr(cfg, k, None)}
+    inputs.update({f"mosaic[{i}]": _file_digest(m) for i, m in enumerate(cfg.mosaic)})
+    digest = hashlib.sha256(json.dumps([settings, inputs], sort_keys=True).encode()).hexdigest()
+    return {"terminus_id": cfg.id, "config": cfg.source or None, "config_sha256": digest,
+            "settings": settings, "inputs": inputs}
+
+
+def meta_path(catalog: str | Path) -> Path:
+    """The sidecar beside a catalog CSV that names the terminus config it was made with."""
+    return Path(f"{catalog}.meta.json")
+
+
+def _config_changes(out: Path, rows: list[dict], identity: dict) -> tuple[list[str], dict | None]:
+    """Keys in which ``identity`` differs from the catalog's config, and the stored identity."""
+    from ..io.records import read_json
+
+    meta = meta_path(out)
+    if not meta.exists():  # a catalog from an older version, or killed before its first sidecar
+        ids = {r.get("terminus_id") for r in rows} - {None, identity["terminus_id"]}
+        return (["terminus_id"] if ids else []), None
+    old = read_json(meta, ("config_sha256",), "catalog meta")
+    if old["config_sha256"] == identity["config_sha256"]:
+        return [], old
+    changed = [] if old.get("terminus_id") == identity["terminus_id"] else ["terminus_id"]
+    for part in ("settings", "inputs"):
+        a, b = old.get(part) or {}, identity[part]
+        changed += [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+    return changed or ["config"], old
+
+
+def _meta_record(identity: dict, old: dict | None, changes: list[str]) -> dict:
+    from ..versions import package_version
+
+    rec = {**identity, "version": package_version(),
+           "written": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    if old is not None and changes:  # --allow-config-change: keep a trace of earlier configs
+        rec["earlier_configs"] = [*old.get("earlier_configs", []),
+                                  {k: old.get(k) for k in ("terminus_id", "config",
+                                                           "config_sha256")}]
+    elif old is not None and old.get("earlier_configs"):
+        rec["earlier_configs"] = old["earlier_configs"]
+    return rec
+
+
+# --------------------------------------------------------------------------- the CSV
+def _sort_rows(rows: list[dict]) -> list[dict]:
+    return sorted(rows, key=lambda r: (str(r.get("acquisition_time") or ""),
+                                       str(r.get("strip_id") or ""), str(r.get("strip") or "")))
+
+
+_TRUE_FALSE = {"true": True, "false": False, "1": True, "0": False, "1.0": True, "0.0": False}
+
+
+def _bool_or_none(value, column: str, path):
+    import pandas as pd
+
+    if value is None or value is pd.NA or (isinstance(value, float) and np.isnan(value)):
+        return None
+    if isinstance(value, bool | np.bool_):
+        return bool(value)
+    flag = _TRUE_FALSE.get(str(value).strip().lower())
+    if flag is None:
+        raise MelangeError(f"column {column} holds {value!r}, not True/False", path)
+    return flag
+
+
+def _typed(df, path=None):
+    """``df`` with the catalog's column dtypes (see INT_COLUMNS); raises on a value that does
+    not fit its column."""
+    import pandas as pd
+
+    for c in df.columns:
+        if c in INT_COLUMNS:
+            try:
+                df[c] = pd.to_numeric(df[c]).astype("Int64")
+            except (TypeError, ValueError):
+                raise MelangeError(f"column {c} holds non-integer values", path) from None
+        elif c in BOOL_COLUMNS:
+            df[c] = pd.array([_bool_or_none(v, c, path) for v in df[c]], dtype="boolean")
+        elif c in TEXT_COLUMNS:
+            df[c] = df[c].map(lambda v: None if v is None or v is pd.NA or
+                              (isinstance(v, float) and np.isnan(v)) else str(v)).astype(object)
+        elif c in COLUMNS:
+            try:
+                df[c] = pd.to_numeric(df[c]).astype("float64")
+            except (TypeError, ValueError):
+                raise MelangeError(f"column {c} holds non-numeric values", path) from None
+    return df
+
+
+def catalog_frame(rows: list[dict], columns: Iterable[str] = COLUMNS):
+    """Catalog rows as a pandas DataFrame with stable dtypes: ``n_samples`` and ``n_points``
+    nullable Int64, ``sea_level_ok`` nullable boolean, text as str or None, the rest float64."""
+    import pandas as pd
+
+    return _typed(pd.DataFrame(rows, columns=list(columns)))
+
+
+def write_catalog(path: str | Path, rows: list[dict]) -> None:
+    """Rewrite the catalog CSV atomically (an interrupted run leaves the previous valid file)."""
+    from ..io.records import atomic_path
+
+    df = catalog_frame(_sort_rows(rows))
+    with atomic_path(path, overwrite=True) as tmp:
+        df.to_csv(tmp, index=False)
+
+
+def read_catalog(path: str | Path) -> list[dict]:
+    """Rows of an existing catalog CSV, with the dtypes `write_catalog` writes (None for empty
+    cells, ints for the counts, bools for ``sea_level_ok``)."""
+    import pandas as pd
+
+    try:
+        df = pd.read_csv(path, dtype={c: str for c in TEXT_COLUMNS}, keep_default_na=False,
+                         na_values=[""])
+    except Exception as exc:  # pandas raises several parser errors
+        raise MelangeError(f"cannot read catalog: {exc}", path) from None
+    missing = {"strip", "status"} - set(df.columns)
+    if missing:
+        raise MelangeError(f"not a melange catalog (no {', '.join(sorted(missing))} column)", path)
+    df = _typed(df, path)
+    rows = df.astype(object).where(df.notna(), None).to_dict("records")
+    for r in rows:
+        for c in INT_COLUMNS:
+            if r.get(c) is not None:
+                r[c] = int(r[c])
+        for c in BOOL_COLUMNS:
+            if r.get(c) is not None:
+                r[c] = bool(r[c])
+    return rows
+
+
+# --------------------------------------------------------------------------- one run at a time
+@contextmanager
+def _exclusive(records_root: Path, out: Path) -> Iterator[None]:
+    """Hold an exclusive lock on the catalog's records folder (POSIX flock; no lock elsewhere).
+
+    The kernel drops the lock when the process ends, however it ends, so a killed run never
+    blocks the next one.
+    """
+    records_root.mkdir(exist_ok=True)
+    try:
+        import fcntl
+    except ImportError:
+        fcntl = None
+    if fcntl is None:
+        yield
+        return
+    fd = os.open(records_root, os.O_RDONLY)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise MelangeError("another `melange catalog` is writing this catalog; wait for it "
+                               "to end", out) from None
+        yield
+    finally:
+        os.close(fd)
+
+
+def _sweep_temporary(out: Path, records_root: Path) -> None:
+    """Remove the temporary files a killed run left: atomic writes name them ``.<name>.*``
+    beside their target (the CSV, its meta sidecar and the strips' records)."""
+    leftovers = [*out.parent.glob(f".{glob.escape(out.name)}.*"), *records_root.glob("*/.*")]
+    for p in leftovers:
+        if p.is_file():
+            log.info("removing %s, left by an interrupted run", p)
+            p.unlink(missing_ok=True)
+
+
+# --------------------------------------------------------------------------- the batch
+def run_catalog(
+    inputs: Iterable[str | Path],
+    cfg: TerminusConfig,
+    output: str | Path,
+    jobs: int = 1,
+    scheduler=None,
+    resume: bool = False,
+    force: bool = False,
+    retry_failed: bool = False,
+    allow_config_change: bool = False,
+    progress: Callable[[dict], None] | None = None,
+    on_start: Callable[[int], None] | None = None,
+) -> list[dict]:
+    """Catalog the strips named by ``inputs`` (folders, strip files, globs; see `find_strips`)
+    for terminus ``cfg`` into ``output`` (CSV); return all rows of the catalog.
+
+    ``jobs`` > 1 runs strips in worker processes; ``scheduler`` (an address such as
+    ``tcp://host:8786``, or a ``dask.distributed.Client``) runs them on a Dask cluster. Rows are
+    sorted by acquisition time, so the CSV is the same whatever the parallelism.
+
+    ``resume`` keeps every row of an existing CSV (also of strips not in ``inputs``) and runs the
+    strips that have none; ``retry_failed`` (implies ``resume``) also redoes the strips of
+    ``inputs`` whose row is failed. Resuming refuses a catalog made with another terminus config
+    (settings or input files, see `config_identity`) unless ``allow_config_change``. ``force``
+    redoes every strip and replaces the CSV. The shared inputs are checked before the batch
+    (`check_shared_inputs`), and nothing is written before it has started: the CSV appears with
+    its first finished row. ``on_start`` is called with the number of strips to run once the
+    batch starts, ``progress`` with each finished row.
+    """
+    out = Path(output)
+    resume = resume or retry_failed
+    if resume and force:
+        raise MelangeError("--resume (or --retry-failed) and --force exclude each other")
+    if out.exists() and not (resume or force):
+        raise MelangeError("catalog exists; use --resume to continue it or --force to redo it", out)
+    if not out.parent.exists():
+        raise MelangeError("output directory does not exist", out.parent)
+    inputs = list(inputs)
+    strips = find_strips(inputs)
+    if not strips:
+        raise MelangeError(f"no {STRIP_GLOB} strips under {', '.join(map(str, inputs))}")
+    check_shared_inputs(cfg)
+    positions = load_positions(cfg)
+    identity = config_identity(cfg)
+    rows: list[dict] = []
+    old_meta, changes = None, []
+    if resume and out.exists():
+        previous = read_catalog(out)
+        changes, old_meta = _config_changes(out, previous, identity)
+        if changes and not allow_config_change:
+            raise MelangeError(
+                f"catalog was made with another terminus config (changed: {', '.join(changes)});"
+                " --allow-config-change adds rows made with this one, --force redoes it", out)
+        if changes:
+            log.warning("%s: resuming with a changed terminus config (%s)", out, ", ".join(changes))
+        seen: set[str] = set()
+        for r in previous:
+            if r["strip"] not in seen:
+                seen.add(r["strip"])
+                rows.append(r)
+        if len(rows) < len(previous):
+            log.warning("%s: %d repeated row(s) of the same strip dropped", out,
+                        len(previous) - len(rows))
+        if retry_failed:
+            redo = {str(s) for s in strips}
+            rows = [r for r in rows if not (r["strip"] in redo and r["status"] == "failed")]
+    done = {r["strip"] for r in rows}
+    todo = [s for s in strips if str(s) not in done]
+    keys = strip_keys(sorted({str(s) for s in strips} | done))
+    records_root = out.with_name(out.stem + "_records")
+    base = dict(cfg=cfg, records_root=str(records_root), positions=positions, overwrite=True)
+
+    def args_for(strip: Path) -> dict:
+        return {**base, "key": keys[str(strip)]}
+
+    meta_written = False
+
+    def finished(row: dict) -> None:
+        nonlocal meta_written
+        rows.append(row)
+        write_catalog(out, rows)
+        if not meta_written:  # after the CSV: a kill between the two only ever over-refuses
+            from ..io.records import write_json
+
+            write_json(meta_path(out), _meta_record(identity, old_meta, changes), overwrite=True)
+            meta_written = True
+        if progress:
+            progress(row)
+
+    if not todo:
+        return _sort_rows(rows)
+    with _connected(scheduler) as client, _exclusive(records_root, out):
+        _sweep_temporary(out, records_root)
+        if on_start:
+            on_start(len(todo))
+        if client is not None:
+            results = _dask_rows(client, todo, args_for)
+        elif jobs > 1 and len(todo) > 1:
+            results = _process_rows(todo, jobs, args_for)
+        else:
+            results = (process_strip(s, **args_for(s)) for s in todo)
+        try:
+            with closing(results):
+                for row in results:
+                    finished(row)
+        except BaseException:  # the workers are stopped: remove what unfinished strips left
+            kept = {r["strip"] for r in rows}
+            for s in todo:
+                if str(s) not in kept:
+                    shutil.rmtree(records_root / keys[str(s)], ignore_errors=True)
+            _sweep_temporary(out, records_root)
+            raise
+        if not any(records_root.iterdir()):  # every strip skipped: no records
+            records_root.rmdir()
+    return _sort_rows(rows)
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Worker initializer: end this worker when the catalog process ends, however it ends.
+
+    On Linux the kernel sends the worker SIGKILL when its parent dies (``PR_SET_PDEATHSIG``;
+    the parent is checked once more in case it died before that took effect). Elsewhere a
+    daemon thread waits on the parent's multiprocessing sentinel and exits when it fires (it
+    runs when the worker's Python code does, so a long native call finishes first).
+    """
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import signal
+
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) == 0  # 1 = PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            armed = False
+        if armed:
+            if os.getppid() != parent_pid:
+                os._exit(1)
+            return
+    import multiprocessing as mp
+    import threading
+    from multiprocessing.connection import wait
+
+    parent = mp.parent_process()
+    if parent is None:
+        return
+
+    def watch() -> None:
+        wait([parent.sentinel])
+        os._exit(1)
+
+    threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
+
+
+def _process_rows(todo: list[Path], jobs: int, args_for) -> Iterator[dict]:
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
+    # 'spawn': the workers are children of this process, so PR_SET_PDEATHSIG ends them with it
+    # (a forkserver's workers keep the forkserver, and so each other, alive), and they start
+    # clean, without inheriting GDAL, numba or OpenMP threads.
+    pool = ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=mp.get_context("spawn"),
+                               initializer=_die_with_parent, initargs=(os.getpid(),))
+    complete = False
+    try:
+        futures = [pool.submit(process_strip, s, **args_for(s)) for s in todo]
+        for f in as_completed(futures):
+            try:
+                row = f.result()
+            except BrokenProcessPool:
+                raise MelangeError("a worker process died (killed, e.g. for lack of memory); the "
+                                   "finished rows are kept and --resume continues") from None
+            yield row
+        complete = True
+    finally:
+        if not complete:  # interrupted: stop the strips in flight instead of waiting for them
+            # (the executor has no public way to; _processes is its pid -> Process map)
+            for proc in list((getattr(pool, "_processes", None) or {}).values()):
+                proc.kill()
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+@contextmanager
+def _connected(scheduler) -> Iterator:
+    """A dask.distributed Client for ``scheduler`` (an address or a Client), None for none."""
+    if scheduler is None:
+        yield None
+        return
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        raise MelangeError("--scheduler needs dask.distributed (pip install 'distributed')") from None
+    if isinstance(scheduler, Client):
+        yield scheduler
+        return
+    try:  # the connect timeout is Dask's distributed.comm.timeouts.connect
+        client = Client(scheduler)
+    except Exception as exc:  # OSError, TimeoutError, ValueError for a bad address, ...
+        raise MelangeError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+    try:
+        yield client
+    finally:
+        client.close()
+
+
+def _dask_rows(client, todo: list[Path], args_for) -> Iterator[dict]:
+    """Rows from a Dask cluster; on interruption the strips not yet finished are cancelled
+    (tasks already running on a worker finish there, their rows are not kept)."""
+    from dask.distributed import as_completed
+
+    futures = [client.submit(process_strip, s, pure=False, **args_for(s)) for s in todo]
+    complete = False
+    try:
+        for f in as_completed(futures):
+            yield f.result()
+        complete = True
+    finally:
+        if not complete:
+            client.cancel(futures)
+
+
+def run_summarize(catalogs, output: str, plot: str | None = None, overwrite: bool = False):
+    """Concatenate catalog CSVs, write the by-state summary (and Fig. 7b).
+
+    Each strip counts once: a catalog given twice (the same file by any path) is read once, and
+    a strip's row repeated for the same terminus across catalogs is kept from the first; both
+    are logged as warnings.
+    """
+    import pandas as pd
+
+    from ..io import records
+    from ..summary import drop_repeated_strips, summarize
+
+    to_stdout = output == "-"
+    if plot:
+        from ..io.figures import figure_format, plot_summary
+
+        fmt = figure_format(plot, "--plot")
+    outs = records.OutputSet({"-o": None if to_stdout else output, "--plot": plot}, catalogs, overwrite)
+    frames, seen = [], {}
+    for c in catalogs:
+        p = Path(c)
+        if not p.exists():
+            raise MelangeError("catalog file not found", c)
+        st = p.stat()
+        same = (st.st_dev, st.st_ino)
+        if same in seen:
+            log.warning("%s: the same catalog as %s; counted once", c, seen[same])
+            continue
+        seen[same] = c
+        frames.append(pd.DataFrame(read_catalog(c)))
+    df = pd.concat(frames, ignore_index=True)
+    missing = {"terminus_id", "state", "z0_m", "h0_m", "fw_n_per_m"} - set(df.columns)
+    if missing:
+        raise MelangeError(f"catalogs lack column(s) {', '.join(sorted(missing))}")
+    df, repeated = drop_repeated_strips(df)
+    if repeated:
+        log.warning("%d row(s) repeat a strip of the same terminus from an earlier catalog; "
+                    "each strip counted once", repeated)
+    out = summarize(df)
+    with outs as tmp:  # the CSV and the figure appear together or not at all
+        if not to_stdout:
+            out.to_csv(tmp["-o"], index=False)
+        if plot:
+            plot_summary(df, tmp["--plot"], atomic=False, fmt=fmt)
+    if to_stdout:
+        sys.stdout.write(out.to_csv(index=False))
+    return out

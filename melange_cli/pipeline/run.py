@@ -1,0 +1,239 @@
+"""The steps as functions, and the fused run: register → profile → thickness → force in one pass.
+
+:func:`run_register` and :func:`run_profile` are the ``register`` and ``profile`` commands;
+:func:`run_source` is ``melange run`` and the catalog's per-source call. Each reads the source
+through :func:`feed`, which hands every batch to every consumer, so the fused run decodes each
+block once where the two steps decode it twice. (A cloud registered to a mosaic is the one
+exception: its offset comes from the points near the rock, known only after a pass, so its
+profile takes a second pass.) Every function checks its outputs before any work and writes
+them together at the end (:class:`melange_cli.io.records.OutputSet`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..errors import MelangeError
+from ..geo import union_bounds
+from ..io import records
+from ..sources import Source, SourceOptions, open_source
+from .corrections import check_registration_source, read_registration, require_files
+from .force import PhysicsOptions, force_record, thickness_record
+from .profile import ProfileOptions, ProfilePass, corrections_for
+from .register import RegisterOptions, Registration
+
+RECORD_NAMES = {"registration": "registration.json", "profile": "profile.nc",
+                "thickness": "thickness.json", "force": "force.json"}
+
+
+def feed(source: Source, consumers: list, box, clip=None) -> None:
+    """One pass over ``source``: every batch inside ``box`` (and ``clip``) to every consumer."""
+    for batch in source.batches(box, clip):
+        for c in consumers:
+            c.add(batch)
+
+
+def _dem_writer(outputs, tmp, source: Source, reg: Registration):
+    from ..io.cog import CogBlockWriter
+
+    if not source.dem_like:
+        raise MelangeError("--write-dem needs a raster source", source.path)
+    return CogBlockWriter(tmp["--write-dem"], outputs.scratch("--write-dem", ".tif"), source.src,
+                          reg.fjord if reg.fjord is not None else reg)
+
+
+def _finish_dem(reg: Registration, rec: dict, write_dem: str) -> None:
+    from ..times import iso
+
+    reg.dem.close(tags={"ACQUISITION_TIME": iso(reg.when), "UNITS": "m",
+                        "VERTICAL_DATUM": "sea level at acquisition (strip + offset - geoid - tide)",
+                        "SOURCE": f"melange register {Path(reg.source.path).name}"})
+    rec["corrected_dem"] = str(write_dem)
+
+
+def run_register(path: str, opts: RegisterOptions, output: str | None,
+                 source_opts: SourceOptions | None = None, write_dem: str | None = None,
+                 overwrite: bool = False) -> dict:
+    """The register step on any source; the record (and ``write_dem``, a COG) written at the end."""
+    require_files(source=path)
+    outputs = records.OutputSet({"-o": output, "--write-dem": write_dem},
+                                (path, opts.mosaic, opts.rock, opts.fjord, opts.geoid, opts.tide),
+                                overwrite)
+    with open_source(path, source_opts) as src:
+        reg = Registration(src, opts)
+        with outputs as tmp:
+            if write_dem:
+                reg.dem = _dem_writer(outputs, tmp, src, reg)
+            try:
+                feed(src, [reg], reg.box, reg.clip)
+                rec = reg.record()
+                if write_dem:
+                    _finish_dem(reg, rec, write_dem)
+            finally:
+                if reg.dem is not None:
+                    reg.dem.abort()
+            if output:
+                records.write_json(tmp["-o"], rec, atomic=False)
+    if rec["status"] != "ok":
+        import logging
+
+        logging.getLogger("melange_cli").warning("%s: %s", path, rec["reason"])
+    return rec
+
+
+def profile_outputs(output: str | None, plot: str | None, inputs, overwrite: bool = False):
+    """The profile step's outputs checked before any work; a figure format matplotlib lacks is
+    refused."""
+    if plot:
+        from ..io.figures import figure_format
+
+        figure_format(plot, "--plot")
+    return records.OutputSet({"-o": output, "--plot": plot}, inputs, overwrite)
+
+
+def run_profile(path: str, terminus: str, fjord: str, seaward: tuple[float, float],
+                output: str | None, opts: ProfileOptions | None = None,
+                registration: str | None = None, source_opts: SourceOptions | None = None,
+                plot: str | None = None, overwrite: bool = False,
+                registration_record: dict | None = None) -> dict:
+    """The profile step on any source; netCDF ``output`` and figure ``plot`` written together."""
+    from ..io.profile_nc import write_profile_files
+
+    opts = opts or ProfileOptions()
+    require_files(source=path, registration=registration)
+    outputs = profile_outputs(output, plot, (path, registration, terminus, fjord), overwrite)
+    reg = registration_record if registration_record is not None else read_registration(registration)
+    if registration is not None:
+        check_registration_source(reg, registration, path)
+    inputs = {"source": path, "registration": registration, "terminus": terminus, "fjord": fjord}
+    with open_source(path, source_opts) as src:
+        _, rec, p = measure(src, None, terminus, fjord, seaward, opts,
+                            registration or (reg and "in-memory record"), inputs, reg)
+    with outputs as tmp:
+        write_profile_files(p, rec, tmp.get("-o"), tmp.get("--plot"), Path(path).name)
+    return rec
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """Everything the fused run needs besides the source: built from a terminus config by
+    :func:`options_from_config`."""
+
+    register: RegisterOptions
+    profile: ProfileOptions
+    physics: PhysicsOptions
+    terminus: str
+    fjord: str
+    seaward: tuple[float, float]
+
+
+def options_from_config(cfg) -> RunOptions:
+    """The fused run's options from a :class:`melange_cli.config.TerminusConfig`."""
+    from ..config import PHI0, RHO_I, RHO_W, Z0_ERROR_M, Ranged
+
+    def ranged(name: str, default: Ranged) -> Ranged:
+        value = cfg.physics.get(name, default.value)
+        lo, hi = cfg.physics.get(f"{name}_range", (default.low, default.high))
+        return Ranged(float(value), float(lo), float(hi))
+
+    reg = RegisterOptions(mosaic=pick_mosaic(cfg), rock=cfg.rock, fjord=cfg.fjord, geoid=cfg.geoid,
+                          geoid_height=cfg.geoid_height, tide=cfg.tide, tide_height=cfg.tide_height,
+                          **cfg.register)
+    prof = ProfileOptions(terminus_where=cfg.terminus_where, **cfg.profile)
+    ph = PhysicsOptions(cfg.physics.get("z0_error", Z0_ERROR_M), ranged("rho_i", RHO_I),
+                        ranged("rho_w", RHO_W), ranged("phi0", PHI0),
+                        cfg.physics.get("method", "interval"))
+    return RunOptions(reg, prof, ph, cfg.terminus, cfg.fjord, cfg.seaward)
+
+
+def pick_mosaic(cfg) -> str | None:
+    """The first mosaic tile of a config that covers its rock segments' bounds (else the first)."""
+    import numpy as np
+
+    from ..io.rasters import open_raster, raster_bounds
+    from ..io.vectors import read_lines
+
+    if not cfg.mosaic:
+        return None
+    b = np.array([f.geometry.bounds for f in read_lines(cfg.rock)])
+    lo, hi = b[:, :2].min(0), b[:, 2:].max(0)
+    for m in cfg.mosaic:
+        with open_raster(m, "mosaic") as src:
+            mb = raster_bounds(src)
+        if mb[0] <= lo[0] and mb[1] <= lo[1] and mb[2] >= hi[0] and mb[3] >= hi[1]:
+            return m
+    return cfg.mosaic[0]
+
+
+def measure(src: Source, reg_opts: RegisterOptions | None, terminus: str, fjord: str,
+            seaward: tuple[float, float], prof_opts: ProfileOptions,
+            registration_name: str | None = None, inputs: dict | None = None,
+            reg_record: dict | None = None):
+    """Register (when ``reg_opts`` is given) and profile one open source in memory.
+
+    Without ``reg_opts`` the profile applies ``reg_record`` (a registration record) if given.
+    One pass over the source when the offset is known before it (rasters, or no mosaic); two
+    for a cloud registered on the points near the rock. Returns (registration record or None,
+    profile record, Profile).
+    """
+    if reg_opts is None:
+        corr = corrections_for(src, reg_record, registration_name, prof_opts)
+        prof = ProfilePass(src, terminus, fjord, seaward, corr, prof_opts, inputs)
+        feed(src, [prof], prof.box, prof.region)
+        return (None, *prof.finish())
+    reg = Registration(src, reg_opts)
+    if src.kind == "atl06" and (reg_opts.granule_geoid or reg_opts.granule_tide):
+        prof_opts = ProfileOptions(**{**prof_opts.as_dict(), "granule_geoid": False,
+                                      "granule_tide": False})  # the registration holds them
+    if reg.offset_known:
+        prof = ProfilePass(src, terminus, fjord, seaward, reg.corrections(), prof_opts, inputs)
+        feed(src, [reg, prof], union_bounds(reg.box, prof.box), reg.clip)
+        reg_rec = reg.record()
+    else:
+        feed(src, [reg], reg.box, reg.clip)
+        reg_rec = reg.record()
+        corr = corrections_for(src, reg_rec, registration_name, prof_opts)
+        prof = ProfilePass(src, terminus, fjord, seaward, corr, prof_opts, inputs)
+        feed(src, [prof], prof.box, prof.region)
+    prof.corr.status, prof.corr.name = reg_rec["status"], registration_name
+    return (reg_rec, *prof.finish())
+
+
+def run_source(path: str, run: RunOptions, out_dir: str | Path,
+               source_opts: SourceOptions | None = None, plot: bool = True,
+               overwrite: bool = False) -> dict[str, dict]:
+    """Register, profile, thickness and force of one source, reading each block once.
+
+    Writes ``registration.json``, ``profile.nc`` (and ``profile.png`` when ``plot``),
+    ``thickness.json`` and ``force.json`` into ``out_dir`` (made if missing), all or none, with
+    the same contents the four steps write. Returns the four records by step name.
+    """
+    from ..io.profile_nc import write_profile_files
+
+    out = Path(out_dir)
+    require_files(source=path)
+    out.mkdir(parents=True, exist_ok=True)
+    files = {k: str(out / v) for k, v in RECORD_NAMES.items()}
+    if plot:
+        files["plot"] = str(out / "profile.png")
+    r = run.register
+    outputs = records.OutputSet(files, (path, r.mosaic, r.rock, r.fjord, r.geoid, r.tide,
+                                        run.terminus), overwrite)
+    inputs = {"source": path, "registration": files["registration"], "terminus": run.terminus,
+              "fjord": run.fjord}
+    with open_source(path, source_opts) as src:
+        reg_rec, prof_rec, p = measure(src, r, run.terminus, run.fjord, run.seaward, run.profile,
+                                       files["registration"], inputs)
+    ph = run.physics
+    thick = thickness_record(prof_rec["z0_m"], files["profile"], ph, {"profile": files["profile"]},
+                             {"z0": prof_rec["z0_m"], "z0_error": ph.z0_error})
+    force = force_record(thick["z0_m"], None, files["thickness"], ph,
+                         {"thickness": files["thickness"]},
+                         {"h0": None, "z0": thick["z0_m"], "method": ph.method, "seed": ph.seed})
+    with outputs as tmp:
+        records.write_json(tmp["registration"], reg_rec, atomic=False)
+        write_profile_files(p, prof_rec, tmp["profile"], tmp.get("plot"), Path(path).name)
+        records.write_json(tmp["thickness"], thick, atomic=False)
+        records.write_json(tmp["force"], force, atomic=False)
+    return {"registration": reg_rec, "profile": prof_rec, "thickness": thick, "force": force}

@@ -1,0 +1,47 @@
+"""What the point-cloud kinds share: chunked reading through ``io.points``, box and clip filters."""
+
+from __future__ import annotations
+
+from ..io.points import ReadStats
+from .base import Batch, Region, Source
+
+
+class CloudSource(Source):
+    """A file of points read chunk by chunk (memory: one chunk whatever the file size)."""
+
+    sensor = "point cloud"
+
+    def __init__(self, path, options=None):
+        from ..io.rasters import check_input_file
+
+        super().__init__(path, options)
+        check_input_file(path, "source")
+        self.stats = ReadStats()
+        self.beam_info: list[dict] = []
+
+    def _chunks(self, box):
+        """Batches of the points inside ``box`` as the file holds them."""
+        from ..io.points import iter_points
+
+        o = self.options
+        for c in iter_points(self.path, o.src_crs, box, o.chunk_size, subsample=o.subsample,
+                             stats=self.stats, kind=self.kind):
+            yield Batch(c.x, c.y, c.z, c.t)
+
+    def batches(self, box, clip: Region | None = None):
+        self.stats, self.beam_info = ReadStats(), []
+        for b in self._chunks(box):
+            if clip is not None and b.size:
+                b = b.take(clip.contains(b.x, b.y))
+                b.clip = clip
+            yield b
+
+    def acquisition_time(self):
+        from ..io.points import points_time
+
+        return points_time(self.path, self.kind, self.options.src_crs, self.options.beams)
+
+    def read_summary(self) -> dict:
+        return {"n_read": self.stats.n_read, "n_in_bbox": self.stats.n_in_bbox,
+                "src_crs": self.stats.crs, "crs_source": self.stats.crs_source,
+                "beams": self.beam_info or None}

@@ -1,0 +1,22 @@
+"""LAS/LAZ point clouds (terrestrial laser scans), through laspy."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .cloud import CloudSource
+
+
+class LasSource(CloudSource):
+    kind = "las"
+    sensor = "point cloud (LAS/LAZ)"
+    noun = "point cloud"
+
+    @classmethod
+    def sniff(cls, path: Path, head: bytes) -> bool:
+        return head[:4] == b"LASF"
+
+    def bounds(self):
+        from ..io.points import las_bounds_3413
+
+        return las_bounds_3413(self.path, self.options.src_crs)
