@@ -2,9 +2,9 @@
 
 Pure science on arrays (paper §1.1, §3.3; docs/design.md step 2). For every valid pixel (or point)
 inside the fjord on the seaward side of the terminus: its Euclidean distance to the terminus
-line; a 2-D histogram of (distance, elevation); in each distance bin the fullest elevation bin is
-the profile Z(x); Z0 = max Z(x) within 200 m (DEM strips) or the mean of all points within 1 km
-(TLS). Icebergs above 30 m are dropped first.
+line; a 2-D histogram of (distance, elevation); in each distance bin the fullest elevation bin
+(or a sub-bin estimate of the mode) is the profile Z(x); Z0 = max Z(x) within 200 m (DEM
+strips) or the mean of all points within 1 km (TLS). Icebergs above 30 m are dropped first.
 """
 
 from __future__ import annotations
@@ -218,12 +218,47 @@ def max_distance(region, segs: np.ndarray) -> float:
 
 
 # --------------------------------------------------------------------------- histogram & Z0
+MODE_RULES = ("binned", "parabola", "kde")
+# kde had the smallest worst-case Z0 error on every generated geometry (benchmarks/bench_accuracy.py)
+DEFAULT_MODE = "kde"
+HISTOGRAM_BUDGET_BYTES = 1 << 30  # 1 GiB: the most the histograms of one profile may take
+_SMOOTH_BLOCK = 1 << 20  # histogram cells smoothed at once by the kde mode
+_SMOOTH_BLOCK_BYTES = 64 * _SMOOTH_BLOCK  # its float and complex temporaries, bounded
+
+
+def _fine_grid(bins: Bins, max_distance_m: float, z_min_m: float, z_max_m: float):
+    """Lowest edge (m) and float sizes of the (dx/2, dz/2) histogram, padded to multiples of 4."""
+    fine_dx, fine_dz = bins.dx / 2, bins.dz / 2
+    z_lo = np.floor(z_min_m / (4 * fine_dz)) * 4 * fine_dz  # aligned for 4x
+    nxf = np.ceil((max_distance_m + 1e-9) / (4 * fine_dx)) * 4
+    nzf = np.ceil((z_max_m - z_lo + 1e-9) / (4 * fine_dz)) * 4
+    return float(z_lo), float(nxf), float(nzf)
+
+
+def _size(n_bytes: float) -> str:
+    return f"{n_bytes / 2**30:.3g} GiB" if n_bytes >= 2**30 else f"{n_bytes / 2**20:.3g} MiB"
+
+
 @dataclass
 class Bins:
     """Bin widths of the distance × elevation histogram (m)."""
 
     dx: float
     dz: float
+
+    def memory_bytes(self, max_distance_m: float, z_min_m: float = -10.0,
+                     z_max_m: float = ICEBERG_MAX_M) -> float:
+        """Approximate peak bytes of the histograms over [0, max_distance_m) × [z_min_m, z_max_m] m.
+
+        The (dx/2, dz/2) int64 counts, plus the larger of what adding points allocates (one
+        temporary of the counts' size at most) and what finishing does (the (dx, dz) histogram,
+        a quarter of the counts, its masks, and the ``kde`` smoothing's float and complex
+        copies of it, 1.25 times the counts, done in blocks of bounded size). A float: absurd
+        bins give sizes beyond any integer type.
+        """
+        _, nxf, nzf = _fine_grid(self, max_distance_m, z_min_m, z_max_m)
+        counts = 8.0 * nxf * nzf
+        return counts + max(counts, 0.3 * counts + min(1.25 * counts, _SMOOTH_BLOCK_BYTES))
 
 
 @dataclass
@@ -242,24 +277,117 @@ class Profile:
     n_points: int = 0
     n_within: int = 0
     z0_within_m: float = 200.0  # the Z0 window: distance from the terminus (m)
+    mode_rule: str = DEFAULT_MODE  # how Z(x) is read from a column: see MODE_RULES
 
 
-def _mode_profile(hist: np.ndarray, z_edges: np.ndarray, min_count: int):
-    counts = hist.sum(axis=1)
+def _peak_offset(y: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """Sub-bin position of each row's peak: the vertex of the parabola through y[k-1], y[k], y[k+1].
+
+    ``y`` (rows × bins, >= 0) with ``k`` the first fullest bin of each row. The parabola goes
+    through the log counts (exact for a Gaussian peak), or the counts where a neighbour is
+    empty. A flat top of equal bins gives its middle; a peak in the first or last bin, its
+    centre. Returns the offset from the centre of bin ``k`` (bins, in [-0.5, 0.5] except on a
+    flat top).
+    """
+    n = y.shape[1]
+    rows = np.arange(y.shape[0])
+    c = y[rows, k].astype(float)
+    a = y[rows, np.maximum(k - 1, 0)].astype(float)
+    b = y[rows, np.minimum(k + 1, n - 1)].astype(float)
+    inner = (k > 0) & (k < n - 1)
+    logs = inner & (a > 0) & (b > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ya, yc, yb = (np.where(logs, np.log(np.where(logs, v, 1.0)), v) for v in (a, c, b))
+        den = ya - 2 * yc + yb
+        offset = np.where(inner & (den < 0), 0.5 * (ya - yb) / den, 0.0)
+    offset = np.clip(offset, -0.5, 0.5)
+    # a flat top: the run of bins equal to the peak that starts at k
+    top = y == y[rows, k][:, None]
+    run = n - 1 - np.argmax(top[:, ::-1], axis=1) - k
+    flat = (run >= 1) & (top.sum(axis=1) == run + 1)
+    return np.where(flat, 0.5 * run, offset)
+
+
+def _kde_bandwidth(hist: np.ndarray, dz: float) -> np.ndarray:
+    """Kernel width (m) per row for the ``kde`` mode: sigma * n**(-1/7), sigma = IQR / 1.349.
+
+    The n**(-1/7) rate is the one of kernel estimates of a mode (Parzen 1962); the quartiles
+    are read from the histogram with linear interpolation inside a bin, so that bergs (a long
+    upper tail) barely widen the kernel.
+    """
+    cum = np.cumsum(hist, axis=1, dtype=float)
+    n = cum[:, -1]
+    rows = np.arange(hist.shape[0])
+
+    def quantile(q):
+        target = q * n
+        j = np.argmax(cum >= target[:, None], axis=1)
+        below = cum[rows, j] - hist[rows, j]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            frac = np.where(hist[rows, j] > 0, (target - below) / hist[rows, j], 0.0)
+        return j + frac
+
+    iqr = (quantile(0.75) - quantile(0.25)) * dz
+    return np.where(n > 0, iqr / 1.349 * np.maximum(n, 1.0) ** (-1 / 7), 0.0)
+
+
+def _smooth_rows(hist: np.ndarray, sigma_bins: np.ndarray) -> np.ndarray:
+    """Each row convolved with a Gaussian of its own width (bins), zero beyond the ends."""
+    from scipy import fft
+
+    n = hist.shape[1]
+    size = fft.next_fast_len(n + int(np.ceil(6 * sigma_bins.max(initial=0.0))) + 1, real=True)
+    spec = fft.rfft(hist.astype(float), size, axis=1)
+    freq = fft.rfftfreq(size)
+    spec *= np.exp(-2.0 * (np.pi * sigma_bins[:, None] * freq[None, :]) ** 2)
+    return np.maximum(fft.irfft(spec, size, axis=1)[:, :n], 0.0)
+
+
+def _column_modes(hist: np.ndarray, z_edges: np.ndarray, mode: str) -> np.ndarray:
+    """The mode (m) of each row's elevation histogram; arrays in and out, vectorised over rows.
+
+    ``binned``: the centre of the first fullest bin (paper §3.3). ``parabola``: the vertex of the
+    parabola through the fullest bin and its neighbours (:func:`_peak_offset`). ``kde``: the same
+    vertex on the histogram smoothed by a Gaussian kernel of :func:`_kde_bandwidth` (rows whose
+    kernel is narrower than a quarter bin are not smoothed), in blocks of rows of bounded size.
+    """
     centres = 0.5 * (z_edges[:-1] + z_edges[1:])
-    z = centres[np.argmax(hist, axis=1)]
+    dz = float(z_edges[1] - z_edges[0])
+    if mode == "binned" or hist.shape[0] == 0:
+        return centres[np.argmax(hist, axis=1)]
+    if mode == "parabola":
+        k = np.argmax(hist, axis=1)
+        return centres[k] + _peak_offset(hist, k) * dz
+    z = np.empty(hist.shape[0])
+    step = max(1, _SMOOTH_BLOCK // (2 * hist.shape[1]))
+    for r0 in range(0, hist.shape[0], step):
+        block = hist[r0:r0 + step]
+        sigma = _kde_bandwidth(block, dz) / dz
+        wide = sigma >= 0.25
+        y = block.astype(float)
+        if wide.any():
+            y[wide] = _smooth_rows(block[wide], sigma[wide])
+        k = np.argmax(y, axis=1)
+        z[r0:r0 + step] = centres[k] + _peak_offset(y, k) * dz
+    return z
+
+
+def _mode_profile(hist: np.ndarray, z_edges: np.ndarray, min_count: int, mode: str = DEFAULT_MODE):
+    counts = hist.sum(axis=1)
+    z = _column_modes(hist, z_edges, mode)
     return np.where(counts >= min_count, z, np.nan), counts
 
 
-def _z0_max(hist, x_edges, z_edges, within_m, min_count) -> float:
-    prof, _ = _mode_profile(hist, z_edges, min_count)
+def _z0_max(hist, x_edges, z_edges, within_m, min_count, mode: str = DEFAULT_MODE) -> float:
     near = x_edges[:-1] < within_m
-    vals = prof[near]
+    vals, _ = _mode_profile(hist[near], z_edges, min_count, mode)
     return float(np.nanmax(vals)) if np.isfinite(vals).any() else float("nan")
 
 
 def _coarsen(hist: np.ndarray, fx: int, fz: int) -> np.ndarray:
     nx, nz = hist.shape
+    if nx % fx == 0 and nz % fz == 0:  # no padded copy
+        return hist.reshape(nx // fx, fx, nz // fz, fz).sum(axis=(1, 3))
     nx2, nz2 = -(-nx // fx) * fx, -(-nz // fz) * fz
     h = np.zeros((nx2, nz2), hist.dtype)
     h[:nx, :nz] = hist
@@ -280,23 +408,32 @@ class ProfileAccumulator:
         Upper bound of the distances that will be added (m); larger ones are dropped.
     z0_within_m, iceberg_max_m, z_min_m : float
         Z0 window (m from the terminus), iceberg cut-off and lowest elevation kept (m).
+    memory_budget_bytes : float
+        Bins whose histograms would take more (:meth:`Bins.memory_bytes`) are refused before
+        anything is allocated (default :data:`HISTOGRAM_BUDGET_BYTES`, 1 GiB).
     """
 
     def __init__(self, bins: Bins, max_distance_m: float, z0_within_m: float = 200.0,
-                 iceberg_max_m: float = ICEBERG_MAX_M, z_min_m: float = -10.0):
+                 iceberg_max_m: float = ICEBERG_MAX_M, z_min_m: float = -10.0,
+                 memory_budget_bytes: float = HISTOGRAM_BUDGET_BYTES):
         if bins.dx <= 0 or bins.dz <= 0 or not np.isfinite([bins.dx, bins.dz]).all():
             raise MelangeError(f"bin widths must be positive, got dx={bins.dx}, dz={bins.dz}")
         if z0_within_m <= 0:
             raise MelangeError(f"--z0-within must be positive, got {z0_within_m}")
         if not max_distance_m > 0:
             raise MelangeError(f"maximum distance must be positive, got {max_distance_m}")
+        need = bins.memory_bytes(max_distance_m, z_min_m, iceberg_max_m)
+        if not need <= memory_budget_bytes:
+            raise MelangeError(
+                f"bins of {bins.dx:g} m × {bins.dz:g} m over {max_distance_m / 1000:.3g} km and "
+                f"{z_min_m:g}..{iceberg_max_m:g} m need {_size(need)} of histogram "
+                f"(budget {_size(memory_budget_bytes)}); use a wider --dx or --dz")
         self.bins, self.z0_within_m = bins, float(z0_within_m)
         self.iceberg_max_m, self.z_min_m = float(iceberg_max_m), float(z_min_m)
         self.max_distance_m = float(max_distance_m)
         self.fine_dx, self.fine_dz = bins.dx / 2, bins.dz / 2
-        self.z_lo = np.floor(z_min_m / (4 * self.fine_dz)) * 4 * self.fine_dz  # aligned for 4x
-        self.nxf = int(np.ceil((max_distance_m + 1e-9) / (4 * self.fine_dx))) * 4
-        self.nzf = int(np.ceil((iceberg_max_m - self.z_lo + 1e-9) / (4 * self.fine_dz))) * 4
+        self.z_lo, nxf, nzf = _fine_grid(bins, max_distance_m, z_min_m, iceberg_max_m)
+        self.nxf, self.nzf = int(nxf), int(nzf)
         self.fine = np.zeros((self.nxf, self.nzf), np.int64)
         self.n_within = 0
         self.n_above = 0  # pixels above the iceberg cut-off (dropped)
@@ -313,17 +450,22 @@ class ProfileAccumulator:
         d, z = d[keep], z[keep]
         ix = np.minimum((d / self.fine_dx).astype(np.int64), self.nxf - 1)
         iz = np.minimum(((z - self.z_lo) / self.fine_dz).astype(np.int64), self.nzf - 1)
-        self.fine += np.bincount(ix * self.nzf + iz, minlength=self.fine.size).reshape(self.fine.shape)
+        if d.size:
+            flat = ix * self.nzf + iz
+            lo, hi = int(flat.min()), int(flat.max())  # a chunk's span: a small temporary
+            self.fine.reshape(-1)[lo:hi + 1] += np.bincount(flat - lo, minlength=hi - lo + 1)
         zw = z[d < self.z0_within_m]
         self.n_within += zw.size
         self.sum_within += float(zw.sum())
         self.sumsq_within += float(np.square(zw).sum())
         return int(d.size)
 
-    def finish(self, z0_rule: str = "max", min_count: int = 5) -> Profile:
+    def finish(self, z0_rule: str = "max", min_count: int = 5, mode: str = DEFAULT_MODE) -> Profile:
         """Mode profile and Z0 (see :func:`compute_profile`)."""
         if z0_rule not in ("max", "mean"):
             raise MelangeError(f"unknown Z0 rule {z0_rule!r} (max or mean)")
+        if mode not in MODE_RULES:
+            raise MelangeError(f"unknown mode rule {mode!r} ({', '.join(MODE_RULES)})")
         n_points = int(self.fine.sum())
         if self.n_above > n_points:
             raise MelangeError(
@@ -336,6 +478,8 @@ class ProfileAccumulator:
         occupied = np.flatnonzero(self.fine.sum(axis=1))
         nx_used = (occupied[-1] // 4 + 1) * 4  # trim empty far bins, keep 4x alignment
         fine = self.fine[:nx_used]
+        # the Z0 window of every bin choice lies within these fine rows (4x aligned)
+        near = fine[:min(nx_used, int(np.ceil(self.z0_within_m / (4 * self.fine_dx))) * 4)]
 
         def edges(n, w, lo=0.0):
             return lo + np.arange(n + 1) * w
@@ -343,15 +487,15 @@ class ProfileAccumulator:
         z0_by = {}
         for fx in (1, 2, 4):
             for fz in (1, 2, 4):
-                h = _coarsen(fine, fx, fz) if (fx, fz) != (1, 1) else fine
+                h = _coarsen(near, fx, fz) if (fx, fz) != (1, 1) else near
                 xe = edges(h.shape[0], self.fine_dx * fx)
                 ze = edges(h.shape[1], self.fine_dz * fz, self.z_lo)
                 z0_by[f"dx{self.fine_dx * fx:g}_dz{self.fine_dz * fz:g}"] = _z0_max(
-                    h, xe, ze, self.z0_within_m, min_count)
+                    h, xe, ze, self.z0_within_m, min_count, mode)
         main = _coarsen(fine, 2, 2)
         x_edges = edges(main.shape[0], self.bins.dx)
         z_edges = edges(main.shape[1], self.bins.dz, self.z_lo)
-        prof, counts = _mode_profile(main, z_edges, min_count)
+        prof, counts = _mode_profile(main, z_edges, min_count, mode)
         if z0_rule == "max":
             z0 = z0_by[f"dx{self.bins.dx:g}_dz{self.bins.dz:g}"]
             if not np.isfinite(z0):
@@ -365,7 +509,7 @@ class ProfileAccumulator:
             var = max(self.sumsq_within / n - z0 * z0, 0.0)
             spread = float(np.sqrt(var / n))
         return Profile(x_edges, z_edges, main, prof, counts, float(z0), spread, z0_rule, z0_by,
-                       n_points, int(self.n_within), self.z0_within_m)
+                       n_points, int(self.n_within), self.z0_within_m, mode)
 
 
 def compute_profile(
@@ -378,6 +522,8 @@ def compute_profile(
     z_min_m: float = -10.0,
     max_distance_m: float | None = None,
     min_count: int = 5,
+    mode: str = DEFAULT_MODE,
+    memory_budget_bytes: float = HISTOGRAM_BUDGET_BYTES,
 ) -> Profile:
     """Distance × elevation density, mode profile and Z0 with its spread over bin choices.
 
@@ -394,11 +540,18 @@ def compute_profile(
         ``max``: max of Z(x) over distance bins starting within ``z0_within_m`` (DEM strips);
         ``mean``: mean elevation of all points within ``z0_within_m`` (TLS), spread = its
         standard error.
+    mode : {"binned", "parabola", "kde"}
+        How Z(x) is read from a distance bin's elevation histogram: the centre of the fullest
+        bin (the paper's rule), or a sub-bin estimate (see :func:`_column_modes`; default
+        :data:`DEFAULT_MODE`, ``kde``). The nine Z0 of the spread use the same rule.
+    memory_budget_bytes : float
+        Most bytes the histograms may take; wider bins are asked for beyond it (MelangeError).
     """
     d = np.asarray(distance, float)
     if max_distance_m is None:
         finite = d[np.isfinite(d)]
         max_distance_m = float(finite.max()) + 1e-6 if finite.size else 1.0
-    acc = ProfileAccumulator(bins, max_distance_m, z0_within_m, iceberg_max_m, z_min_m)
+    acc = ProfileAccumulator(bins, max_distance_m, z0_within_m, iceberg_max_m, z_min_m,
+                             memory_budget_bytes)
     acc.add(d, elevation)
-    return acc.finish(z0_rule, min_count)
+    return acc.finish(z0_rule, min_count, mode)

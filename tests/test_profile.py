@@ -10,7 +10,11 @@ from shapely.geometry import LineString, Polygon
 from melange_cli.errors import MelangeError
 from melange_cli.io.vectors import Feature, read_lines
 from melange_cli.profile import (
+    DEFAULT_MODE,
+    HISTOGRAM_BUDGET_BYTES,
     Bins,
+    ProfileAccumulator,
+    _column_modes,
     compute_profile,
     distance_to_polyline,
     seaward_region,
@@ -101,6 +105,129 @@ def test_no_points_near_terminus():
     d = np.linspace(500, 3000, 1000)
     with pytest.raises(MelangeError, match="within 200 m"):
         compute_profile(d, np.ones_like(d), Bins(50, 0.5))
+
+
+# the paper's binned rule as it was before the sub-bin modes: (dz, Z0, spread, sum of Z(x))
+BINNED_GOLDEN = [(0.25, 18.125, 0.05103103630798288, 1079.25),
+                 (0.5, 18.25, 0.15590239111558088, 1079.5),
+                 (1.0, 18.5, 0.31180478223116176, 1079.0)]
+
+
+@pytest.mark.parametrize("dz, z0, spread, total", BINNED_GOLDEN)
+def test_binned_numbers_unchanged(dz, z0, spread, total):
+    d, z = _wedge()
+    prof = compute_profile(d, z, Bins(50.0, dz), mode="binned")
+    assert prof.mode_rule == "binned"
+    assert prof.z0_m == z0
+    assert prof.z0_spread_m == pytest.approx(spread, rel=1e-12)
+    assert np.isfinite(prof.mode_profile).all() and prof.mode_profile.sum() == total
+    assert prof.z0_by_bins[f"dx50_dz{dz:g}"] == z0
+
+
+def _gaussian_rows(mus, sigma, edges, n=100_000):
+    """Expected counts of n draws of N(mu, sigma) in each bin, one row per mu."""
+    from scipy.stats import norm
+
+    return n * np.diff(norm.cdf(edges[None, :], np.asarray(mus)[:, None], sigma), axis=1)
+
+
+@pytest.mark.parametrize("dz", [1.0, 0.5, 0.25, 0.1])
+def test_sub_bin_mode_of_a_gaussian(dz):
+    edges = np.arange(0.0, 30.0 + dz / 2, dz)
+    mus = 15.0 + np.linspace(0, dz, 21)  # the peak anywhere across a bin
+    hist = _gaussian_rows(mus, 0.6, edges)
+    binned = _column_modes(hist, edges, "binned")
+    assert np.abs(binned - mus).max() >= 0.45 * dz  # the bin sets the binned answer
+    for mode in ("parabola", "kde"):
+        np.testing.assert_allclose(_column_modes(hist, edges, mode), mus, atol=0.01 * dz, rtol=0)
+
+
+def test_sub_bin_z0_from_points_off_a_bin_centre():
+    # exact quantiles of N(18.05, 0.5): the binned rule reads 18.25 (the bin [18, 18.5])
+    from scipy.stats import norm
+
+    n = 40_000
+    z = 18.05 + 0.5 * norm.ppf((np.arange(n) + 0.5) / n)
+    d = np.tile(np.linspace(1, 199, 100), n // 100)
+    assert compute_profile(d, z, Bins(50, 0.5), mode="binned").z0_m == 18.25
+    for mode in ("parabola", "kde"):
+        prof = compute_profile(d, z, Bins(50, 0.5), mode=mode)
+        assert prof.mode_rule == mode
+        assert prof.z0_m == pytest.approx(18.05, abs=0.01)
+
+
+@pytest.mark.parametrize("row, expected", [
+    ([10, 3, 1, 0, 0], 0.5),      # peak in the first bin: its centre
+    ([0, 0, 1, 3, 10], 4.5),      # in the last bin
+    ([0, 5, 5, 5, 0], 2.5),       # flat top of three: its middle
+    ([1, 5, 5, 1, 0], 2.0),       # flat top of two: the edge between them
+    ([0, 0, 7, 0, 0], 2.5),       # a single populated bin
+])
+def test_sub_bin_edge_cases(row, expected):
+    edges = np.arange(6.0)
+    hist = np.array([row], np.int64)
+    for mode in ("parabola", "kde"):
+        assert _column_modes(hist, edges, mode)[0] == pytest.approx(expected, abs=1e-9), mode
+
+
+def test_separate_equal_peaks():
+    edges = np.arange(6.0)
+    hist = np.array([[5, 0, 5, 0, 0]])
+    assert _column_modes(hist, edges, "parabola")[0] == 0.5  # the first, like the binned rule
+    assert _column_modes(hist, edges, "kde")[0] == pytest.approx(1.5)  # the kernel merges them
+
+
+def test_sub_bin_with_one_empty_neighbour_stays_in_its_bin():
+    edges = np.arange(6.0)
+    z = _column_modes(np.array([[0, 8, 4, 1, 0]]), edges, "parabola")[0]
+    assert 1.5 < z < 2.0  # pulled towards the fuller neighbour, raw counts (no log of 0)
+
+
+@pytest.mark.parametrize("mode", ["binned", "parabola", "kde"])
+def test_min_count_masks_sparse_columns(mode):
+    rng = np.random.default_rng(3)
+    d = np.r_[rng.uniform(0, 50, 500), [75.0, 76.0, 77.0]]  # 3 points in the second bin
+    z = np.r_[rng.normal(10, 0.5, 500), [9.0, 9.0, 9.0]]
+    prof = compute_profile(d, z, Bins(50, 0.5), mode=mode, min_count=5)
+    assert np.isfinite(prof.mode_profile[0]) and np.isnan(prof.mode_profile[1])
+    assert prof.counts[1] == 3
+
+
+def test_sub_bin_modes_do_not_depend_on_the_bin():
+    d, z = _wedge()
+    for mode in ("parabola", "kde"):
+        z0s = [compute_profile(d, z, Bins(50.0, dz), mode=mode).z0_m for dz in (0.25, 0.5, 1.0)]
+        assert np.ptp(z0s) < 0.06, (mode, z0s)
+
+
+def test_default_mode_is_kde():
+    d, z = _wedge(50_000)
+    prof = compute_profile(d, z, Bins(50.0, 0.5))
+    assert DEFAULT_MODE == "kde" and prof.mode_rule == "kde"
+    assert prof.z0_m == compute_profile(d, z, Bins(50.0, 0.5), mode="kde").z0_m
+
+
+def test_unknown_mode():
+    d, z = _wedge(1000)
+    with pytest.raises(MelangeError, match="unknown mode rule 'median'"):
+        compute_profile(d, z, Bins(50, 0.5), mode="median")
+
+
+def test_memory_budget_refuses_with_the_number():
+    need = Bins(1e-3, 0.5).memory_bytes(15_000.0)
+    assert need == 2 * 8 * 30_000_004 * 164  # the int64 counts at (dx/2, dz/2) and a temporary
+    assert HISTOGRAM_BUDGET_BYTES == 2**30
+    with pytest.raises(MelangeError, match=r"need 73\.3 GiB of histogram \(budget 1 GiB\)") as exc:
+        ProfileAccumulator(Bins(1e-3, 0.5), 15_000.0)  # refused before anything is allocated
+    assert "0.001 m × 0.5 m over 15 km" in str(exc.value) and "--dx or --dz" in str(exc.value)
+    with pytest.raises(MelangeError, match="GiB of histogram"):
+        ProfileAccumulator(Bins(1e-300, 0.5), 15_000.0)  # beyond any integer size
+    d, z = _wedge(1000)
+    # small: the kde smoothing's copies (1.25 x the counts) outweigh adding's temporary
+    with pytest.raises(MelangeError, match=r"need 0\.638 MiB of histogram \(budget 0\.25 MiB\)"):
+        compute_profile(d, z, Bins(50, 0.5), memory_budget_bytes=2**18)  # 2.55 x 8 B x 200 x 164
+    acc = ProfileAccumulator(Bins(0.5, 0.1), 3000.0, memory_budget_bytes=need)
+    assert Bins(0.5, 0.1).memory_bytes(3000.0) >= 2 * acc.fine.nbytes
 
 
 FJORD = Polygon([(0, 0), (5000, 0), (5000, 1000), (0, 1000)])
