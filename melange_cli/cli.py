@@ -21,6 +21,7 @@ from .options import (
     bounded,
     density_opts,
     json_opt,
+    mode_opt,
     output_opt,
     overwrite_opt,
     phi0_opts,
@@ -237,6 +238,7 @@ def register(strip, mosaic, rock, fjord, geoid, geoid_height, tide, tide_height,
                    "[default: max for rasters (paper §3.3), mean for point clouds (§1.1)].")
 @click.option("--min-count", type=click.IntRange(1), default=5, show_default=True,
               help="Fewest pixels a distance bin needs to have a mode.")
+@mode_opt
 @click.option("--subsample", type=click.IntRange(1), default=1, show_default=True,
               help="Use every n-th pixel in each direction (faster, for large strips).")
 @click.option("--plot", type=click.Path(dir_okay=False),
@@ -246,7 +248,7 @@ def register(strip, mosaic, rock, fjord, geoid, geoid_height, tide, tide_height,
 @overwrite_opt
 @json_opt
 def profile(source, registration, terminus, terminus_where, fjord, seaward, time_, dx, dz,
-            iceberg_max, z0_within, z0_stat, min_count, subsample, plot, src_crs, band, beams,
+            iceberg_max, z0_within, z0_stat, min_count, mode, subsample, plot, src_crs, band, beams,
             use_granule_geoid, use_granule_tide, chunk_size, output, overwrite, as_json):
     """Melange elevation profile against distance from the terminus, and Z0.
 
@@ -277,7 +279,7 @@ def profile(source, registration, terminus, terminus_where, fjord, seaward, time
         raise click.UsageError("give -o PROFILE.nc and/or --json")
     opts = ProfileOptions(terminus_where=terminus_where, time=time_, dx=dx, dz=dz,
                           iceberg_max=iceberg_max, z0_within=z0_within, z0_stat=z0_stat,
-                          min_count=min_count, granule_geoid=use_granule_geoid,
+                          min_count=min_count, mode=mode, granule_geoid=use_granule_geoid,
                           granule_tide=use_granule_tide)
     rec = run_profile(source, terminus, fjord, seaward, output, opts, registration,
                       SourceOptions(src_crs=src_crs, band=band, beams=beams, chunk_size=chunk_size,

@@ -10,7 +10,7 @@ import sys
 
 import click
 
-from .options import bound_help, bounded, point_callback
+from .options import bound_help, bounded, mode_opt, point_callback
 
 
 def point_source_options(f):
@@ -82,6 +82,7 @@ def point_source_options(f):
                    "the mode profile within it (DEM strips).")
 @click.option("--min-count", type=click.IntRange(1), default=5, show_default=True,
               help="Fewest points a distance bin needs to have a mode.")
+@mode_opt
 @click.option("--subsample", type=click.IntRange(1), default=1, show_default=True,
               help="Use every n-th point (quick looks).")
 @click.option("--calving", type=click.Path(dir_okay=False),
@@ -97,7 +98,8 @@ def point_source_options(f):
 def timeseries(scans_dir, terminus, terminus_where, fjord, seaward, pattern, geoid, geoid_height,
                tide, tide_height, mosaic, rock, rock_buffer, src_crs, band, beams,
                use_granule_geoid, use_granule_tide, chunk_size, dx, dz, iceberg_max, z0_within,
-               z0_stat, min_count, subsample, calving, plot, output, overwrite, progress, as_json):
+               z0_stat, min_count, mode, subsample, calving, plot, output, overwrite, progress,
+               as_json):
     """Melange freeboard at the terminus Z0 (m) for every scan in SCANS_DIR, in time order.
 
     Each scan (LAS/LAZ, CSV/XYZ or ATL06; read in chunks, points outside the fjord's box
@@ -143,7 +145,7 @@ def timeseries(scans_dir, terminus, terminus_where, fjord, seaward, pattern, geo
                                tide_height=tide_height, granule_tide=use_granule_tide,
                                rock_buffer=rock_buffer)
     prof_opts = ProfileOptions(terminus_where=terminus_where, dx=dx, dz=dz, iceberg_max=iceberg_max,
-                               z0_within=z0_within, z0_stat=z0_stat, min_count=min_count)
+                               z0_within=z0_within, z0_stat=z0_stat, min_count=min_count, mode=mode)
     source_opts = SourceOptions(src_crs=src_crs, band=band, beams=beams, chunk_size=chunk_size,
                                 subsample=subsample)
     try:

@@ -63,3 +63,26 @@ def geoid_on_block(geo, block) -> np.ndarray:
     gx, gy = np.meshgrid(xc, yc)
     x, y = to_crs(gx.ravel(), gy.ravel(), block.crs, geo.crs)
     return geo.bilinear(x, y).reshape(block.shape)
+
+
+class LatticeGeoid:
+    """N (m) at chosen pixels of a raster block from the coarse grid ``geo``: the numbers of
+    :func:`geoid_on_block` at those pixels, without evaluating the whole block."""
+
+    def __init__(self, geo, block):
+        self.geo, self.block = geo, block
+        self.same_crs = transformer(block.crs, geo.crs) is None
+        if self.same_crs:
+            xc, yc = block.centres()
+            self.wy, self.rows, self.okx = geo.lattice_rows(xc, yc)
+
+    def at(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        if not self.same_crs:
+            return geoid_on_block(self.geo, self.block)[rows, cols]
+        i0, i1, ty, oky = self.wy
+        t = ty[rows]
+        flat, width = self.rows.ravel(), self.rows.shape[1]
+        k0 = i0[rows] * width + cols
+        out = np.take(flat, k0) * (1 - t) + np.take(flat, k0 + (i1 - i0)[rows] * width) * t
+        out[~(oky[rows] & self.okx[cols])] = np.nan
+        return out

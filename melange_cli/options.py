@@ -58,6 +58,11 @@ def bound_help(key: str) -> str:
 
 overwrite_opt = click.option("--overwrite", is_flag=True,
                              help="Replace existing output files (refused otherwise).")
+mode_opt = click.option(
+    "--mode", type=click.Choice(["kde", "parabola", "binned"]), default="kde", show_default=True,
+    help="Most common elevation of each distance bin: kde (a parabola through the peak of the "
+         "Gaussian-smoothed column, sub-bin), parabola (through the fullest bin and its "
+         "neighbours) or binned (the fullest bin's centre, the paper's rule; off by up to dz/2).")
 json_opt = click.option("--json", "as_json", is_flag=True,
                         help="Print the result as JSON on stdout.")
 

@@ -179,7 +179,37 @@ def _min_dist_kernel():
         return numba.njit(parallel=True, cache=True, nogil=True)(kernel)
 
 
+def _bin_kernel():
+    """Compiled kernel: count points into the fine distance x elevation histogram in one sweep
+    (no temporaries), with the counts and sums the accumulator keeps."""
+    import numba
+
+    from .jitcache import kernel_cache
+
+    def kernel(d, z, fine, fine_dx, fine_dz, z_lo, max_d, z_top, z_min, within):  # pragma: no cover
+        nxf, nzf = fine.shape
+        n_above = n_kept = n_within = 0
+        s = ss = 0.0
+        for i in range(d.size):
+            di, zi = d[i], z[i]
+            if zi > z_top:
+                n_above += 1
+            if not (di >= 0 and di < max_d and zi <= z_top and zi >= z_min):
+                continue
+            fine[min(int(di / fine_dx), nxf - 1), min(int((zi - z_lo) / fine_dz), nzf - 1)] += 1
+            n_kept += 1
+            if di < within:
+                n_within += 1
+                s += zi
+                ss += zi * zi
+        return n_above, n_kept, n_within, s, ss
+
+    with kernel_cache("profile", Path(__file__)):
+        return numba.njit(cache=True, nogil=True)(kernel)
+
+
 _KERNEL = None
+_BIN = None
 
 
 def distance_to_polyline(x: np.ndarray, y: np.ndarray, segs: np.ndarray) -> np.ndarray:
@@ -442,23 +472,20 @@ class ProfileAccumulator:
 
     def add(self, distance: np.ndarray, elevation: np.ndarray) -> int:
         """Add points (distance m, elevation m); returns how many were kept."""
-        d = np.asarray(distance, float)
-        z = np.asarray(elevation, float)
-        self.n_above += int(np.count_nonzero(z > self.iceberg_max_m))
-        keep = ((d >= 0) & (d < self.max_distance_m) & (z <= self.iceberg_max_m)
-                & (z >= self.z_min_m))  # NaN compares False: dropped
-        d, z = d[keep], z[keep]
-        ix = np.minimum((d / self.fine_dx).astype(np.int64), self.nxf - 1)
-        iz = np.minimum(((z - self.z_lo) / self.fine_dz).astype(np.int64), self.nzf - 1)
-        if d.size:
-            flat = ix * self.nzf + iz
-            lo, hi = int(flat.min()), int(flat.max())  # a chunk's span: a small temporary
-            self.fine.reshape(-1)[lo:hi + 1] += np.bincount(flat - lo, minlength=hi - lo + 1)
-        zw = z[d < self.z0_within_m]
-        self.n_within += zw.size
-        self.sum_within += float(zw.sum())
-        self.sumsq_within += float(np.square(zw).sum())
-        return int(d.size)
+        global _BIN
+        if _BIN is None:
+            _BIN = _bin_kernel()
+        d = np.ascontiguousarray(distance, dtype=float)
+        z = np.ascontiguousarray(elevation, dtype=float)
+        # NaN compares False: dropped
+        above, kept, within, s, ss = _BIN(d, z, self.fine, self.fine_dx, self.fine_dz, self.z_lo,
+                                          self.max_distance_m, self.iceberg_max_m, self.z_min_m,
+                                          self.z0_within_m)
+        self.n_above += int(above)
+        self.n_within += int(within)
+        self.sum_within += float(s)
+        self.sumsq_within += float(ss)
+        return int(kept)
 
     def finish(self, z0_rule: str = "max", min_count: int = 5, mode: str = DEFAULT_MODE) -> Profile:
         """Mode profile and Z0 (see :func:`compute_profile`)."""

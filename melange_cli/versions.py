@@ -32,25 +32,18 @@ def package_version() -> str:
         return "0.0.0+unknown"
 
 
-@cache
 def library_versions() -> dict[str, str | None]:
-    """Python, the scientific libraries, and the GDAL and PROJ that rasterio and pyproj link."""
+    """Python, the scientific libraries, and the GDAL and PROJ that rasterio and pyproj link
+    (None when the run never loaded rasterio or pyproj: it did not use them)."""
+    import sys
+
     out: dict[str, str | None] = {"python": platform.python_version()}
     for name in LIBRARIES:
         try:
             out[name] = _installed(name)
         except PackageNotFoundError:
             out[name] = None
-    try:
-        import rasterio
-
-        out["gdal"] = rasterio.__gdal_version__
-    except ImportError:
-        out["gdal"] = None
-    try:
-        import pyproj
-
-        out["proj"] = pyproj.proj_version_str
-    except ImportError:
-        out["proj"] = None
+    rasterio, pyproj = sys.modules.get("rasterio"), sys.modules.get("pyproj")
+    out["gdal"] = getattr(rasterio, "__gdal_version__", None)
+    out["proj"] = getattr(pyproj, "proj_version_str", None)
     return out

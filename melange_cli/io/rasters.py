@@ -128,6 +128,15 @@ class Grid:
         return np.where(inside, out, np.nan)
 
 
+    def lattice_rows(self, xs: np.ndarray, ys: np.ndarray):
+        """The first pass of :meth:`bilinear_lattice`: the grid interpolated along x at ``xs``
+        (an array of the grid's rows × len(xs)), the y weights (i0, i1, t, inside) at ``ys``,
+        and which ``xs`` lie inside."""
+        ny, nx = self.shape
+        j0, j1, tx, okx = _lattice_axis((np.asarray(xs, float) - self.x0) / self.dx - 0.5, nx)
+        wy = _lattice_axis((self.y0 - np.asarray(ys, float)) / self.dy - 0.5, ny)
+        return wy, self.values[:, j0] * (1 - tx) + self.values[:, j1] * tx, okx
+
     def bilinear_lattice(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
         """Bilinear interpolation on the lattice xs × ys (1-D, this grid's CRS) → (len(ys), len(xs)).
 
@@ -135,23 +144,22 @@ class Grid:
         millions of pixels in a few array operations. NaN outside the grid.
         """
 
-        def axis(f, n):
-            f = np.where((f > -0.5) & (f < 0), 0.0, f)
-            f = np.where((f > n - 1) & (f < n - 0.5), n - 1.0, f)
-            inside = (f >= 0) & (f <= n - 1)
-            f = np.where(inside, f, 0.0)
-            i0 = np.minimum(np.floor(f).astype(np.intp), max(n - 2, 0))
-            i1 = np.minimum(i0 + 1, n - 1)
-            return i0, i1, f - i0, inside
-
-        ny, nx = self.shape
-        j0, j1, tx, okx = axis((np.asarray(xs, float) - self.x0) / self.dx - 0.5, nx)
-        i0, i1, ty, oky = axis((self.y0 - np.asarray(ys, float)) / self.dy - 0.5, ny)
-        rows = self.values[:, j0] * (1 - tx) + self.values[:, j1] * tx
+        (i0, i1, ty, oky), rows, okx = self.lattice_rows(xs, ys)
         out = rows[i0] * (1 - ty)[:, None] + rows[i1] * ty[:, None]
         out[~oky] = np.nan
         out[:, ~okx] = np.nan
         return out
+
+
+def _lattice_axis(f: np.ndarray, n: int):
+    """Interpolation indices (i0, i1), weights and inside-mask at fractional cell positions f."""
+    f = np.where((f > -0.5) & (f < 0), 0.0, f)
+    f = np.where((f > n - 1) & (f < n - 0.5), n - 1.0, f)
+    inside = (f >= 0) & (f <= n - 1)
+    f = np.where(inside, f, 0.0)
+    i0 = np.minimum(np.floor(f).astype(np.intp), max(n - 2, 0))
+    i1 = np.minimum(i0 + 1, n - 1)
+    return i0, i1, f - i0, inside
 
 
 def _check_georeferencing(src, path: str) -> None:
@@ -332,7 +340,9 @@ def _has_lonlat_axes(path: str) -> bool:
 
 
 def _nodata_to_nan(arr: np.ndarray, nodata) -> np.ndarray:
-    out = arr.astype(np.float64, copy=False)
+    """Values as floats with nodata as NaN: float32 stays float32 (a strip's blocks are read at
+    half the memory; every use converts to float64, exactly), anything else becomes float64."""
+    out = arr.astype(np.float32 if arr.dtype == np.float32 else np.float64, copy=False)
     if nodata is not None and np.isfinite(nodata):
         out[arr == nodata] = np.nan
     out[~np.isfinite(out)] = np.nan
@@ -482,3 +492,39 @@ def write_geotiff(path: str | Path, grid: Grid, overwrite: bool, nodata: float =
             dst.write(data, 1)
             if tags:
                 dst.update_tags(**tags)
+
+
+class TiledSampler:
+    """Bilinear samples of one band of ``src`` at scattered EPSG:3413 points, reading only the
+    tiles of ``tile_px`` pixels the points fall in (each once, with a 2-pixel margin), so a
+    long diagonal line never reads its whole bounding box. NaN where not covered."""
+
+    def __init__(self, src, band: int = 1, crs: str = "EPSG:3413", tile_px: int = 256):
+        self.src, self.band, self.crs, self.tile = src, band, crs, int(tile_px)
+        self.tiles: dict[tuple[int, int], Grid | None] = {}
+
+    def _tile(self, key: tuple[int, int]) -> Grid | None:
+        if key not in self.tiles:
+            tc, tr = key
+            m, t = 2, self.tile
+            row0, col0 = max(tr * t - m, 0), max(tc * t - m, 0)
+            row1, col1 = min((tr + 1) * t + m, self.src.height), min((tc + 1) * t + m, self.src.width)
+            self.tiles[key] = (None if row1 <= row0 or col1 <= col0
+                               else _read_rows(self.src, row0, row1, col0, col1, band=self.band))
+        return self.tiles[key]
+
+    def sample(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        from ..geo import to_crs
+
+        sx, sy = to_crs(x, y, self.crs, self.src.crs.to_string())
+        col, row = ~self.src.transform * (sx, sy)
+        tc = np.floor(np.asarray(col) / self.tile).astype(np.int64)
+        tr = np.floor(np.asarray(row) / self.tile).astype(np.int64)
+        out = np.full(np.shape(sx), np.nan)
+        keys, inverse = np.unique(np.column_stack([tc, tr]), axis=0, return_inverse=True)
+        for k, (c, r) in enumerate(keys):
+            g = self._tile((int(c), int(r)))
+            if g is not None:
+                on = inverse.ravel() == k
+                out[on] = g.bilinear(sx[on], sy[on])
+        return out

@@ -31,7 +31,8 @@ POINT_RULE = ("mean", 1000.0)  # of point clouds and tracks, paper §1.1
 @dataclass(frozen=True)
 class ProfileOptions:
     """The profile step's settings: bins (m), iceberg cut-off (m), Z0 rule (None: the source's
-    default, :data:`DEM_RULE` or :data:`POINT_RULE`), terminus choice, time (UTC ISO 8601)."""
+    default, :data:`DEM_RULE` or :data:`POINT_RULE`), the mode estimate of each distance bin
+    (:data:`melange_cli.profile.MODE_RULES`), terminus choice, time (UTC ISO 8601)."""
 
     terminus_where: str | None = None
     time: str | None = None
@@ -41,6 +42,7 @@ class ProfileOptions:
     z0_within: float | None = None
     z0_stat: str | None = None
     min_count: int = 5
+    mode: str = "kde"
     granule_geoid: bool = False
     granule_tide: bool = False
 
@@ -182,7 +184,7 @@ class ProfilePass:
                 f"({read['n_read']} read, {read['n_in_bbox']} in the region's box): "
                 "the cloud misses the fjord", src.path)
         try:
-            prof = self.acc.finish(self.z0_stat, opts.min_count)
+            prof = self.acc.finish(self.z0_stat, opts.min_count, mode=opts.mode)
         except MelangeError as exc:
             msg = exc.message
             if corr.geo is None and not corr.granule_geoid and "lie above" in msg:
@@ -199,6 +201,7 @@ class ProfilePass:
             "n_points": prof.n_points,
             "n_within": prof.n_within,
             "z0_rule": self.z0_stat,
+            "mode_rule": prof.mode_rule,
             "z0_within_m": self.z0_within,
             "dx_m": opts.dx,
             "dz_m": opts.dz,

@@ -76,26 +76,26 @@ def acquisition(source: Source, time: str | None) -> tuple[float, str] | None:
 
 
 class MosaicWindows:
-    """The mosaic around each rock line, read once (one small window per line, never the tile)."""
+    """The mosaic around the rock lines, read tile by tile where samples fall (never the tile
+    file, nor a long line's whole bounding box)."""
 
-    def __init__(self, mosaic: str, lines: list, margin_m: float):
-        from pyproj import CRS, Transformer
+    def __init__(self, mosaic: str, lines: list):
+        from ..io.rasters import TiledSampler, open_raster, raster_bounds
 
-        from ..io.rasters import open_raster, raster_bounds, read_window_in_crs
+        self._opened = open_raster(mosaic, "mosaic")
+        src = self._opened.__enter__()
+        if not any(boxes_overlap(raster_bounds(src), g.bounds) for g in lines):
+            self.close()
+            raise MelangeError("mosaic does not overlap any rock segment", mosaic)
+        self.sampler = TiledSampler(src)
 
-        with open_raster(mosaic, "mosaic") as src:
-            if not any(boxes_overlap(raster_bounds(src), g.bounds) for g in lines):
-                raise MelangeError("mosaic does not overlap any rock segment", mosaic)
-            crs = src.crs.to_string()
-            self.grids = [read_window_in_crs(src, g.buffer(margin_m).bounds) for g in lines]
-        self.tr = (None if CRS.from_user_input(crs) == CRS.from_user_input("EPSG:3413")
-                   else Transformer.from_crs("EPSG:3413", crs, always_xy=True))
+    def sample(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return self.sampler.sample(np.asarray(x, float), np.asarray(y, float))
 
-    def sample(self, i: int, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        if self.tr is not None:
-            x, y = self.tr.transform(x, y)
-        g = self.grids[i]
-        return np.full(np.size(x), np.nan) if g is None else g.bilinear(np.asarray(x), np.asarray(y))
+    def close(self) -> None:
+        if self._opened is not None:
+            self._opened.__exit__(None, None, None)
+            self._opened = None
 
 
 class Registration:
@@ -144,9 +144,12 @@ class Registration:
         if self.lines:
             if sb is not None and not any(boxes_overlap(sb, g.bounds) for g in self.lines):
                 raise MelangeError(f"{source.noun} does not overlap any rock segment", source.path)
-            self.mosaic = MosaicWindows(opts.mosaic, self.lines, opts.rock_buffer + 1.0)
+            self.mosaic = MosaicWindows(opts.mosaic, self.lines)
             if source.samples_rock:
-                self.offset = self._offset(*self._sample_rock())
+                try:
+                    self.offset = self._offset(*self._sample_rock())
+                finally:
+                    self.mosaic.close()
             else:
                 self.lines_segs = [segments_of(g) for g in self.lines]
                 self.zs, self.zm, self.zi = [], [], []
@@ -184,7 +187,7 @@ class Registration:
         for i in range(len(self.lines)):  # one small window per segment, never the whole file
             on = idx == i
             zs[on] = self.source.sample(x[on], y[on])
-            zm[on] = self.mosaic.sample(i, x[on], y[on])
+            zm[on] = self.mosaic.sample(x[on], y[on])
         return zs, zm, idx
 
     def _offset(self, zs, zm, zi):
@@ -196,8 +199,8 @@ class Registration:
         except MelangeError as exc:
             raise MelangeError(exc.message, self.source.path) from None
         log.info("register: offset mosaic - %s = %.3f m (%s of %d samples on %d rock segments, "
-                 "std %.2f m)", self.source.noun, off.offset_m, self.opts.stat, off.n_samples, len(off.segments),
-                 off.offset_std_m)
+                 "std %.2f m)", self.source.noun, off.offset_m, self.opts.stat, off.n_samples,
+                 len(off.segments), off.offset_std_m)
         return off
 
     def corrections(self) -> Corrections:
@@ -211,7 +214,8 @@ class Registration:
 
         known = self.offset.offset_m if self.offset else 0.0
         if self.dem is not None:
-            self.dem.write(b.block, b.block.values + known - b.geoid_lattice(self.geo) - self.tide_m)
+            v = b.block.values.astype(np.float64)
+            self.dem.write(b.block, v + known - b.geoid_lattice(self.geo) - self.tide_m)
         inside = b.inside(self.fjord) if self.fjord is not None else np.ones(b.size, bool)
         n = b.geoid if self.opts.granule_geoid else None
         tide = b.tide if self.opts.granule_tide else self.tide_m
@@ -235,7 +239,7 @@ class Registration:
             for i in np.unique(k[k >= 0]):
                 on = k == i
                 self.zs.append(b.z[on])
-                self.zm.append(self.mosaic.sample(i, b.x[on], b.y[on]))
+                self.zm.append(self.mosaic.sample(b.x[on], b.y[on]))
                 self.zi.append(np.full(int(on.sum()), i))
 
     def record(self) -> dict:
@@ -254,6 +258,7 @@ class Registration:
             if not self.zs:
                 raise MelangeError(f"no point lies within {opts.rock_buffer:g} m of a rock segment",
                                    src.path)
+            self.mosaic.close()
             self.offset = self._offset(np.concatenate(self.zs), np.concatenate(self.zm),
                                        np.concatenate(self.zi))
         check = self.hist.check(self.offset.offset_m if self.rock_in_pass else 0.0)

@@ -83,6 +83,7 @@ class Batch:
     s: np.ndarray | None = None
     beam: object | None = None
     clip: Region | None = None  # every point is known to lie inside this region
+    _n: dict = field(default_factory=dict, repr=False)  # geoid at the points, by grid
 
     _ARRAYS: ClassVar[tuple[str, ...]] = ("x", "y", "z", "t", "geoid", "tide", "s")
 
@@ -93,7 +94,8 @@ class Batch:
     def take(self, keep: np.ndarray) -> Batch:
         """The points where the boolean mask ``keep`` holds."""
         return replace(self, **{k: getattr(self, k)[keep] for k in self._ARRAYS
-                                if getattr(self, k) is not None})
+                                if getattr(self, k) is not None},
+                       _n={k: v[keep] for k, v in self._n.items()})
 
     def inside(self, region: Region) -> np.ndarray:
         """Mask of the points inside ``region``."""
@@ -102,7 +104,14 @@ class Batch:
         return region.contains(self.x, self.y)
 
     def geoid_at(self, geo) -> np.ndarray:
-        """Geoid height N (m) at the points, bilinear in the coarse grid ``geo``."""
+        """Geoid height N (m) at the points, bilinear in the coarse grid ``geo`` (computed once
+        per grid, also for the batches :meth:`take` makes of this one)."""
+        key = id(geo)
+        if key not in self._n:
+            self._n[key] = self._geoid(geo)
+        return self._n[key]
+
+    def _geoid(self, geo) -> np.ndarray:
         return geo.bilinear(self.x, self.y)
 
 
@@ -114,7 +123,6 @@ class RasterBatch(Batch):
     block: object = None
     rows: np.ndarray = None
     cols: np.ndarray = None
-    _lattice: dict = field(default_factory=dict, repr=False)
 
     _ARRAYS: ClassVar[tuple[str, ...]] = (*Batch._ARRAYS, "rows", "cols")
 
@@ -124,16 +132,17 @@ class RasterBatch(Batch):
         return region.pixel_mask(self.block)[self.rows, self.cols]
 
     def geoid_lattice(self, geo) -> np.ndarray:
-        """N (m) at every pixel of the block (computed once per grid)."""
+        """N (m) at every pixel of the block."""
         from ..geo import geoid_on_block
 
-        key = id(geo)
-        if key not in self._lattice:
-            self._lattice[key] = geoid_on_block(geo, self.block)
-        return self._lattice[key]
+        return geoid_on_block(geo, self.block)
 
-    def geoid_at(self, geo) -> np.ndarray:
-        return self.geoid_lattice(geo)[self.rows, self.cols]
+    def _geoid(self, geo) -> np.ndarray:
+        """The block's lattice interpolation, evaluated at the batch's pixels only (the same
+        numbers as :meth:`geoid_lattice` there)."""
+        from ..geo import LatticeGeoid
+
+        return LatticeGeoid(geo, self.block).at(self.rows, self.cols)
 
 
 class Source:

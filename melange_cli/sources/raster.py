@@ -10,6 +10,7 @@ from ..errors import MelangeError
 from ..geo import PIPELINE_CRS, to_crs
 from .base import RasterBatch, Region, Source
 
+BLOCK_ROWS = 256  # rows per batch: per-batch temporaries ~60 MB for a 10,000-column strip
 RASTER_SIGNATURES = (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+", b"CDF\x01", b"CDF\x02")
 
 
@@ -35,6 +36,7 @@ class RasterSource(Source):
             self.close()
             raise
         self.crs = self.src.crs.to_string()
+        self._sampler = None
         self.pixel_m = abs(self.src.transform.a)
 
     @classmethod
@@ -73,24 +75,23 @@ class RasterSource(Source):
 
         if box is None:
             box = self.bounds()
-        for block in iter_blocks(self.src, box, PIPELINE_CRS, subsample=self.options.subsample,
-                                 band=self.band):
+        for block in iter_blocks(self.src, box, PIPELINE_CRS, block_rows=BLOCK_ROWS,
+                                 subsample=self.options.subsample, band=self.band):
             valid = np.isfinite(block.values)
             if clip is not None:
                 valid &= clip.pixel_mask(block)
             rows, cols = np.nonzero(valid)
             xc, yc = block.centres()
             x, y = to_crs(xc[cols], yc[rows], block.crs, PIPELINE_CRS)
-            yield RasterBatch(x, y, block.values[rows, cols], clip=clip, block=block, rows=rows,
-                              cols=cols)
+            yield RasterBatch(x, y, block.values[rows, cols].astype(np.float64), clip=clip,
+                              block=block, rows=rows, cols=cols)
 
     def sample(self, x, y):
-        from ..io.rasters import read_window
+        from ..io.rasters import TiledSampler
 
-        sx, sy = to_crs(x, y, PIPELINE_CRS, self.crs)
-        grid = read_window(self.src, (sx.min(), sy.min(), sx.max(), sy.max()), band=self.band,
-                           margin_px=2)
-        return np.full(np.shape(x), np.nan) if grid is None else grid.bilinear(sx, sy)
+        if self._sampler is None:
+            self._sampler = TiledSampler(self.src, self.band)
+        return self._sampler.sample(np.asarray(x, float), np.asarray(y, float))
 
     def identity(self) -> dict:
         from ..io.strips import parse_strip_name
