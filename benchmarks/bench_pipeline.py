@@ -10,6 +10,10 @@ Experiments (see benchmarks/README.md):
 * ``baseline``   — RSS of a child that only imports the libraries (what any step costs);
 * ``cold``       — first register + profile with an empty numba cache (JIT compilation included);
 * ``main``       — register + profile, NUMBA_NUM_THREADS = 1 and 2, ``--reps`` times each;
+* ``fused``      — ``melange run`` (register → profile → thickness → force in one pass) against
+                   the floor, decoding the strip's fjord window once (benchmarks/decode.py), and
+                   the two-step register + profile, in the same repetitions; ``thickness`` and
+                   ``force`` against a child that only imports what they need;
 * ``plain``      — the naive whole-raster approach (benchmarks/plain.py) on the same inputs, run
                    twice, interleaved with the main repetitions;
 * ``breakdown``  — cProfile of both steps in one fresh process (where the time goes);
@@ -124,6 +128,22 @@ class Scene:
                 "--terminus", self.f("terminus.geojson"), "--fjord", self.f("fjord.geojson"),
                 "--seaward", self.seaward, "-o", str(out), "--overwrite", "--json", *extra]
 
+    def config(self, work: Path) -> Path:
+        """A terminus config of the scene (the file `melange run` and `catalog` read)."""
+        p = work / f"{self.name}.toml"
+        x, y = self.seaward.split(",")
+        p.write_text("\n".join([
+            f'id = "{self.name}"', f'name = "{self.name}"', 'region = "bench"',
+            f'fjord = "{self.f("fjord.geojson")}"', f"seaward = [{x}, {y}]",
+            f'rock = "{self.f("rock_segments.geojson")}"', f'mosaic = ["{self.mosaic}"]',
+            f'terminus = "{self.f("terminus.geojson")}"', f'geoid = "{self.f("geoid_egm_like.tif")}"',
+            f'tide = "{self.f("tide.csv")}"', ""]))
+        return p
+
+    def run_cmd(self, cfg: Path, out: Path) -> list[str]:
+        return [MELANGE, "run", self.strip, "--terminus-config", str(cfg), "-o", str(out),
+                "--no-plot", "--overwrite", "--json"]
+
     def window_bytes(self) -> tuple[int, int, int]:
         """Strip pixels in the fjord polygon's bounding box, × 4 bytes (float32), and its columns."""
         import rasterio
@@ -202,6 +222,36 @@ def register_and_profile(scene: Scene, work: Path, threads: int, cache: Path, ta
     return out, {"reg": reg, "nc": nc, **rr, **pr}
 
 
+def fused_and_floor(scene: Scene, work: Path, threads: int, cache: Path, rep: int,
+                    cfg: Path) -> list[dict]:
+    """``melange run``, the decode floor and the thickness/force steps (one rep, ``threads``)."""
+    out = []
+    d = run_child([PY, str(HERE / "decode.py"), scene.strip, scene.f("fjord.geojson")], threads, cache)
+    inner = json.loads(d["stdout"])["inner_s"] if d["rc"] == 0 else ""
+    out.append(row("fused", "step", "decode", d, step="decode", rep=rep, threads=threads,
+                   scene=scene.name, notes=f"read the fjord window once; in-process {inner:.3f} s"
+                   if inner != "" else "FAILED"))
+    rdir = work / f"fused{threads}_{rep}"
+    r = run_child(scene.run_cmd(cfg, rdir), threads, cache)
+    res = {}
+    if r["rc"] == 0:
+        rec = json.loads(r["stdout"])
+        res = {"z0_m": rec["z0_m"], "z0_error_m": rec["z0_m"] - scene.truth["z0_m"],
+               "offset_m": rec["offset_m"],
+               "offset_error_m": rec["offset_m"] - scene.truth["offset_m"]}
+    out.append(row("fused", "step", "run", r, step="run", rep=rep, threads=threads,
+                   scene=scene.name, **res))
+    if r["rc"] == 0:
+        for step, cmd in (("thickness", [MELANGE, "thickness", str(rdir / "profile.nc"), "--json"]),
+                          ("force", [MELANGE, "force", str(rdir / "thickness.json"), "--json"]),
+                          ("imports", [PY, "-c", "import click, numpy, netCDF4"])):
+            c = run_child(cmd, threads, cache)
+            out.append(row("fused", "step", step, c, step=step, rep=rep, threads=threads,
+                           scene=scene.name, notes="the floor of thickness/force: python, click, "
+                           "numpy, netCDF4 imported" if step == "imports" else ""))
+    return out
+
+
 # --------------------------------------------------------------------------- machine
 def machine() -> dict:
     model = ""
@@ -262,7 +312,7 @@ def main(argv: list[str] | None = None) -> int:
 
     # -- baseline: the libraries alone
     imports = ("import numpy, rasterio, rasterio.features, shapely, pyproj, numba, xarray, "
-               "netCDF4, pandas, melange_cli.steps, melange_cli.profile, melange_cli.register")
+               "netCDF4, pandas, melange_cli.pipeline.run, melange_cli.profile, melange_cli.register")
     r = run_child([PY, "-c", imports], 1, cache)
     rows.append(row("baseline", "imports", "", r, step="import", threads=1,
                     notes="child that only imports the libraries the steps use"))
@@ -282,6 +332,8 @@ def main(argv: list[str] | None = None) -> int:
 
     # -- main: threads × reps, with the naive baseline interleaved (same load conditions)
     main_rows: dict[tuple[int, str], list[dict]] = {}
+    fused_rows: dict[tuple[int, str], list[dict]] = {}
+    cfg = scene.config(work)
     main_res: dict[int, dict] = {}
     plain_reps = 0 if a.skip_plain else (1 if quick else 2)
     plain_runs: list[tuple[list[dict], dict]] = []
@@ -294,12 +346,17 @@ def main(argv: list[str] | None = None) -> int:
             main_res.setdefault(th, res)
             for o in out:
                 main_rows.setdefault((th, o["step"]), []).append(o)
+            fused = fused_and_floor(scene, work, th, cache, rep + 1, cfg)
+            rows += fused
+            for o in fused:
+                fused_rows.setdefault((th, o["value"]), []).append(o)
         if rep < plain_reps:
             plain_runs.append(run_plain(scene, work, cache, main_res[1], rep + 1))
             rows += plain_runs[-1][0]
             if plain_runs[-1][1].get("skipped") or plain_runs[-1][1].get("failed"):
                 plain_reps = 0
     summary["main"] = main_rows
+    summary["fused"] = fused_rows
     ref = main_res[1]
     if plain_runs:
         summary["plain"] = merge_plain(plain_runs)
@@ -494,6 +551,7 @@ def report(info, command, total, scene, s, quick, reps, thread_list) -> str:
              f"{min(loads):.1f}–{max(loads):.1f} (column `load1` in the CSV). A child that only "
              f"imports the libraries peaks at {s['import_rss_mb']:.0f} MB.\n")
 
+    L += fused_report(s, thread_list)
     L.append("## 1. Large strip: register + profile\n")
     L.append("| run | threads | step | wall s | CPU s | peak RSS MB | RSS / window | Z0 m | Z0 error m | "
              "offset error m | n points |")
@@ -615,6 +673,33 @@ def report(info, command, total, scene, s, quick, reps, thread_list) -> str:
     L.append("## Interpretation\n")
     L += interpretation(s, ours_tot, ours_mem, win, ratios, thread_list)
     return "\n".join(L) + "\n"
+
+
+def fused_report(s: dict, thread_list) -> list[str]:
+    """The fused run's table: medians, and its ratios to the decode floor and to the two steps."""
+    fr = s.get("fused") or {}
+    if not fr:
+        return []
+    L = ["## 0. Fused run (`melange run`) against the floor\n",
+         "| threads | step | wall s (median, min–max) | CPU s | peak RSS MB |", "|---|---|---|---|---|"]
+    for th in thread_list:
+        for step in ("decode", "run", "thickness", "force", "imports"):
+            v = [r for r in fr.get((th, step), []) if r["wall_s"] != ""]
+            if v:
+                L.append(f"| {th} | {step} | {_med(v, 'wall_s'):.2f}{_rng(v, 'wall_s')} | "
+                         f"{_med(v, 'cpu_s'):.2f} | {max(float(r['peak_rss_mb']) for r in v):.0f} |")
+    L.append("")
+    for th in thread_list:
+        run, dec = fr.get((th, "run"), []), fr.get((th, "decode"), [])
+        reg, prof = s["main"].get((th, "register"), []), s["main"].get((th, "profile"), [])
+        two = [float(a["wall_s"]) + float(b["wall_s"]) for a, b in zip(reg, prof, strict=True)]
+        if run and dec and two:
+            t = _med(run, "wall_s")
+            L.append(f"- {th} thread(s): fused run / decode floor = **{t / _med(dec, 'wall_s'):.2f}×**; "
+                     f"fused run / (register + profile) = {t / statistics.median(two):.2f}; "
+                     f"peak RSS {max(float(r['peak_rss_mb']) for r in run):.0f} MB")
+    L.append("")
+    return L
 
 
 def interpretation(s, ours_tot, ours_mem, win, ratios, thread_list) -> list[str]:

@@ -92,17 +92,20 @@ def child(spec: dict) -> dict:
         import pyproj  # noqa: F401
         import shapely  # noqa: F401
 
-        import melange_cli.steps_points  # noqa: F401
+        import melange_cli.pipeline.run  # noqa: F401
 
         return {}
     if op == "register":
         from melange_cli.io.records import write_json
-        from melange_cli.steps_points import run_register_points
+        from melange_cli.pipeline.register import RegisterOptions
+        from melange_cli.pipeline.run import run_register
+        from melange_cli.sources import SourceOptions
 
         t0 = time.perf_counter()
-        reg = run_register_points(spec["file"], None, geoid=str(DATA / "geoid_3413.tif"),
-                                  tide=str(DATA / "tide.csv"), fjord=str(DATA / "fjord.geojson"),
-                                  chunk_size=spec["chunk_size"])
+        reg = run_register(spec["file"], RegisterOptions(fjord=str(DATA / "fjord.geojson"),
+                                                         geoid=str(DATA / "geoid_3413.tif"),
+                                                         tide=str(DATA / "tide.csv")),
+                           None, SourceOptions(chunk_size=spec["chunk_size"]))
         t = time.perf_counter() - t0
         write_json(spec["reg_out"], reg, overwrite=True)
         return {"inner_s": t, "n_read": reg["n_read"]}
@@ -116,13 +119,15 @@ def child(spec: dict) -> dict:
         return {"inner_s": time.perf_counter() - t0, "n_read": stats.n_read, "n_in_bbox": n,
                 "lattice_max_error_m": stats.lattice_max_error_m, "n_exact": stats.n_exact}
     if op == "profile":
-        from melange_cli.steps_points import run_profile_points
+        from melange_cli.pipeline.run import run_profile
+        from melange_cli.sources import SourceOptions
 
         reg = json.loads(Path(spec["reg"]).read_text())
         t0 = time.perf_counter()
-        rec = run_profile_points(spec["file"], str(DATA / "terminus.geojson"),
-                                 str(DATA / "fjord.geojson"), seaward, None, registration_record=reg,
-                                 chunk_size=spec["chunk_size"], subsample=spec.get("subsample", 1))
+        rec = run_profile(spec["file"], str(DATA / "terminus.geojson"), str(DATA / "fjord.geojson"),
+                          seaward, None, registration_record=reg,
+                          source_opts=SourceOptions(chunk_size=spec["chunk_size"],
+                                                    subsample=spec.get("subsample", 1)))
         return {"inner_s": time.perf_counter() - t0, "n_read": rec["n_read"],
                 "n_within": rec["n_within"], "z0_m": rec["z0_m"]}
     if op == "onthefly":
@@ -131,30 +136,32 @@ def child(spec: dict) -> dict:
 
 
 def _onthefly(spec, seaward, np) -> dict:
-    """Rays generated chunk by chunk, written to nothing: UTM 24N -> EPSG:3413 -> profile."""
+    """Rays generated chunk by chunk, written to nothing: UTM 24N -> EPSG:3413 -> ProfilePass."""
     from pyproj import Transformer
 
     from melange_cli.io.points import _to_3413, parse_crs_option
-    from melange_cli.io.vectors import read_lines, read_polygon
-    from melange_cli.profile import Bins, ProfileAccumulator, max_distance, seaward_region, segments_of
-    from melange_cli.steps import geoid_grid
-    from melange_cli.steps_points import PointBatch, PointProfiler
+    from melange_cli.io.vectors import read_polygon
+    from melange_cli.pipeline.corrections import Corrections, geoid_grid
+    from melange_cli.pipeline.profile import ProfileOptions, ProfilePass
+    from melange_cli.sources import Batch, Source
     from melange_cli.synthetic.tls import TLSScene, TLSSpec, TruthAccumulator
 
+    class GeneratedRays(Source):
+        kind, sensor, noun = "generated", "synthetic TLS rays (not written)", "generated scan"
+
     scene = TLSScene(TLSSpec(seed=0, n_points=int(spec["n"])))
-    fjord = read_polygon(DATA / "fjord.geojson")
-    region, line = seaward_region(fjord, read_lines(DATA / "terminus.geojson")[0].geometry, seaward)
-    segs = segments_of(line)
-    geo, _ = geoid_grid(fjord.bounds, str(DATA / "geoid_3413.tif"), None)
-    tide = float(scene.tide(scene.t_mean))
-    acc = ProfileAccumulator(Bins(50.0, 0.5), max_distance(region, segs), 1000.0, 30.0)
-    feeder = PointProfiler(region, segs, acc, geo, 0.0, tide)
+    fjord = str(DATA / "fjord.geojson")
+    geo, _ = geoid_grid(read_polygon(fjord).bounds, str(DATA / "geoid_3413.tif"), None)
+    corr = Corrections(tide_m=float(scene.tide(scene.t_mean)), geo=geo, when=float(scene.t_mean))
+    opts = ProfileOptions(dx=50.0, dz=0.5, z0_stat="mean", z0_within=1000.0, min_count=5)
+    prof = ProfilePass(GeneratedRays(f"generated {spec['n']:.0e} rays"), str(DATA / "terminus.geojson"),
+                       fjord, seaward, corr, opts)
     truth = TruthAccumulator(1000.0)
     to_utm = Transformer.from_crs("EPSG:3413", "EPSG:32624", always_xy=True)
     utm = parse_crs_option("EPSG:32624")
     t_gen = t_pipe = 0.0
     n = 0
-    box = region.bounds
+    box = prof.box
     for c in scene.iter_chunks(int(spec["chunk_size"])):
         t0 = time.perf_counter()
         ux, uy = to_utm.transform(c["x"], c["y"])  # what a scanner file would hold
@@ -162,14 +169,14 @@ def _onthefly(spec, seaward, np) -> dict:
         t1 = time.perf_counter()
         x, y = _to_3413(ux, uy, utm)
         keep = (x >= box[0]) & (x <= box[2]) & (y >= box[1]) & (y <= box[3])
-        feeder.add(PointBatch(x[keep], y[keep], c["z_ell"][keep], c["t"][keep]))
+        prof.add(Batch(x[keep], y[keep], c["z_ell"][keep], c["t"][keep]))
         t2 = time.perf_counter()
         t_gen += t1 - t0
         t_pipe += t2 - t1
         n += c["x"].size
-    prof = acc.finish("mean", 5)
-    return {"inner_s": t_pipe, "gen_s": t_gen, "n_read": n, "n_within": prof.n_within,
-            "z0_m": prof.z0_m, "truth_z0_m": truth.result()["z0_m"]}
+    rec, _ = prof.finish()
+    return {"inner_s": t_pipe, "gen_s": t_gen, "n_read": n, "n_within": rec["n_within"],
+            "z0_m": rec["z0_m"], "truth_z0_m": truth.result()["z0_m"]}
 
 
 # --------------------------------------------------------------------------- parent side

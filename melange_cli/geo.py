@@ -80,9 +80,14 @@ class LatticeGeoid:
         if not self.same_crs:
             return geoid_on_block(self.geo, self.block)[rows, cols]
         i0, i1, ty, oky = self.wy
-        t = ty[rows]
-        flat, width = self.rows.ravel(), self.rows.shape[1]
-        k0 = i0[rows] * width + cols
-        out = np.take(flat, k0) * (1 - t) + np.take(flat, k0 + (i1 - i0)[rows] * width) * t
+        width = self.rows.shape[1]
+        if rows.size > self.block.values.size // 4:  # dense: the whole lattice, then pick
+            lattice = self.rows[i0] * (1 - ty)[:, None] + self.rows[i1] * ty[:, None]
+            out = np.take(lattice.ravel(), rows * width + cols)
+        else:
+            t = ty[rows]
+            flat = self.rows.ravel()
+            k0 = i0[rows] * width + cols
+            out = np.take(flat, k0) * (1 - t) + np.take(flat, k0 + (i1 - i0)[rows] * width) * t
         out[~(oky[rows] & self.okx[cols])] = np.nan
         return out

@@ -158,7 +158,8 @@ class ProfilePass:
         inside = b.inside(self.region)
         if not inside.any():
             return
-        b = b.take(inside)
+        if not inside.all():
+            b = b.take(inside)
         try:
             z = self.corr.apply(b)
         except MelangeError as exc:

@@ -10,7 +10,7 @@ from ..errors import MelangeError
 from ..geo import PIPELINE_CRS, to_crs
 from .base import RasterBatch, Region, Source
 
-BLOCK_ROWS = 256  # rows per batch: per-batch temporaries ~60 MB for a 10,000-column strip
+BLOCK_ROWS = 128  # rows per batch: per-batch temporaries ~40 MB for a 10,000-column strip
 RASTER_SIGNATURES = (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+", b"CDF\x01", b"CDF\x02")
 
 
