@@ -92,14 +92,18 @@ def point_source_options(f):
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, allow_dash=True),
               help="Output CSV, one row per scan ('-': stdout, the summary lines on stderr).")
 @click.option("--overwrite", is_flag=True, help="Replace existing outputs.")
+@click.option("-j", "--jobs", type=click.IntRange(1), default=1, show_default=True,
+              help="Worker processes on this machine (as for catalog).")
+@click.option("--scheduler", metavar="ADDRESS",
+              help="Run on an existing Dask distributed cluster (e.g. tcp://host:8786).")
 @click.option("--progress/--no-progress", default=True, show_default=True,
               help="Progress bar on stderr.")
 @click.option("--json", "as_json", is_flag=True, help="Print the rows as JSON on stdout too.")
 def timeseries(scans_dir, terminus, terminus_where, fjord, seaward, pattern, geoid, geoid_height,
                tide, tide_height, mosaic, rock, rock_buffer, src_crs, band, beams,
                use_granule_geoid, use_granule_tide, chunk_size, dx, dz, iceberg_max, z0_within,
-               z0_stat, min_count, mode, subsample, calving, plot, output, overwrite, progress,
-               as_json):
+               z0_stat, min_count, mode, subsample, calving, plot, output, overwrite, jobs,
+               scheduler, progress, as_json):
     """Melange freeboard at the terminus Z0 (m) for every scan in SCANS_DIR, in time order.
 
     Each scan (LAS/LAZ, CSV/XYZ or ATL06; read in chunks, points outside the fjord's box
@@ -136,7 +140,7 @@ def timeseries(scans_dir, terminus, terminus_where, fjord, seaward, pattern, geo
             bar = click.progressbar(length=n, label="scans", file=sys.stderr,
                                     item_show_func=lambda s: s or "")
             bar.__enter__()
-        bar.update(1 if i > 0 else 0, name)
+        bar.update(1 if i > 0 else 0, name)  # i scans done
 
     if as_json and output == "-":
         raise click.UsageError("-o - and --json both write to stdout; give one")
@@ -151,7 +155,8 @@ def timeseries(scans_dir, terminus, terminus_where, fjord, seaward, pattern, geo
     try:
         rows = run_timeseries(scans_dir, terminus, fjord, seaward, output, reg_opts, prof_opts,
                               source_opts, plot=plot, calving=calving, pattern=pattern,
-                              overwrite=overwrite, progress=report)
+                              overwrite=overwrite, jobs=jobs, scheduler=scheduler,
+                              progress=report)
     finally:
         if bar is not None:
             bar.__exit__(None, None, None)

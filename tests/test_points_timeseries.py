@@ -124,3 +124,20 @@ def test_timeseries_json_rows_match_the_csv(series, tmp_path):
     assert [r["file"] for r in rows] == list(df.file)
     ok = [r for r in rows if r["status"] == "ok"]
     assert [r["z0_m"] for r in ok] == pytest.approx(list(df[df.status == "ok"].z0_m))
+
+
+def test_timeseries_in_worker_processes_and_on_stdout(series, tmp_path):
+    """-j 2 runs the scans through the catalog's batch driver: the same CSV as -j 1; -o -
+    writes the CSV to stdout and the summary line to stderr."""
+    d, _ = series
+    one, two = tmp_path / "one.csv", tmp_path / "two.csv"
+    assert _run(d, one, "--no-progress").exit_code == 0
+    res = _run(d, two, "--no-progress", "-j", "2")
+    assert res.exit_code == 0, res.output
+    pd.testing.assert_frame_equal(pd.read_csv(one), pd.read_csv(two))
+    out = _run(d, "-", "--no-progress")
+    assert out.exit_code == 0, out.output
+    import io
+
+    pd.testing.assert_frame_equal(pd.read_csv(io.StringIO(out.stdout)), pd.read_csv(one))
+    assert "scans," in out.stderr and not list(tmp_path.glob("-*"))

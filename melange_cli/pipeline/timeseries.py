@@ -18,6 +18,7 @@ import numpy as np
 from ..errors import MelangeError
 from ..io import records
 from ..sources import SourceOptions, detect_kind, open_source
+from . import batch
 from .profile import ProfileOptions
 from .register import RegisterOptions
 
@@ -86,12 +87,13 @@ def run_timeseries(scans_dir: str, terminus: str, fjord: str, seaward: tuple[flo
                    output: str, reg_opts: RegisterOptions, prof_opts: ProfileOptions,
                    source_opts: SourceOptions | None = None, plot: str | None = None,
                    calving: str | None = None, pattern: str | None = None,
-                   overwrite: bool = False,
+                   overwrite: bool = False, jobs: int = 1, scheduler=None,
                    progress: Callable[[int, int, str], None] | None = None) -> list[dict]:
     """Z0 of every scan in ``scans_dir``, one row each, sorted by time; ``output`` ``-`` is stdout.
 
     Corrections apply when ``reg_opts`` names any (geoid, tide, granule, mosaic); otherwise the
-    scans must hold heights above sea level.
+    scans must hold heights above sea level. ``jobs`` worker processes or a Dask ``scheduler``
+    run the scans as :mod:`.batch` runs a catalog's strips.
     """
     import pandas as pd
 
@@ -119,14 +121,16 @@ def run_timeseries(scans_dir: str, terminus: str, fjord: str, seaward: tuple[flo
     scans = find_scans(scans_dir, pattern, (None if to_stdout else output, plot, calving,
                                             reg_opts.geoid, reg_opts.tide, reg_opts.mosaic,
                                             reg_opts.rock))
+    args = dict(reg_opts=reg_opts if correct else None, terminus=terminus, fjord=fjord,
+                seaward=seaward, prof_opts=prof_opts, source_opts=source_opts)
     rows = []
-    for i, scan in enumerate(scans):
-        if progress:
-            progress(i, len(scans), scan.name)
-        rows.append(scan_row(scan, reg_opts if correct else None, terminus, fjord, seaward,
-                             prof_opts, source_opts))
     if progress:
-        progress(len(scans), len(scans), "")
+        progress(0, len(scans), scans[0].name)
+    with batch.connected(scheduler) as client:
+        for row in batch.rows(scan_row, scans, lambda _: args, jobs, client):
+            rows.append(row)
+            if progress:
+                progress(len(rows), len(scans), row["file"])
     rows.sort(key=lambda r: (r["acquisition_time"] is None, r["acquisition_time"] or "", r["file"]))
     table = pd.DataFrame(rows, columns=list(TIMESERIES_COLUMNS))
     for col in ("n_points", "n_within", "n_read"):
