@@ -78,7 +78,7 @@ def scene_points(spec):
     """Distance to the terminus (m), corrected elevation (m), truth Z0 and distance bound."""
     import shapely
 
-    from melange_cli.profile import distance_to_polyline, max_distance, seaward_region, segments_of
+    from melange_cli.science.profile import distance_to_polyline, max_distance, seaward_region, segments_of
 
     _, make_scene = _generator()
     scene = make_scene(spec)
@@ -114,7 +114,7 @@ def _reset_peak() -> None:
 
 
 def measure(names, dxs, log) -> list[dict]:
-    from melange_cli.profile import Bins, ProfileAccumulator, compute_profile
+    from melange_cli.science.profile import Bins, ProfileAccumulator, compute_profile
 
     SceneSpec, _ = _generator()
     for mode in MODES:  # warm-up: imports (scipy.fft for kde)

@@ -32,7 +32,7 @@ import numpy as np
 case = sys.argv[1]
 t0 = time.perf_counter()
 if case == "profile":
-    from melange_cli.profile import distance_to_polyline
+    from melange_cli.science.profile import distance_to_polyline
     t1 = time.perf_counter()
     distance_to_polyline(np.arange(10.0), np.zeros(10), np.array([[0.0, 1.0, 5.0, 1.0]]))
 else:

@@ -312,7 +312,8 @@ def main(argv: list[str] | None = None) -> int:
 
     # -- baseline: the libraries alone
     imports = ("import numpy, rasterio, rasterio.features, shapely, pyproj, numba, xarray, "
-               "netCDF4, pandas, melange_cli.pipeline.run, melange_cli.profile, melange_cli.register")
+               "netCDF4, pandas, melange_cli.pipeline.run, melange_cli.science.profile, "
+               "melange_cli.science.register")
     r = run_child([PY, "-c", imports], 1, cache)
     rows.append(row("baseline", "imports", "", r, step="import", threads=1,
                     notes="child that only imports the libraries the steps use"))

@@ -43,8 +43,8 @@ IMPORTS = "  modules imported inside the step (spread over the rows above)"
 BATCHES = "melange_cli.sources.raster:RasterSource.batches"
 PIXEL_MASK = "melange_cli.sources.base:Region.pixel_mask"
 ITER_BLOCKS = "melange_cli.io.rasters:iter_blocks"
-DISTANCE = "melange_cli.profile:distance_to_polyline"
-ACC_ADD = "melange_cli.profile:ProfileAccumulator.add"
+DISTANCE = "melange_cli.science.profile:distance_to_polyline"
+ACC_ADD = "melange_cli.science.profile:ProfileAccumulator.add"
 NUMBA_LOAD = "_compile_for_args@numba/core/dispatcher.py"
 KERNEL = "kernel@melange_cli/profile.py"
 
@@ -69,13 +69,13 @@ ROCK = Part("rock-segment samples (strip + mosaic tiles, bilinear)",
             ("melange_cli.io.rasters:TiledSampler.sample",))
 GEOID_GRID = Part("geoid node grid from file", ("melange_cli.pipeline.corrections:geoid_grid",))
 CHECKSUM = Part("strip checksum (first and last MiB)", ("melange_cli.io.rasters:file_checksum",))
-SEAWARD = Part("seaward region (split fjord)", ("melange_cli.profile:seaward_region",))
+SEAWARD = Part("seaward region (split fjord)", ("melange_cli.science.profile:seaward_region",))
 MASKS = Part("region masks (rasterize polygon per block)", (PIXEL_MASK,))
 PIXELS = Part("pixel indices and coordinates", (BATCHES,),
               minus=((ITER_BLOCKS, BATCHES), (PIXEL_MASK, BATCHES)))
 GEOID = Part("geoid at pixels (separable bilinear)",
              ("melange_cli.geo:LatticeGeoid.__init__", "melange_cli.geo:LatticeGeoid.at"))
-SEA_LEVEL = Part("sea-level histogram", ("melange_cli.points:ShiftableHistogram.add",))
+SEA_LEVEL = Part("sea-level histogram", ("melange_cli.science.points:ShiftableHistogram.add",))
 DIST = (
     Part("distance to terminus", (DISTANCE,)),
     Part("  of which loading the cached numba kernel (once per process)", (NUMBA_LOAD,),
@@ -88,7 +88,7 @@ HIST = (
          (NUMBA_LOAD,), caller=ACC_ADD, nested=True),
     Part("  of which the binning kernel", (KERNEL,), caller=ACC_ADD, nested=True),
 )
-FINISH = Part("mode profile, Z0 and 9-bin spread", ("melange_cli.profile:ProfileAccumulator.finish",))
+FINISH = Part("mode profile, Z0 and 9-bin spread", ("melange_cli.science.profile:ProfileAccumulator.finish",))
 PHYSICS = Part("thickness and force records",
                ("melange_cli.pipeline.force:thickness_record", "melange_cli.pipeline.force:force_record"))
 JSON = Part("write JSON records", ("melange_cli.io.records:write_json",))

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from melange_cli.classify import classify
+from melange_cli.science.classify import classify
 from melange_cli.synthetic.strips import SceneSpec
 from melange_cli.synthetic.write_strips import write_scene
 

@@ -14,9 +14,16 @@ PIPELINE_CRS = "EPSG:3413"
 Box = tuple[float, float, float, float]
 
 
-@functools.lru_cache(maxsize=32)
 def transformer(src_crs: str, dst_crs: str):
-    """A pyproj Transformer (x, y order), or None when the two CRSs are the same."""
+    """A pyproj Transformer (x, y order), or None when the two CRSs are the same. One per thread:
+    a Transformer must not be shared between threads (a Dask worker runs sources in threads)."""
+    import threading
+
+    return _transformer(src_crs, dst_crs, threading.get_ident())
+
+
+@functools.lru_cache(maxsize=64)
+def _transformer(src_crs: str, dst_crs: str, thread: int):
     from pyproj import CRS, Transformer
 
     if CRS.from_user_input(src_crs) == CRS.from_user_input(dst_crs):

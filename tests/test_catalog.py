@@ -136,8 +136,8 @@ def test_summarize_cli(serial, tmp_path):
 
 def test_summary_reproduces_paper_averages():
     """Mean H0 = 119 m (advance) and 34 m (retreat) give the paper's averaged F/W and bounds."""
-    from melange_cli import physics
-    from melange_cli.summary import summarize
+    from melange_cli.science import physics
+    from melange_cli.science.summary import summarize
 
     z_adv = physics.freeboard(np.array([100.0, 138.0]), 910, 1028)
     z_ret = physics.freeboard(np.array([30.0, 37.1]), 910, 1028)
@@ -188,9 +188,9 @@ def test_positions_from_dated_lines_along_a_flowline(tmp_path):
     import shapely
     from shapely.geometry import LineString, shape
 
-    from melange_cli.classify import classify
     from melange_cli.config import terminus_config_from_dict
     from melange_cli.pipeline.catalog import load_positions
+    from melange_cli.science.classify import classify
 
     truth = json.loads((SAMPLE / "truth.json").read_text())
     fjord = shape(json.loads((SAMPLE / "fjord.geojson").read_text())["features"][0]["geometry"])

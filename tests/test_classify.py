@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from shapely.geometry import LineString
 
-from melange_cli.classify import classify, positions_from_lines
 from melange_cli.errors import MelangeError
+from melange_cli.science.classify import classify, positions_from_lines
 
 DAY = 86400.0
 T = np.arange(0, 365) * DAY  # daily positions over a year

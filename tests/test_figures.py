@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 
 from melange_cli.io import figures
-from melange_cli.profile import Profile
+from melange_cli.science.profile import Profile
 
 
 @pytest.fixture

@@ -297,8 +297,8 @@ def test_ice_not_lighter_than_sea_water_names_both(out):
 
 
 def test_densities_checked_before_the_freeboard_is_derived():
-    from melange_cli import physics
     from melange_cli.config import Ranged
+    from melange_cli.science import physics
 
     with pytest.raises(MelangeError, match="rho_i") as e:
         physics.inputs_from_h0(60, rho_i=Ranged(1100, 870, 1100))

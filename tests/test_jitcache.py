@@ -46,9 +46,13 @@ def test_the_digest_names_the_sources(tmp_path, monkeypatch):
 def test_kernel_modules_cache_under_the_root_and_restore_the_setting():
     import numba
 
+    from melange_cli.simulate.kernels import _cache
+
     assert Path(K.advance_spheres._cache._cache_path).is_relative_to(jitcache.module_cache_dir(
-        "kernels", Path(K.__file__), Path(K.__file__).with_name("boxgeom.py")))  # fmt: skip
-    assert "kernels-" not in str(numba.config.CACHE_DIR)
+        "kernels.integrate", *_cache.sources("integrate")))  # fmt: skip
+    assert Path(K.pair_forces._cache._cache_path).is_relative_to(jitcache.module_cache_dir(
+        "kernels.pair_sphere", *_cache.sources("pair_sphere")))  # fmt: skip
+    assert "kernels." not in str(numba.config.CACHE_DIR)
 
 
 @njit(cache=False)
@@ -62,7 +66,7 @@ def _plain(x):
 
 
 def _template(x):
-    if BOX:  # noqa: F821 - bound by _specialise
+    if BOX:  # noqa: F821 - bound by specialise
         return _untypable(x)
     return _plain(x)
 
@@ -70,10 +74,10 @@ def _template(x):
 def test_a_specialisation_compiles_only_its_branch():
     """The sphere copy never types the box branch (here one that cannot be typed at all), which is
     what keeps a sphere run from compiling the true-cube kernels."""
-    spheres = njit(K._specialise(_template, "spheres_only", BOX=False))
+    spheres = njit(K.specialise(_template, "spheres_only", BOX=False))
     assert spheres(np.ones(3)) == 3.0
     with pytest.raises(Exception, match="no_such_attribute"):
-        njit(K._specialise(_template, "boxes_only", BOX=True))(np.ones(3))
+        njit(K.specialise(_template, "boxes_only", BOX=True))(np.ones(3))
 
 
 def test_the_step_kernels_of_each_mode():

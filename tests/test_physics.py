@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from melange_cli import physics
 from melange_cli.config import Ranged
 from melange_cli.errors import MelangeError
+from melange_cli.science import physics
 
 
 def bounds(h0):

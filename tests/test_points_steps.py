@@ -319,7 +319,7 @@ def test_region_mask_is_exact():
     import shapely
     from shapely.geometry import Polygon
 
-    from melange_cli.points import RegionMask
+    from melange_cli.science.points import RegionMask
 
     rng = np.random.default_rng(1)
     th = np.linspace(0, 2 * np.pi, 300)

@@ -10,7 +10,7 @@ import pytest  # noqa: E402
 from click.testing import CliRunner  # noqa: E402
 
 from melange_cli.cli import MelangeGroup  # noqa: E402
-from melange_cli.cli_points import timeseries  # noqa: E402
+from melange_cli.cli.timeseries import timeseries  # noqa: E402
 from melange_cli.synthetic.write_tls import write_tls_series  # noqa: E402
 
 TIMES = ["2020-01-03T12:00:00Z", "2019-11-30T06:00:00Z", "2020-05-31T00:00:00Z"]

@@ -9,7 +9,7 @@ from shapely.geometry import LineString, Polygon
 
 from melange_cli.errors import MelangeError
 from melange_cli.io.vectors import Feature, read_lines
-from melange_cli.profile import (
+from melange_cli.science.profile import (
     DEFAULT_MODE,
     HISTOGRAM_BUDGET_BYTES,
     Bins,

@@ -9,7 +9,7 @@ from shapely.geometry import LineString
 from melange_cli.errors import MelangeError
 from melange_cli.io.tables import read_tide_csv
 from melange_cli.pipeline.corrections import geoid_grid
-from melange_cli.register import (
+from melange_cli.science.register import (
     estimate_offset,
     nmad,
     sample_points,

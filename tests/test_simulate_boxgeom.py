@@ -144,16 +144,21 @@ def test_patch_damping_resists_rocking_and_twisting_and_only_dissipates():
 
 
 def test_the_kernels_cache_follows_boxgeom():
-    """numba checks a cached kernel against its own file only; kernels.py's cache directory is named
-    by the digest of kernels.py and boxgeom.py, so an edit of either recompiles the kernels."""
+    """numba checks a cached kernel against its own file only; the cache folder of each kernel module
+    that compiles boxgeom's code in is named by the digest of its sources, boxgeom.py among them, so
+    an edit of boxgeom.py recompiles those kernels and no others."""
     import hashlib
     from pathlib import Path
 
     import numba
 
     from melange_cli.simulate import kernels as K
+    from melange_cli.simulate.kernels import _cache
 
     here = Path(K.__file__).parent
-    digest = hashlib.sha1(b"".join((here / f).read_bytes() for f in ("kernels.py", "boxgeom.py"))).hexdigest()
-    assert f"kernels-{digest[:12]}" in K.box_pair_forces._cache._cache_path
-    assert f"kernels-{digest[:12]}" not in str(numba.config.CACHE_DIR)  # restored for other modules
+    files = [here / "pair_box.py", here.parent / "boxgeom.py", here / "contact.py", here / "params.py"]
+    digest = hashlib.sha1(b"".join(f.read_bytes() for f in files)).hexdigest()
+    assert f"kernels.pair_box-{digest[:12]}" in K.box_pair_forces._cache._cache_path
+    assert f"kernels.pair_box-{digest[:12]}" not in str(numba.config.CACHE_DIR)  # restored for other modules
+    users = {m for m in _cache.IMPORTS if here.parent / "boxgeom.py" in _cache.sources(m)[1:]}
+    assert users == {"pair_box", "fix_wall", "integrate"}

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from melange_cli.cli_simulate import simulate
+from melange_cli.cli.simulate import simulate
 from melange_cli.errors import MelangeError
 from melange_cli.io.simrun import read_run, write_run
 from melange_cli.simulate import kernels as K

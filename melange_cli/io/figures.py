@@ -93,9 +93,9 @@ def plot_summary(catalog, path: str | Path, overwrite: bool = False, *, atomic: 
     from matplotlib.lines import Line2D
     from matplotlib.ticker import FuncFormatter
 
-    from .. import physics
     from ..config import PHI0, RHO_I, RHO_W, Z0_ERROR_M
-    from ..summary import STATES, usable
+    from ..science import physics
+    from ..science.summary import STATES, usable
 
     use = usable(catalog)
     termini = sorted(use["terminus_id"].astype(str).unique())

@@ -134,8 +134,8 @@ def _detect_kind(path) -> str:
 
 
 # --------------------------------------------------------------------------- CRS handling
-@functools.lru_cache(maxsize=32)
-def _transformer_from_wkt(src_wkt: str, dst: str):
+@functools.lru_cache(maxsize=64)
+def _transformer_from_wkt(src_wkt: str, dst: str, thread: int):
     from pyproj import CRS, Transformer
 
     src = CRS.from_wkt(src_wkt)
@@ -145,8 +145,11 @@ def _transformer_from_wkt(src_wkt: str, dst: str):
 
 
 def transformer(crs, dst: str = PIPELINE_CRS):
-    """A cached always-xy pyproj Transformer from ``crs`` to ``dst`` (None if they are equal)."""
-    return _transformer_from_wkt(crs.to_wkt(), dst)
+    """A cached always-xy pyproj Transformer from ``crs`` to ``dst`` (None if they are equal),
+    one per thread (a Transformer must not be shared between threads)."""
+    import threading
+
+    return _transformer_from_wkt(crs.to_wkt(), dst, threading.get_ident())
 
 
 def parse_crs_option(src_crs: str, what: str = "--src-crs"):
@@ -814,7 +817,7 @@ def read_atl06(path: str | Path, beams=None, bbox_3413=None, use_granule_geoid: 
             epoch = float(np.asarray(f["ancillary_data/atlas_sdp_gps_epoch"][()]).ravel()[0])
         else:
             stats.notes.append("no ancillary_data/atlas_sdp_gps_epoch: 2018-01-01 assumed")
-        tr = _transformer_from_wkt(parse_crs_option("EPSG:4326").to_wkt(), PIPELINE_CRS)
+        tr = transformer(parse_crs_option("EPSG:4326"))
         out = []
         for name in names:
             g = f[f"{name}/land_ice_segments"]

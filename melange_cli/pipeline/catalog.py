@@ -205,9 +205,9 @@ def process_strip(strip: str | Path, cfg: TerminusConfig, records_root: str | Pa
     ``failed`` row with the reason, a strip whose bounds miss the fjord a ``skipped`` row (no
     pixel read).
     """
-    from ..classify import classify
     from ..geo import boxes_overlap
     from ..io.vectors import read_polygon
+    from ..science.classify import classify
     from ..sources import open_source
     from ..times import parse_time
     from .run import options_from_config, run_source
@@ -253,9 +253,9 @@ def load_positions(cfg: TerminusConfig) -> Positions | None:
     if cfg.positions_lines:
         import pandas as pd
 
-        from ..classify import positions_from_lines
         from ..io.vectors import read_lines
-        from ..profile import _feature_date
+        from ..science.classify import positions_from_lines
+        from ..science.profile import _feature_date
 
         feats = read_lines(cfg.positions_lines, "terminus lines")
         flow = read_lines(cfg.flowline, "flowline")[0].geometry
@@ -615,7 +615,7 @@ def run_summarize(catalogs, output: str, plot: str | None = None, overwrite: boo
     import pandas as pd
 
     from ..io import records
-    from ..summary import drop_repeated_strips, summarize
+    from ..science.summary import drop_repeated_strips, summarize
 
     to_stdout = output == "-"
     if plot:

@@ -33,7 +33,7 @@ def geoid_grid(bounds: tuple[float, float, float, float], geoid_path: str | None
     from ..config import BOUNDS
     from ..geo import to_crs
     from ..io.rasters import open_raster, read_window
-    from ..register import coarse_axes
+    from ..science.register import coarse_axes
 
     xs, ys = coarse_axes(bounds, GEOID_STEP_M)
     gx, gy = np.meshgrid(xs, ys)
@@ -76,7 +76,7 @@ def grid_from_record(rec: dict) -> Grid:
 def tide_at_time(tide: str | None, tide_height: float | None, when: float) -> tuple[float, str]:
     """Tide (m) at POSIX time ``when`` from a CSV (interpolated) or a constant, and its source."""
     from ..io.tables import read_tide_csv
-    from ..register import tide_at
+    from ..science.register import tide_at
     from ..times import iso
 
     if tide is None:

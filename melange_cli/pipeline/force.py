@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .. import physics
 from ..config import PHI0, RHO_I, RHO_W, Z0_ERROR_M, Ranged
 from ..errors import MelangeError
 from ..io import records
+from ..science import physics
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,7 @@
 Every valid point of the source inside the fjord on the seaward side of the terminus gets its
 exact distance to the terminus line (or, for an ATL06 beam, the along-track distance to where
 the beam crosses it); heights above sea level come from the registration (offset, geoid, tide)
-or, without one, are taken as they are. Then :class:`melange_cli.profile.ProfileAccumulator`:
+or, without one, are taken as they are. Then :class:`melange_cli.science.profile.ProfileAccumulator`:
 icebergs above ``iceberg_max`` dropped, Z0 by the source's rule (paper §3.3 for gridded
 surfaces: the max of Z(x) within 200 m; §1.1 for clouds: the mean of the points within 1 km).
 """
@@ -32,7 +32,7 @@ POINT_RULE = ("mean", 1000.0)  # of point clouds and tracks, paper §1.1
 class ProfileOptions:
     """The profile step's settings: bins (m), iceberg cut-off (m), Z0 rule (None: the source's
     default, :data:`DEM_RULE` or :data:`POINT_RULE`), the mode estimate of each distance bin
-    (:data:`melange_cli.profile.MODE_RULES`), terminus choice, time (UTC ISO 8601)."""
+    (:data:`melange_cli.science.profile.MODE_RULES`), terminus choice, time (UTC ISO 8601)."""
 
     terminus_where: str | None = None
     time: str | None = None
@@ -93,7 +93,7 @@ class ProfilePass:
                  corrections: Corrections, opts: ProfileOptions, inputs: dict | None = None):
         from ..config import BOUNDS
         from ..io.vectors import read_lines, read_polygon
-        from ..profile import (
+        from ..science.profile import (
             Bins,
             ProfileAccumulator,
             max_distance,
@@ -146,8 +146,8 @@ class ProfilePass:
         self.beams_skipped: list[str] = []
 
     def add(self, b) -> None:
-        from ..points import along_track_distance, track_crossings
-        from ..profile import distance_to_polyline
+        from ..science.points import along_track_distance, track_crossings
+        from ..science.profile import distance_to_polyline
 
         if b.beam is not None:
             crossings = track_crossings(b.beam.track_x, b.beam.track_y, b.beam.track_s, self.segs)

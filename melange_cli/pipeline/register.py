@@ -108,8 +108,8 @@ class Registration:
 
     def __init__(self, source: Source, opts: RegisterOptions):
         from ..io.vectors import read_lines, read_polygon
-        from ..points import RunningStats, ShiftableHistogram
-        from ..profile import segments_of
+        from ..science.points import RunningStats, ShiftableHistogram
+        from ..science.profile import segments_of
 
         require_files(mosaic=opts.mosaic, rock_segments=opts.rock, fjord=opts.fjord,
                       geoid=opts.geoid, tide=opts.tide)
@@ -180,7 +180,7 @@ class Registration:
         return not self.rock_in_pass
 
     def _sample_rock(self):
-        from ..register import sample_points
+        from ..science.register import sample_points
 
         x, y, idx = sample_points(self.lines, self.source.pixel_m)
         zs, zm = np.full(x.size, np.nan), np.full(x.size, np.nan)
@@ -191,7 +191,7 @@ class Registration:
         return zs, zm, idx
 
     def _offset(self, zs, zm, zi):
-        from ..register import estimate_offset
+        from ..science.register import estimate_offset
 
         try:
             off = estimate_offset(zs, zm, zi, self.seg_ids, stat=self.opts.stat,
@@ -210,7 +210,7 @@ class Registration:
                            self.time_source, None, "registration")
 
     def add(self, b) -> None:
-        from ..points import nearest_segment
+        from ..science.points import nearest_segment
 
         known = self.offset.offset_m if self.offset else 0.0
         if self.dem is not None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -312,44 +312,24 @@ class Engine:
         self._forces()
 
     def _params(self) -> np.ndarray:
+        """The kernels' parameter vector (:class:`.kernels.StepParams`) of the current settings."""
         w = self.walls
         e_pp, g_pp, e_pw, g_pw = effective_moduli(self.E, self.nu)
-        p = np.zeros(K.NPARAM)
-        p[K.P_DT] = self.dt
-        p[K.P_ESTAR], p[K.P_GSTAR], p[K.P_ESTAR_W], p[K.P_GSTAR_W] = e_pp, g_pp, e_pw, g_pw
-        p[K.P_BETA] = self.beta
-        p[K.P_MU_P] = self.mu_p
-        p[K.P_MU_W] = self.mu_w
-        p[K.P_GX : K.P_GZ + 1] = self.gravity
-        p[K.P_RHOW] = self.rho_w
-        p[K.P_G] = self.g
-        p[K.P_XT] = w.x_t
-        p[K.P_VT] = w.v_t
-        p[K.P_XE] = w.x_e
-        p[K.P_ENDON] = float(w.end)
-        p[K.P_WIDTH] = w.width
-        p[K.P_ZFLOOR] = w.z_floor
-        p[K.P_RUGGED] = float(w.rugged)
-        p[K.P_BSIZE] = w.bulge_size
-        p[K.P_BTHICK] = w.bulge_thickness
-        p[K.P_BSPACE] = w.bulge_spacing
-        p[K.P_BX0] = w.bulge_x0
-        p[K.P_BZ0] = w.bulge_z0
-        p[K.P_SETTLE] = getattr(self, "_settle_inv", 0.0)
-        p[K.P_TERMON] = float(w.terminus)
-        p[K.P_SIDEON] = float(w.side)
-        p[K.P_FLOORON] = float(w.floor)
-        p[K.P_DRAG] = 1.0 if self.drag > 0 else 0.0
-        p[K.P_BXMAX] = w.bulge_xmax
-        p[K.P_BZMIN] = w.bulge_zmin
-        p[K.P_BZMAX] = w.bulge_zmax
-        p[K.P_DRAGH] = getattr(self, "_dragh", 1.0)
-        p[K.P_LOCAL] = self.local_damping
         # the terminus overrides the bulges it reaches: none closer than the largest contact diameter, so
         # no iceberg is ever crushed between the terminus and a bulge face parallel to it
         reach = float(self.srad.max() + np.abs(self.soff).max() * math.sqrt(3.0)) if self.srad.size else 0.0
-        p[K.P_BCLEAR] = max(2.0 * reach, w.bulge_clearance)
-        return p
+        return K.StepParams(
+            contact=K.ContactParams(
+                dt=self.dt, estar=e_pp, gstar=g_pp, estar_wall=e_pw, gstar_wall=g_pw, beta=self.beta,
+                mu_p=self.mu_p, mu_w=self.mu_w,
+            ),
+            fluid=K.FluidParams(
+                gravity=tuple(self.gravity), rho_w=self.rho_w, g=self.g, drag=self.drag > 0,
+                drag_h=getattr(self, "_dragh", 1.0),
+            ),
+            walls=K.WallParams(**asdict(w) | {"bulge_clearance": max(2.0 * reach, w.bulge_clearance)}),
+            damping=K.DampingParams(settle_rate=getattr(self, "_settle_inv", 0.0), local=self.local_damping),
+        ).to_vector()  # fmt: skip
 
     # ------------------------------------------------------------------ knobs used by the protocol
     @property

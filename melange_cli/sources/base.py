@@ -46,7 +46,7 @@ class Region:
     the exact point-in-polygon mask for clouds and the polygon in each raster CRS."""
 
     def __init__(self, polygon):
-        from ..points import LazyRegionMask
+        from ..science.points import LazyRegionMask
 
         self.polygon = polygon
         self.bounds = polygon.bounds

@@ -82,8 +82,8 @@ def strips(out_dir, seed, size, resolution, angle, curvature, obliquity, noise, 
       melange synth strips sample_data/scene_small --seed 1 --overwrite   # the committed sample
       melange synth strips big --size large --strip-resolution 4          # a benchmark scene
     """
-    from .synthetic.strips import SceneSpec
-    from .synthetic.write_strips import write_scene
+    from ..synthetic.strips import SceneSpec
+    from ..synthetic.write_strips import write_scene
 
     spec = SceneSpec(seed=seed, size=size, strip_resolution_m=float(resolution),
                      fjord_angle_deg=angle, curvature_per_km=curvature,
@@ -102,7 +102,7 @@ def _formats(ctx, param, value: str) -> tuple[str, ...]:
 
 
 def _iso_time(ctx, param, value: str) -> str:
-    from .synthetic.tls import parse_time
+    from ..synthetic.tls import parse_time
 
     try:
         parse_time(value)
@@ -146,8 +146,8 @@ def tls(out_dir, seed, n_points, z0, time_, offset, formats, grid_dem, atl06, se
       melange synth tls tls_scene --n-points 200000 --formats laz,csv --grid-dem --atl06
       melange synth tls scans --series 8 --n-points 50000    # then: melange timeseries scans ...
     """
-    from .synthetic.tls import TLSSpec, seasonal_series
-    from .synthetic.write_tls import write_tls_scene, write_tls_series
+    from ..synthetic.tls import TLSSpec, seasonal_series
+    from ..synthetic.write_tls import write_tls_scene, write_tls_series
 
     if series:
         conflicts = [name for name, given in (("--grid-dem", grid_dem), ("--atl06", atl06),

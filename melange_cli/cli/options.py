@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from .config import BOUNDS, PHI0, RHO_I, RHO_W, Z0_ERROR_M, Ranged, check_bound
+from ..config import BOUNDS, PHI0, RHO_I, RHO_W, Z0_ERROR_M, Ranged, check_bound
 
 
 def point_callback(ctx, param, value):
@@ -13,9 +13,9 @@ def point_callback(ctx, param, value):
     Raises MelangeError (one line naming the option, exit 1) for anything else, including
     degrees given instead of metres.
     """
-    from .config import check_pipeline_point
-    from .errors import MelangeError
-    from .io.vectors import parse_point
+    from ..config import check_pipeline_point
+    from ..errors import MelangeError
+    from ..io.vectors import parse_point
 
     if value is None:
         return None
@@ -42,7 +42,7 @@ def bounded(key: str):
             checked = tuple(check_bound(key, f"{name} {which}", v)
                             for which, v in zip(("LOW", "HIGH"), value, strict=True))
             if checked[0] > checked[1]:
-                from .errors import MelangeError
+                from ..errors import MelangeError
 
                 raise MelangeError(f"{name}: LOW {checked[0]:g} is above HIGH {checked[1]:g}")
             return checked
@@ -129,3 +129,40 @@ def ranged(value, rng, default: Ranged) -> Ranged | None:
     if rng is None and not lo <= v <= hi:  # a central value outside the default range widens it
         lo, hi = min(lo, v), max(hi, v)
     return Ranged(v, lo, hi)
+
+
+def emit(record: dict, as_json: bool, keys: tuple[str, ...] | None = None) -> None:
+    from ..io.records import dumps
+
+    if as_json:
+        click.echo(dumps({k: record[k] for k in keys} if keys else record))
+
+
+def point_source_options(f):
+    """--src-crs, --band, --beams, --granule-geoid/--no-granule-geoid, --granule-tide/…, --chunk-size.
+
+    Parameters they fill: ``src_crs``, ``band``, ``beams``, ``use_granule_geoid``,
+    ``use_granule_tide``, ``chunk_size`` (the names of the step functions' parameters).
+    """
+    opts = [
+        click.option("--src-crs", metavar="CRS",
+                     help="CRS of the point coordinates (EPSG:32624, WKT or PROJ string); needed "
+                          "when a LAS/CSV file carries none, overrides the file's otherwise."),
+        click.option("--band", metavar="N|NAME",
+                     help="Band of a multi-band raster source: index or description (e.g. mean, "
+                          "min, max of a gridded TLS DEM)."),
+        click.option("--beams", metavar="LIST",
+                     help="ATL06 beams: strong (default), weak, all, or names (gt1r,gt2r)."),
+        click.option("--granule-geoid/--no-granule-geoid", "use_granule_geoid", default=False,
+                     show_default=True,
+                     help="ATL06: subtract the granule's dem/geoid_h (instead of --geoid)."),
+        click.option("--granule-tide/--no-granule-tide", "use_granule_tide", default=False,
+                     show_default=True,
+                     help="ATL06: subtract the granule's geophysical/tide_ocean (instead of --tide)."),
+        click.option("--chunk-size", type=click.IntRange(1000), default=2_000_000,
+                     show_default=True,
+                     help="Points read per chunk (peak memory ~250 B per point of a chunk)."),
+    ]
+    for opt in reversed(opts):
+        f = opt(f)
+    return f

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import click
 
-from .errors import MelangeError
+from ..errors import MelangeError
 
 
 @click.command("simulate")
@@ -77,10 +77,10 @@ def simulate(ctx, run_toml, output, plot_dir, resume, speedup, settings, overwri
       melange simulate paper_thick_rugged.toml -o rugged.nc --speedup 100 --json
       melange simulate --resume demo.nc
     """
-    from .io.records import check_output, dumps, write_json
-    from .io.simrun import plot_force, plot_views, read_run, write_run
-    from .simulate.config import load, parse_settings
-    from .simulate.protocol import Run
+    from ..io.records import check_output, dumps, write_json
+    from ..io.simrun import plot_force, plot_views, read_run, write_run
+    from ..simulate.config import load, parse_settings
+    from ..simulate.protocol import Run
 
     quiet = bool(ctx.obj and ctx.obj.get("quiet", 0) > 0) if isinstance(ctx.obj, dict) else False
     try:
@@ -157,7 +157,7 @@ COMPILE_S = {"sphere": 70, "cube": 70, "box": 110}
 
 def _say_if_compiling(shape: str, quiet: bool) -> None:
     """One line before a first run compiles the kernels of its contact mode (then cached)."""
-    from .simulate.kernels import step_kernels_cached
+    from ..simulate.kernels import step_kernels_cached
 
     if not quiet and not step_kernels_cached(shape == "box"):
         msg = f"simulate: compiling the simulator's kernels, first run only, ~{COMPILE_S[shape]} s"

@@ -17,8 +17,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .config import BOUNDS, PHI0, RHO_I, RHO_W, Z0_ERROR_M, G, Ranged, check_ranged
-from .errors import MelangeError
+from ..config import BOUNDS, PHI0, RHO_I, RHO_W, Z0_ERROR_M, G, Ranged, check_ranged
+from ..errors import MelangeError
 
 
 def thickness(z0: np.ndarray | float, rho_i: float, rho_w: float) -> np.ndarray | float:

@@ -10,8 +10,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .config import SEA_LEVEL_BIN_M
-from .errors import MelangeError
+from ..config import SEA_LEVEL_BIN_M
+from ..errors import MelangeError
 
 NMAD_FACTOR = 1.4826
 

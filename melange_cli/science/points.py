@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .config import SEA_LEVEL_BIN_M
-from .errors import MelangeError
+from ..config import SEA_LEVEL_BIN_M
+from ..errors import MelangeError
 from .register import SeaLevelCheck, SeaLevelHistogram
 
 
@@ -30,7 +30,7 @@ def track_crossings(tx: np.ndarray, ty: np.ndarray, ts: np.ndarray, segs: np.nda
     ts : ndarray
         Along-track coordinate of each vertex (m, e.g. ATL06 ``x_atc``), increasing.
     segs : ndarray, shape (k, 4)
-        The polyline as segments x0, y0, x1, y1 (:func:`melange_cli.profile.segments_of`).
+        The polyline as segments x0, y0, x1, y1 (:func:`melange_cli.science.profile.segments_of`).
 
     Returns
     -------
@@ -85,7 +85,7 @@ def nearest_segment(x: np.ndarray, y: np.ndarray, lines_segs: list[np.ndarray],
     """Index of the rock line nearest to each point if within ``buffer_m`` (m), else -1.
 
     ``lines_segs`` holds one (k, 4) segment array per line. Distances are exact
-    (:func:`melange_cli.profile.distance_to_polyline`).
+    (:func:`melange_cli.science.profile.distance_to_polyline`).
     """
     from .profile import distance_to_polyline
 

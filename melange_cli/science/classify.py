@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import MelangeError
+from ..errors import MelangeError
 
 STATES = ("advance", "retreat", "alternating", "stationary", "unknown")
 DAY_S = 86400.0

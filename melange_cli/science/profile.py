@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import ICEBERG_MAX_M
-from .errors import MelangeError
+from ..config import ICEBERG_MAX_M
+from ..errors import MelangeError
 
 DATE_FIELDS = ("date", "Date", "DATE", "SourceDate", "source_date", "acq_date", "datetime", "time")
 
@@ -151,7 +151,7 @@ def _min_dist_kernel():
     """
     import numba
 
-    from .jitcache import kernel_cache
+    from ..jitcache import kernel_cache
 
     def kernel(px, py, segs, out):  # pragma: no cover - compiled
         k = segs.shape[0]
@@ -184,7 +184,7 @@ def _bin_kernel():
     (no temporaries), with the counts and sums the accumulator keeps."""
     import numba
 
-    from .jitcache import kernel_cache
+    from ..jitcache import kernel_cache
 
     def kernel(d, z, fine, fine_dx, fine_dz, z_lo, max_d, z_top, z_min, within):  # pragma: no cover
         nxf, nzf = fine.shape

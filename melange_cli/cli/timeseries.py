@@ -1,8 +1,4 @@
-"""Click pieces for point sources: the ``timeseries`` command and the point-source options.
-
-``cli.py`` registers :func:`timeseries` with ``cli.add_command(timeseries)`` and can decorate
-``register``/``profile`` with :func:`point_source_options`. Heavy imports stay inside the bodies.
-"""
+"""The ``timeseries`` command: Z0 of every scan of a folder, in time order."""
 
 from __future__ import annotations
 
@@ -10,37 +6,7 @@ import sys
 
 import click
 
-from .options import bound_help, bounded, mode_opt, point_callback
-
-
-def point_source_options(f):
-    """--src-crs, --band, --beams, --granule-geoid/--no-granule-geoid, --granule-tide/…, --chunk-size.
-
-    Parameters they fill: ``src_crs``, ``band``, ``beams``, ``use_granule_geoid``,
-    ``use_granule_tide``, ``chunk_size`` (the names of the step functions' parameters).
-    """
-    opts = [
-        click.option("--src-crs", metavar="CRS",
-                     help="CRS of the point coordinates (EPSG:32624, WKT or PROJ string); needed "
-                          "when a LAS/CSV file carries none, overrides the file's otherwise."),
-        click.option("--band", metavar="N|NAME",
-                     help="Band of a multi-band raster source: index or description (e.g. mean, "
-                          "min, max of a gridded TLS DEM)."),
-        click.option("--beams", metavar="LIST",
-                     help="ATL06 beams: strong (default), weak, all, or names (gt1r,gt2r)."),
-        click.option("--granule-geoid/--no-granule-geoid", "use_granule_geoid", default=False,
-                     show_default=True,
-                     help="ATL06: subtract the granule's dem/geoid_h (instead of --geoid)."),
-        click.option("--granule-tide/--no-granule-tide", "use_granule_tide", default=False,
-                     show_default=True,
-                     help="ATL06: subtract the granule's geophysical/tide_ocean (instead of --tide)."),
-        click.option("--chunk-size", type=click.IntRange(1000), default=2_000_000,
-                     show_default=True,
-                     help="Points read per chunk (peak memory ~250 B per point of a chunk)."),
-    ]
-    for opt in reversed(opts):
-        f = opt(f)
-    return f
+from .options import bound_help, bounded, mode_opt, point_callback, point_source_options
 
 
 @click.command()
@@ -125,10 +91,10 @@ def timeseries(scans_dir, terminus, terminus_where, fjord, seaward, pattern, geo
           --seaward 312700,-2576500 --geoid geoid.tif --tide tide.csv \\
           -o z0_timeseries.csv --plot z0.png --calving calving.csv
     """
-    from .pipeline.profile import ProfileOptions
-    from .pipeline.register import RegisterOptions
-    from .pipeline.timeseries import run_timeseries
-    from .sources import SourceOptions
+    from ..pipeline.profile import ProfileOptions
+    from ..pipeline.register import RegisterOptions
+    from ..pipeline.timeseries import run_timeseries
+    from ..sources import SourceOptions
 
     bar = None
 
@@ -162,7 +128,7 @@ def timeseries(scans_dir, terminus, terminus_where, fjord, seaward, pattern, geo
             bar.__exit__(None, None, None)
     n_ok = sum(r["status"] != "failed" for r in rows)
     if as_json:
-        from .io.records import dumps
+        from ..io.records import dumps
 
         click.echo(dumps({"rows": rows}))
     click.echo(f"{output}: {len(rows)} scans, {n_ok} with Z0, {len(rows) - n_ok} failed",

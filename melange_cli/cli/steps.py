@@ -1,0 +1,318 @@
+"""The step commands: register, profile, thickness, force, and run (all four in one pass)."""
+
+from __future__ import annotations
+
+import logging
+
+import click
+
+from .options import (
+    STDOUT,
+    bound_help,
+    bounded,
+    density_opts,
+    emit,
+    json_opt,
+    mode_opt,
+    output_opt,
+    overwrite_opt,
+    phi0_opts,
+    point_callback,
+    point_source_options,
+    ranged,
+    z0_error_opt,
+)
+
+log = logging.getLogger("melange_cli")
+
+
+# --------------------------------------------------------------------------- register
+@click.command()
+@click.argument("strip", type=click.Path(dir_okay=False))
+@click.option("--mosaic", type=click.Path(dir_okay=False),
+              help="Reference mosaic DEM (ellipsoidal heights, m), e.g. an ArcticDEM mosaic tile. "
+                   "Required for a strip; optional for a point cloud (offset 0, 'not registered').")
+@click.option("--rock", type=click.Path(dir_okay=False),
+              help="Line segments on stable bedrock (GeoJSON/GeoPackage/shapefile, any CRS).")
+@click.option("--fjord", type=click.Path(dir_okay=False),
+              help="Fjord polygon (vector file, any CRS); required for a strip.")
+@click.option("--geoid", type=click.Path(dir_okay=False),
+              help="Geoid grid N (m; GeoTIFF or netCDF, any CRS, sampled bilinearly).")
+@click.option("--geoid-height", type=float, metavar="M", callback=bounded("geoid"),
+              help=f"Constant geoid height N (m; {bound_help('geoid')}).")
+@click.option("--tide", type=click.Path(dir_okay=False),
+              help="Tide CSV with columns time (UTC ISO 8601), tide_m (m); interpolated linearly.")
+@click.option("--tide-height", type=float, metavar="M", callback=bounded("tide"),
+              help=f"Constant tide (m; {bound_help('tide')}).")
+@click.option("--time", "time_", metavar="ISO8601",
+              help="Acquisition time (UTC) [default: the date in the SETSM name, 12:00 UTC].")
+@click.option("--stat", type=click.Choice(["mean", "median"]), default="mean", show_default=True,
+              help="Statistic of mosaic − strip along the segments.")
+@click.option("--min-samples", type=click.IntRange(1), default=30, show_default=True,
+              help="Fewest valid samples a segment needs to count.")
+@click.option("--write-dem", type=click.Path(dir_okay=False),
+              help="Also write the corrected DEM (m above sea level) over the fjord window, as a "
+                   "Cloud-Optimized GeoTIFF (float32, 512 px tiles, overviews).")
+@point_source_options
+@output_opt("JSON")
+@overwrite_opt
+@json_opt
+def register(strip, mosaic, rock, fjord, geoid, geoid_height, tide, tide_height, time_, stat,
+             min_samples, write_dem, src_crs, band, beams, use_granule_geoid, use_granule_tide,
+             chunk_size, output, overwrite, as_json):
+    """Register STRIP vertically to a mosaic on bedrock, then geoid, tide and a sea-level check.
+
+    STRIP is a DEM strip (GeoTIFF) or a point cloud (LAS/LAZ, CSV/XYZ x,y,z[,time], ATL06 HDF5);
+    a point cloud without --mosaic gets offset 0 and is recorded as not registered.
+
+    Offset = mosaic − strip (m), the mean (or median) of bilinear samples every strip pixel along
+    the rock segments; its std, NMAD, sample count and per-segment values are recorded. The
+    corrected elevation is strip + offset − N(x, y) − tide(t). The most common corrected
+    elevation in the fjord (0.25 m histogram) must not be below sea level, else the strip is
+    flagged (status "flagged"). Only windows around the segments and the fjord are read.
+
+    \b
+    JSON keys: offset_m, offset_std_m, offset_nmad_m, n_samples, segments, geoid_m, tide_m,
+    acquisition_time, sea_level_peak_m, sea_level_ok, status, geoid_grid (coarse N for later
+    steps), provenance.
+
+    \b
+    Example:
+      melange register SETSM_..._2m_lsf_seg1_dem.tif --mosaic mosaic_10m.tif \\
+          --rock rock_segments.geojson --fjord fjord.geojson --geoid EGM2008.tif \\
+          --tide tide.csv -o reg.json
+    """
+    from ..pipeline.register import RegisterOptions
+    from ..pipeline.run import run_register
+    from ..sources import SourceOptions
+
+    output, to_stdout = (None, True) if output == STDOUT else (output, False)
+    if output is None and not as_json and not to_stdout:
+        raise click.UsageError("give -o REG.json and/or --json")
+    opts = RegisterOptions(mosaic=mosaic, rock=rock, fjord=fjord, geoid=geoid,
+                           geoid_height=geoid_height, granule_geoid=use_granule_geoid, tide=tide,
+                           tide_height=tide_height, granule_tide=use_granule_tide, time=time_,
+                           stat=stat, min_samples=min_samples)
+    rec = run_register(strip, opts, output, SourceOptions(src_crs=src_crs, band=band, beams=beams,
+                                                          chunk_size=chunk_size),
+                       write_dem=write_dem, overwrite=overwrite)
+    emit(rec if to_stdout else {k: v for k, v in rec.items() if k not in ("geoid_grid", "provenance")},
+          as_json or to_stdout)
+
+
+# --------------------------------------------------------------------------- profile
+@click.command()
+@click.argument("source", type=click.Path(dir_okay=False))
+@click.option("--registration", type=click.Path(dir_okay=False),
+              help="REG.json from `register`: applies offset, geoid and tide. Without it SOURCE "
+                   "must already hold heights above sea level (e.g. from --write-dem).")
+@click.option("--terminus", required=True, type=click.Path(dir_okay=False),
+              help="Terminus line(s) (vector file, any CRS); with many lines (e.g. MEaSUREs) the "
+                   "one crossing the fjord dated nearest the acquisition is used.")
+@click.option("--terminus-where", metavar="FIELD=VALUE",
+              help="Pick the terminus line by attribute instead of by date.")
+@click.option("--fjord", required=True, type=click.Path(dir_okay=False), help="Fjord polygon.")
+@click.option("--seaward", required=True, callback=point_callback, metavar="X,Y",
+              help="A point in the melange (EPSG:3413 m) telling which side is seaward.")
+@click.option("--time", "time_", metavar="ISO8601",
+              help="Acquisition time if there is no registration record.")
+@click.option("--dx", type=float, default=50.0, show_default=True, callback=bounded("dx"),
+              help=f"Distance bin width (m; {bound_help('dx')}).")
+@click.option("--dz", type=float, default=0.5, show_default=True, callback=bounded("dz"),
+              help=f"Elevation bin width (m; {bound_help('dz')}).")
+@click.option("--iceberg-max", type=float, default=30.0, show_default=True,
+              callback=bounded("iceberg_max"),
+              help=f"Elevations above this (m) are icebergs and dropped ({bound_help('iceberg_max')}).")
+@click.option("--z0-within", type=float, default=None, callback=bounded("z0_within"),
+              help="Z0 uses the profile (or points) within this distance of the terminus (m) "
+                   f"[default: 200 for rasters, 1000 for point clouds; {bound_help('z0_within')}].")
+@click.option("--z0-stat", type=click.Choice(["max", "mean"]), default=None,
+              help="max: max of Z(x) within --z0-within; mean: mean of all points within it "
+                   "[default: max for rasters (paper §3.3), mean for point clouds (§1.1)].")
+@click.option("--min-count", type=click.IntRange(1), default=5, show_default=True,
+              help="Fewest pixels a distance bin needs to have a mode.")
+@mode_opt
+@click.option("--subsample", type=click.IntRange(1), default=1, show_default=True,
+              help="Use every n-th pixel in each direction (faster, for large strips).")
+@click.option("--plot", type=click.Path(dir_okay=False),
+              help="Draw the density map with the mode profile (PNG/PDF/SVG).")
+@point_source_options
+@output_opt("netCDF")
+@overwrite_opt
+@json_opt
+def profile(source, registration, terminus, terminus_where, fjord, seaward, time_, dx, dz,
+            iceberg_max, z0_within, z0_stat, min_count, mode, subsample, plot, src_crs, band, beams,
+            use_granule_geoid, use_granule_tide, chunk_size, output, overwrite, as_json):
+    """Melange elevation profile against distance from the terminus, and Z0.
+
+    SOURCE is a DEM strip or gridded DEM (GeoTIFF; --band for a min/max/mean TLS grid) or a point
+    cloud (LAS/LAZ, CSV/XYZ, ATL06 HDF5: along-track distance to the terminus crossing), read in
+    chunks so memory stays flat.
+
+    Every valid pixel of SOURCE inside the fjord on the seaward side of the terminus gets its
+    distance to the terminus line (EPSG:3413 m); pixels above --iceberg-max are dropped; a 2-D
+    histogram (distance × elevation) gives in each distance bin the most common elevation, the
+    profile Z(x). Z0 (m) follows --z0-stat; its spread is the standard deviation of Z0 over
+    bin widths {dx/2, dx, 2dx} × {dz/2, dz, 2dz}.
+
+    \b
+    netCDF: density(distance, elevation), mode_profile(distance), count(distance); attributes
+    z0_m, z0_spread_m, n_points, provenance. --json prints z0_m, z0_spread_m, n_points.
+
+    \b
+    Example:
+      melange profile STRIP.tif --registration reg.json --terminus termini.shp \\
+          --fjord fjord.geojson --seaward 312000,-2579000 -o profile.nc --plot profile.png
+    """
+    from ..pipeline.profile import ProfileOptions
+    from ..pipeline.run import run_profile
+    from ..sources import SourceOptions
+
+    if output is None and not as_json:
+        raise click.UsageError("give -o PROFILE.nc and/or --json")
+    opts = ProfileOptions(terminus_where=terminus_where, time=time_, dx=dx, dz=dz,
+                          iceberg_max=iceberg_max, z0_within=z0_within, z0_stat=z0_stat,
+                          min_count=min_count, mode=mode, granule_geoid=use_granule_geoid,
+                          granule_tide=use_granule_tide)
+    rec = run_profile(source, terminus, fjord, seaward, output, opts, registration,
+                      SourceOptions(src_crs=src_crs, band=band, beams=beams, chunk_size=chunk_size,
+                                    subsample=subsample), plot=plot, overwrite=overwrite)
+    emit(rec, as_json, ("z0_m", "z0_spread_m", "n_points"))
+
+
+# --------------------------------------------------------------------------- thickness & force
+def _densities(rho_i, rho_i_range, rho_w, rho_w_range):
+    from ..config import RHO_I, RHO_W
+
+    return ranged(rho_i, rho_i_range, RHO_I), ranged(rho_w, rho_w_range, RHO_W)
+
+
+@click.command()
+@click.argument("profile_nc", metavar="[PROFILE.nc]", required=False,
+                type=click.Path(dir_okay=False))
+@click.option("--z0", type=float, metavar="M", callback=bounded("z0"),
+              help=f"Freeboard Z0 (m) instead of PROFILE.nc ({bound_help('z0')}).")
+@z0_error_opt
+@density_opts
+@output_opt("JSON")
+@overwrite_opt
+@json_opt
+def thickness(profile_nc, z0, z0_error, rho_i, rho_i_range, rho_w, rho_w_range, output,
+              overwrite, as_json):
+    """Melange thickness at the terminus, H0 = Z0 / (1 − ρi/ρw) (m), hydrostatic equilibrium.
+
+    Bounds are worst cases over Z0 ± --z0-error (low end clipped at 0) and the density ranges.
+    JSON keys: z0_m, h0_m, h0_low_m, h0_high_m (m), z0_error_m, rho_i, rho_w.
+
+    \b
+    Examples:
+      melange thickness profile.nc -o thick.json
+      melange thickness --z0 6.887 --json       # H0 = 60.0 (+21.1, −22.3) m
+    """
+    from ..config import RHO_I, RHO_W, Z0_ERROR_M
+    from ..pipeline.force import PhysicsOptions, run_thickness
+
+    ri, rw = _densities(rho_i, rho_i_range, rho_w, rho_w_range)
+    output, to_stdout = (None, True) if output == STDOUT else (output, False)
+    opts = PhysicsOptions(Z0_ERROR_M if z0_error is None else z0_error, ri or RHO_I, rw or RHO_W)
+    rec = run_thickness(profile_nc, z0, output, opts, overwrite)
+    emit(rec, output is None or as_json, None if to_stdout else ("z0_m", "h0_m", "h0_low_m", "h0_high_m"))
+
+
+@click.command()
+@click.argument("thick_json", metavar="[THICK.json]", required=False,
+                type=click.Path(dir_okay=False))
+@click.option("--h0", type=float, metavar="M", callback=bounded("h0"),
+              help=f"Thickness H0 (m) instead of THICK.json ({bound_help('h0')}).")
+@click.option("--z0", type=float, metavar="M", callback=bounded("z0"),
+              help=f"Freeboard Z0 (m) instead of THICK.json ({bound_help('z0')}).")
+@phi0_opts
+@click.option("--method", type=click.Choice(["interval", "montecarlo"]), default="interval",
+              show_default=True,
+              help="interval: worst case at the input extremes (the paper's); montecarlo: "
+                   "2.5–97.5 percentiles with triangular input distributions.")
+@click.option("--seed", type=click.IntRange(0), default=0, show_default=True, help="Monte Carlo seed.")
+@z0_error_opt
+@density_opts
+@output_opt("JSON")
+@overwrite_opt
+@json_opt
+def force(thick_json, h0, z0, phi0, phi0_range, method, seed, z0_error, rho_i, rho_i_range,
+          rho_w, rho_w_range, output, overwrite, as_json):
+    """Buttressing force per width F/W = ½ ρi (1 − ρi/ρw) g φ0 H0² (N/m), paper Eq. 5.
+
+    From THICK.json the freeboard, its error and the densities are those of the thickness step
+    (bounds correlated, not stacked: F/W is propagated from Z0, never from H0's bounds). With
+    --h0 alone, Z0 = H0 (1 − ρi/ρw) at the central densities.
+    JSON keys: h0_m, fw_n_per_m, fw_low_n_per_m, fw_high_n_per_m, method.
+
+    \b
+    Examples:
+      melange force thick.json -o force.json
+      melange force --h0 60 --json     # F/W = 1.66 (+1.25, −1.06) × 10^6 N/m
+    """
+    from ..config import PHI0
+    from ..pipeline.force import PhysicsOptions, run_force
+
+    ri, rw = _densities(rho_i, rho_i_range, rho_w, rho_w_range)
+    output, to_stdout = (None, True) if output == STDOUT else (output, False)
+    opts = PhysicsOptions(phi0=ranged(phi0, tuple(phi0_range), PHI0), method=method, seed=seed)
+    rec = run_force(thick_json, h0, z0, output, opts, overwrite, z0_error=z0_error, rho_i=ri,
+                    rho_w=rw)
+    keys = None if to_stdout else ("h0_m", "fw_n_per_m", "fw_low_n_per_m", "fw_high_n_per_m", "method")
+    emit(rec, output is None or as_json, keys)
+
+
+# --------------------------------------------------------------------------- the fused run
+@click.command("run")
+@click.argument("source", type=click.Path(dir_okay=False))
+@click.option("--terminus-config", "terminus_cfg", required=True, type=click.Path(dir_okay=False),
+              help="Terminus config TOML (config/termini/<id>.toml), the file `catalog` reads.")
+@click.option("-o", "--output", "out_dir", required=True, type=click.Path(file_okay=False),
+              help="Folder for the four records (made if missing).")
+@click.option("--plot/--no-plot", default=True, show_default=True,
+              help="Also draw profile.png (the density map with the mode profile).")
+@click.option("--src-crs", metavar="CRS", help="CRS of a point file's coordinates (see `profile`).")
+@click.option("--band", metavar="N|NAME", help="Band of a multi-band raster source.")
+@click.option("--subsample", type=click.IntRange(1), default=1, show_default=True,
+              help="Use every n-th pixel in each direction (quick looks).")
+@overwrite_opt
+@json_opt
+def run_cmd(source, terminus_cfg, out_dir, plot, src_crs, band, subsample, overwrite, as_json):
+    """Register, profile, thickness and force of SOURCE in one pass over its pixels or points.
+
+    SOURCE is any source `register` and `profile` take (a DEM strip, a gridded scan, LAS/LAZ,
+    text points, ATL06). The terminus config gives the fjord, seaward point, rock segments,
+    mosaic, terminus lines, geoid, tide and the step settings, as for `catalog`. Writes
+    registration.json, profile.nc (+ profile.png), thickness.json and force.json into -o DIR,
+    all or none, with the numbers the four step commands give; each block of SOURCE is read
+    once (a point cloud registered to a mosaic takes a second pass: its offset comes from the
+    points near the rock).
+
+    \b
+    --json prints z0_m, h0_m, fw_n_per_m (N/m), offset_m and status.
+
+    \b
+    Example:
+      melange run SETSM_..._2m_lsf_seg1_dem.tif --terminus-config config/termini/helheim.toml \\
+          -o records/2019-06-15
+    """
+    from ..io.configs import read_terminus_config
+    from ..pipeline.run import options_from_config, run_source
+    from ..sources import SourceOptions
+
+    cfg = read_terminus_config(terminus_cfg)
+    recs = run_source(source, options_from_config(cfg), out_dir,
+                      SourceOptions(src_crs=src_crs, band=band, subsample=subsample), plot=plot,
+                      overwrite=overwrite)
+    reg, force = recs["registration"], recs["force"]
+    summary = {"z0_m": force["z0_m"], "h0_m": force["h0_m"], "fw_n_per_m": force["fw_n_per_m"],
+               "offset_m": reg["offset_m"], "status": reg["status"]}
+    if as_json:
+        emit(summary, True)
+    else:
+        click.echo(f"{out_dir}: Z0 {summary['z0_m']:.2f} m, H0 {summary['h0_m']:.1f} m, "
+                   f"F/W {summary['fw_n_per_m']:.3g} N/m ({reg['status']})")
+
+
+COMMANDS = (register, profile, thickness, force, run_cmd)

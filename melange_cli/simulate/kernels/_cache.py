@@ -1,0 +1,59 @@
+"""The numba cache folder of each kernel module, keyed by the sources its compiled code comes from.
+
+numba checks a cached kernel against its own file only, yet it compiles the numba functions a
+kernel calls from other modules (inlined or linked) into that kernel.  Each kernel module therefore
+caches under ``<cache root>/kernels.<module>-<digest>`` (:mod:`melange_cli.jitcache`), the digest
+taken over its own file and every module it takes compiled code from, directly or through others
+(:data:`IMPORTS`): an edit of ``fix_wall.py`` recompiles the wall and step kernels, not the
+neighbour list or the pair kernels.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ... import jitcache
+
+_HERE = Path(__file__).parent
+
+# module -> the modules it imports numba code or compile-time constants from (tests check this
+# against the modules' imports)
+IMPORTS: dict[str, tuple[str, ...]] = {
+    "params": (),
+    "specialise": (),
+    "boxgeom": (),  # melange_cli/simulate/boxgeom.py
+    "contact": (),
+    "neighbor": ("contact",),
+    "pair_sphere": ("contact", "params"),
+    "pair_box": ("boxgeom", "contact", "params"),
+    "fix_wall": ("boxgeom", "contact", "params"),
+    "fix_buoyancy": ("contact", "params"),
+    "integrate": (
+        "contact", "fix_buoyancy", "fix_wall", "neighbor", "pair_box", "pair_sphere", "params", "specialise",
+    ),  # fmt: skip
+}
+
+
+def source_file(module: str) -> Path:
+    """The file of a module named in :data:`IMPORTS`."""
+    return _HERE.parent / "boxgeom.py" if module == "boxgeom" else _HERE / f"{module}.py"
+
+
+def sources(module: str) -> tuple[Path, ...]:
+    """The module's file, then those of every module it depends on, directly or not (sorted)."""
+    seen: set[str] = set()
+    todo = list(IMPORTS[module])
+    while todo:
+        m = todo.pop()
+        if m not in seen:
+            seen.add(m)
+            todo.extend(IMPORTS[m])
+    return (source_file(module), *(source_file(m) for m in sorted(seen - {module})))
+
+
+def begin(module: str) -> str:
+    """:func:`melange_cli.jitcache.begin` for the kernels of ``module`` defined from now on."""
+    return jitcache.begin(f"kernels.{module}", *sources(module))
+
+
+end = jitcache.end

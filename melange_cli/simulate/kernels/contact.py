@@ -1,0 +1,101 @@
+"""Vector helpers and the contact law that every pair and wall contact shares.
+
+Hertz normal force ``Fn = 4/3 E* sqrt(R* d) d`` with tangent stiffness ``kn = 2 E* sqrt(R* d)``;
+viscous dashpot ``cn = 2 beta sqrt(m* kn)`` (beta = critical damping ratio, PFC's Hertz model);
+Mindlin tangential spring ``kt = 8 G* sqrt(R* d)`` with the same dashpot law and a Coulomb cap
+``|Ft| <= mu Fn`` (LAMMPS gran/hertz/history style: on sliding the spring is reset so that it carries
+exactly the capped force).  The normal force is never attractive.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from . import _cache
+
+_CACHE = _cache.begin("contact")
+
+# the step's kernels let LLVM fuse a*b + c into one FMA instruction (rounding differs from separate
+# multiply and add; results stay reproducible): 7-10 % off the pair kernel, measured
+FMA = {"contract"}
+
+
+@njit(cache=True, inline="always")
+def _cross(ax, ay, az, bx, by, bz):
+    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+
+
+@njit(cache=True, inline="always")
+def _rotate(q, vx, vy, vz):
+    """Rotate a vector by the unit quaternion q = (w, x, y, z)."""
+    w, ux, uy, uz = q[0], q[1], q[2], q[3]
+    tx, ty, tz = _cross(ux, uy, uz, vx, vy, vz)
+    tx *= 2.0
+    ty *= 2.0
+    tz *= 2.0
+    cx, cy, cz = _cross(ux, uy, uz, tx, ty, tz)
+    return vx + w * tx + cx, vy + w * ty + cy, vz + w * tz + cz
+
+
+@njit(cache=True, inline="always")
+def _contact(nx, ny, nz, delta, rstar, mstar, vrx, vry, vrz, x0, x1, x2, estar, ktc, cnc, ctc, mu, dt):
+    """Force on body i of one Hertz-Mindlin contact.
+
+    ``n`` points from i towards the other body, ``delta`` > 0 is the overlap (m), ``vr`` the
+    velocity of i relative to the other at the contact point (m/s), ``x`` the tangential spring (m).
+    ``ktc = 8 G*``, ``cnc = 2 beta sqrt(2 E*)`` and ``ctc = 2 beta sqrt(8 G*)`` are the per-call
+    constants of ``kt = ktc sqrt(R* d)``, ``cn = 2 beta sqrt(m* kn) = cnc sqrt(m* sqrt(R* d))`` and
+    the same for ``ct``.  Returns the force (N) on i, the normal force magnitude, the elastic normal
+    energy (J) and the updated spring.  Written without branches (selects only), so that a loop over
+    a block of contacts vectorizes.
+    """
+    sq = math.sqrt(rstar * delta)
+    root = math.sqrt(mstar * sq)  # dashpots: sqrt(m* k) = sqrt(2 E*) or sqrt(8 G*) times this
+    vn = vrx * nx + vry * ny + vrz * nz  # > 0: approaching
+    fn = 4.0 / 3.0 * estar * sq * delta + cnc * root * vn
+    fn = fn if fn > 0.0 else 0.0
+    # tangential relative velocity
+    vtx = vrx - vn * nx
+    vty = vry - vn * ny
+    vtz = vrz - vn * nz
+    # rotate the stored spring into the current tangent plane, keeping its length
+    old2 = x0 * x0 + x1 * x1 + x2 * x2
+    dn = x0 * nx + x1 * ny + x2 * nz
+    x0 -= dn * nx
+    x1 -= dn * ny
+    x2 -= dn * nz
+    new2 = x0 * x0 + x1 * x1 + x2 * x2
+    s = math.sqrt(old2 / new2) if new2 > 0.0 else 1.0
+    x0 = x0 * s + vtx * dt
+    x1 = x1 * s + vty * dt
+    x2 = x2 * s + vtz * dt
+    kt = ktc * sq
+    ct = ctc * root
+    ftx = -kt * x0 - ct * vtx
+    fty = -kt * x1 - ct * vty
+    ftz = -kt * x2 - ct * vtz
+    ft2 = ftx * ftx + fty * fty + ftz * ftz
+    cap = mu * fn
+    slide = ft2 > cap * cap  # sliding: cap the force and reset the spring to carry exactly the cap
+    s = cap / math.sqrt(ft2) if slide else 1.0
+    ftx *= s
+    fty *= s
+    ftz *= s
+    reset = slide & (kt > 0.0)
+    ikt = 1.0 / kt if reset else 0.0
+    x0 = -(ftx + ct * vtx) * ikt if reset else x0
+    x1 = -(fty + ct * vty) * ikt if reset else x1
+    x2 = -(ftz + ct * vtz) * ikt if reset else x2
+    energy = 8.0 / 15.0 * estar * sq * delta * delta
+    return -fn * nx + ftx, -fn * ny + fty, -fn * nz + ftz, fn, energy, x0, x1, x2
+
+
+@njit(cache=True, inline="always")
+def _coefficients(estar, gstar, beta):
+    """Per-call constants of :func:`_contact`: ``8 G*``, ``2 beta sqrt(2 E*)``, ``2 beta sqrt(8 G*)``."""
+    return 8.0 * gstar, 2.0 * beta * math.sqrt(2.0 * estar), 2.0 * beta * math.sqrt(8.0 * gstar)
+
+
+_cache.end(_CACHE)

@@ -1,0 +1,187 @@
+"""Pair forces of contact spheres (sphere mode, and the sub-spheres of clumps): LAMMPS' pair style.
+
+Pair forces are summed onto both spheres in per-thread buffers ``acc (T, M, 6)``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from . import _cache
+from .contact import FMA, _coefficients, _contact, _cross
+from .params import P_BETA, P_DT, P_ESTAR, P_GSTAR, P_MU_P
+
+_CACHE = _cache.begin("pair_sphere")
+
+PAIR_BLOCK = 128  # pairs gathered into contiguous rows, so that the contact math vectorizes
+
+
+@njit(cache=True, inline="always")
+def _block_contacts(n, D, R, LA, V, W, MS, H, OUT, estar, ktc, cnc, ctc, mu, dt):
+    """Contact law on a gathered block of ``n`` pairs (one pair per column; see :func:`pair_forces`)."""
+    for q in range(n):
+        dx = D[0, q]
+        dy = D[1, q]
+        dz = D[2, q]
+        ri = R[0, q]
+        rj = R[1, q]
+        rs = ri + rj
+        d2 = dx * dx + dy * dy + dz * dz
+        dist = math.sqrt(d2)
+        touch = (dist < rs) & (d2 > 0.0)
+        delta = rs - dist if touch else 0.0
+        inv = 1.0 / dist if touch else 0.0
+        nx = dx * inv
+        ny = dy * inv
+        nz = dz * inv
+        arm = ri - 0.5 * delta
+        # lever arms of the contact point from the two body centres
+        rix = LA[0, q] + nx * arm
+        riy = LA[1, q] + ny * arm
+        riz = LA[2, q] + nz * arm
+        rjx = LA[3, q] - dx + nx * arm
+        rjy = LA[4, q] - dy + ny * arm
+        rjz = LA[5, q] - dz + nz * arm
+        wix, wiy, wiz = _cross(W[0, q], W[1, q], W[2, q], rix, riy, riz)
+        wjx, wjy, wjz = _cross(W[3, q], W[4, q], W[5, q], rjx, rjy, rjz)
+        fx, fy, fz, fn, en, x0, x1, x2 = _contact(
+            nx, ny, nz, delta, ri * rj / rs, MS[q],
+            V[0, q] + wix - wjx, V[1, q] + wiy - wjy, V[2, q] + wiz - wjz,
+            H[0, q], H[1, q], H[2, q], estar, ktc, cnc, ctc, mu, dt,
+        )  # fmt: skip
+        H[0, q] = x0 if touch else 0.0
+        H[1, q] = x1 if touch else 0.0
+        H[2, q] = x2 if touch else 0.0
+        OUT[0, q] = fx
+        OUT[1, q] = fy
+        OUT[2, q] = fz
+        OUT[3, q], OUT[4, q], OUT[5, q] = _cross(rix, riy, riz, fx, fy, fz)
+        OUT[6, q], OUT[7, q], OUT[8, q] = _cross(rjx, rjy, rjz, fx, fy, fz)
+        OUT[9, q] = delta / min(ri, rj)
+        OUT[10, q] = en
+        OUT[11, q] = 1.0 if touch else 0.0
+
+
+@njit(parallel=True, cache=True, error_model="numpy", fastmath=FMA)
+def pair_forces(pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, acc, stats):
+    """Contact forces of every pair, summed onto both contact spheres (Newton's third law).
+
+    The pairs are split into ``acc.shape[0]`` contiguous chunks, one per thread; chunk ``t`` adds force
+    (N) and torque about the body centre (N m) into its own ``acc[t, sphere, 0:6]``, so there are no write
+    races; :func:`.integrate.body_forces_spheres` adds the chunks up and clears them.  Within a chunk, the
+    touching pairs are gathered in blocks of :data:`PAIR_BLOCK` into contiguous rows, the contact law runs
+    on the block (vectorized), and the forces are scattered back.  ``stats[t]`` receives the chunk's
+    largest overlap / smaller radius, elastic energy (J) and number of touching pairs.  The result is
+    reproducible for a given thread count.
+    """
+    dt = params[P_DT]
+    estar = params[P_ESTAR]
+    ktc, cnc, ctc = _coefficients(estar, params[P_GSTAR], params[P_BETA])
+    mu = params[P_MU_P]
+    nchunk = acc.shape[0]
+    npair = pi.shape[0]
+    nb = PAIR_BLOCK
+    single = spos.shape[0] == pos.shape[0]  # sphere mode (or 1-sphere clumps): sbody is the identity
+    for t in prange(nchunk):
+        a = acc[t]  # zero on entry: body_forces clears it as it reads it
+        D = np.empty((3, nb))
+        R = np.empty((2, nb))
+        LA = np.zeros((6, nb))  # sphere centres from their body centres (lever arms)
+        V = np.empty((3, nb))
+        W = np.empty((6, nb))
+        MS = np.empty(nb)
+        H = np.empty((3, nb))
+        OUT = np.empty((12, nb))
+        omax = 0.0
+        energy = 0.0
+        touching = 0.0
+        KK = np.empty(nb, np.int64)
+        k1 = npair * (t + 1) // nchunk
+        k = npair * t // nchunk
+        while k < k1:
+            n = 0
+            while k < k1 and n < nb:  # gather the touching pairs; a pair out of touch loses its spring
+                i = pi[k]
+                j = pj[k]
+                dx = spos[j, 0] - spos[i, 0]
+                dy = spos[j, 1] - spos[i, 1]
+                dz = spos[j, 2] - spos[i, 2]
+                d2 = dx * dx + dy * dy + dz * dz
+                rs = srad[i] + srad[j]
+                if d2 >= rs * rs or d2 == 0.0:
+                    hist[k, 0] = 0.0
+                    hist[k, 1] = 0.0
+                    hist[k, 2] = 0.0
+                    k += 1
+                    continue
+                q = n
+                KK[q] = k
+                if single:  # one sphere per body, at its centre: no lever arms to gather
+                    bi = i
+                    bj = j
+                else:
+                    bi = sbody[i]
+                    bj = sbody[j]
+                    for d in range(3):
+                        LA[d, q] = spos[i, d] - pos[bi, d]
+                        LA[3 + d, q] = spos[j, d] - pos[bj, d]
+                D[0, q] = dx
+                D[1, q] = dy
+                D[2, q] = dz
+                for d in range(3):
+                    V[d, q] = vel[bi, d] - vel[bj, d]
+                    W[d, q] = omg[bi, d]
+                    W[3 + d, q] = omg[bj, d]
+                    H[d, q] = hist[k, d]
+                R[0, q] = srad[i]
+                R[1, q] = srad[j]
+                MS[q] = mass[bi] * mass[bj] / (mass[bi] + mass[bj])
+                n += 1
+                k += 1
+            if n == 0:
+                continue
+            _block_contacts(n, D, R, LA, V, W, MS, H, OUT, estar, ktc, cnc, ctc, mu, dt)
+            # scatter; rows are sorted by i, so the i side is summed in registers along a run of
+            # pairs and stored once per run
+            i = pi[KK[0]]
+            f0 = f1 = f2 = t0 = t1 = t2 = 0.0
+            for q in range(n):
+                kq = KK[q]
+                if pi[kq] != i:
+                    a[i, 0] += f0
+                    a[i, 1] += f1
+                    a[i, 2] += f2
+                    a[i, 3] += t0
+                    a[i, 4] += t1
+                    a[i, 5] += t2
+                    f0 = f1 = f2 = t0 = t1 = t2 = 0.0
+                    i = pi[kq]
+                j = pj[kq]
+                f0 += OUT[0, q]
+                f1 += OUT[1, q]
+                f2 += OUT[2, q]
+                t0 += OUT[3, q]
+                t1 += OUT[4, q]
+                t2 += OUT[5, q]
+                for d in range(3):
+                    hist[kq, d] = H[d, q]
+                    a[j, d] -= OUT[d, q]
+                    a[j, 3 + d] -= OUT[6 + d, q]
+                omax = max(omax, OUT[9, q])
+                energy += OUT[10, q]
+                touching += OUT[11, q]
+            a[i, 0] += f0
+            a[i, 1] += f1
+            a[i, 2] += f2
+            a[i, 3] += t0
+            a[i, 4] += t1
+            a[i, 5] += t2
+        stats[t, 0] = omax
+        stats[t, 1] = energy
+        stats[t, 2] = touching
+
+
+_cache.end(_CACHE)
