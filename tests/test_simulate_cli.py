@@ -124,7 +124,7 @@ def test_cli_run_summary_plots_and_resume(tiny, tmp_path):
     args = [str(tiny), "-o", str(out), "--plot", str(figs), "--json", "--speedup", "300"]
     res = CliRunner().invoke(simulate, [*args, "--set", "protocol.batch_time_min=31"])
     assert res.exit_code == 0, res.output
-    assert "simulate: push" in res.output and "simulate: day 1 of 1" in res.output  # progress in logs
+    assert "simulate: push day 0 of 1: F/W" in res.output and "simulate: done after 1" in res.output
     summary = json.loads(res.output[res.output.index("{") :])
     assert summary["status"] == "complete" and summary["speedup"] == 300
     for k in ("F_W_mean", "F_W_min", "F_W_max", "H0_mean", "phi0_mean", "F_W_over_eq5", "eq5_F_W",
@@ -157,8 +157,8 @@ def stopped_mid_push(cfg_path, tmp_path, days: float):
     class Stop(Exception):
         pass
 
-    def stop(phase, d, total):
-        if phase == "push" and d > days:
+    def stop(p):
+        if p.phase == "push" and p.days > days:
             raise Stop
 
     run = Run(load(cfg_path), writer=lambda r: write_run(part, r), progress=stop)

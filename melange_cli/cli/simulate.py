@@ -5,7 +5,7 @@ Heavy imports (numba kernels, xarray, matplotlib) happen inside the command body
 
 from __future__ import annotations
 
-import sys
+import math
 import time
 from pathlib import Path
 
@@ -38,7 +38,8 @@ from ..errors import MelangeError
     type=float,
     default=None,
     help="Terminus speed-up factor (overrides [protocol] speedup); the summary reports the "
-    "inertial number and warns beyond 1e-3.",
+    "inertial number and warns beyond 1e-3.  The water drag stays the real one unless "
+    "[protocol] speedup_scales_drag = true.",
 )
 @click.option(
     "--set",
@@ -68,7 +69,11 @@ def simulate(ctx, run_toml, output, plot_dir, resume, speedup, settings, overwri
     the restart state for --resume.  The summary gives steady-state F/W and H0 (mean and range
     over days 5-15), phi0, and F/W divided by Eq. 5 at the measured phi0 and H0,
     F/W = 1/2 rho_i (1 - rho_i/rho_w) g phi0 H0^2.  A LAMMPS-style log (input, neighbour-list
-    counts incl. dangerous builds, timing per section, guards) goes to stderr.
+    counts incl. dangerous builds, timing per section, guards) goes to stderr, and so does the
+    progress: a line per simulated day of the push (F/W, H0, phi0, largest overlap, wall time and
+    the time left), and per batch and phase (at least once a minute) before it.  The summary
+    gives the contact overlaps (median, 95th percentile, max, fractions of the radius) of the
+    settled pile and at the end; [contact] regime = "soft" accepts Table 1's deep overlaps.
 
     \b
     Example:
@@ -98,8 +103,7 @@ def simulate(ctx, run_toml, output, plot_dir, resume, speedup, settings, overwri
             rec = read_run(resume)
             _say_if_compiling(rec["config"]["particles"]["shape"], quiet)
             run = Run.from_record(rec, writer=lambda r: write_run(out, r), overrides=over)
-            bar = _Bar(run.cfg.protocol.duration_days, quiet)
-            run.progress = bar.update
+            run.progress = _ProgressLines(quiet).update
         else:
             if not output:
                 raise MelangeError("give the run file to write with -o/--output")
@@ -112,20 +116,16 @@ def simulate(ctx, run_toml, output, plot_dir, resume, speedup, settings, overwri
                 over["protocol.speedup"] = speedup
             cfg = load(run_toml, over)
             _say_if_compiling(cfg.particles.shape, quiet)
-            bar = _Bar(cfg.protocol.duration_days, quiet)
             first = [True]
 
             def writer(r):
                 write_run(out, r, overwrite=overwrite or not first[0])
                 first[0] = False
 
-            run = Run(cfg, writer=writer, progress=bar.update)
+            run = Run(cfg, writer=writer, progress=_ProgressLines(quiet).update)
         for w in run.warnings:
             click.echo(f"warning: {w}", err=True)
-        try:
-            summary = run.run()
-        finally:
-            bar.close()
+        summary = run.run()
         if not quiet:
             click.echo(run.log_text(), err=True)
         if plot_dir:
@@ -144,7 +144,9 @@ def simulate(ctx, run_toml, output, plot_dir, resume, speedup, settings, overwri
                 f"[{summary['F_W_min']:.3e}, {summary['F_W_max']:.3e}], H0 = {summary['H0_mean']:.1f} m, "
                 f"phi0 = {summary['phi0_mean']:.2f}, F/W / Eq.5 = {summary['F_W_over_eq5']:.2f} "
                 f"(terminus stress ratio F/G {summary['terminus_stress_ratio']:.2f}, "
-                f"glaciostatic G / Eq.5 {summary['glacio_over_eq5']:.2f})",
+                f"glaciostatic G / Eq.5 {summary['glacio_over_eq5']:.2f}); contact overlaps at the end: "
+                f"median {summary['overlap_end']['median']:.2f}, 95 % {summary['overlap_end']['p95']:.2f}, "
+                f"max {summary['overlap_end']['max']:.2f} x radius",
                 err=True,
             )
     except MelangeError as exc:
@@ -164,48 +166,41 @@ def _say_if_compiling(shape: str, quiet: bool) -> None:
         click.echo(msg, err=True)
 
 
-class _Bar:
-    """Progress in simulated (terminus-equivalent) days; settling is shown as a label."""
+class _ProgressLines:
+    """Progress on stderr: a line when a batch, a phase or a simulated (terminus-equivalent) day of
+    the push begins, and at least one a minute of wall time in between::
 
-    def __init__(self, total_days: float, quiet: bool):
-        self.total = max(int(round(total_days * 100)), 1)
-        self.done = 0
-        self.bar = None
+        simulate: push day 3 of 16: F/W 5.71e+07 N/m, H0 591 m, phi0 0.53, max overlap 0.41 r
+        (wall 312 s, ~1450 s left)          <- one line
+    """
+
+    EVERY_S = 60.0  # wall seconds between lines of the same batch, phase or day
+
+    def __init__(self, quiet: bool):
         self.quiet = quiet
-        self.lines = not sys.stderr.isatty()  # logs: one line per phase and per simulated day
-        self.phase = None
-        self.day = 0
-        self.t0 = time.perf_counter()
+        self.key = None
+        self.last = -math.inf
 
-    def update(self, phase: str, days: float, total: float) -> None:
+    def update(self, p) -> None:
         if self.quiet:
             return
-        if self.lines:
-            if phase != self.phase:
-                click.echo(f"simulate: {phase} (wall {time.perf_counter() - self.t0:.0f} s)", err=True)
-                self.phase = phase
-            if phase in ("push", "done") and days >= self.day + 1 - 1e-9:
-                self.day = int(days + 1e-9)
-                click.echo(
-                    f"simulate: day {self.day} of {total:g} (wall {time.perf_counter() - self.t0:.0f} s)",
-                    err=True,
-                )
+        now = time.perf_counter()
+        key = (p.phase, int(p.days + 1e-9) if p.phase == "push" else p.batch)
+        if key == self.key and now - self.last < self.EVERY_S:
             return
-        if self.bar is None:
-            self.bar = click.progressbar(
-                length=self.total, label="simulated days", file=sys.stderr, show_eta=True, show_percent=True
-            )
-            self.bar.__enter__()
-        if phase != "push":
-            self.bar.label = f"{phase}"
-            self.bar.render_progress()
-            return
-        self.bar.label = "simulated days"
-        n = min(int(days * 100), self.total)
-        if n > self.done:
-            self.bar.update(n - self.done)
-            self.done = n
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.__exit__(None, None, None)
+        self.key, self.last = key, now
+        if p.phase == "push":
+            where = f"push day {p.days:.3g} of {p.total_days:g}"
+        elif p.phase == "done":
+            where = f"done after {p.days:.3g} days"
+        else:
+            where = f"deposit batch {p.batch} of {p.batches}" if p.phase == "deposit" else "settle"
+            where += f", t {p.time_s:.0f} s"
+        left = ""
+        if p.phase != "done" and math.isfinite(p.left_s):
+            left = f", ~{p.left_s:.0f} s left" + (" in the push" if p.phase != "push" else "")
+        click.echo(
+            f"simulate: {where}: F/W {p.F_W:.3g} N/m, H0 {p.H0:.0f} m, phi0 {p.phi0:.2f}, max overlap "
+            f"{p.max_overlap:.2f} r (wall {p.wall_s:.0f} s{left})",
+            err=True,
+        )

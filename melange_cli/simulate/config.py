@@ -13,7 +13,7 @@ Sections and keys (units in brackets)::
                  bulge_thickness [m], bulge_spacing [m], floor_depth [m], fjord_length [m],
                  bulge_clearance [m]
     [contact]    youngs_modulus [Pa], poisson_ratio, friction_particle, friction_wall, damping_ratio,
-                 local_damping
+                 local_damping, regime ("stiff" | "soft")
     [water]      density [kg/m3], gravity [m/s2], buoyancy ("surrogate" | "exact"),
                  buoyancy_interval [s], drag_coefficient
     [protocol]   batches, deposit ("rise" | "drop"), deposit_height [m], batch_time_max [s],
@@ -90,6 +90,10 @@ class ContactSection:
     friction_wall: float = 0.3
     damping_ratio: float = 0.7
     local_damping: float = 0.0  # PFC-style non-viscous damping of every body's force, 0 = off
+    # "stiff": overlaps stay shallow, a pile predicted to overlap beyond numerics.max_overlap_fraction in
+    # its force chains is refused; "soft": Table 1's soft contacts, overlaps of up to about a radius
+    # expected and reported (protocol.overlap_check)
+    regime: str = "stiff"
 
 
 @dataclass
@@ -114,7 +118,9 @@ class ProtocolSection:
     terminus_velocity: float = 43.2
     duration_days: float = 16.0
     speedup: float = 1.0
-    speedup_scales_drag: bool = True  # horizontal drag / speedup while pushing: as at the real speed
+    # true: the horizontal drag is divided by speedup while pushing (the pushed plug feels the drag of
+    # the real, slower flow, but so does the heap's free spreading); false: the real drag at every speed
+    speedup_scales_drag: bool = False
 
 
 @dataclass
@@ -422,6 +428,8 @@ def validate(cfg: SimConfig, path=None) -> None:
         bad(f"contact.poisson_ratio must be in [0, 0.5), got {c.poisson_ratio}")
     if c.friction_particle < 0 or c.friction_wall < 0:
         bad("friction coefficients must be >= 0")
+    if c.regime not in ("stiff", "soft"):
+        bad(f"contact.regime must be 'stiff' or 'soft', got {c.regime!r}")
     if not 0 <= c.damping_ratio < 1:
         bad(f"contact.damping_ratio must be in [0, 1), got {c.damping_ratio}")
     if w.gravity <= 0:

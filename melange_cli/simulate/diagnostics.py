@@ -208,3 +208,23 @@ def glaciostatic_force(x, z, net_weight, x_t: float, width: float, zone: float =
     if not sel.any():
         return float("nan")
     return float(np.sum(np.asarray(net_weight, float)[sel] * np.asarray(z, float)[sel]) / (zone * width))
+
+
+def overlap_distribution(overlaps) -> dict:
+    """Median, 95th percentile and largest of the contact overlaps (fractions of the contact radius)
+    and the number of contacts; NaN (and 0) without contacts.
+
+    In the soft regime (Table 1's E = 2.6 MPa) a thick pile's spheres overlap by a sizeable part of
+    their radius, and phi from iceberg volumes counts the overlapped ice twice: these numbers say by
+    how much to read phi0 down.
+    """
+    ov = np.asarray(overlaps, float)
+    ov = ov[ov > 0]
+    if ov.size == 0:
+        return {"median": float("nan"), "p95": float("nan"), "max": float("nan"), "n": 0}
+    return {
+        "median": float(np.median(ov)),
+        "p95": float(np.percentile(ov, 95)),
+        "max": float(ov.max()),
+        "n": int(ov.size),
+    }

@@ -479,9 +479,9 @@ class Engine:
         return max(1, min(int(self.threads_cfg), cap)) if self.threads_cfg else cap
 
     def set_horizontal_drag_factor(self, f: float) -> None:
-        """Scale the horizontal (x, y) drag by ``f`` (1/speedup while pushing: the drag force of the
-        real, slower flow); vertical (heave) and rotational drag, which keep the sample-and-hold
-        buoyancy stable, are unchanged."""
+        """Scale the horizontal (x, y) drag by ``f`` (1 = the real drag, the default; 1/speedup while
+        pushing only where the run asks for it, ``protocol.speedup_scales_drag``); vertical (heave)
+        and rotational drag, which keep the sample-and-hold buoyancy stable, are unchanged."""
         self._dragh = float(f)
         self.params[K.P_DRAGH] = self._dragh
 
@@ -554,6 +554,15 @@ class Engine:
     def max_overlap(self) -> float:
         """Largest contact overlap as a fraction of the smaller contact radius (box: a/2)."""
         return max(float(self.pstats[:, 0].max()), float(self.bov.max()))
+
+    def contact_overlaps(self) -> np.ndarray:
+        """Overlap of every touching contact as a fraction of the smaller contact radius (box: a/2):
+        the icebergs' pairs, then each iceberg's deepest wall or bulge contact (as of the last force
+        call)."""
+        ov = K.pair_overlaps(
+            self.pi, self.pj, self.spos, self.srad, self.pos, self.rot, self.size, self.shape == "box"
+        )
+        return np.concatenate([ov[ov > 0], self.bov[self.bov > 0]])
 
     def worst_contact(self) -> tuple[float, str]:
         """The largest overlap (as :meth:`max_overlap`) and where it is, for guard messages: the two

@@ -15,6 +15,7 @@ import math
 import time
 import warnings
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -46,6 +47,8 @@ SERIES = (
     "length",
     "ke",
     "max_overlap",
+    "overlap_median",
+    "overlap_p95",
     "inertial_number",
     "n_contacts",
     "max_speed",
@@ -54,6 +57,49 @@ SERIES = (
 
 class GuardTripped(MelangeError):
     """A run guard (NaN/Inf, overlap, kinetic energy) stopped the run."""
+
+
+@dataclass(frozen=True)
+class Progress:
+    """What a run reports at every sample, for a progress display.
+
+    Attributes
+    ----------
+    phase : str
+        "deposit", "settle", "push" or "done".
+    batch, batches : int
+        Batches placed so far, and in all.
+    time_s : float
+        Simulated time since the first batch (s).
+    days, total_days : float
+        Terminus-equivalent days pushed (NaN before the push) and the push's length (d).
+    F_W : float
+        Terminus force per width over the last sampling interval (N/m).
+    H0 : float
+        Thickness at the terminus (m).
+    phi0 : float
+        Packing density at the terminus.
+    max_overlap : float
+        Largest contact overlap (fraction of the contact radius).
+    wall_s : float
+        Wall time of this run so far, earlier sessions of a resumed run included (s).
+    left_s : float
+        Estimated wall time to the end of the push (s): the steps left at this session's mean wall
+        time per step; before the push, the push's steps only (settling may take longer).
+    """
+
+    phase: str
+    batch: int
+    batches: int
+    time_s: float
+    days: float
+    total_days: float
+    F_W: float
+    H0: float
+    phi0: float
+    max_overlap: float
+    wall_s: float
+    left_s: float
 
 
 def timestep_check(cfg: SimConfig) -> dict:
@@ -107,10 +153,16 @@ def overlap_check(cfg: SimConfig) -> dict:
     ``phi H`` is the ice volume per fjord area, known before any step.  A smallest iceberg carries
     ``P a^2`` through one face and one Hertz contact of two equal spheres of the contact radius
     (clump spheres in cube mode; in box mode a corner against a face, one point of radius a/32).
-    Its overlap, as a fraction of the contact radius (box: a/2), times
-    :data:`FORCE_CHAIN_OVERLAP_FACTOR`, is the predicted largest overlap; a prediction beyond
-    ``max_overlap_fraction`` is refused (the run would stop on the overlap guard), with the Young's
-    modulus that would pass.
+    That overlap, as a fraction of the contact radius (box: a/2), is the mean static overlap; times
+    :data:`FORCE_CHAIN_OVERLAP_FACTOR` it is the predicted largest overlap.
+
+    ``contact.regime = "stiff"``: a predicted largest overlap beyond ``max_overlap_fraction`` is
+    refused (the run would stop on the overlap guard), with the Young's modulus that would pass.
+    ``"soft"`` (Table 1's E = 2.6 MPa in a thick pile): deep overlaps are the regime asked for, and
+    the prediction is only reported (its factor was fitted to one stiff run; a settled soft pile
+    overlaps far less than it says); only a mean static overlap beyond ``max_overlap_fraction`` is
+    refused, since then the guard stops the run for certain.  ``numerics.overlap_check = false``
+    refuses nothing.
     """
     p, g, c, w, nu = cfg.particles, cfg.geometry, cfg.contact, cfg.water, cfg.numerics
     a, _ = cfg.size_classes()
@@ -129,20 +181,30 @@ def overlap_check(cfg: SimConfig) -> dict:
     # overlap ~ E^(-2/3): the modulus that brings the prediction to the guard
     e_needed = c.youngs_modulus * (predicted / nu.max_overlap_fraction) ** 1.5
     out = {
+        "regime": c.regime,
         "ice_volume_per_area_m": ice_per_area,
         "skeleton_pressure_pa": pressure,
         "mean_static_overlap": delta / r,
         "predicted_max_overlap": predicted,
         "youngs_modulus_needed_pa": e_needed,
     }
-    if nu.overlap_check and predicted > nu.max_overlap_fraction:
+    if nu.overlap_check and c.regime == "soft" and delta / r > nu.max_overlap_fraction:
+        raise MelangeError(
+            f"contacts too soft for this pile even in the soft regime: E = {c.youngs_modulus:.3g} Pa, "
+            f"{p.shape} contacts of the smallest iceberg ({amin:g} m) under the skeleton pressure "
+            f"{pressure / 1e3:.0f} kPa overlap by {delta / r:.2f} x radius on average, beyond "
+            f"max_overlap_fraction {nu.max_overlap_fraction:g}: raise contact.youngs_modulus to >= "
+            f"{c.youngs_modulus * (delta / r / nu.max_overlap_fraction) ** 1.5:.2g} Pa or "
+            "numerics.max_overlap_fraction (and lower dt)"
+        )
+    if nu.overlap_check and c.regime == "stiff" and predicted > nu.max_overlap_fraction:
         raise MelangeError(
             f"contacts too soft for this pile: E = {c.youngs_modulus:.3g} Pa, {p.shape} contacts of the "
             f"smallest iceberg ({amin:g} m) under the skeleton pressure {pressure / 1e3:.0f} kPa "
             f"(ice {ice_per_area:.0f} m per unit area) overlap by about {predicted:.2f} x radius in force "
             f"chains, beyond max_overlap_fraction {nu.max_overlap_fraction:g}: raise "
-            f"contact.youngs_modulus to >= {e_needed:.2g} Pa (and lower dt), or set "
-            "numerics.overlap_check = false"
+            f"contact.youngs_modulus to >= {e_needed:.2g} Pa (and lower dt), or accept deep overlaps "
+            "with contact.regime = \"soft\" (docs/simulate_validation.md)"
         )
     return out
 
@@ -274,7 +336,7 @@ class Run:
     writer : callable, optional
         ``writer(record: dict)`` called at every snapshot and at the end (writes the run file).
     progress : callable, optional
-        ``progress(phase: str, days: float, total_days: float)`` called at every sample.
+        ``progress(p: Progress)`` called at every sample (:class:`Progress`).
     """
 
     def __init__(self, cfg: SimConfig, writer: Callable | None = None, progress: Callable | None = None):
@@ -346,6 +408,8 @@ class Run:
         self.restart: dict | None = None
         self.wall_time = 0.0
         self.wall_time_prev = 0.0
+        self._t_wall0 = time.perf_counter()  # this session's start (run() resets it)
+        self._rate_from: tuple[float, int] | None = None  # wall time and step of its first sample
         self._facc = np.zeros(4)
         self._nacc = 0
         self.summary: dict = {}
@@ -455,6 +519,7 @@ class Run:
             else float("nan")
         )
         ke, vmax, _ = e.health()
+        ovd = D.overlap_distribution(e.contact_overlaps())
         row = {
             "time_s": e.time,
             "days": self.days,
@@ -475,6 +540,8 @@ class Run:
             "length": dg.length,
             "ke": ke,
             "max_overlap": e.max_overlap(),
+            "overlap_median": ovd["median"],
+            "overlap_p95": ovd["p95"],
             "inertial_number": inum,
             "n_contacts": e.n_contacts(),
             "max_speed": vmax,
@@ -486,8 +553,35 @@ class Run:
         self.profiles["u_x"].append(dg.u_x.astype(np.float32))
         self.x_edges = dg.x_edges
         if self.progress:
-            self.progress(self.st["phase"], self.days, cfg.protocol.duration_days)
+            self.progress(self._progress(row))
         return dg
+
+    def _progress(self, row: dict) -> Progress:
+        e = self.engine
+        cfg = self.cfg
+        now = time.perf_counter()
+        if self._rate_from is None:  # this session's first sample: loading and compiling are behind it
+            self._rate_from = (now, e.counters.steps)
+        steps = e.counters.steps - self._rate_from[1]
+        rate = (now - self._rate_from[0]) / steps if steps > 0 else float("nan")
+        days_done = self.days if math.isfinite(self.days) else 0.0
+        steps_per_day = 86400.0 / cfg.protocol.speedup / e.dt
+        left_steps = max(cfg.protocol.duration_days - days_done, 0.0) * steps_per_day
+        left = left_steps * rate
+        return Progress(
+            phase=self.st["phase"],
+            batch=int(self.st["placed"]),
+            batches=cfg.protocol.batches,
+            time_s=e.time,
+            days=self.days,
+            total_days=cfg.protocol.duration_days,
+            F_W=row["F_W"],
+            H0=row["H0"],
+            phi0=row["phi0"],
+            max_overlap=row["max_overlap"],
+            wall_s=self.wall_time_prev + now - self._t_wall0,
+            left_s=left,
+        )
 
     def _snapshot(self, write=True):
         e = self.engine
@@ -518,6 +612,8 @@ class Run:
     def run(self) -> dict:
         """Run (or continue) the protocol to the end; returns the summary."""
         t_wall0 = time.perf_counter()
+        self._t_wall0 = t_wall0
+        self._rate_from = None
         cfg = self.cfg
         pr, out, nu = cfg.protocol, cfg.output, cfg.numerics
         try:
@@ -609,6 +705,8 @@ class Run:
             "H0_settled_m": dg.H0,
             "phi0_settled": dg.phi0,
             "max_overlap_settled": e.max_overlap(),
+            # soft contacts: phi0_settled counts the overlapped ice twice
+            "overlap_settled": D.overlap_distribution(e.contact_overlaps()),
             # the settled pile at rest between terminus and end wall: its lateral stress ratio
             "F_W_settled": self.series["F_W_inst"][-1],
             "F_W_glacio_settled": self.series["F_W_glacio"][-1],
@@ -675,7 +773,11 @@ class Run:
             "n_samples_steady": int(sel.sum()),
             "inertial_number_nominal": self.inertial_nominal,
             "timestep": self.crit,
+            "contact_regime": cfg.contact.regime,
             "overlap_estimate": self.overlap,
+            # contact overlaps (fractions of the contact radius) at the end of the run
+            "overlap_end": D.overlap_distribution(e.contact_overlaps()) if e else D.overlap_distribution([]),
+            "drag_scaled_by_speedup": cfg.protocol.speedup_scales_drag,
             "initial": self.initial,
             "warnings": self.warnings,
             "wall_time_s": self.wall_time,
@@ -705,6 +807,8 @@ class Run:
                     "F_W_glacio_mean": float(np.nanmean(s["F_W_glacio"][sel])),
                     "inertial_number_mean": float(np.nanmean(s["inertial_number"][sel])),
                     "max_overlap": float(np.nanmax(s["max_overlap"][sel])),
+                    "overlap_median_mean": float(np.nanmean(s["overlap_median"][sel])),
+                    "overlap_p95_mean": float(np.nanmean(s["overlap_p95"][sel])),
                     "eq5_F_W": eq5,
                     "F_W_over_eq5": float(np.mean(fw)) / eq5 if eq5 > 0 else float("nan"),
                     "eq5_F_W_phi0_0.5": D.eq5_force(0.5, h0m, rho_i, rho_w, g),
@@ -758,7 +862,10 @@ class Run:
             f"contact spheres {e.srad.size}",
             f"time step {e.dt:g} s = {self.crit['fraction_of_critical']:.3f} x critical "
             f"(Rayleigh {self.crit['rayleigh_s']:.3f} s, Hertz {self.crit['hertz_contact_s']:.3f} s)",
-            f"buoyancy {e.buoyancy_mode} every {e.buoyancy_every} steps; drag Cw {e.drag:g}",
+            f"buoyancy {e.buoyancy_mode} every {e.buoyancy_every} steps; drag Cw {e.drag:g}"
+            f"{', horizontal drag / speedup while pushing' if cfg.protocol.speedup_scales_drag else ''}",
+            f"contact regime {cfg.contact.regime}: E {cfg.contact.youngs_modulus:.3g} Pa, damping ratio "
+            f"{cfg.contact.damping_ratio:g}, local damping {cfg.contact.local_damping:g}",
             "",
             "# neighbour list",
             f"skin {e.skin:.3f} m, cell {e.cell:.3f} m (per-sphere stencil), check every {e.check_every} "
