@@ -38,10 +38,13 @@ demo: $(STAMP)
 	$(BIN)/melange thickness $(DEMO)/profile.nc -o $(DEMO)/thickness.json
 	$(BIN)/melange force $(DEMO)/thickness.json -o $(DEMO)/force.json
 	$(BIN)/melange report $(DEMO) --truth $(SCENE)/truth.json -o $(DEMO)/demo_vs_truth.csv
+	$(BIN)/melange run $(SCENE)/SETSM_*_dem.tif --terminus-config config/termini/sample_helheim.toml \
+	    -o $(DEMO)/run
 	$(BIN)/melange catalog --terminus config/termini/sample_helheim.toml -o $(DEMO)/catalog.csv
 	$(BIN)/melange summarize $(DEMO)/catalog.csv -o $(DEMO)/summary.csv --plot $(DEMO)/summary.png
 	@echo "Demo written to $(CURDIR)/$(DEMO)/: step records (registration.json, profile.nc,"
-	@echo "thickness.json, force.json), profile.png, demo_vs_truth.csv, catalog.csv with"
+	@echo "thickness.json, force.json), profile.png, demo_vs_truth.csv, the same four records"
+	@echo "from one pass (melange run) in run/, catalog.csv with"
 	@echo "catalog_records/, summary.csv and summary.png"
 
 # the suite but the tests marked slow (under 10 minutes with the install, on 2 cores)

@@ -27,7 +27,12 @@ RHO_W = Ranged(1028.0, 1020.0, 1029.0)  # kg m-3, sea-water density
 PHI0 = Ranged(0.9, 0.64, 1.0)  # melange packing density at the terminus
 Z0_ERROR_M = 1.06  # m, registered ArcticDEM strip vertical accuracy (paper §3.3)
 ICEBERG_MAX_M = 30.0  # m, freeboards above this are icebergs, not melange
+AUTO_TERMINUS = "auto"  # a terminus given as this is found from the data (its ice cliff)
+AUTO_ROCK = "auto"  # rock given as this is proposed from each strip and the mosaic
+TERMINUS_TOLERANCE_M = 200.0  # m, a detected and a dated terminus further apart are flagged
 SEA_LEVEL_BIN_M = 0.25  # m, histogram bin for the sea-level check
+SEA_LEVEL_WINDOW_M = 5.0  # m, open water is looked for within this of the corrected 0 m
+SEA_LEVEL_TOLERANCE_M = 1.0  # m, open water further from 0 m flags the registration
 
 
 # --------------------------------------------------------------------------- accepted input ranges
@@ -102,6 +107,11 @@ BOUNDS: dict[str, Bound] = {
     "geoid": Bound("geoid height", -120.0, 120.0, "m"),
     "window_days": Bound("classification window", 1.0, 3650.0, "days"),
     "tolerance_m": Bound("position tolerance", 0.0, 10_000.0, "m"),
+    "terminus_tolerance": Bound("terminus disagreement tolerance", 0.0, 20_000.0, "m"),
+    "rock_max_slope": Bound("stable-terrain slope limit", 0.0, 90.0, "degrees", low_open=True),
+    "rock_band": Bound("distance of the stable-terrain band from the fjord", 0.0, 20_000.0, "m"),
+    "wall_tolerance": Bound("wall disagreement tolerance", 0.0, 100.0, "m"),
+    "shift_tolerance": Bound("horizontal shift tolerance", 0.0, 1000.0, "m"),
 }
 DEGREE_LIKE_M = 360.0  # |x| and |y| both below this: degrees given where EPSG:3413 m are expected
 
@@ -179,6 +189,8 @@ class TerminusConfig:
     geoid_height: float | None = None
     tide: str | None = None
     tide_height: float | None = None
+    tide_model: str | None = None  # a pyTMD tide-model directory …
+    tide_model_name: str | None = None  # … and the model's name (or definition file) in it
     terminus_where: str | None = None
     strips: str | None = None  # default folder of strips for `melange catalog`
     positions: str | None = None  # CSV time,position_m (positive = advance)
@@ -194,16 +206,23 @@ class TerminusConfig:
         return asdict(self)
 
 
-_TOP = {"id", "name", "region", "fjord", "seaward", "rock", "mosaic", "terminus", "geoid",
+_TOP = {"tide_model", "tide_model_name",
+        "id", "name", "region", "fjord", "seaward", "rock", "mosaic", "terminus", "geoid",
         "geoid_height", "tide", "tide_height", "terminus_where", "positions", "positions_lines",
         "flowline", "strips", "register", "profile", "physics", "classify"}
 # Section keys: ("bound", BOUNDS key) | ("int", minimum) | ("choice", options) | ("range", BOUNDS key)
 _SECTIONS = {
-    "register": {"stat": ("choice", ("mean", "median")), "min_samples": ("int", 1)},
+    "register": {"stat": ("choice", ("mean", "median")), "min_samples": ("int", 1),
+                 "sea_level": ("bool", None), "coregister": ("choice", ("nuth-kaab",)),
+                 "rock_max_slope": ("bound", "rock_max_slope"), "rock_band": ("range", "rock_band"),
+                 "wall_tolerance": ("bound", "wall_tolerance"),
+                 "shift_tolerance": ("bound", "shift_tolerance")},
     "profile": {"dx": ("bound", "dx"), "dz": ("bound", "dz"),
                 "iceberg_max": ("bound", "iceberg_max"), "z0_within": ("bound", "z0_within"),
                 "z0_stat": ("choice", ("max", "mean")), "min_count": ("int", 1),
-                "mode": ("choice", ("kde", "parabola", "binned"))},
+                "mode": ("choice", ("kde", "parabola", "binned")),
+                "detect_terminus": ("choice", ("check", "use")),
+                "terminus_tolerance": ("bound", "terminus_tolerance")},
     "physics": {"rho_i": ("bound", "rho_i"), "rho_i_range": ("range", "rho_i"),
                 "rho_w": ("bound", "rho_w"), "rho_w_range": ("range", "rho_w"),
                 "phi0": ("bound", "phi0"), "phi0_range": ("range", "phi0"),
@@ -213,8 +232,8 @@ _SECTIONS = {
                  "min_samples": ("int", 2), "rule": ("choice", ("monotonic", "net"))},
 }
 _FILES = ("fjord", "rock", "terminus", "geoid", "tide", "positions", "positions_lines", "flowline")
-_DIRS = ("strips",)
-_STRINGS = ("id", "name", "region", "terminus_where")
+_DIRS = ("strips", "tide_model")
+_STRINGS = ("id", "name", "region", "terminus_where", "tide_model_name")
 
 
 class ConfigError(MelangeError):
@@ -230,6 +249,23 @@ class ConfigError(MelangeError):
         """One line per problem: ``CONFIG: KEY: message``."""
         prefix = f"{self.path}: " if self.path else ""
         return [f"{prefix}{k}: {m}" for k, m in self.problems]
+
+
+def _geoid_name(value) -> str | None:
+    from .pipeline.corrections import geoid_name
+
+    return geoid_name(value) if isinstance(value, str) else None
+
+
+def _named_geoid(value: str, bad) -> str | None:
+    """The PROJ grid of a geoid given by name, or None with the problem recorded."""
+    from .pipeline.corrections import resolve_geoid
+
+    try:
+        return resolve_geoid(value)
+    except MelangeError as exc:
+        bad("geoid", exc.message)
+        return None
 
 
 def _is_number(v) -> bool:
@@ -258,8 +294,18 @@ def terminus_config_from_dict(doc: dict, base_dir, source: str = "") -> Terminus
             bad(key, "missing (required)")
     if ("geoid" in doc) == ("geoid_height" in doc):
         bad("geoid", "give exactly one of 'geoid' (grid file) or 'geoid_height' (m)")
-    if ("tide" in doc) == ("tide_height" in doc):
-        bad("tide", "give exactly one of 'tide' (CSV) or 'tide_height' (m)")
+    if sum(k in doc for k in ("tide", "tide_height", "tide_model")) != 1:
+        bad("tide", "give exactly one of 'tide' (CSV or TMD file), 'tide_height' (m) or "
+                    "'tide_model' (a pyTMD model directory, with 'tide_model_name')")
+    if ("tide_model" in doc) != ("tide_model_name" in doc):
+        bad("tide_model", "give 'tide_model' (directory) and 'tide_model_name' together")
+    if doc.get("terminus") == AUTO_TERMINUS:
+        sec = doc.get("profile")
+        if isinstance(sec, dict) and "detect_terminus" in sec:
+            bad("profile.detect_terminus", 'compares with terminus lines; with terminus = "auto" '
+                                           "there are none (name the lines file instead)")
+        if "terminus_where" in doc:
+            bad("terminus_where", 'picks among terminus lines; terminus = "auto" has none')
     if "positions_lines" in doc and "flowline" not in doc:
         bad("positions_lines", "needs a 'flowline' to measure positions along")
     for key in _STRINGS:
@@ -294,7 +340,13 @@ def terminus_config_from_dict(doc: dict, base_dir, source: str = "") -> Terminus
 
     paths: dict[str, str | None] = {}
     for key in _FILES + _DIRS:
-        if key in doc:
+        if key == "terminus" and doc.get(key) == AUTO_TERMINUS:
+            paths[key] = AUTO_TERMINUS  # found from each strip's ice cliff
+        elif key == "rock" and doc.get(key) == AUTO_ROCK:
+            paths[key] = AUTO_ROCK  # proposed from each strip and the mosaic
+        elif key == "geoid" and _geoid_name(doc.get(key)):
+            paths[key] = _named_geoid(doc[key], bad)  # EGM2008, EGM96: PROJ's grid
+        elif key in doc:
             paths[key] = check_path(key, doc[key], want_dir=key in _DIRS)
     mosaics = doc.get("mosaic", [])
     mosaics = [mosaics] if isinstance(mosaics, str) else mosaics
@@ -334,7 +386,10 @@ def terminus_config_from_dict(doc: dict, base_dir, source: str = "") -> Terminus
                 bad(name, "unknown key")
                 continue
             kind, arg = allowed[key]
-            if kind == "choice":
+            if kind == "bool":
+                if not isinstance(value, bool):
+                    bad(name, f"must be true or false, got {value!r}")
+            elif kind == "choice":
                 if value not in arg:
                     bad(name, f"must be one of {', '.join(arg)}, got {value!r}")
             elif kind == "int":
@@ -383,7 +438,8 @@ def terminus_config_from_dict(doc: dict, base_dir, source: str = "") -> Terminus
         fjord=paths["fjord"], seaward=(float(seaward[0]), float(seaward[1])), rock=paths["rock"],
         mosaic=tuple(mosaics), terminus=paths["terminus"], geoid=paths.get("geoid"),
         geoid_height=doc.get("geoid_height"), tide=paths.get("tide"),
-        tide_height=doc.get("tide_height"), terminus_where=doc.get("terminus_where"),
+        tide_height=doc.get("tide_height"), tide_model=paths.get("tide_model"),
+        tide_model_name=doc.get("tide_model_name"), terminus_where=doc.get("terminus_where"),
         strips=paths.get("strips"), positions=paths.get("positions"),
         positions_lines=paths.get("positions_lines"),
         flowline=paths.get("flowline"), register=dict(doc.get("register", {})),
@@ -420,7 +476,9 @@ def check_terminus_inputs(checked: dict) -> list[tuple[str, str]]:
     problems: list[tuple[str, str]] = []
     fjord = None
     for key, read in readers.items():
-        if not checked.get(key):
+        if not checked.get(key) or (key == "terminus" and checked[key] == AUTO_TERMINUS):
+            continue
+        if key == "rock" and checked[key] == AUTO_ROCK:
             continue
         try:
             result = read(checked[key])

@@ -9,7 +9,7 @@ from .errors import MelangeError
 
 # the top-level module -> the extra that installs it (pyproject.toml's optional-dependencies)
 EXTRA_OF = {"laspy": "points", "lazrs": "points", "h5py": "points", "distributed": "dask",
-            "xarray": "simulate"}  # fmt: skip
+            "xarray": "simulate", "pyTMD": "tides"}  # fmt: skip
 
 
 def require(module: str, what: str) -> ModuleType:

@@ -98,3 +98,28 @@ class LatticeGeoid:
             out = np.take(flat, k0) * (1 - t) + np.take(flat, k0 + (i1 - i0)[rows] * width) * t
         out[~(oky[rows] & self.okx[cols])] = np.nan
         return out
+
+
+def overlap_fractions(footprints, polygon) -> np.ndarray:
+    """Area of each footprint inside ``polygon`` as a fraction of the polygon's area (0..1).
+
+    ``footprints`` is an array of shapely geometries and ``polygon`` one, all in one projected
+    CRS (EPSG:3413 m). An invalid footprint is repaired (``make_valid``) before intersecting;
+    an empty or missing one gives 0.
+    """
+    import shapely
+
+    geoms = np.asarray(footprints, dtype=object)
+    area = float(polygon.area)
+    if area <= 0 or geoms.size == 0:
+        return np.zeros(geoms.shape)
+    missing = shapely.is_missing(geoms)
+    geoms = np.where(missing, shapely.Polygon(), geoms)
+    bad = ~shapely.is_valid(geoms)
+    if bad.any():
+        geoms[bad] = shapely.make_valid(geoms[bad])
+    shapely.prepare(polygon)
+    out = np.zeros(geoms.shape)
+    hits = shapely.intersects(geoms, polygon)
+    out[hits] = shapely.area(shapely.intersection(geoms[hits], polygon)) / area
+    return np.clip(out, 0.0, 1.0)

@@ -89,7 +89,8 @@ def test_register_recovers_truth(run, truth):
 
 def test_profile_recovers_z0(run, truth):
     d, prof = run
-    assert set(prof) == {"z0_m", "z0_spread_m", "n_points"}
+    assert set(prof) == {"z0_m", "z0_spread_m", "n_points", "n_window", "terminus"}
+    assert prof["terminus"] == "nearest date" and 0 < prof["n_window"] < prof["n_points"]
     assert abs(prof["z0_m"] - truth["z0_m"]) <= 0.5  # one elevation bin (dz = 0.5 m)
     assert 0 <= prof["z0_spread_m"] < 0.5
     import xarray as xr
@@ -322,3 +323,10 @@ def test_synth_command_writes_a_scene(tmp_path):
     assert truth["spec"]["seed"] == 7 and truth["spec"]["fjord_angle_deg"] == 55
     assert (out / truth["files"]["strip"]).exists()
     assert_clean_failure(invoke("synth", "strips", out, "--seed", "7"), "--overwrite")
+
+
+def test_version_names_the_package_and_the_libraries():
+    res = CliRunner().invoke(cli, ["--version"])
+    assert res.exit_code == 0, res.output
+    first, libraries = res.output.splitlines()[:2]
+    assert first.startswith("melange ") and "numpy" in libraries and "rasterio" in libraries

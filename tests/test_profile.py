@@ -264,6 +264,42 @@ def test_select_terminus_by_date_and_where():
         select_terminus(lines, FJORD, None, "id=9")
 
 
+def _dated_lines(*dates):
+    return [Feature(LineString([(900 + 10 * i, -10), (900 + 10 * i, 1010)]), {"date": d, "id": i})
+            for i, d in enumerate(dates)]
+
+
+def test_select_terminus_date_only_lines_by_calendar_day():
+    # a strip dated by its name (12:00) and lines of consecutive days: no tie, its own day wins
+    lines = _dated_lines("2018-06-27", "2018-06-28")
+    f, rule = select_terminus(lines, FJORD, datetime(2018, 6, 27, 12, tzinfo=UTC))
+    assert f.properties["id"] == 0 and rule == "nearest date 2018-06-27 (0.0 days)"
+    f, _ = select_terminus(lines, FJORD, datetime(2018, 6, 28, 23, 30, tzinfo=UTC))
+    assert f.properties["id"] == 1  # 30 min from the next day's 00:00, but on the 28th
+    # date fields read from a file come back as midnight times: still date-only
+    lines = _dated_lines("2018-06-27T00:00:00", "2018-06-28T00:00:00")
+    f, _ = select_terminus(lines, FJORD, datetime(2018, 6, 28, 18, tzinfo=UTC))
+    assert f.properties["id"] == 1
+
+
+def test_select_terminus_equal_distances_resolve_to_the_earlier_line():
+    lines = _dated_lines("2018-06-28", "2018-06-26")
+    f, rule = select_terminus(lines, FJORD, datetime(2018, 6, 27, tzinfo=UTC))
+    assert f.properties["id"] == 1 and "as near as 2018-06-28: the earlier" in rule
+    # timed lines 4 h either side: the one on the acquisition's own day
+    lines = _dated_lines("2019-06-14T22:00:00Z", "2019-06-15T06:00:00Z")
+    f, rule = select_terminus(lines, FJORD, datetime(2019, 6, 15, 2, tzinfo=UTC))
+    assert f.properties["id"] == 1 and "own day" in rule
+
+
+def test_select_terminus_refuses_two_lines_of_the_same_day():
+    lines = _dated_lines("2018-06-26", "2018-06-28", "2018-06-28")
+    with pytest.raises(MelangeError, match="2 terminus lines share the nearest date 2018-06-28"):
+        select_terminus(lines, FJORD, datetime(2018, 6, 28, 12, tzinfo=UTC))
+    f, _ = select_terminus(lines, FJORD, datetime(2018, 6, 26, 12, tzinfo=UTC))
+    assert f.properties["id"] == 0  # the tie elsewhere does not matter
+
+
 def test_measures_shapefile_many_features(realdata):
     shp = real(realdata, "terminus/measures_nsidc0642_2018_2019/termini_2018_2019_v02.0.shp")
     lines = read_lines(shp)

@@ -65,7 +65,7 @@ class MelangeGroup(click.Group):
 def _print_version(ctx, param, value) -> None:
     if not value or ctx.resilient_parsing:
         return
-    from .versions import library_versions, package_version
+    from ..versions import library_versions, package_version
 
     click.echo(f"melange {package_version()}")
     click.echo(", ".join(f"{k} {v}" for k, v in library_versions().items() if v))
@@ -109,12 +109,14 @@ def cli(ctx, verbose, quiet):
     _set_log_level(ctx.obj)
 
 
-from . import batch, steps  # noqa: E402  (the commands need the group's helpers above)
+from . import batch, steps, termini  # noqa: E402  (the commands need the group's helpers above)
 from .simulate import simulate  # noqa: E402
+from .strips import strips  # noqa: E402
 from .synth import synth  # noqa: E402
 from .timeseries import timeseries  # noqa: E402
 
-for _command in (*steps.COMMANDS, *batch.COMMANDS, timeseries, simulate, synth):
+for _command in (*steps.COMMANDS, *batch.COMMANDS, *termini.COMMANDS, timeseries, simulate, synth,
+                 strips):
     cli.add_command(_command)
 
 

@@ -166,3 +166,29 @@ def point_source_options(f):
     for opt in reversed(opts):
         f = opt(f)
     return f
+
+
+def terminus_detect_options(f):
+    """--detect-terminus, --terminus-tolerance: the line found from the ice cliff beside dated
+    lines. Parameters they fill: ``detect_terminus``, ``terminus_tolerance``."""
+    from ..config import TERMINUS_TOLERANCE_M
+
+    opts = [
+        click.option("--detect-terminus", type=click.Choice(["check", "use"]),
+                     help="Also find the terminus from the ice cliff and compare it with the "
+                          "line chosen from --terminus LINES: check keeps the chosen line, use "
+                          "profiles from the detected one. (--terminus auto detects, with "
+                          "nothing to compare.)"),
+        click.option("--terminus-tolerance", type=float, default=TERMINUS_TOLERANCE_M,
+                     show_default=True, metavar="M", callback=bounded("terminus_tolerance"),
+                     help="Flag (terminus_flag) where the detected and chosen lines lie further "
+                          f"apart than this on average (m; {bound_help('terminus_tolerance')})."),
+    ]
+    for opt in reversed(opts):
+        f = opt(f)
+    return f
+
+
+TERMINUS_HELP = ("Terminus line(s) (vector file, any CRS); with many lines (e.g. MEaSUREs) the one "
+                 "crossing the fjord dated nearest the acquisition is used. 'auto': found from "
+                 "the source's ice cliff (the jump from melange to glacier above --iceberg-max).")

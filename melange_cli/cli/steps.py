@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import logging
+from pathlib import Path
 
 import click
 
 from .options import (
     STDOUT,
+    TERMINUS_HELP,
     bound_help,
     bounded,
     density_opts,
@@ -20,10 +22,75 @@ from .options import (
     point_callback,
     point_source_options,
     ranged,
+    terminus_detect_options,
     z0_error_opt,
 )
+from .termini import flowline_options
+
+GEOID_HELP = ("Geoid grid N (m; GeoTIFF or netCDF, any CRS, sampled bilinearly), or a geoid by "
+              "name: EGM2008 or EGM96, PROJ's grid us_nga_egm08_25.tif / us_nga_egm96_15.tif where "
+              "installed ($PROJ_DATA, pyproj's data or user folder; projsync installs them).")
+TIDE_HELP = ("Tide series, interpolated linearly: a CSV with columns time (UTC ISO 8601), "
+             "tide_m (m), or a TMD (Tide Model Driver) prediction file as it comes (.out).")
+SEA_LEVEL_HELP = ("Register on sea level: the offset puts the fjord's open-water mode at 0 m "
+                  "(for a source without a mosaic; with --mosaic only where the rock "
+                  "registration fails).")
+
+
+def tide_model_options(f):
+    """--tide-model DIR and --tide-model-name NAME (pyTMD, the ``tides`` extra)."""
+    f = click.option("--tide-model-name", metavar="NAME",
+                     help="The model in --tide-model: a name in pyTMD's database (AOTIM-5-2018, "
+                          "TPXO9-atlas-v5, CATS2008, ...) or a pyTMD definition file (JSON).")(f)
+    return click.option("--tide-model", type=click.Path(file_okay=False), metavar="DIR",
+                        help="Tide-model directory as pyTMD reads it: the tide predicted at the "
+                             "fjord's centroid and the acquisition time (pip install "
+                             "'melange_cli[tides]').")(f)
 
 log = logging.getLogger("melange_cli")
+
+ROCK_HELP = ("Line segments on stable bedrock (GeoJSON/GeoPackage/shapefile, any CRS), or 'auto': "
+             "stable terrain proposed from the strip and the mosaic in a band 100-1000 m outside "
+             "the fjord polygon (walls only; mosaic slope below --rock-max-slope, mosaic − strip "
+             "within 3 NMAD of its median; raster sources).")
+COREGISTER_HELP = ("Also co-register horizontally on the rock (Nuth & Kääb 2011, iterated): the "
+                   "strip's coordinates are shifted by the fitted shift for the whole pass and "
+                   "the vertical offset measured again (recorded: shift_x_m, shift_y_m, "
+                   "coregistration).")
+
+
+def rock_options(f):
+    """The proposed rock and the horizontal checks of `register`."""
+    f = click.option("--wall-tolerance", type=float, metavar="M", default=1.0, show_default=True,
+                     callback=bounded("wall_tolerance"),
+                     help="Flag the strip when the rock offsets on the fjord's two walls differ "
+                          "by more than this (m; horizontal misregistration; "
+                          f"{bound_help('wall_tolerance')}).")(f)
+    f = click.option("--rock-max-slope", type=float, metavar="DEG", default=20.0,
+                     show_default=True, callback=bounded("rock_max_slope"),
+                     help="With --rock auto: steepest mosaic slope counted as stable terrain "
+                          f"(degrees; {bound_help('rock_max_slope')}).")(f)
+    f = click.option("--coregister", type=click.Choice(["nuth-kaab"]), help=COREGISTER_HELP)(f)
+    return click.option("--write-rock", type=click.Path(dir_okay=False), metavar="ROCK.geojson",
+                        help="With --rock auto: also write the proposed rock (the stable cells, "
+                             "one MultiPolygon per wall) as GeoJSON in lon/lat (RFC 7946).")(f)
+
+
+def _rock_overrides(run, rock: str | None, coregister: str | None):
+    """`run`'s --rock and --coregister over the terminus config's."""
+    from dataclasses import replace
+
+    from ..pipeline.register import AUTO_ROCK
+
+    if rock is not None:
+        if rock != AUTO_ROCK and not Path(rock).exists():
+            raise click.BadParameter(f"{rock}: not found (a lines file or 'auto')",
+                                     param_hint="--rock")
+        rock = rock if rock == AUTO_ROCK else str(Path(rock).resolve())
+        run = replace(run, register=replace(run.register, rock=rock))
+    if coregister is not None:
+        run = replace(run, register=replace(run.register, coregister=coregister))
+    return run
 
 
 # --------------------------------------------------------------------------- register
@@ -32,18 +99,19 @@ log = logging.getLogger("melange_cli")
 @click.option("--mosaic", type=click.Path(dir_okay=False),
               help="Reference mosaic DEM (ellipsoidal heights, m), e.g. an ArcticDEM mosaic tile. "
                    "Required for a strip; optional for a point cloud (offset 0, 'not registered').")
-@click.option("--rock", type=click.Path(dir_okay=False),
-              help="Line segments on stable bedrock (GeoJSON/GeoPackage/shapefile, any CRS).")
+@click.option("--rock", type=click.Path(dir_okay=False), metavar="LINES|auto", help=ROCK_HELP)
+@rock_options
 @click.option("--fjord", type=click.Path(dir_okay=False),
               help="Fjord polygon (vector file, any CRS); required for a strip.")
-@click.option("--geoid", type=click.Path(dir_okay=False),
-              help="Geoid grid N (m; GeoTIFF or netCDF, any CRS, sampled bilinearly).")
+@click.option("--geoid", type=click.Path(dir_okay=False), metavar="GRID|EGM2008|EGM96",
+              help=GEOID_HELP)
 @click.option("--geoid-height", type=float, metavar="M", callback=bounded("geoid"),
               help=f"Constant geoid height N (m; {bound_help('geoid')}).")
-@click.option("--tide", type=click.Path(dir_okay=False),
-              help="Tide CSV with columns time (UTC ISO 8601), tide_m (m); interpolated linearly.")
+@click.option("--tide", type=click.Path(dir_okay=False), help=TIDE_HELP)
 @click.option("--tide-height", type=float, metavar="M", callback=bounded("tide"),
               help=f"Constant tide (m; {bound_help('tide')}).")
+@tide_model_options
+@click.option("--sea-level-offset", "sea_level", is_flag=True, help=SEA_LEVEL_HELP)
 @click.option("--time", "time_", metavar="ISO8601",
               help="Acquisition time (UTC) [default: the date in the SETSM name, 12:00 UTC].")
 @click.option("--stat", type=click.Choice(["mean", "median"]), default="mean", show_default=True,
@@ -59,7 +127,9 @@ log = logging.getLogger("melange_cli")
 @json_opt
 def register(strip, mosaic, rock, fjord, geoid, geoid_height, tide, tide_height, time_, stat,
              min_samples, write_dem, src_crs, band, beams, use_granule_geoid, use_granule_tide,
-             chunk_size, output, overwrite, as_json):
+             chunk_size, output, overwrite, as_json, tide_model=None, tide_model_name=None,
+             sea_level=False, write_rock=None, coregister=None, rock_max_slope=20.0,
+             wall_tolerance=1.0):
     """Register STRIP vertically to a mosaic on bedrock, then geoid, tide and a sea-level check.
 
     STRIP is a DEM strip (GeoTIFF) or a point cloud (LAS/LAZ, CSV/XYZ x,y,z[,time], ATL06 HDF5);
@@ -71,10 +141,30 @@ def register(strip, mosaic, rock, fjord, geoid, geoid_height, tide, tide_height,
     elevation in the fjord (0.25 m histogram) must not be below sea level, else the strip is
     flagged (status "flagged"). Only windows around the segments and the fjord are read.
 
+    Where the fjord shows open water or thin ice, its mode (the lowest well-populated mode of
+    the corrected heights within ±5 m of 0 m) is the local sea level as corrected: more than
+    1 m below 0 m flags the strip (more than 1 m above is reported, sea_level_estimate_ok
+    false, not flagged: it may be mélange with no water in view). --sea-level-offset
+    registers on it instead of a mosaic: the
+    offset puts that mode at 0 m (registration_method "sea level"); with --mosaic it stands
+    in only where the rock registration fails.
+
+    --rock auto proposes the rock where none is drawn: the band 100-1000 m outside the fjord
+    polygon sampled every max(strip, mosaic) pixel, its two walls kept (not the head and mouth),
+    slope below --rock-max-slope, mosaic − strip within 3 NMAD of its median (iterated); the
+    walls are the offset's "segments". With the rock (drawn or proposed) and the fjord, the
+    strip is flagged for horizontal misregistration when the two walls' offsets differ by more
+    than --wall-tolerance, or when mosaic − strip follows the terrain's slope and aspect as a
+    horizontal shift over 2 m (a Nuth-Kääb fit); --coregister nuth-kaab removes such a shift.
+
     \b
-    JSON keys: offset_m, offset_std_m, offset_nmad_m, n_samples, segments, geoid_m, tide_m,
-    acquisition_time, sea_level_peak_m, sea_level_ok, status, geoid_grid (coarse N for later
-    steps), provenance.
+    JSON keys: offset_m, offset_std_m, offset_nmad_m, n_samples, segments, registered,
+    registration_method (mosaic on rock, sea level or null), geoid_m, tide_m,
+    acquisition_time, sea_level_peak_m, sea_level_ok, sea_level_estimate_m (open-water mode,
+    m, null without open water), sea_level_estimate_n, sea_level_estimate_ok, status,
+    geoid_grid (coarse N for later steps), provenance; rock_source (segments or auto),
+    stable_terrain (the proposed rock's numbers), misregistration (wall offsets, fitted shift,
+    flag), coregistration, shift_x_m and shift_y_m (m applied to the strip, east and north).
 
     \b
     Example:
@@ -82,6 +172,8 @@ def register(strip, mosaic, rock, fjord, geoid, geoid_height, tide, tide_height,
           --rock rock_segments.geojson --fjord fjord.geojson --geoid EGM2008.tif \\
           --tide tide.csv -o reg.json
     """
+    from dataclasses import replace
+
     from ..pipeline.register import RegisterOptions
     from ..pipeline.run import run_register
     from ..sources import SourceOptions
@@ -92,10 +184,13 @@ def register(strip, mosaic, rock, fjord, geoid, geoid_height, tide, tide_height,
     opts = RegisterOptions(mosaic=mosaic, rock=rock, fjord=fjord, geoid=geoid,
                            geoid_height=geoid_height, granule_geoid=use_granule_geoid, tide=tide,
                            tide_height=tide_height, granule_tide=use_granule_tide, time=time_,
-                           stat=stat, min_samples=min_samples)
+                           stat=stat, min_samples=min_samples, tide_model=tide_model,
+                           tide_model_name=tide_model_name, sea_level=sea_level)
+    opts = replace(opts, coregister=coregister, rock_max_slope=rock_max_slope,
+                   wall_tolerance=wall_tolerance)
     rec = run_register(strip, opts, output, SourceOptions(src_crs=src_crs, band=band, beams=beams,
                                                           chunk_size=chunk_size),
-                       write_dem=write_dem, overwrite=overwrite)
+                       write_dem=write_dem, overwrite=overwrite, write_rock=write_rock)
     emit(rec if to_stdout else {k: v for k, v in rec.items() if k not in ("geoid_grid", "provenance")},
           as_json or to_stdout)
 
@@ -106,11 +201,14 @@ def register(strip, mosaic, rock, fjord, geoid, geoid_height, tide, tide_height,
 @click.option("--registration", type=click.Path(dir_okay=False),
               help="REG.json from `register`: applies offset, geoid and tide. Without it SOURCE "
                    "must already hold heights above sea level (e.g. from --write-dem).")
-@click.option("--terminus", required=True, type=click.Path(dir_okay=False),
-              help="Terminus line(s) (vector file, any CRS); with many lines (e.g. MEaSUREs) the "
-                   "one crossing the fjord dated nearest the acquisition is used.")
+@click.option("--terminus", required=True, metavar="LINES|auto", type=click.Path(dir_okay=False),
+              help=TERMINUS_HELP)
 @click.option("--terminus-where", metavar="FIELD=VALUE",
               help="Pick the terminus line by attribute instead of by date.")
+@terminus_detect_options
+@click.option("--write-terminus", type=click.Path(dir_okay=False), metavar="LINE.geojson",
+              help="Also write the terminus line used (detected or chosen) as GeoJSON in "
+                   "lon/lat (RFC 7946); it serves as --terminus again.")
 @click.option("--fjord", required=True, type=click.Path(dir_okay=False), help="Fjord polygon.")
 @click.option("--seaward", required=True, callback=point_callback, metavar="X,Y",
               help="A point in the melange (EPSG:3413 m) telling which side is seaward.")
@@ -137,17 +235,21 @@ def register(strip, mosaic, rock, fjord, geoid, geoid_height, tide, tide_height,
 @click.option("--plot", type=click.Path(dir_okay=False),
               help="Draw the density map with the mode profile (PNG/PDF/SVG).")
 @point_source_options
+@flowline_options(date=True)
 @output_opt("netCDF")
 @overwrite_opt
 @json_opt
-def profile(source, registration, terminus, terminus_where, fjord, seaward, time_, dx, dz,
+def profile(source, registration, terminus, terminus_where, detect_terminus, terminus_tolerance,
+            write_terminus, fjord, seaward, time_, dx, dz,
             iceberg_max, z0_within, z0_stat, min_count, mode, subsample, plot, src_crs, band, beams,
-            use_granule_geoid, use_granule_tide, chunk_size, output, overwrite, as_json):
+            use_granule_geoid, use_granule_tide, chunk_size, flowline, flowline_sign,
+            flowline_origin, date, output, overwrite, as_json):
     """Melange elevation profile against distance from the terminus, and Z0.
 
     SOURCE is a DEM strip or gridded DEM (GeoTIFF; --band for a min/max/mean TLS grid) or a point
     cloud (LAS/LAZ, CSV/XYZ, ATL06 HDF5: along-track distance to the terminus crossing), read in
-    chunks so memory stays flat.
+    chunks so memory stays flat, or a profile table (a distance column, then one column per date
+    YYYYMMDD: --date picks the column, --flowline places it; DEM rule for Z0).
 
     Every valid pixel of SOURCE inside the fjord on the seaward side of the terminus gets its
     distance to the terminus line (EPSG:3413 m); pixels above --iceberg-max are dropped; a 2-D
@@ -155,14 +257,26 @@ def profile(source, registration, terminus, terminus_where, fjord, seaward, time
     profile Z(x). Z0 (m) follows --z0-stat; its spread is the standard deviation of Z0 over
     bin widths {dx/2, dx, 2dx} × {dz/2, dz, 2dz}.
 
+    --terminus auto finds the line from SOURCE's ice cliff (a first, decimated pass over the
+    fjord: every k-th pixel at ~8 m, or a regular subset of a cloud): cells of 25-50 m above
+    --iceberg-max connected to the glacier, their edge facing the melange, across the fjord.
+    --detect-terminus compares it with the chosen dated line (mean and max distance, flagged
+    beyond --terminus-tolerance).
+
     \b
     netCDF: density(distance, elevation), mode_profile(distance), count(distance); attributes
-    z0_m, z0_spread_m, n_points, provenance. --json prints z0_m, z0_spread_m, n_points.
+    z0_m, z0_spread_m, n_points, terminus_*, provenance. --json prints z0_m, z0_spread_m,
+    n_points, n_window (points in the Z0 window), terminus (how the line was found: detected,
+    nearest date, attribute, only line) and, when detected or compared, terminus_confidence,
+    terminus_distance_mean_m, terminus_distance_max_m, terminus_offset_m (+: detected line
+    seaward), terminus_flag, terminus_flag_reason.
 
     \b
     Example:
       melange profile STRIP.tif --registration reg.json --terminus termini.shp \\
           --fjord fjord.geojson --seaward 312000,-2579000 -o profile.nc --plot profile.png
+      melange profile STRIP.tif --registration reg.json --terminus auto \\
+          --fjord fjord.geojson --seaward 312000,-2579000 --json --write-terminus front.geojson
     """
     from ..pipeline.profile import ProfileOptions
     from ..pipeline.run import run_profile
@@ -173,11 +287,24 @@ def profile(source, registration, terminus, terminus_where, fjord, seaward, time
     opts = ProfileOptions(terminus_where=terminus_where, time=time_, dx=dx, dz=dz,
                           iceberg_max=iceberg_max, z0_within=z0_within, z0_stat=z0_stat,
                           min_count=min_count, mode=mode, granule_geoid=use_granule_geoid,
-                          granule_tide=use_granule_tide)
+                          granule_tide=use_granule_tide, detect_terminus=detect_terminus,
+                          terminus_tolerance=terminus_tolerance)
     rec = run_profile(source, terminus, fjord, seaward, output, opts, registration,
                       SourceOptions(src_crs=src_crs, band=band, beams=beams, chunk_size=chunk_size,
-                                    subsample=subsample), plot=plot, overwrite=overwrite)
-    emit(rec, as_json, ("z0_m", "z0_spread_m", "n_points"))
+                                    subsample=subsample, flowline=flowline, date=date,
+                                    flowline_sign=flowline_sign, flowline_origin=flowline_origin),
+                      plot=plot, overwrite=overwrite, write_terminus=write_terminus)
+    emit(rec, as_json, profile_keys(rec))
+
+
+def profile_keys(rec: dict) -> tuple[str, ...]:
+    """The keys ``profile --json`` prints: Z0, counts, how the terminus was found and, when it
+    was detected or compared, how well."""
+    keys = ("z0_m", "z0_spread_m", "n_points", "n_window", "terminus")
+    if rec.get("terminus_detect") is None:
+        return keys
+    return keys + ("terminus_confidence", "terminus_distance_mean_m", "terminus_distance_max_m",
+                   "terminus_offset_m", "terminus_flag", "terminus_flag_reason")
 
 
 # --------------------------------------------------------------------------- thickness & force
@@ -276,13 +403,31 @@ def force(thick_json, h0, z0, phi0, phi0_range, method, seed, z0_error, rho_i, r
 @click.option("--band", metavar="N|NAME", help="Band of a multi-band raster source.")
 @click.option("--subsample", type=click.IntRange(1), default=1, show_default=True,
               help="Use every n-th pixel in each direction (quick looks).")
+@flowline_options(date=True)
+@click.option("--terminus", metavar="LINES|auto", type=click.Path(dir_okay=False),
+              help="Terminus line(s) instead of the config's `terminus`; 'auto': found from "
+                   "SOURCE's ice cliff (see `profile`).")
+@click.option("--detect-terminus", type=click.Choice(["check", "use"]),
+              help="Instead of the config's [profile] detect_terminus: also find the terminus "
+                   "from the ice cliff and compare (check: keep the chosen line; use: profile "
+                   "from the detected one).")
+@click.option("--write-terminus", type=click.Path(dir_okay=False), metavar="LINE.geojson",
+              help="Also write the terminus line used as GeoJSON in lon/lat (RFC 7946).")
+@click.option("--rock", metavar="LINES|auto", type=click.Path(dir_okay=False),
+              help="Rock segments instead of the config's `rock`; 'auto': proposed from SOURCE "
+                   "and the mosaic (see `register`).")
+@click.option("--coregister", type=click.Choice(["nuth-kaab"]),
+              help="Instead of the config's [register] coregister: " + COREGISTER_HELP)
 @overwrite_opt
 @json_opt
-def run_cmd(source, terminus_cfg, out_dir, plot, src_crs, band, subsample, overwrite, as_json):
+def run_cmd(source, terminus_cfg, out_dir, plot, src_crs, band, subsample, flowline,
+            flowline_sign, flowline_origin, date, terminus, detect_terminus, write_terminus,
+            overwrite, as_json, rock=None, coregister=None):
     """Register, profile, thickness and force of SOURCE in one pass over its pixels or points.
 
     SOURCE is any source `register` and `profile` take (a DEM strip, a gridded scan, LAS/LAZ,
-    text points, ATL06). The terminus config gives the fjord, seaward point, rock segments,
+    text points, ATL06, a profile table with --date; its --flowline defaults to the config's
+    `flowline`). The terminus config gives the fjord, seaward point, rock segments,
     mosaic, terminus lines, geoid, tide and the step settings, as for `catalog`. Writes
     registration.json, profile.nc (+ profile.png), thickness.json and force.json into -o DIR,
     all or none, with the numbers the four step commands give; each block of SOURCE is read
@@ -290,24 +435,41 @@ def run_cmd(source, terminus_cfg, out_dir, plot, src_crs, band, subsample, overw
     points near the rock).
 
     \b
-    --json prints z0_m, h0_m, fw_n_per_m (N/m), offset_m and status.
+    --json prints z0_m, h0_m, fw_n_per_m (N/m), offset_m and status; with a detected terminus
+    also terminus (how the line was found), terminus_confidence and terminus_flag (detected and
+    chosen lines disagree, or a weak detection).
 
     \b
     Example:
       melange run SETSM_..._2m_lsf_seg1_dem.tif --terminus-config config/termini/helheim.toml \\
           -o records/2019-06-15
     """
+    from dataclasses import replace
+
     from ..io.configs import read_terminus_config
     from ..pipeline.run import options_from_config, run_source
     from ..sources import SourceOptions
 
     cfg = read_terminus_config(terminus_cfg)
-    recs = run_source(source, options_from_config(cfg), out_dir,
-                      SourceOptions(src_crs=src_crs, band=band, subsample=subsample), plot=plot,
-                      overwrite=overwrite)
-    reg, force = recs["registration"], recs["force"]
+    run = options_from_config(cfg)
+    if terminus is not None:
+        if terminus != "auto" and not Path(terminus).exists():
+            raise click.BadParameter(f"{terminus}: not found (a lines file or 'auto')",
+                                     param_hint="--terminus")
+        run = replace(run, terminus=terminus if terminus == "auto" else str(Path(terminus).resolve()))
+    if detect_terminus is not None:
+        run = replace(run, profile=replace(run.profile, detect_terminus=detect_terminus))
+    run = _rock_overrides(run, rock, coregister)
+    recs = run_source(source, run, out_dir,
+                      SourceOptions(src_crs=src_crs, band=band, subsample=subsample,
+                                    flowline=flowline or cfg.flowline, date=date,
+                                    flowline_sign=flowline_sign, flowline_origin=flowline_origin),
+                      plot=plot, overwrite=overwrite, write_terminus=write_terminus)
+    reg, force, prof = recs["registration"], recs["force"], recs["profile"]
     summary = {"z0_m": force["z0_m"], "h0_m": force["h0_m"], "fw_n_per_m": force["fw_n_per_m"],
                "offset_m": reg["offset_m"], "status": reg["status"]}
+    if prof.get("terminus_detect"):
+        summary.update({k: prof[k] for k in ("terminus", "terminus_confidence", "terminus_flag")})
     if as_json:
         emit(summary, True)
     else:

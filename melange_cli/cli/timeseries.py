@@ -6,29 +6,42 @@ import sys
 
 import click
 
-from .options import bound_help, bounded, mode_opt, point_callback, point_source_options
+from .options import (
+    TERMINUS_HELP,
+    bound_help,
+    bounded,
+    mode_opt,
+    point_callback,
+    point_source_options,
+    terminus_detect_options,
+)
+from .steps import GEOID_HELP, SEA_LEVEL_HELP, tide_model_options
+from .termini import flowline_options
 
 
 @click.command()
-@click.argument("scans_dir", type=click.Path(file_okay=False, exists=True))
-@click.option("--terminus", required=True, type=click.Path(dir_okay=False),
-              help="Terminus line(s) (vector file, any CRS); with many dated lines the one nearest "
-                   "each scan's time is used.")
+@click.argument("scans_dir", type=click.Path(exists=True))
+@click.option("--terminus", required=True, metavar="LINES|auto", type=click.Path(dir_okay=False),
+              help=TERMINUS_HELP + " Each scan gets its own line.")
 @click.option("--terminus-where", metavar="FIELD=VALUE", help="Pick the terminus line by attribute.")
+@terminus_detect_options
 @click.option("--fjord", required=True, type=click.Path(dir_okay=False), help="Fjord polygon.")
 @click.option("--seaward", required=True, callback=point_callback, metavar="X,Y",
               help="A point in the melange (EPSG:3413 m) telling which side is seaward.")
 @click.option("--pattern", metavar="GLOB",
               help="Scan files to take [default: *.las *.laz *.csv *.xyz *.h5 *.hdf5].")
-@click.option("--geoid", type=click.Path(dir_okay=False),
-              help="Geoid grid N (m; GeoTIFF or netCDF, any CRS). Without --geoid/--geoid-height "
-                   "(or --granule-geoid) the scans must already hold heights above sea level.")
+@click.option("--geoid", type=click.Path(dir_okay=False), metavar="GRID|EGM2008|EGM96",
+              help=GEOID_HELP + " Without --geoid/--geoid-height (or --granule-geoid) the scans "
+                   "must already hold heights above sea level.")
 @click.option("--geoid-height", type=float, metavar="M", callback=bounded("geoid"),
               help=f"Constant geoid height N (m; {bound_help('geoid')}).")
 @click.option("--tide", type=click.Path(dir_okay=False),
-              help="Tide CSV (time UTC ISO 8601, tide_m m), interpolated at each scan's time.")
+              help="Tide CSV (time UTC ISO 8601, tide_m m) or TMD prediction (.out), "
+                   "interpolated at each scan's time.")
 @click.option("--tide-height", type=float, metavar="M", callback=bounded("tide"),
               help=f"Constant tide (m; {bound_help('tide')}).")
+@tide_model_options
+@click.option("--sea-level-offset", "sea_level", is_flag=True, help=SEA_LEVEL_HELP)
 @click.option("--mosaic", type=click.Path(dir_okay=False),
               help="Reference mosaic (ellipsoidal m): register every scan on the rock segments.")
 @click.option("--rock", type=click.Path(dir_okay=False), help="Rock line segments (with --mosaic).")
@@ -41,16 +54,33 @@ from .options import bound_help, bounded, mode_opt, point_callback, point_source
               help=f"Elevation bin width (m; {bound_help('dz')}).")
 @click.option("--iceberg-max", type=float, default=30.0, show_default=True, callback=bounded("iceberg_max"),
               help=f"Elevations above this (m) are icebergs and dropped ({bound_help('iceberg_max')}).")
-@click.option("--z0-within", type=float, default=1000.0, show_default=True, callback=bounded("z0_within"),
-              help=f"Z0 window: distance from the terminus (m; {bound_help('z0_within')}).")
-@click.option("--z0-stat", type=click.Choice(["mean", "max"]), default="mean", show_default=True,
+@click.option("--z0-within", type=float, default=None, callback=bounded("z0_within"),
+              help="Z0 window: distance from the terminus (m) [default: 1000 for point clouds, "
+                   f"200 for gridded DEMs and profile tables; {bound_help('z0_within')}].")
+@click.option("--z0-stat", type=click.Choice(["mean", "max"]), default=None,
               help="mean: mean of all points within --z0-within (TLS, paper §1.1); max: max of "
-                   "the mode profile within it (DEM strips).")
+                   "the mode profile within it (DEM strips, §3.3) [default: mean for point "
+                   "clouds, max for gridded DEMs and profile tables].")
 @click.option("--min-count", type=click.IntRange(1), default=5, show_default=True,
               help="Fewest points a distance bin needs to have a mode.")
 @mode_opt
 @click.option("--subsample", type=click.IntRange(1), default=1, show_default=True,
               help="Use every n-th point (quick looks).")
+@flowline_options(date=False)
+@click.option("--positions", type=click.Path(dir_okay=False),
+              help="Terminus positions (CSV time, position_m; m, positive = advance) for the "
+                   "terminus_state column. Without it, --flowline measures the dated --terminus "
+                   "lines along the flowline (advance: toward --seaward).")
+@click.option("--state-rule", type=click.Choice(["monotonic", "net"]), default="monotonic",
+              show_default=True,
+              help="Terminus state: monotonic (every step in the window one way, the paper's) "
+                   "or net (the sign of last minus first position).")
+@click.option("--state-window", type=float, default=60.0, show_default=True,
+              callback=bounded("window_days"),
+              help=f"Full window (days) centred on each scan ({bound_help('window_days')}).")
+@click.option("--state-tolerance", type=float, default=0.0, show_default=True,
+              callback=bounded("tolerance_m"),
+              help=f"Steps at or below this (m) count as no motion ({bound_help('tolerance_m')}).")
 @click.option("--calving", type=click.Path(dir_okay=False),
               help="CSV of calving periods (start, end UTC ISO 8601 [, type]) shaded in --plot.")
 @click.option("--plot", type=click.Path(dir_okay=False),
@@ -65,11 +95,14 @@ from .options import bound_help, bounded, mode_opt, point_callback, point_source
 @click.option("--progress/--no-progress", default=True, show_default=True,
               help="Progress bar on stderr.")
 @click.option("--json", "as_json", is_flag=True, help="Print the rows as JSON on stdout too.")
-def timeseries(scans_dir, terminus, terminus_where, fjord, seaward, pattern, geoid, geoid_height,
+def timeseries(scans_dir, terminus, terminus_where, detect_terminus, terminus_tolerance, fjord,
+               seaward, pattern, geoid, geoid_height,
                tide, tide_height, mosaic, rock, rock_buffer, src_crs, band, beams,
                use_granule_geoid, use_granule_tide, chunk_size, dx, dz, iceberg_max, z0_within,
-               z0_stat, min_count, mode, subsample, calving, plot, output, overwrite, jobs,
-               scheduler, progress, as_json):
+               z0_stat, min_count, mode, subsample, flowline, flowline_sign, flowline_origin,
+               positions, state_rule, state_window, state_tolerance, calving, plot, output,
+               overwrite, jobs, scheduler, progress, as_json, tide_model=None,
+               tide_model_name=None, sea_level=False):
     """Melange freeboard at the terminus Z0 (m) for every scan in SCANS_DIR, in time order.
 
     Each scan (LAS/LAZ, CSV/XYZ or ATL06; read in chunks, points outside the fjord's box
@@ -78,18 +111,31 @@ def timeseries(scans_dir, terminus, terminus_where, fjord, seaward, pattern, geo
     track for ATL06), icebergs above --iceberg-max dropped, Z0 = mean of the points within
     --z0-within (1 km, paper §1.1) with its standard error as spread.
 
+    SCANS_DIR may also be a profile table (a distance column, then one column per date
+    YYYYMMDD, e.g. ArcticDEM samples along a centreline), or hold some: each date column is
+    one scan, placed on --flowline (see --flowline-sign, --flowline-origin), dated by its
+    column (date only) and given the DEM rule for Z0 (max of Z(x) within 200 m, §3.3).
+
     \b
     CSV columns: file, kind, acquisition_time (UTC), time_source, z0_m, z0_spread_m (m),
     n_points, n_within, n_read, offset_m, registered, geoid_m, tide_m (m), sea_level_ok,
-    status (ok / flagged: sea-level check failed / failed), reason. A scan that fails gets a
-    row with the reason and the series goes on; the CSV and figure are written at the end,
-    atomically.
+    date_column (of a profile table), terminus_rule (which terminus line), terminus (how it
+    was found: detected, nearest date, attribute, only line), n_window (points in the Z0
+    window), terminus_confidence, terminus_distance_mean_m and terminus_offset_m (m, detected
+    against chosen line, + = detected seaward; with --detect-terminus), terminus_flag,
+    terminus_state (advance / retreat / alternating / stationary / unknown, with --positions or --flowline
+    and dated lines) and state_detail, status (ok / flagged: sea-level check failed /
+    failed), reason. A scan that fails gets a row with the reason and the series goes on;
+    the CSV and figure are written at the end, atomically.
 
     \b
-    Example:
+    Examples:
       melange timeseries scans/ --terminus terminus.geojson --fjord fjord.geojson \\
           --seaward 312700,-2576500 --geoid geoid.tif --tide tide.csv \\
           -o z0_timeseries.csv --plot z0.png --calving calving.csv
+      melange timeseries jakobshavn_isbrae_ArcticDEM_2M.csv --flowline centreline.shp \\
+          --flowline-origin 58000 --terminus termini.geojson --fjord fjord.geojson \\
+          --seaward -188000,-2272300 --state-rule net -o z0.csv
     """
     from ..pipeline.profile import ProfileOptions
     from ..pipeline.register import RegisterOptions
@@ -110,19 +156,27 @@ def timeseries(scans_dir, terminus, terminus_where, fjord, seaward, pattern, geo
 
     if as_json and output == "-":
         raise click.UsageError("-o - and --json both write to stdout; give one")
-    reg_opts = RegisterOptions(mosaic=mosaic, rock=rock, fjord=fjord, geoid=geoid,
+    from ..pipeline.corrections import resolve_geoid
+
+    reg_opts = RegisterOptions(mosaic=mosaic, rock=rock, fjord=fjord, geoid=resolve_geoid(geoid),
                                geoid_height=geoid_height, granule_geoid=use_granule_geoid, tide=tide,
                                tide_height=tide_height, granule_tide=use_granule_tide,
-                               rock_buffer=rock_buffer)
+                               rock_buffer=rock_buffer, tide_model=tide_model,
+                               tide_model_name=tide_model_name, sea_level=sea_level)
     prof_opts = ProfileOptions(terminus_where=terminus_where, dx=dx, dz=dz, iceberg_max=iceberg_max,
-                               z0_within=z0_within, z0_stat=z0_stat, min_count=min_count, mode=mode)
+                               z0_within=z0_within, z0_stat=z0_stat, min_count=min_count, mode=mode,
+                               detect_terminus=detect_terminus,
+                               terminus_tolerance=terminus_tolerance)
     source_opts = SourceOptions(src_crs=src_crs, band=band, beams=beams, chunk_size=chunk_size,
-                                subsample=subsample)
+                                subsample=subsample, flowline=flowline,
+                                flowline_sign=flowline_sign, flowline_origin=flowline_origin)
+    classify_opts = {"rule": state_rule, "window_days": state_window,
+                     "tolerance_m": state_tolerance}
     try:
         rows = run_timeseries(scans_dir, terminus, fjord, seaward, output, reg_opts, prof_opts,
                               source_opts, plot=plot, calving=calving, pattern=pattern,
                               overwrite=overwrite, jobs=jobs, scheduler=scheduler,
-                              progress=report)
+                              progress=report, positions=positions, classify_opts=classify_opts)
     finally:
         if bar is not None:
             bar.__exit__(None, None, None)

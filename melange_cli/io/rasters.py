@@ -21,6 +21,98 @@ from .records import NETCDF_LOCK, atomic_path
 
 GEOID_VARIABLES = ("geoid", "geoid_h", "N", "undulation", "geoid_height")
 CHECKSUM_SPAN = 1 << 20  # bytes hashed at each end of a file for its checksum
+HTTP_TIMEOUT_S = 60
+
+# Remote rasters: URLs as given, and the GDAL virtual file systems they are read through.
+URL_PREFIXES = ("http://", "https://", "s3://", "gs://", "/vsicurl/", "/vsis3/", "/vsigs/",
+                "/vsiaz/", "/vsiadls/")
+_TO_GDAL = (("http://", "/vsicurl/http://"), ("https://", "/vsicurl/https://"),
+            ("s3://", "/vsis3/"), ("gs://", "/vsigs/"))
+# GDAL options for opening a remote raster; a variable set in the environment wins.
+URL_GDAL_OPTIONS = {
+    "GDAL_DISABLE_READDIR_ON_OPEN": "EMPTY_DIR",  # no listing of the remote folder, no sidecar probes
+    "GDAL_HTTP_MERGE_CONSECUTIVE_RANGES": "YES",  # adjacent tiles in one request
+    "GDAL_HTTP_MAX_RETRY": "3",  # retry 429/5xx answers
+    "GDAL_HTTP_RETRY_DELAY": "1",
+    "GDAL_HTTP_CONNECTTIMEOUT": "30",
+    "GDAL_HTTP_TIMEOUT": str(HTTP_TIMEOUT_S),
+}
+AWS_CONFIGURED = ("AWS_ACCESS_KEY_ID", "AWS_PROFILE", "AWS_NO_SIGN_REQUEST", "AWS_SHARED_CREDENTIALS_FILE",
+                  "AWS_CONFIG_FILE", "AWS_WEB_IDENTITY_TOKEN_FILE")
+
+
+def is_url(path: str | Path | None) -> bool:
+    """Whether ``path`` names a remote file: ``http(s)://``, ``s3://``, ``gs://`` or a GDAL
+    ``/vsicurl/``, ``/vsis3/``, ``/vsigs/``, ``/vsiaz/``, ``/vsiadls/`` path."""
+    return path is not None and str(path).startswith(URL_PREFIXES)
+
+
+def gdal_path(url: str) -> str:
+    """The GDAL path of a URL (``https://h/a.tif`` → ``/vsicurl/https://h/a.tif``, ``s3://b/k``
+    → ``/vsis3/b/k``); GDAL paths and local paths are returned unchanged."""
+    for prefix, vsi in _TO_GDAL:
+        if url.startswith(prefix):
+            return vsi + url[len(prefix):]
+    return url
+
+
+def _http_url(url: str) -> str | None:
+    """The plain http(s) URL behind ``url``, or None for the object stores (/vsis3/ …)."""
+    u = url[len("/vsicurl/"):] if url.startswith("/vsicurl/") else url
+    return u if u.startswith(("http://", "https://")) else None
+
+
+def url_env(path: str | Path):
+    """A ``rasterio.Env`` with :data:`URL_GDAL_OPTIONS` for opening a remote ``path`` (a null
+    context for a local one). For ``s3://`` without AWS credentials in the environment or in
+    ``~/.aws``, requests go unsigned (public buckets such as PGC's; ``AWS_NO_SIGN_REQUEST=NO``
+    keeps them signed, e.g. with an EC2 instance role)."""
+    from contextlib import nullcontext
+
+    if not is_url(path):
+        return nullcontext()
+    import rasterio
+
+    opts = {k: v for k, v in URL_GDAL_OPTIONS.items() if k not in os.environ}
+    if gdal_path(str(path)).startswith("/vsis3/") and not (
+            any(os.environ.get(k) for k in AWS_CONFIGURED)
+            or any(Path(f).expanduser().exists() for f in ("~/.aws/credentials", "~/.aws/config"))):
+        opts["AWS_NO_SIGN_REQUEST"] = "YES"
+    return rasterio.Env(**opts)
+
+
+def url_exists(url: str) -> bool:
+    """Whether the remote raster ``url`` is there (one request): False when the server answers
+    404 or 403 (what S3 answers for a missing key to a client that may not list the bucket),
+    a MelangeError when it cannot be asked."""
+    import re
+
+    import rasterio.shutil
+
+    try:
+        with url_env(url):
+            return bool(rasterio.shutil.exists(gdal_path(url)))
+    except Exception as exc:  # rasterio raises its private CPLE_* errors here
+        if re.search(r"\b40[34]\b", str(exc)):
+            return False
+        raise MelangeError(f"cannot reach ({_first_line(exc)})", url) from None
+
+
+def _http_range(url: str, start: int, length: int) -> tuple[bytes, int]:
+    """Bytes ``start`` .. ``start + length`` of ``url`` by an HTTP Range request, and the size."""
+    import urllib.request
+
+    req = urllib.request.Request(url, headers={"Range": f"bytes={start}-{start + length - 1}"})
+    with urllib.request.urlopen(req, timeout=HTTP_TIMEOUT_S) as resp:
+        if resp.status == 206:
+            total = resp.headers.get("Content-Range", "").rpartition("/")[2]
+            if not total.isdigit():
+                raise ValueError("the server gives no size in Content-Range")
+            return resp.read(length), int(total)
+        size = int(resp.headers.get("Content-Length") or -1)
+        if start == 0 and 0 <= size <= length:  # the whole (small) file
+            return resp.read(), size
+    raise ValueError("the server ignores HTTP Range requests")
 
 
 def check_input_file(path: str | Path, what: str = "input") -> Path:
@@ -45,14 +137,18 @@ def check_input_file(path: str | Path, what: str = "input") -> Path:
     return p
 
 
-def file_checksum(path: str | Path) -> str:
+def file_checksum(path: str | Path) -> str | None:
     """A cheap identity of a file: blake2b of its size and its first and last MiB.
 
     Returned as ``blake2b:<size>:<hex>``; enough to tell one strip from another without
-    reading GBs.
+    reading GBs. A remote http(s) file gets the same checksum as its local copy, from two HTTP
+    Range requests (2 MiB, never the whole file); an object-store path (/vsis3/, /vsigs/ …) or
+    a server that refuses the requests gives None (logged).
     """
     import hashlib
 
+    if is_url(path):
+        return _url_checksum(str(path))
     p = Path(path)
     size = p.stat().st_size
     h = hashlib.blake2b(digest_size=16)
@@ -63,6 +159,31 @@ def file_checksum(path: str | Path) -> str:
             f.seek(max(size - CHECKSUM_SPAN, CHECKSUM_SPAN))
             h.update(f.read(CHECKSUM_SPAN))
     return f"blake2b:{size}:{h.hexdigest()}"
+
+
+def _url_checksum(url: str) -> str | None:
+    """:func:`file_checksum` of a remote file by HTTP Range requests; None when not possible."""
+    import hashlib
+    import logging
+
+    http = _http_url(url)
+    why = "an object-store path (only http(s) URLs are checksummed)"
+    if http is not None:
+        try:
+            head, size = _http_range(http, 0, CHECKSUM_SPAN)
+            tail = b""
+            if size > CHECKSUM_SPAN:
+                tail, _ = _http_range(http, max(size - CHECKSUM_SPAN, CHECKSUM_SPAN), CHECKSUM_SPAN)
+        except (OSError, ValueError) as exc:  # urllib's errors are OSErrors
+            why = _first_line(exc)
+        else:
+            h = hashlib.blake2b(digest_size=16)
+            h.update(size.to_bytes(8, "little"))
+            h.update(head)
+            h.update(tail)
+            return f"blake2b:{size}:{h.hexdigest()}"
+    logging.getLogger("melange_cli").info("%s: no checksum recorded (%s)", url, why)
+    return None
 
 
 @dataclass(frozen=True)
@@ -205,16 +326,20 @@ def open_raster(path: str | Path, what: str = "raster") -> Iterator:
     """Open a raster for reading, checking that it exists and is georeferenced.
 
     netCDF files holding several variables open the geoid-like one (see GEOID_VARIABLES).
+    A URL (see :func:`is_url`) is opened through GDAL's /vsicurl/ (/vsis3/ …) with
+    :data:`URL_GDAL_OPTIONS`; its blocks are then read by HTTP range requests.
     """
     import rasterio
     from rasterio.errors import NotGeoreferencedWarning, RasterioIOError
 
     path = str(path)
-    check_input_file(path, what)
+    remote = is_url(path)
+    if not remote:
+        check_input_file(path, what)
     try:
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), url_env(path):
             warnings.simplefilter("ignore", NotGeoreferencedWarning)
-            src = rasterio.open(path)
+            src = rasterio.open(gdal_path(path))
             if src.subdatasets:
                 names = {s.rsplit(":", 1)[-1]: s for s in src.subdatasets}
                 pick = next((names[v] for v in GEOID_VARIABLES if v in names), None)
@@ -228,13 +353,16 @@ def open_raster(path: str | Path, what: str = "raster") -> Iterator:
                 src.close()
                 src = rasterio.open(pick)
     except (RasterioIOError, rasterio.errors.RasterioError) as exc:
+        if remote:  # the server's answer (404, no connection …) or a file GDAL cannot read
+            raise MelangeError(f"cannot read {what} from the URL ({_first_line(exc)})", path) from None
         raise MelangeError(f"cannot read {what}: not a readable GeoTIFF or netCDF raster "
                            f"({_first_line(exc)})", path) from None
-    if src.crs is None and src.driver == "netCDF" and _has_lonlat_axes(path):
+    if src.crs is None and src.driver == "netCDF" and not remote and _has_lonlat_axes(path):
         src = _WithCRS(src, "EPSG:4326")  # CF lat/lon axes without a grid mapping
     try:
         _check_georeferencing(src, path)
-        _check_complete(src, path, what)
+        if not remote:  # a remote file's size is not known up front; a short one fails on read
+            _check_complete(src, path, what)
         yield src
     finally:
         src.close()
@@ -292,8 +420,15 @@ class _Masked:
         return getattr(self._src, name)
 
 
-def bitmask_path(strip: str | Path) -> Path | None:
-    """The ``*_bitmask.tif`` beside a ``*_dem.tif`` strip, if present."""
+def bitmask_path(strip: str | Path) -> Path | str | None:
+    """The ``*_bitmask.tif`` beside a ``*_dem.tif`` strip, if present (for a URL strip, the
+    URL beside it, when GDAL can open it)."""
+    if is_url(strip):
+        strip = str(strip)
+        if not strip.endswith("_dem.tif"):
+            return None
+        cand = strip[: -len("_dem.tif")] + "_bitmask.tif"
+        return cand if url_exists(cand) else None
     p = Path(strip)
     if not p.name.endswith("_dem.tif"):
         return None
@@ -307,17 +442,19 @@ def open_strip(path: str | Path, what: str = "strip") -> Iterator:
 
     The yielded dataset has ``bitmask`` (the mask path or None).
     """
-    mask_path = bitmask_path(path)
     with open_raster(path, what) as src:
+        mask_path = bitmask_path(path)  # after the strip: a URL's host is known to answer
         if mask_path is None:
             src.bitmask = None
             yield src
             return
         import rasterio
 
-        check_input_file(mask_path, "bitmask")
+        if not is_url(mask_path):
+            check_input_file(mask_path, "bitmask")
         try:
-            mask = rasterio.open(mask_path)
+            with url_env(mask_path):
+                mask = rasterio.open(gdal_path(str(mask_path)))
         except rasterio.errors.RasterioError as exc:
             raise MelangeError(f"cannot read bitmask: not a readable GeoTIFF ({_first_line(exc)})",
                                mask_path) from None

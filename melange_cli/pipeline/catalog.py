@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import TerminusConfig
+from ..config import AUTO_TERMINUS, TerminusConfig
 from ..errors import MelangeError
 from . import batch
 from .batch import connected
@@ -64,18 +64,30 @@ def _strips_below(folder: Path) -> set[Path]:
     return {q.resolve() for q in folder.rglob(STRIP_GLOB) if q.is_file()}
 
 
-def find_strips(inputs: Iterable[str | Path]) -> list[Path]:
+def find_strips(inputs: Iterable[str | Path]) -> list[Path | str]:
     """The strips named by ``inputs``, resolved, sorted, de-duplicated.
 
     Each input is a folder (every ``*_dem.tif`` below it, recursive), a strip file (taken as
-    given), or a glob pattern such as ``strips/2019*/*_dem.tif`` (``**`` recurses): the
-    ``*_dem.tif`` files it matches and the strips below the folders it matches.
+    given), a glob pattern such as ``strips/2019*/*_dem.tif`` (``**`` recurses): the
+    ``*_dem.tif`` files it matches and the strips below the folders it matches, a URL of a
+    strip (kept as a string), or a strip list: a CSV or GeoPackage with a ``fileurl`` or
+    ``path`` column (as ``melange strips search`` writes), whose relative paths are relative
+    to the list's folder.
     """
-    found: set[Path] = set()
+    from ..io.rasters import is_url
+    from ..io.strip_index import STRIP_LIST_SUFFIXES, read_strip_list
+
+    found: set[Path | str] = set()
     for item in inputs:
         text = os.path.expanduser(str(item))
         p = Path(text)
-        if p.is_dir():
+        if is_url(item):
+            found.add(str(item))
+        elif p.suffix.lower() in STRIP_LIST_SUFFIXES and p.is_file():
+            for entry in read_strip_list(p):
+                q = Path(os.path.expanduser(entry))
+                found.add(entry if is_url(entry) else (q if q.is_absolute() else p.parent / q).resolve())
+        elif p.is_dir():
             found.update(_strips_below(p))
         elif p.is_file():
             found.add(p.resolve())
@@ -90,7 +102,7 @@ def find_strips(inputs: Iterable[str | Path]) -> list[Path]:
             found.update(hits)
         else:
             raise MelangeError("no such strip file or folder", p)
-    return sorted(found)
+    return sorted(found, key=str)
 
 
 def _strip_id(strip: str | Path) -> str:
@@ -121,14 +133,14 @@ class Positions:
     source: str
 
 
-def _empty_row(cfg: TerminusConfig, strip: Path) -> dict:
+def _empty_row(cfg: TerminusConfig, strip: Path | str) -> dict:
     from ..io.strips import parse_strip_name
     from ..versions import package_version
 
     name = parse_strip_name(strip)
     row = dict.fromkeys(COLUMNS)
     row.update(terminus_id=cfg.id, terminus_name=cfg.name, region=cfg.region,
-               strip_id=name.strip_id if name else strip.stem,
+               strip_id=name.strip_id if name else Path(strip).stem,
                sensor=name.sensor if name else None, strip=str(strip), version=package_version())
     return row
 
@@ -206,6 +218,7 @@ def process_strip(strip: str | Path, cfg: TerminusConfig, records_root: str | Pa
     pixel read).
     """
     from ..geo import boxes_overlap
+    from ..io.rasters import is_url
     from ..io.vectors import read_polygon
     from ..science.classify import classify
     from ..sources import open_source
@@ -213,7 +226,7 @@ def process_strip(strip: str | Path, cfg: TerminusConfig, records_root: str | Pa
     from .run import options_from_config, run_source
 
     t0 = time.perf_counter()
-    strip = Path(strip)
+    strip = strip if is_url(strip) else Path(strip)  # a Path would fold a URL's "//"
     row = _empty_row(cfg, strip)
     out = Path(records_root) / (key or row["strip_id"])
     row["records"] = str(out)
@@ -284,7 +297,8 @@ def check_shared_inputs(cfg: TerminusConfig) -> None:
 
     fjord = read_polygon(cfg.fjord)
     read_lines(cfg.rock, "rock segments")
-    read_lines(cfg.terminus, "terminus lines")
+    if cfg.terminus != AUTO_TERMINUS:
+        read_lines(cfg.terminus, "terminus lines")
     for m in cfg.mosaic:
         with open_raster(m, "mosaic"):
             pass
@@ -320,9 +334,11 @@ def config_identity(cfg: TerminusConfig) -> dict:
     """
     skip = {*_INPUT_KEYS, "mosaic", "strips", "source"}
     settings = json.loads(json.dumps(  # unset keys left out: a key added later changes nothing
-        {k: v for k, v in cfg.as_dict().items() if k not in skip and v not in (None, {}, [], "")},
+        {k: v for k, v in cfg.as_dict().items()
+         if (k not in skip or v == AUTO_TERMINUS) and v not in (None, {}, [], "")},
         sort_keys=True, default=str))
-    inputs = {k: _file_digest(getattr(cfg, k)) for k in _INPUT_KEYS if getattr(cfg, k, None)}
+    inputs = {k: _file_digest(getattr(cfg, k)) for k in _INPUT_KEYS
+              if getattr(cfg, k, None) and getattr(cfg, k) != AUTO_TERMINUS}
     inputs.update({f"mosaic[{i}]": _file_digest(m) for i, m in enumerate(cfg.mosaic)})
     digest = hashlib.sha256(json.dumps([settings, inputs], sort_keys=True).encode()).hexdigest()
     return {"terminus_id": cfg.id, "config": cfg.source or None, "config_sha256": digest,

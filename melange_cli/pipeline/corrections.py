@@ -14,21 +14,86 @@ GEOID_STEP_M = 250.0  # the geoid is smooth: evaluate it on a coarse grid, inter
 
 
 def require_files(**paths: str | None) -> None:
-    """Fail with the first input (by option name) that is given but missing."""
+    """Fail with the first input (by option name) that is given but missing; a URL is not
+    checked here (opening it says whether it is there)."""
     from pathlib import Path
 
+    from ..io.rasters import is_url
+
     for what, path in paths.items():
-        if path is not None and not Path(path).exists():
+        if path is not None and not is_url(path) and not Path(path).exists():
             raise MelangeError(f"{what.replace('_', ' ')} file not found", path)
+
+
+# geoid models by name -> the PROJ grid that holds them (PROJ-data, as projsync installs them)
+GEOID_GRIDS = {"EGM2008": "us_nga_egm08_25.tif", "EGM96": "us_nga_egm96_15.tif"}
+
+
+def geoid_name(geoid: str | None) -> str | None:
+    """The :data:`GEOID_GRIDS` name ``geoid`` spells (any case, ``EGM08`` for EGM2008), else None."""
+    if geoid is None:
+        return None
+    key = str(geoid).strip().upper()
+    key = {"EGM08": "EGM2008"}.get(key, key)
+    return key if key in GEOID_GRIDS else None
+
+
+def proj_grid_dirs() -> list[str]:
+    """Where PROJ's grids are looked for: ``$PROJ_DATA`` (or ``$PROJ_LIB``), pyproj's data
+    directory, then the user's PROJ folder (where ``projsync`` puts downloaded grids)."""
+    import os
+
+    import pyproj.datadir
+    from pyproj.exceptions import DataDirError
+
+    dirs = os.environ.get("PROJ_DATA", os.environ.get("PROJ_LIB", "")).split(os.pathsep)
+    try:
+        dirs += pyproj.datadir.get_data_dir().split(os.pathsep)
+    except DataDirError:
+        pass
+    dirs.append(str(pyproj.datadir.get_user_data_dir()))
+    return list(dict.fromkeys(d for d in dirs if d))
+
+
+def resolve_geoid(geoid: str | None) -> str | None:
+    """The grid file of ``geoid``: a name (``EGM2008``, ``EGM96``) becomes the path of its PROJ
+    grid where one is installed; anything else is returned as given (a grid file's path).
+
+    Raises MelangeError naming the grid file to install, or to give as a path, when a named
+    geoid has no grid in :func:`proj_grid_dirs` (pyproj's network is not used).
+    """
+    from pathlib import Path
+
+    name = geoid_name(geoid)
+    if name is None:
+        return geoid
+    grid = GEOID_GRIDS[name]
+    dirs = proj_grid_dirs()
+    for d in dirs:
+        if (Path(d) / grid).is_file():
+            return str(Path(d) / grid)
+    raise MelangeError(f"geoid {name}: PROJ grid {grid} is not installed (looked in "
+                       f"{', '.join(dirs)}); install it (projsync --file {grid}, into one of "
+                       f"those folders) or give the grid file: --geoid PATH/{grid}")
+
+
+def geoid_label(path: str) -> str:
+    """How a record names a geoid grid: ``EGM96 (PROJ grid PATH)`` for a known PROJ grid."""
+    from pathlib import Path
+
+    names = {g: n for n, g in GEOID_GRIDS.items()}
+    name = names.get(Path(str(path)).name)
+    return f"{name} (PROJ grid {path})" if name else str(path)
 
 
 def geoid_grid(bounds: tuple[float, float, float, float], geoid_path: str | None,
                geoid_height: float | None) -> tuple[Grid, str]:
     """The geoid N (m) on a coarse EPSG:3413 grid over ``bounds`` (nodes every GEOID_STEP_M).
 
-    The grid file (any CRS, GeoTIFF or netCDF) is sampled bilinearly at the nodes; the nodes are
-    later interpolated bilinearly to pixels. Raises MelangeError if the file misses any node or
-    holds heights no geoid has.
+    ``geoid_path`` is a grid file or a geoid name (:data:`GEOID_GRIDS`, found among PROJ's
+    grids by :func:`resolve_geoid`). The grid (any CRS, GeoTIFF or netCDF) is sampled
+    bilinearly at the nodes; the nodes are later interpolated bilinearly to pixels. Raises
+    MelangeError if the file misses any node or holds heights no geoid has.
     """
     from ..config import BOUNDS
     from ..geo import to_crs
@@ -37,6 +102,7 @@ def geoid_grid(bounds: tuple[float, float, float, float], geoid_path: str | None
 
     xs, ys = coarse_axes(bounds, GEOID_STEP_M)
     gx, gy = np.meshgrid(xs, ys)
+    geoid_path = resolve_geoid(geoid_path)
     if geoid_path is None:
         if geoid_height is None:
             raise MelangeError("give a geoid: --geoid GRID or --geoid-height M")
@@ -56,7 +122,7 @@ def geoid_grid(bounds: tuple[float, float, float, float], geoid_path: str | None
         if lo < BOUNDS["geoid"].low or hi > BOUNDS["geoid"].high:
             raise MelangeError(f"geoid heights {lo:g}..{hi:g} m over the fjord are outside "
                                f"{BOUNDS['geoid'].interval()} (not metres, or not a geoid?)", geoid_path)
-        source = str(geoid_path)
+        source = geoid_label(geoid_path)
     vals = np.round(vals, 4)  # as the registration record keeps it, so every run uses the same
     node = Grid(vals, xs[0] - GEOID_STEP_M / 2, ys[0] + GEOID_STEP_M / 2,
                 GEOID_STEP_M, GEOID_STEP_M, PIPELINE_CRS)
@@ -86,6 +152,61 @@ def tide_at_time(tide: str | None, tide_height: float | None, when: float) -> tu
         return tide_at(secs, vals, when), str(tide)
     except MelangeError as exc:
         raise MelangeError(f"{exc.message} ({iso(when)})", tide) from None
+
+
+TIDE_MODEL_CUTOFF_KM = 10.0  # fjords are narrow: a model's ocean cells may lie this far off
+
+
+def model_tide(directory: str, model: str, lon: float, lat: float, when: float) -> float:
+    """Ocean tide (m) from a tide model with pyTMD (the ``tides`` extra) at lon/lat (degrees)
+    and POSIX time ``when`` (UTC).
+
+    ``model`` is a name in pyTMD's database (e.g. ``AOTIM-5-2018``, ``TPXO9-atlas-v5``,
+    ``CATS2008``) whose files lie under ``directory`` as pyTMD arranges them, or a pyTMD
+    definition file (JSON) in ``directory`` or given by path. A point the model has on land is
+    extrapolated from ocean cells within TIDE_MODEL_CUTOFF_KM. Raises MelangeError naming what
+    is missing: pyTMD, the directory, the model's files, or a value at the point.
+    """
+    import warnings
+    from pathlib import Path
+
+    from ..extras import require
+
+    folder = Path(directory)
+    if not folder.is_dir():
+        raise MelangeError("tide model directory not found", directory)
+    require("pyTMD", "--tide-model")
+    import pyTMD.compute
+    definition = Path(model) if Path(model).is_absolute() else folder / model
+    by_file = model.lower().endswith(".json")
+    if by_file and not definition.is_file():
+        raise MelangeError("tide model definition file not found", definition)
+    try:
+        with warnings.catch_warnings():
+            # pyTMD keeps the model CRS as a PROJ dict; pyproj warns about that, not about us
+            warnings.filterwarnings("ignore", "You will likely lose important projection",
+                                    UserWarning)
+            tide = pyTMD.compute.tide_elevations(
+                np.array([lon]), np.array([lat]), np.array([float(when)]), directory=folder,
+                model=None if by_file else model, definition_file=definition if by_file else None,
+                crs=4326, epoch=(1970, 1, 1, 0, 0, 0), type="time series", standard="UTC",
+                extrapolate=True, cutoff=TIDE_MODEL_CUTOFF_KM)
+    except FileNotFoundError as exc:
+        missing = str(exc.filename or (exc.args[0] if exc.args else ""))
+        missing = missing[:-3] + "[.gz]" if missing.endswith(".gz") else missing
+        raise MelangeError(f"tide model {model}: file not found: {missing} (the model's "
+                           f"files must lie under the directory as pyTMD names them)",
+                           directory) from None
+    except ValueError as exc:
+        hint = (" (not in pyTMD's database; name a definition file NAME.json instead)"
+                if str(exc).startswith("Unlisted") else "")
+        raise MelangeError(f"tide model {model}: {exc}{hint}", directory) from None
+    value = float(np.ma.filled(np.asarray(tide, dtype=float).ravel()[0], np.nan))
+    if not np.isfinite(value):
+        raise MelangeError(f"tide model {model} has no value at {lat:.4f}N, {lon:.4f}E (land in "
+                           f"the model more than {TIDE_MODEL_CUTOFF_KM:g} km from its ocean, or "
+                           "outside its domain)", directory)
+    return value
 
 
 @dataclass
@@ -155,6 +276,11 @@ def check_registration_source(reg: dict, registration: str, source: str) -> None
             "cannot check that it belongs to %s", registration, source)
         return
     actual = file_checksum(source)
+    if actual is None:  # a remote source without a checksum (see file_checksum)
+        logging.getLogger("melange_cli").warning(
+            "%s: no checksum of %s to compare with the record's; cannot check that the record "
+            "belongs to it", registration, source)
+        return
     if actual != recorded:
         raise MelangeError(
             f"registration record is of strip {reg.get('strip', '?')} ({recorded}), not of "

@@ -15,7 +15,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from ..config import ICEBERG_MAX_M
+from ..config import AUTO_TERMINUS, ICEBERG_MAX_M, TERMINUS_TOLERANCE_M
 from ..errors import MelangeError
 from ..io import records
 from ..sources import Region, Source
@@ -32,7 +32,12 @@ POINT_RULE = ("mean", 1000.0)  # of point clouds and tracks, paper §1.1
 class ProfileOptions:
     """The profile step's settings: bins (m), iceberg cut-off (m), Z0 rule (None: the source's
     default, :data:`DEM_RULE` or :data:`POINT_RULE`), the mode estimate of each distance bin
-    (:data:`melange_cli.science.profile.MODE_RULES`), terminus choice, time (UTC ISO 8601)."""
+    (:data:`melange_cli.science.profile.MODE_RULES`), terminus choice, time (UTC ISO 8601).
+
+    ``detect_terminus`` (with terminus lines): also find the line from the ice cliff and
+    compare, ``check`` keeping the chosen line, ``use`` profiling from the detected one; a
+    terminus given as ``auto`` is always detected. The two are flagged when their mean
+    distance, where the data show the cliff, exceeds ``terminus_tolerance`` (m)."""
 
     terminus_where: str | None = None
     time: str | None = None
@@ -45,6 +50,8 @@ class ProfileOptions:
     mode: str = "kde"
     granule_geoid: bool = False
     granule_tide: bool = False
+    detect_terminus: str | None = None
+    terminus_tolerance: float = TERMINUS_TOLERANCE_M
 
     def as_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -92,35 +99,24 @@ class ProfilePass:
     def __init__(self, source: Source, terminus: str, fjord: str, seaward: tuple[float, float],
                  corrections: Corrections, opts: ProfileOptions, inputs: dict | None = None):
         from ..config import BOUNDS
-        from ..io.vectors import read_lines, read_polygon
-        from ..science.profile import (
-            Bins,
-            ProfileAccumulator,
-            max_distance,
-            seaward_region,
-            segments_of,
-            select_terminus,
-        )
+        from ..io.vectors import read_polygon
+        from ..science.profile import Bins, ProfileAccumulator, max_distance, segments_of
         from .corrections import require_files
 
-        require_files(terminus=terminus, fjord=fjord)
-        for key in ("dx", "dz", "iceberg_max"):
+        require_files(terminus=None if terminus == AUTO_TERMINUS else terminus, fjord=fjord)
+        for key in ("dx", "dz", "iceberg_max", "terminus_tolerance"):
             BOUNDS[key].check(f"--{key.replace('_', '-')}", getattr(opts, key))
         self.z0_stat, self.z0_within = opts.rule(source)
         BOUNDS["z0_within"].check("--z0-within", self.z0_within)
         if self.z0_stat not in ("max", "mean"):
             raise MelangeError(f"unknown Z0 rule {self.z0_stat!r} (max or mean)")
         self.source, self.opts, self.corr = source, opts, corrections
-        fjord_poly = read_polygon(fjord)
-        lines = read_lines(terminus, "terminus file")
-        try:
-            self.chosen, self.rule = select_terminus(lines, fjord_poly, as_datetime(corrections.when),
-                                                     opts.terminus_where)
-            region, inside_line = seaward_region(fjord_poly, self.chosen.geometry, seaward)
-        except MelangeError as exc:
-            raise MelangeError(exc.message, exc.path or terminus) from None
+        self.fjord = fjord_poly = read_polygon(fjord)
+        self.terminus = choose_terminus(source, terminus, fjord_poly, seaward, corrections, opts)
+        region, inside_line = self.terminus.region, self.terminus.inside
+        self.rule = self.terminus.rule
         log.info("profile: terminus line by %s %s; seaward region %.2f km2", self.rule,
-                 self.chosen.properties, region.area / 1e6)
+                 self.terminus.properties, region.area / 1e6)
         self.region, self.segs = Region(region), segments_of(inside_line)
         self.box = region.bounds
         why = source.outside_message(self.box, "the seaward part of the fjord")
@@ -169,6 +165,30 @@ class ProfilePass:
         self.n_region += b.size
         self.acc.add(d, z)
 
+    def _empty_region_message(self, read: dict) -> str:
+        """Why no point reached the seaward region: an empty file, a source that misses the
+        fjord, or data in the fjord all on the glacier side of the line (counted by a pass over
+        the fjord, made only here, on the way to the error)."""
+        from ..sources import Region
+
+        src = self.source
+        unit = "valid pixels" if src.dem_like else "points"
+        n_read = read.get("n_read")
+        if n_read == 0:
+            return f"the {src.noun} holds no {unit} (0 read)"
+        in_fjord = self.terminus.n_fjord
+        if in_fjord is None:
+            in_fjord = sum(b.size for b in src.batches(self.fjord.bounds, Region(self.fjord)))
+        if in_fjord == 0:
+            got = "" if n_read is None else f" ({n_read} read, {read.get('n_in_bbox')} in the " \
+                                            "seaward region's box)"
+            return f"no {unit} inside the fjord polygon{got}: the {src.noun} misses the fjord"
+        of = "" if n_read is None else f" of the {n_read} read"
+        return (f"no {unit} on the seaward side of the terminus: {in_fjord}{of} lie in the fjord, "
+                f"all on the glacier side of the terminus line ({self.terminus.how}); the "
+                "terminus line may be misplaced or the seaward point on the wrong side"
+                + ("" if self.terminus.detection else " (try --terminus auto)"))
+
     def finish(self):
         """(record dict, Profile) once every batch is in; MelangeError naming the source."""
         src, opts, corr = self.source, self.opts, self.corr
@@ -178,17 +198,12 @@ class ProfilePass:
             raise MelangeError("no beam of the track crosses the terminus line inside the fjord "
                                f"(beams read: {names})", src.path)
         if self.n_region == 0:
-            if src.dem_like:
-                raise MelangeError("no valid pixels on the seaward side of the terminus", src.path)
-            raise MelangeError(
-                f"no point on the seaward side of the terminus inside the fjord "
-                f"({read['n_read']} read, {read['n_in_bbox']} in the region's box): "
-                "the cloud misses the fjord", src.path)
+            raise MelangeError(self._empty_region_message(read), src.path)
         try:
             prof = self.acc.finish(self.z0_stat, opts.min_count, mode=opts.mode)
         except MelangeError as exc:
             msg = exc.message
-            if corr.geo is None and not corr.granule_geoid and "lie above" in msg:
+            if corr.geo is None and not corr.granule_geoid and "on the chosen side lie above" in msg:
                 msg += ("; or are the heights ellipsoidal? give --registration (geoid, tide)"
                         + (" or --granule-geoid" if src.kind == "atl06" else ""))
             raise MelangeError(msg, exc.path or src.path) from None
@@ -208,8 +223,11 @@ class ProfilePass:
             "dz_m": opts.dz,
             "iceberg_max_m": opts.iceberg_max,
             "z0_by_bins": prof.z0_by_bins,
+            "n_window": prof.n_within,
+            "n_window_above": self.acc.n_above_within,
             "terminus_rule": self.rule,
-            "terminus_properties": self.chosen.properties,
+            "terminus_properties": self.terminus.properties,
+            **self.terminus.record,
             "acquisition_time": None if corr.when is None else iso(corr.when),
             "time_source": corr.time_source,
             "registration": corr.name,
@@ -230,3 +248,251 @@ class ProfilePass:
         return rec, prof
 
 
+
+
+# --------------------------------------------------------------------------- the terminus line
+DETECT_SPACING_M = 8.0  # a raster is read for the detection at about this pixel spacing (m)
+DETECT_MAX_POINTS = 2_000_000  # a cloud keeps a regular subset of at most this many points
+MIN_CONFIDENCE = 0.5  # a detected line used is flagged below this confidence where data reach it
+
+
+@dataclass
+class TerminusChoice:
+    """The terminus line a profile uses and how it was found.
+
+    ``how``: ``detected``, ``nearest date``, ``attribute`` or ``only line``; ``region`` and
+    ``inside`` are :func:`melange_cli.science.profile.seaward_region` of the line; ``record``
+    the ``terminus*`` keys of the profile record; ``n_fjord`` the points of the source inside
+    the fjord when a detection pass counted them.
+    """
+
+    line: object
+    how: str
+    rule: str
+    properties: dict
+    region: object
+    inside: object
+    detection: object | None
+    record: dict
+    n_fjord: int | None = None
+
+
+def detection_points(source: Source, fjord, corrections: Corrections):
+    """x, y (EPSG:3413 m) and heights above sea level (m) of a decimated subset of the source's
+    points inside ``fjord``, and the number of points inside it (None for a decimated raster).
+
+    A raster is read a second time every k-th row and column (k: about :data:`DETECT_SPACING_M`
+    between pixels); a cloud keeps every k-th point, k doubling whenever more than
+    :data:`DETECT_MAX_POINTS` are kept.
+    """
+    from dataclasses import replace
+
+    from ..sources import Region, open_source
+
+    region = Region(fjord)
+    k = 1
+    raster = getattr(source, "src", None)
+    if source.dem_like and raster is not None:
+        b = source.bounds()
+        pixel = min((b[2] - b[0]) / raster.width, (b[3] - b[1]) / raster.height)
+        k = max(1, int(DETECT_SPACING_M // (pixel * source.options.subsample)))
+    reader = (open_source(source.path, replace(source.options, subsample=source.options.subsample * k),
+                          source.kind) if k > 1 else source)
+    xs, ys, zs = [], [], []
+    stride, seen, kept, n_fjord = 1, 0, 0, 0
+    try:
+        for batch in reader.batches(fjord.bounds, region):
+            n_fjord += batch.size
+            if k == 1:  # a regular subset of the points, the same lattice across batches
+                pick = np.arange((-seen) % stride, batch.size, stride)
+                seen += batch.size
+                if pick.size < batch.size:
+                    keep = np.zeros(batch.size, bool)
+                    keep[pick] = True
+                    batch = batch.take(keep)
+            if batch.size == 0:
+                continue
+            xs.append(batch.x)
+            ys.append(batch.y)
+            zs.append(corrections.apply(batch))
+            kept += batch.size
+            if k == 1 and kept > DETECT_MAX_POINTS:
+                xs, ys, zs = ([np.concatenate(v)[::2]] for v in (xs, ys, zs))
+                kept, stride = xs[0].size, 2 * stride
+    finally:
+        if reader is not source:
+            reader.close()
+    count = n_fjord if k == 1 else None
+    if not xs:
+        return np.empty(0), np.empty(0), np.empty(0), count
+    return np.concatenate(xs), np.concatenate(ys), np.concatenate(zs), count
+
+
+def _detect(source: Source, fjord, seaward, corrections: Corrections, opts: ProfileOptions):
+    """(TerminusDetection, points in the fjord); MelangeError saying why none was found."""
+    from ..science.terminus import detect_terminus
+
+    x, y, z, n_fjord = detection_points(source, fjord, corrections)  # its errors pass as they are
+    try:
+        if x.size == 0:
+            if n_fjord == 0 and source.read_summary().get("n_read") == 0:
+                raise MelangeError(f"the {source.noun} holds no points (0 read)")
+            raise MelangeError(f"the {source.noun} has no data inside the fjord polygon")
+        return detect_terminus(x, y, z, fjord, seaward, threshold_m=opts.iceberg_max), n_fjord
+    except MelangeError as exc:
+        msg = exc.message
+        if (corrections.geo is None and not corrections.granule_geoid
+                and "seaward point lies on the glacier" in msg):
+            msg += "; or are the heights ellipsoidal? give --registration (geoid, tide)"
+        raise DetectionError(msg) from None
+
+
+class DetectionError(MelangeError):
+    """No terminus found in the data (the source itself was read)."""
+
+
+def _how(rule: str, where: str | None) -> str:
+    if where:
+        return "attribute"
+    return "nearest date" if rule.startswith("nearest date") else "only line"
+
+
+def choose_terminus(source: Source, terminus: str, fjord, seaward: tuple[float, float],
+                    corrections: Corrections, opts: ProfileOptions) -> TerminusChoice:
+    """The terminus line of the profile: chosen from the lines file ``terminus`` (by date or
+    attribute), or detected from the ice cliff (``terminus`` ``auto``, or
+    ``opts.detect_terminus`` ``use``), compared with each other when both exist
+    (``opts.detect_terminus``)."""
+    import shapely
+
+    from ..io.vectors import read_lines
+    from ..science.profile import seaward_region, select_terminus
+
+    auto = terminus == AUTO_TERMINUS
+    mode = "use" if auto else opts.detect_terminus
+    if mode not in (None, "check", "use"):
+        raise MelangeError(f"--detect-terminus must be check or use, got {mode!r}")
+    feature = rule = lines_error = None
+    if not auto:
+        try:
+            feature, rule = select_terminus(read_lines(terminus, "terminus file"), fjord,
+                                            as_datetime(corrections.when), opts.terminus_where)
+        except MelangeError as exc:
+            if mode != "use":
+                raise MelangeError(exc.message, exc.path or terminus) from None
+            lines_error = exc.message
+    detection = detect_error = n_fjord = None
+    if mode is not None:
+        try:
+            detection, n_fjord = _detect(source, fjord, seaward, corrections, opts)
+        except DetectionError as exc:
+            if mode == "use":
+                raise MelangeError(f"cannot find the terminus from the ice cliff: {exc.message}"
+                                   + ("" if auto else "; drop --detect-terminus use to profile "
+                                      "from the terminus lines"), source.path) from None
+            detect_error = exc.message
+            log.warning("%s: terminus not detected: %s", source.path, exc.message)
+    used_detected = mode == "use"
+    line = detection.line if used_detected else feature.geometry
+    try:
+        region, inside = seaward_region(fjord, line, seaward)
+    except MelangeError as exc:
+        if used_detected:
+            raise MelangeError(f"the detected terminus: {exc.message}", source.path) from None
+        raise MelangeError(exc.message, exc.path or terminus) from None
+    lines_how = None if feature is None else _how(rule, opts.terminus_where)
+    lines_rule = rule
+    if used_detected:
+        how = "detected"
+        rule = (f"detected from the ice cliff (confidence {detection.confidence:.2f}, step "
+                f"{detection.step_m:.0f} m over {detection.width_fraction:.0%} of the width)")
+        properties = {"terminus": "detected"}
+    else:
+        how, properties = lines_how, dict(feature.properties)
+    rec = {"terminus": how, "terminus_wkt": shapely.to_wkt(line, rounding_precision=2),
+           "terminus_detect": mode, "terminus_detect_error": detect_error,
+           **dict.fromkeys(("terminus_confidence", "terminus_width_fraction", "terminus_step_m",
+                            "terminus_residual_m", "terminus_coverage", "terminus_cells",
+                            "terminus_cell_m", "terminus_threshold_m", "terminus_detect_points")),
+           "terminus_compared": None, "terminus_compared_properties": None,
+           "terminus_distance_mean_m": None, "terminus_distance_max_m": None,
+           "terminus_offset_m": None, "terminus_tolerance_m": None, "terminus_flag": None,
+           "terminus_flag_reason": None}
+    reasons = []
+    if detection is not None:
+        rec.update(detection.as_record())
+        where_data = detection.where_data
+        if used_detected and where_data < MIN_CONFIDENCE:
+            reasons.append(f"detected terminus of low confidence {detection.confidence:.2f} "
+                           f"({where_data:.2f} where the data reach it, below {MIN_CONFIDENCE:g})")
+    if detection is not None and feature is not None:
+        rec.update(_compare(detection, feature.geometry, fjord, seaward),
+                   terminus_tolerance_m=opts.terminus_tolerance,
+                   terminus_compared=((f"attribute {lines_rule}" if lines_how == "attribute"
+                                       else lines_rule) if used_detected else "detected"),
+                   terminus_compared_properties=(dict(feature.properties) if used_detected
+                                                 else {"terminus": "detected"}))
+        if rec["terminus_distance_mean_m"] > opts.terminus_tolerance:
+            reasons.append(f"the detected terminus and the chosen line ({lines_rule}) lie "
+                           f"{rec['terminus_distance_mean_m']:.0f} m apart on average (max "
+                           f"{rec['terminus_distance_max_m']:.0f} m; tolerance "
+                           f"{opts.terminus_tolerance:g} m)")
+    elif mode is not None:
+        if lines_error and not auto:
+            reasons.append(f"no terminus line to compare with: {lines_error}")
+        elif detect_error:
+            reasons.append(f"terminus not detected: {detect_error}")
+    if mode is not None:
+        rec["terminus_flag"] = bool(reasons)
+        rec["terminus_flag_reason"] = "; ".join(reasons) or None
+        for why in reasons:
+            log.warning("%s: %s", source.path, why)
+    return TerminusChoice(line, how, rule, properties, region, inside, detection, rec, n_fjord)
+
+
+def _compare(detection, lines_geometry, fjord, seaward) -> dict:
+    """Distances (m) between the detected terminus, where the data show the cliff (for a single
+    profile: around its crossing), and a line inside the fjord: their mean and max, and the mean
+    signed one (+ where the detected line lies seaward of the other)."""
+    import shapely
+
+    from ..science.profile import seaward_region
+    from ..science.terminus import line_distances
+
+    try:
+        region, inside = seaward_region(fjord, lines_geometry, seaward)
+    except MelangeError:  # a line that does not split the fjord: distances only
+        region, inside = None, shapely.intersection(lines_geometry, fjord)
+    seen = shapely.intersection(detection.seen, fjord)
+    if seen.is_empty:
+        seen = shapely.intersection(detection.line, fjord)
+    mean_d, max_d = line_distances(seen, inside)
+    offset = None
+    if region is not None:
+        n = max(int(np.ceil(seen.length / 10.0)), 1) + 1
+        pts = shapely.line_interpolate_point(seen, np.linspace(0.0, seen.length, n))
+        sign = np.where(shapely.contains(region, pts), 1.0, -1.0)
+        offset = float((sign * shapely.distance(pts, inside)).mean())
+    return {"terminus_distance_mean_m": mean_d, "terminus_distance_max_m": max_d,
+            "terminus_offset_m": offset}
+
+
+def terminus_geojson(rec: dict, source_name: str) -> dict:
+    """The terminus line of a profile record as an RFC 7946 GeoJSON FeatureCollection (lon/lat
+    WGS 84, 7 decimals, no ``crs`` member): the line as used, a detected one reaching just
+    beyond both fjord walls, so that the file serves as ``--terminus`` again."""
+    import shapely
+    from shapely.geometry import mapping
+
+    from ..geo import geometry_to_crs
+
+    geom = geometry_to_crs(shapely.from_wkt(rec["terminus_wkt"]), "EPSG:4326")
+    geom = shapely.remove_repeated_points(shapely.transform(geom, lambda c: np.round(c, 7)))
+    when = rec.get("acquisition_time")
+    props = {"date": when[:10] if when else None, "acquisition_time": when,
+             "terminus": rec.get("terminus"), "rule": rec.get("terminus_rule"),
+             "confidence": rec.get("terminus_confidence"), "flag": rec.get("terminus_flag"),
+             "source": source_name}
+    return {"type": "FeatureCollection",
+            "features": [{"type": "Feature", "properties": props,
+                          "geometry": mapping(geom)}]}

@@ -54,12 +54,17 @@ def _finish_dem(reg: Registration, rec: dict, write_dem: str) -> None:
 
 def run_register(path: str, opts: RegisterOptions, output: str | None,
                  source_opts: SourceOptions | None = None, write_dem: str | None = None,
-                 overwrite: bool = False) -> dict:
-    """The register step on any source; the record (and ``write_dem``, a COG) written at the end."""
+                 overwrite: bool = False, write_rock: str | None = None) -> dict:
+    """The register step on any source; the record (and ``write_dem``, a COG, and
+    ``write_rock``, the proposed rock as GeoJSON lon/lat) written at the end."""
+    from .register import AUTO_ROCK
+
     require_files(source=path)
-    outputs = records.OutputSet({"-o": output, "--write-dem": write_dem},
-                                (path, opts.mosaic, opts.rock, opts.fjord, opts.geoid, opts.tide),
-                                overwrite)
+    if write_rock and opts.rock != AUTO_ROCK:
+        raise MelangeError("--write-rock writes the rock proposed from the strip: give --rock auto")
+    outputs = records.OutputSet({"-o": output, "--write-dem": write_dem, "--write-rock": write_rock},
+                                _files((path, opts.mosaic, opts.rock, opts.fjord, opts.geoid,
+                                        opts.tide)), overwrite)
     with open_source(path, source_opts) as src:
         reg = Registration(src, opts)
         with outputs as tmp:
@@ -75,6 +80,8 @@ def run_register(path: str, opts: RegisterOptions, output: str | None,
                     reg.dem.abort()
             if output:
                 records.write_json(tmp["-o"], rec, atomic=False)
+            if write_rock:
+                records.write_json(tmp["--write-rock"], reg.rock_geojson(), atomic=False)
     if rec["status"] != "ok":
         import logging
 
@@ -82,27 +89,44 @@ def run_register(path: str, opts: RegisterOptions, output: str | None,
     return rec
 
 
-def profile_outputs(output: str | None, plot: str | None, inputs, overwrite: bool = False):
+def profile_outputs(output: str | None, plot: str | None, inputs, overwrite: bool = False,
+                    write_terminus: str | None = None):
     """The profile step's outputs checked before any work; a figure format matplotlib lacks is
     refused."""
     if plot:
         from ..io.figures import figure_format
 
         figure_format(plot, "--plot")
-    return records.OutputSet({"-o": output, "--plot": plot}, inputs, overwrite)
+    return records.OutputSet({"-o": output, "--plot": plot, "--write-terminus": write_terminus},
+                             _files(inputs), overwrite)
+
+
+def _files(paths) -> list:
+    """Input paths, without a terminus given as ``auto`` (no file)."""
+    from ..config import AUTO_TERMINUS
+
+    return [p for p in paths if p != AUTO_TERMINUS]
+
+
+def _write_terminus(path: str, rec: dict, source: str) -> None:
+    from .profile import terminus_geojson
+
+    records.write_json(path, terminus_geojson(rec, Path(source).name), atomic=False)
 
 
 def run_profile(path: str, terminus: str, fjord: str, seaward: tuple[float, float],
                 output: str | None, opts: ProfileOptions | None = None,
                 registration: str | None = None, source_opts: SourceOptions | None = None,
                 plot: str | None = None, overwrite: bool = False,
-                registration_record: dict | None = None) -> dict:
-    """The profile step on any source; netCDF ``output`` and figure ``plot`` written together."""
+                registration_record: dict | None = None, write_terminus: str | None = None) -> dict:
+    """The profile step on any source; netCDF ``output``, figure ``plot`` and the terminus line
+    used (``write_terminus``, GeoJSON lon/lat) written together."""
     from ..io.profile_nc import write_profile_files
 
     opts = opts or ProfileOptions()
     require_files(source=path, registration=registration)
-    outputs = profile_outputs(output, plot, (path, registration, terminus, fjord), overwrite)
+    outputs = profile_outputs(output, plot, (path, registration, terminus, fjord), overwrite,
+                              write_terminus)
     reg = registration_record if registration_record is not None else read_registration(registration)
     if registration is not None:
         check_registration_source(reg, registration, path)
@@ -112,6 +136,8 @@ def run_profile(path: str, terminus: str, fjord: str, seaward: tuple[float, floa
                             registration or (reg and "in-memory record"), inputs, reg)
     with outputs as tmp:
         write_profile_files(p, rec, tmp.get("-o"), tmp.get("--plot"), Path(path).name)
+        if write_terminus:
+            _write_terminus(tmp["--write-terminus"], rec, path)
     return rec
 
 
@@ -139,6 +165,7 @@ def options_from_config(cfg) -> RunOptions:
 
     reg = RegisterOptions(mosaic=pick_mosaic(cfg), rock=cfg.rock, fjord=cfg.fjord, geoid=cfg.geoid,
                           geoid_height=cfg.geoid_height, tide=cfg.tide, tide_height=cfg.tide_height,
+                          tide_model=cfg.tide_model, tide_model_name=cfg.tide_model_name,
                           **cfg.register)
     prof = ProfileOptions(terminus_where=cfg.terminus_where, **cfg.profile)
     ph = PhysicsOptions(cfg.physics.get("z0_error", Z0_ERROR_M), ranged("rho_i", RHO_I),
@@ -153,10 +180,16 @@ def pick_mosaic(cfg) -> str | None:
 
     from ..io.rasters import open_raster, raster_bounds
     from ..io.vectors import read_lines
+    from .register import AUTO_ROCK
 
     if not cfg.mosaic:
         return None
-    b = np.array([f.geometry.bounds for f in read_lines(cfg.rock)])
+    if cfg.rock == AUTO_ROCK:  # the rock lies around the fjord
+        from ..io.vectors import read_polygon
+
+        b = np.array([read_polygon(cfg.fjord).bounds])
+    else:
+        b = np.array([f.geometry.bounds for f in read_lines(cfg.rock)])
     lo, hi = b[:, :2].min(0), b[:, 2:].max(0)
     for m in cfg.mosaic:
         with open_raster(m, "mosaic") as src:
@@ -178,6 +211,7 @@ def measure(src: Source, reg_opts: RegisterOptions | None, terminus: str, fjord:
     profile record, Profile).
     """
     if reg_opts is None:
+        _apply_shift(src, reg_record)
         corr = corrections_for(src, reg_record, registration_name, prof_opts)
         prof = ProfilePass(src, terminus, fjord, seaward, corr, prof_opts, inputs)
         feed(src, [prof], prof.box, prof.region)
@@ -200,14 +234,26 @@ def measure(src: Source, reg_opts: RegisterOptions | None, terminus: str, fjord:
     return (reg_rec, *prof.finish())
 
 
+def _apply_shift(src: Source, reg_record: dict | None) -> None:
+    """A registration's co-registration shift (m east, north) applied to the source it moved."""
+    dx, dy = ((reg_record or {}).get(k) for k in ("shift_x_m", "shift_y_m"))
+    if dx is None and dy is None:
+        return
+    if not hasattr(src, "shift"):
+        raise MelangeError("the registration co-registered (shifted) a raster strip; this "
+                           f"{src.noun} cannot be shifted", src.path)
+    src.shift(dx or 0.0, dy or 0.0)
+
+
 def run_source(path: str, run: RunOptions, out_dir: str | Path,
                source_opts: SourceOptions | None = None, plot: bool = True,
-               overwrite: bool = False) -> dict[str, dict]:
+               overwrite: bool = False, write_terminus: str | None = None) -> dict[str, dict]:
     """Register, profile, thickness and force of one source, reading each block once.
 
     Writes ``registration.json``, ``profile.nc`` (and ``profile.png`` when ``plot``),
     ``thickness.json`` and ``force.json`` into ``out_dir`` (made if missing), all or none, with
-    the same contents the four steps write. Returns the four records by step name.
+    the same contents the four steps write (and ``write_terminus``, the terminus line used,
+    GeoJSON lon/lat). Returns the four records by step name.
     """
     from ..io.profile_nc import write_profile_files
 
@@ -217,9 +263,11 @@ def run_source(path: str, run: RunOptions, out_dir: str | Path,
     files = {k: str(out / v) for k, v in RECORD_NAMES.items()}
     if plot:
         files["plot"] = str(out / "profile.png")
+    if write_terminus:
+        files["--write-terminus"] = str(write_terminus)
     r = run.register
-    outputs = records.OutputSet(files, (path, r.mosaic, r.rock, r.fjord, r.geoid, r.tide,
-                                        run.terminus), overwrite)
+    outputs = records.OutputSet(files, _files((path, r.mosaic, r.rock, r.fjord, r.geoid, r.tide,
+                                               run.terminus)), overwrite)
     inputs = {"source": path, "registration": files["registration"], "terminus": run.terminus,
               "fjord": run.fjord}
     with open_source(path, source_opts) as src:
@@ -236,4 +284,6 @@ def run_source(path: str, run: RunOptions, out_dir: str | Path,
         write_profile_files(p, prof_rec, tmp["profile"], tmp.get("plot"), Path(path).name)
         records.write_json(tmp["thickness"], thick, atomic=False)
         records.write_json(tmp["force"], force, atomic=False)
+        if write_terminus:
+            _write_terminus(tmp["--write-terminus"], prof_rec, path)
     return {"registration": reg_rec, "profile": prof_rec, "thickness": thick, "force": force}

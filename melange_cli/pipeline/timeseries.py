@@ -3,18 +3,24 @@
 Each scan (LAS/LAZ, text, ATL06 or a gridded raster) goes through
 :func:`melange_cli.pipeline.run.measure`: registered (geoid, tide, and a mosaic offset when
 given) when any correction is given, then profiled; a scan that fails gets a row with the
-reason and the series goes on. The CSV (rows in time order) and the figure are written together
-at the end.
+reason and the series goes on. A profile table (a distance column, then one column per date)
+is one scan per date column. With a terminus-position series (a ``time,position_m`` CSV, or
+the dated terminus lines measured along the flowline) each row gets the terminus state around
+its date (:func:`melange_cli.science.classify.classify`). The CSV (rows in time order) and the
+figure are written together at the end.
 """
 
 from __future__ import annotations
 
+import logging
 import sys
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from ..config import AUTO_TERMINUS
 from ..errors import MelangeError
 from ..io import records
 from ..sources import SourceOptions, detect_kind, open_source
@@ -25,34 +31,106 @@ from .register import RegisterOptions
 TIMESERIES_PATTERNS = ("*.las", "*.laz", "*.LAS", "*.LAZ", "*.csv", "*.xyz", "*.h5", "*.hdf5")
 TIMESERIES_COLUMNS = (
     "file", "kind", "acquisition_time", "time_source", "z0_m", "z0_spread_m", "n_points",
-    "n_within", "n_read", "offset_m", "registered", "geoid_m", "tide_m", "sea_level_ok", "status",
-    "reason",
+    "n_within", "n_read", "offset_m", "registered", "geoid_m", "tide_m", "sea_level_ok",
+    "date_column", "terminus_rule", "terminus", "n_window", "terminus_confidence",
+    "terminus_distance_mean_m", "terminus_offset_m", "terminus_flag", "terminus_state",
+    "state_detail", "status", "reason",
 )
+TABLE_SUFFIXES = (".csv",)  # files that may be profile tables, one scan per date column
+
+log = logging.getLogger("melange_cli")
 
 
 def find_scans(scans_dir: str | Path, pattern: str | None = None,
-               exclude: tuple = ()) -> list[Path]:
-    """Scan files in ``scans_dir``: ``pattern`` (glob) or LAS/LAZ/CSV/XYZ/HDF5 by suffix."""
+               exclude: tuple = ()) -> list[tuple[Path, str | None]]:
+    """The scans of ``scans_dir`` as (file, date column) items.
+
+    ``scans_dir`` is a folder (its files by ``pattern`` (glob) or LAS/LAZ/CSV/XYZ/HDF5 by
+    suffix) or one profile table. A profile table is one item per date column
+    (``YYYYMMDD``); every other file is one item with date None.
+    """
+    from ..io.tables import profile_table_dates
+
     d = Path(scans_dir)
-    if not d.is_dir():
+    if d.is_file():
+        if detect_kind(d) != "profile_table":
+            raise MelangeError("not a folder of scans nor a profile table (a distance column, "
+                               "then one column per date)", d)
+        found = [d]
+    elif not d.is_dir():
         raise MelangeError("scans directory not found", d)
-    pats = (pattern,) if pattern else TIMESERIES_PATTERNS
-    skip = {Path(p).resolve() for p in exclude if p}
-    found = sorted({f for pat in pats for f in d.glob(pat) if f.is_file()}, key=str)
-    found = [f for f in found if f.resolve() not in skip and not f.name.startswith(".")]
-    if not found:
-        raise MelangeError(f"no scan files ({', '.join(pats)}) in the directory", d)
-    return found
+    else:
+        pats = (pattern,) if pattern else TIMESERIES_PATTERNS
+        skip = {Path(p).resolve() for p in exclude if p}
+        found = sorted({f for pat in pats for f in d.glob(pat) if f.is_file()}, key=str)
+        found = [f for f in found if f.resolve() not in skip and not f.name.startswith(".")]
+        if not found:
+            raise MelangeError(f"no scan files ({', '.join(pats)}) in the directory", d)
+    items: list[tuple[Path, str | None]] = []
+    for f in found:
+        if f.suffix.lower() in TABLE_SUFFIXES and detect_kind(f) == "profile_table":
+            items.extend((f, date) for date in profile_table_dates(f)[1])
+        else:
+            items.append((f, None))
+    return items
 
 
-def scan_row(scan: Path, reg_opts: RegisterOptions | None, terminus: str, fjord: str,
-             seaward: tuple[float, float], prof_opts: ProfileOptions,
-             source_opts: SourceOptions) -> dict:
-    """One scan's row of the series; a MelangeError becomes a failed row with the reason."""
+def load_positions(positions: str | None, terminus: str, flowline: str | None,
+                   seaward: tuple[float, float]):
+    """The terminus-position series (POSIX s, m with positive = advance, source) for the
+    state column, or None.
+
+    ``positions``: a ``time,position_m`` CSV (positive = advance, as a terminus config's
+    ``positions``). Else, with a ``flowline``, the dated lines of ``terminus`` measured along
+    it (:func:`melange_cli.science.flowline.advance_positions`: turned by the seaward point,
+    so the flowline may run either way); fewer than two dated lines crossing it give None.
+    """
+    if positions:
+        from ..io.tables import read_time_series
+
+        secs, vals = read_time_series(positions, "position_m", "terminus-position")
+        return secs, vals, positions
+    if not flowline:
+        return None
+    import pandas as pd
+
+    from ..io.vectors import read_lines
+    from ..science.flowline import advance_positions, single_line
+    from ..science.profile import _feature_date
+
+    try:
+        line = single_line([f.geometry for f in read_lines(flowline, "flowline")])
+    except MelangeError as exc:
+        raise MelangeError(exc.message, exc.path or flowline) from None
+    feats = read_lines(terminus, "terminus file")
+    dated = [(f.geometry, d) for f in feats if (d := _feature_date(f.properties)) is not None]
+    crossing = [(g, d) for g, d in dated if g.intersects(line)]
+    if len(crossing) < 2:
+        log.info("timeseries: %d dated terminus lines cross the flowline; no terminus state",
+                 len(crossing))
+        return None
+    try:
+        pos = advance_positions([g for g, _ in crossing], line, seaward)
+    except MelangeError as exc:
+        raise MelangeError(exc.message, terminus) from None
+    secs = np.array([pd.Timestamp(d).timestamp() for _, d in crossing])
+    order = np.argsort(secs, kind="stable")
+    return secs[order], pos[order], terminus
+
+
+def scan_row(item: tuple[Path, str | None], reg_opts: RegisterOptions | None, terminus: str,
+             fjord: str, seaward: tuple[float, float], prof_opts: ProfileOptions,
+             source_opts: SourceOptions, positions=None, classify_opts: dict | None = None) -> dict:
+    """One scan's row of the series (``item``: file, date column of a profile table or None);
+    a MelangeError becomes a failed row with the reason. With ``positions`` (see
+    :func:`load_positions`) the row gets the terminus state around its acquisition time."""
     from .run import measure
 
+    scan, date = item
     row = dict.fromkeys(TIMESERIES_COLUMNS)
-    row["file"] = scan.name
+    row["file"], row["date_column"] = scan.name, date
+    if date is not None:
+        source_opts = replace(source_opts, date=date)
     try:
         row["kind"] = detect_kind(scan)
         with open_source(scan, source_opts, row["kind"]) as src:
@@ -70,7 +148,10 @@ def scan_row(scan: Path, reg_opts: RegisterOptions | None, terminus: str, fjord:
         if reg is not None:
             row.update({k: reg.get(k) for k in ("offset_m", "registered", "geoid_m", "tide_m",
                                                 "sea_level_ok", "acquisition_time", "time_source")})
-        row.update({k: prof.get(k) for k in ("z0_m", "z0_spread_m", "n_points", "n_within")})
+        row.update({k: prof.get(k) for k in ("z0_m", "z0_spread_m", "n_points", "n_within",
+                                             "terminus_rule", "terminus", "n_window",
+                                             "terminus_confidence", "terminus_distance_mean_m",
+                                             "terminus_offset_m", "terminus_flag")})
         if prof.get("acquisition_time") and not row["acquisition_time"]:
             row["acquisition_time"], row["time_source"] = prof["acquisition_time"], prof["time_source"]
         row["status"] = "ok" if reg is None or reg.get("status") == "ok" else "flagged"
@@ -80,7 +161,25 @@ def scan_row(scan: Path, reg_opts: RegisterOptions | None, terminus: str, fjord:
     except Exception as exc:  # a batch goes on; the row says what broke
         msg = str(exc).splitlines()[0] if str(exc) else ""
         row["status"], row["reason"] = "failed", f"unexpected error ({type(exc).__name__}: {msg})"
+    if positions is not None:
+        _add_state(row, positions, classify_opts or {})
     return row
+
+
+def _add_state(row: dict, positions, classify_opts: dict) -> None:
+    from ..science.classify import classify
+    from ..times import parse_time
+
+    if not row["acquisition_time"]:
+        row["terminus_state"], row["state_detail"] = "unknown", "acquisition time unknown"
+        return
+    try:
+        st = classify(positions[0], positions[1], parse_time(row["acquisition_time"]),
+                      **classify_opts)
+    except MelangeError as exc:
+        row["terminus_state"], row["state_detail"] = "unknown", exc.message
+        return
+    row["terminus_state"], row["state_detail"] = st.state, st.detail
 
 
 def run_timeseries(scans_dir: str, terminus: str, fjord: str, seaward: tuple[float, float],
@@ -88,12 +187,17 @@ def run_timeseries(scans_dir: str, terminus: str, fjord: str, seaward: tuple[flo
                    source_opts: SourceOptions | None = None, plot: str | None = None,
                    calving: str | None = None, pattern: str | None = None,
                    overwrite: bool = False, jobs: int = 1, scheduler=None,
-                   progress: Callable[[int, int, str], None] | None = None) -> list[dict]:
-    """Z0 of every scan in ``scans_dir``, one row each, sorted by time; ``output`` ``-`` is stdout.
+                   progress: Callable[[int, int, str], None] | None = None,
+                   positions: str | None = None, classify_opts: dict | None = None) -> list[dict]:
+    """Z0 of every scan in ``scans_dir`` (a folder, or a profile table: one scan per date),
+    one row each, sorted by time; ``output`` ``-`` is stdout.
 
     Corrections apply when ``reg_opts`` names any (geoid, tide, granule, mosaic); otherwise the
     scans must hold heights above sea level. ``jobs`` worker processes or a Dask ``scheduler``
-    run the scans as :mod:`.batch` runs a catalog's strips.
+    run the scans as :mod:`.batch` runs a catalog's strips. The terminus state of each row
+    comes from ``positions`` or the dated terminus lines along ``source_opts.flowline``
+    (:func:`load_positions`), classified with ``classify_opts`` (window_days, tolerance_m,
+    min_samples, rule).
     """
     import pandas as pd
 
@@ -102,38 +206,51 @@ def run_timeseries(scans_dir: str, terminus: str, fjord: str, seaward: tuple[flo
     from .corrections import require_files
 
     to_stdout = output == "-"
-    require_files(terminus=terminus, fjord=fjord, geoid=reg_opts.geoid, tide=reg_opts.tide,
-                  mosaic=reg_opts.mosaic, rock_segments=reg_opts.rock, calving=calving)
+    source_opts = source_opts or SourceOptions()
+    flowline = source_opts.flowline
+    lines = None if terminus == AUTO_TERMINUS else terminus  # auto: found in each scan
+    require_files(terminus=lines, fjord=fjord, geoid=reg_opts.geoid, tide=reg_opts.tide,
+                  mosaic=reg_opts.mosaic, rock_segments=reg_opts.rock, calving=calving,
+                  positions=positions, flowline=flowline)
     fmt = None
     if plot:
         from ..io.figures import figure_format
 
         fmt = figure_format(plot, "--plot")
     outputs = records.OutputSet({"-o": None if to_stdout else output, "--plot": plot},
-                                (terminus, fjord, calving, reg_opts.geoid, reg_opts.tide,
-                                 reg_opts.mosaic, reg_opts.rock), overwrite)
+                                (lines, fjord, calving, reg_opts.geoid, reg_opts.tide,
+                                 reg_opts.mosaic, reg_opts.rock, positions, flowline), overwrite)
     periods = read_calving_periods(calving) if calving else []
     read_polygon(fjord)  # bad geometry files fail before any scan
-    read_lines(terminus, "terminus file")
+    if lines:
+        read_lines(lines, "terminus file")
+    series = load_positions(positions, terminus, flowline, seaward) if positions or lines else None
+    if classify_opts:
+        from ..science.classify import classify
+
+        classify(np.zeros(0), np.zeros(0), 0.0, **classify_opts)  # bad settings fail here
     correct = any(v not in (None, False) for v in (
         reg_opts.geoid, reg_opts.geoid_height, reg_opts.tide, reg_opts.tide_height,
-        reg_opts.granule_geoid, reg_opts.granule_tide, reg_opts.mosaic))
+        reg_opts.granule_geoid, reg_opts.granule_tide, reg_opts.mosaic, reg_opts.tide_model,
+        reg_opts.sea_level))
     scans = find_scans(scans_dir, pattern, (None if to_stdout else output, plot, calving,
                                             reg_opts.geoid, reg_opts.tide, reg_opts.mosaic,
-                                            reg_opts.rock))
+                                            reg_opts.rock, positions))
     args = dict(reg_opts=reg_opts if correct else None, terminus=terminus, fjord=fjord,
-                seaward=seaward, prof_opts=prof_opts, source_opts=source_opts)
+                seaward=seaward, prof_opts=prof_opts, source_opts=source_opts,
+                positions=series, classify_opts=classify_opts)
     rows = []
     if progress:
-        progress(0, len(scans), scans[0].name)
+        progress(0, len(scans), scans[0][0].name)
     with batch.connected(scheduler) as client:
         for row in batch.rows(scan_row, scans, lambda _: args, jobs, client):
             rows.append(row)
             if progress:
                 progress(len(rows), len(scans), row["file"])
-    rows.sort(key=lambda r: (r["acquisition_time"] is None, r["acquisition_time"] or "", r["file"]))
+    rows.sort(key=lambda r: (r["acquisition_time"] is None, r["acquisition_time"] or "", r["file"],
+                             r["date_column"] or ""))
     table = pd.DataFrame(rows, columns=list(TIMESERIES_COLUMNS))
-    for col in ("n_points", "n_within", "n_read"):
+    for col in ("n_points", "n_within", "n_read", "n_window"):
         table[col] = table[col].astype("Int64")
     with outputs as tmp:
         if not to_stdout:

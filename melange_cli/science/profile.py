@@ -10,7 +10,7 @@ strips) or the mean of all points within 1 km (TLS). Icebergs above 30 m are dro
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from datetime import datetime
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -22,20 +22,34 @@ DATE_FIELDS = ("date", "Date", "DATE", "SourceDate", "source_date", "acq_date", 
 
 
 # --------------------------------------------------------------------------- terminus & geometry
-def _feature_date(props: dict) -> datetime | None:
+def _feature_when(props: dict) -> tuple[datetime, bool] | None:
+    """(UTC datetime, date only?) of a feature from its first date field, or None.
+
+    A date without a time of day, or a time of exactly 00:00:00 with no zone (what a date field
+    becomes when read), is date-only: it names a calendar day, not an instant.
+    """
+    import pandas as pd
+
     for name in DATE_FIELDS:
         v = props.get(name)
         if v in (None, ""):
             continue
         try:
-            import pandas as pd
-
             ts = pd.Timestamp(str(v))
         except ValueError:
             continue
-        if ts is not pd.NaT:
-            return ts.tz_localize("UTC").to_pydatetime() if ts.tzinfo is None else ts.to_pydatetime()
+        if ts is pd.NaT:
+            continue
+        date_only = ts.tzinfo is None and ts == ts.normalize()
+        ts = ts.tz_localize("UTC") if ts.tzinfo is None else ts.tz_convert("UTC")
+        return ts.to_pydatetime(), bool(date_only)
     return None
+
+
+def _feature_date(props: dict) -> datetime | None:
+    """UTC datetime of a feature from its first date field (date-only: 00:00 UTC), or None."""
+    found = _feature_when(props)
+    return None if found is None else found[0]
 
 
 def select_terminus(features: list, fjord, when: datetime | None = None, where: str | None = None):
@@ -44,6 +58,13 @@ def select_terminus(features: list, fjord, when: datetime | None = None, where: 
     Only lines that cross the fjord polygon are candidates. ``where`` (``FIELD=VALUE``) selects by
     attribute; otherwise the line whose date (field ``date``, ``SourceDate``, …) is nearest ``when``;
     a single candidate is taken as is.
+
+    A date-only line (see :func:`_feature_when`) is compared by calendar day: its distance is
+    the number of whole days between its day and the UTC day of ``when``, whatever the time
+    of day ``when`` holds (a strip dated by its name at 12:00, a profile-table column at
+    00:00); a line with a time is compared to the second. Lines at equal distance resolve to
+    the one on the acquisition's own UTC day, else to the earliest; only lines that share the
+    winning date itself (two lines of the same day) are refused as a tie.
 
     Returns
     -------
@@ -64,22 +85,36 @@ def select_terminus(features: list, fjord, when: datetime | None = None, where: 
         raise MelangeError("no terminus line crosses the fjord polygon")
     if len(cands) == 1:
         return cands[0], "only line crossing the fjord"
-    dates = [_feature_date(f.properties) for f in cands]
-    if when is None or any(d is None for d in dates):
+    found = [_feature_when(f.properties) for f in cands]
+    if when is None or any(d is None for d in found):
         why = "the acquisition time is unknown (--time)" if when is None else "not all are dated"
         raise MelangeError(
             f"{len(cands)} terminus lines cross the fjord and {why}; "
             "choose one with --time or --terminus-where FIELD=VALUE"
         )
-    gaps = np.array([abs((d - when).total_seconds()) for d in dates])
-    best = np.flatnonzero(gaps == gaps.min())
+    if when.tzinfo is None:
+        when = when.replace(tzinfo=UTC)
+    day = when.astimezone(UTC).date()
+    dates = [d for d, _ in found]
+    gaps = np.array([abs((d.date() - day).days) * 86400.0 if only else abs((d - when).total_seconds())
+                     for d, only in found])
+    best = [int(i) for i in np.flatnonzero(gaps == gaps.min())]
+    note = ""
     if len(best) > 1:
-        raise MelangeError(
-            f"{len(best)} terminus lines share the nearest date {dates[best[0]]:%Y-%m-%d}; "
-            "choose one with --terminus-where FIELD=VALUE"
-        )
-    chosen = cands[int(best[0])]
-    return chosen, f"nearest date {dates[best[0]]:%Y-%m-%d} ({gaps.min() / 86400:.1f} days)"
+        pool = [i for i in best if dates[i].date() == day] or best
+        first = min(dates[i] for i in pool)
+        pool = [i for i in pool if dates[i] == first]
+        if len(pool) > 1:
+            raise MelangeError(
+                f"{len(pool)} terminus lines share the nearest date {first:%Y-%m-%d}; "
+                "choose one with --terminus-where FIELD=VALUE"
+            )
+        others = sorted({f"{dates[i]:%Y-%m-%d}" for i in best if i != pool[0]})
+        note = (f"; as near as {', '.join(others)}: "
+                + ("the acquisition's own day" if dates[pool[0]].date() == day else "the earlier"))
+        best = pool
+    chosen = cands[best[0]]
+    return chosen, f"nearest date {dates[best[0]]:%Y-%m-%d} ({gaps.min() / 86400:.1f} days{note})"
 
 
 def _extend(line, length: float):
@@ -188,12 +223,14 @@ def _bin_kernel():
 
     def kernel(d, z, fine, fine_dx, fine_dz, z_lo, max_d, z_top, z_min, within):  # pragma: no cover
         nxf, nzf = fine.shape
-        n_above = n_kept = n_within = 0
+        n_above = n_kept = n_within = n_above_within = 0
         s = ss = 0.0
         for i in range(d.size):
             di, zi = d[i], z[i]
             if zi > z_top:
                 n_above += 1
+                if di >= 0 and di < within:
+                    n_above_within += 1
             if not (di >= 0 and di < max_d and zi <= z_top and zi >= z_min):
                 continue
             fine[min(int(di / fine_dx), nxf - 1), min(int((zi - z_lo) / fine_dz), nzf - 1)] += 1
@@ -202,7 +239,7 @@ def _bin_kernel():
                 n_within += 1
                 s += zi
                 ss += zi * zi
-        return n_above, n_kept, n_within, s, ss
+        return n_above, n_kept, n_within, s, ss, n_above_within
 
     with kernel_cache("profile", Path(__file__)):
         return numba.njit(cache=True, nogil=True)(kernel)
@@ -363,14 +400,13 @@ def _kde_bandwidth(hist: np.ndarray, dz: float) -> np.ndarray:
 
 def _smooth_rows(hist: np.ndarray, sigma_bins: np.ndarray) -> np.ndarray:
     """Each row convolved with a Gaussian of its own width (bins), zero beyond the ends."""
-    from scipy import fft
-
     n = hist.shape[1]
-    size = fft.next_fast_len(n + int(np.ceil(6 * sigma_bins.max(initial=0.0))) + 1, real=True)
-    spec = fft.rfft(hist.astype(float), size, axis=1)
-    freq = fft.rfftfreq(size)
+    # zero padding of 3 sigma on each side, to a power of two (numpy's FFT: no scipy import)
+    size = 1 << int(n + int(np.ceil(6 * sigma_bins.max(initial=0.0))) + 1 - 1).bit_length()
+    spec = np.fft.rfft(hist.astype(float), size, axis=1)
+    freq = np.fft.rfftfreq(size)
     spec *= np.exp(-2.0 * (np.pi * sigma_bins[:, None] * freq[None, :]) ** 2)
-    return np.maximum(fft.irfft(spec, size, axis=1)[:, :n], 0.0)
+    return np.maximum(np.fft.irfft(spec, size, axis=1)[:, :n], 0.0)
 
 
 def _column_modes(hist: np.ndarray, z_edges: np.ndarray, mode: str) -> np.ndarray:
@@ -467,6 +503,7 @@ class ProfileAccumulator:
         self.fine = np.zeros((self.nxf, self.nzf), np.int64)
         self.n_within = 0
         self.n_above = 0  # pixels above the iceberg cut-off (dropped)
+        self.n_above_within = 0  # of those, in the Z0 window
         self.sum_within = 0.0
         self.sumsq_within = 0.0
 
@@ -478,10 +515,11 @@ class ProfileAccumulator:
         d = np.ascontiguousarray(distance, dtype=float)
         z = np.ascontiguousarray(elevation, dtype=float)
         # NaN compares False: dropped
-        above, kept, within, s, ss = _BIN(d, z, self.fine, self.fine_dx, self.fine_dz, self.z_lo,
-                                          self.max_distance_m, self.iceberg_max_m, self.z_min_m,
-                                          self.z0_within_m)
+        above, kept, within, s, ss, above_within = _BIN(
+            d, z, self.fine, self.fine_dx, self.fine_dz, self.z_lo, self.max_distance_m,
+            self.iceberg_max_m, self.z_min_m, self.z0_within_m)
         self.n_above += int(above)
+        self.n_above_within += int(above_within)
         self.n_within += int(within)
         self.sum_within += float(s)
         self.sumsq_within += float(ss)
@@ -501,6 +539,13 @@ class ProfileAccumulator:
         if n_points == 0:
             raise MelangeError("no valid elevations on the seaward side of the terminus")
         if self.n_within == 0:
+            if self.n_above_within:
+                raise MelangeError(
+                    f"no valid elevations within {self.z0_within_m:g} m of the terminus: all "
+                    f"{self.n_above_within} points there lie above --iceberg-max "
+                    f"{self.iceberg_max_m:g} m "
+                    "and were dropped as icebergs; is that the glacier? The terminus line may lie "
+                    "up-glacier of the front (try --terminus auto)")
             raise MelangeError(f"no valid elevations within {self.z0_within_m:g} m of the terminus")
         occupied = np.flatnonzero(self.fine.sum(axis=1))
         nx_used = (occupied[-1] // 4 + 1) * 4  # trim empty far bins, keep 4x alignment
@@ -528,7 +573,8 @@ class ProfileAccumulator:
             if not np.isfinite(z0):
                 raise MelangeError(
                     f"fewer than {min_count} points in every distance bin within "
-                    f"{self.z0_within_m:g} m of the terminus")
+                    f"{self.z0_within_m:g} m of the terminus ({self.n_within} kept there, "
+                    f"{self.n_above_within} dropped above --iceberg-max {self.iceberg_max_m:g} m)")
             spread = float(np.std([v for v in z0_by.values() if np.isfinite(v)]))
         else:
             n = self.n_within

@@ -1,4 +1,5 @@
-"""Vertical registration of a strip against a mosaic on bedrock, geoid, tide, sea-level check.
+"""Vertical registration of a strip against a mosaic on bedrock, geoid, tide, sea-level check
+and the local sea level from open water.
 
 Pure science on arrays (paper §3.3, docs/design.md step 1): offset = mosaic − strip averaged along
 line segments drawn on neighbouring rock; corrected elevation = strip + offset − N(x, y) − tide(t).
@@ -10,7 +11,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from ..config import SEA_LEVEL_BIN_M
+from ..config import SEA_LEVEL_BIN_M, SEA_LEVEL_TOLERANCE_M, SEA_LEVEL_WINDOW_M
 from ..errors import MelangeError
 
 NMAD_FACTOR = 1.4826
@@ -175,6 +176,105 @@ def sea_level_check(corrected: np.ndarray, bin_m: float = SEA_LEVEL_BIN_M) -> Se
     h = SeaLevelHistogram(bin_m)
     h.add(corrected)
     return h.check()
+
+
+@dataclass
+class SeaLevelEstimate:
+    """The open-water (or thin-ice) mode of corrected fjord elevations: where the corrections
+    put the local sea surface, which should be 0 m.
+
+    ``level_m`` is None when no mode qualifies (``reason`` says why); ``ok`` is None then, else
+    whether ``|level_m| <= tolerance_m``. ``n_points`` counts the elevations within half the
+    mode's width of it, ``fraction`` their share of all counted, ``width_m`` the mode's full
+    width at half maximum (m, from its low side).
+    """
+
+    level_m: float | None
+    n_points: int
+    fraction: float
+    width_m: float | None
+    ok: bool | None
+    tolerance_m: float
+    window_m: float
+    reason: str | None = None
+
+    def as_record(self) -> dict:
+        """The registration record's keys."""
+        return {"sea_level_estimate_m": self.level_m, "sea_level_estimate_n": self.n_points,
+                "sea_level_estimate_fraction": self.fraction,
+                "sea_level_estimate_width_m": self.width_m, "sea_level_estimate_ok": self.ok,
+                "sea_level_tolerance_m": self.tolerance_m, "sea_level_window_m": self.window_m,
+                "sea_level_estimate_reason": self.reason}
+
+
+def estimate_sea_level(centres_m: np.ndarray, counts: np.ndarray,
+                       window_m: float = SEA_LEVEL_WINDOW_M,
+                       tolerance_m: float = SEA_LEVEL_TOLERANCE_M, bin_m: float = 0.05,
+                       smooth_m: float = 0.15, min_points: int = 50, min_fraction: float = 0.01,
+                       max_width_m: float = 2.5) -> SeaLevelEstimate:
+    """Local sea level from the histogram of corrected fjord elevations (m).
+
+    The estimate is the lowest well-populated mode within ``±window_m`` of 0 m: open water or
+    thin ice, flat surfaces below any mélange. The counts are re-binned at ``bin_m`` and
+    smoothed with a Gaussian of ``smooth_m``; a local maximum qualifies when its width (twice
+    the distance from the peak down to half maximum on its low side, which nothing floating
+    contaminates) is at most ``max_width_m`` (a flat surface, not the foot of a broad
+    distribution) and at least ``min_points`` and ``min_fraction`` of all counted elevations
+    lie within that width of it. Its position is the vertex of a parabola through the smoothed
+    peak and its neighbours.
+
+    Without open water in view the lowest mode may be mélange or ice (summer mélange sits
+    2-4 m up): a mode above ``+tolerance_m`` is therefore ambiguous, one below ``-tolerance_m``
+    is not (nothing floats below the sea surface).
+
+    Parameters
+    ----------
+    centres_m, counts : ndarray
+        Bin centres (m, ascending, evenly spaced, finer than ``bin_m``) and their counts.
+    """
+    from scipy.ndimage import gaussian_filter1d
+
+    centres = np.asarray(centres_m, float)
+    counts = np.asarray(counts, float)
+    total = float(counts.sum())
+
+    def none(reason: str) -> SeaLevelEstimate:
+        return SeaLevelEstimate(None, 0, 0.0, None, None, tolerance_m, window_m, reason)
+
+    if total <= 0:
+        return none("no corrected elevations")
+    reach = window_m + max_width_m + 4 * smooth_m
+    edges = np.arange(-reach, reach + bin_m / 2, bin_m)
+    h, _ = np.histogram(centres, bins=edges, weights=counts)
+    sm = gaussian_filter1d(h.astype(float), smooth_m / bin_m, mode="constant")
+    mid = (edges[:-1] + edges[1:]) / 2
+    peaks = np.flatnonzero((sm[1:-1] > sm[:-2]) & (sm[1:-1] >= sm[2:])) + 1
+    peaks = peaks[np.abs(mid[peaks]) <= window_m]
+    why = f"no mode within ±{window_m:g} m of 0 m"
+    for k in peaks:
+        half = sm[k] / 2
+        lo = k
+        while lo > 0 and sm[lo - 1] > half:
+            lo -= 1
+        y0, y1, y2 = sm[k - 1], sm[k], sm[k + 1]
+        den = y0 - 2 * y1 + y2
+        level = float(mid[k] + (0.5 * bin_m * (y0 - y2) / den if den < 0 else 0.0))
+        # the low side is clean (nothing floats below the water): its half maximum gives the width
+        cross = mid[lo - 1] + bin_m * (half - sm[lo - 1]) / (sm[lo] - sm[lo - 1]) if lo > 0 else -np.inf
+        width = 2 * (level - cross)
+        if width > max_width_m:
+            why = f"the lowest mode near {mid[k]:+.1f} m is broad (no flat open water)"
+            continue
+        near = np.abs(mid - level) <= width / 2
+        n = float(h[near].sum())
+        if n < min_points or n < min_fraction * total:
+            why = (f"the mode near {mid[k]:+.1f} m holds {n:.0f} elevations "
+                   f"(need {max(min_points, min_fraction * total):.0f})")
+            continue
+        return SeaLevelEstimate(round(level, 3), int(n), round(n / total, 4),
+                                round(float(width), 3), bool(abs(level) <= tolerance_m),
+                                tolerance_m, window_m)
+    return none(why)
 
 
 def coarse_axes(bounds: tuple[float, float, float, float], step_m: float):

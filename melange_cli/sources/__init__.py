@@ -13,10 +13,12 @@ from ..errors import MelangeError
 from .atl06 import HDF5_SIGNATURE, HDF5_SUFFIXES, Atl06Source
 from .base import Batch, RasterBatch, Region, Source, SourceOptions
 from .las import LasSource
+from .profile_table import ProfileTableSource
 from .raster import RasterSource
 from .text import TextSource
 
-SOURCES: tuple[type[Source], ...] = (LasSource, Atl06Source, RasterSource, TextSource)
+SOURCES: tuple[type[Source], ...] = (LasSource, Atl06Source, RasterSource, ProfileTableSource,
+                                     TextSource)
 KINDS = {cls.kind: cls for cls in SOURCES}
 LAS_SUFFIXES = (".las", ".laz")
 
@@ -28,10 +30,13 @@ def detect_kind(path: str | Path) -> str:
     """What a SOURCE file is (a key of ``KINDS``: ``las``, ``atl06``, ``raster``, ``csv``), from
     its signature and, for text, its suffix or first data line. A ``.las``/``.laz`` without the
     LASF signature or a ``.h5`` that is not HDF5 is an error rather than a raster; an HDF5 file
-    that is not ATL06 is a netCDF-4 grid."""
+    that is not ATL06 is a netCDF-4 grid. A URL (``https://``, ``s3://``, ``/vsicurl/`` …) is a
+    raster, read through GDAL."""
     from ..io.points import read_head
-    from ..io.rasters import check_input_file
+    from ..io.rasters import check_input_file, is_url
 
+    if is_url(path):
+        return RasterSource.kind
     p = check_input_file(path, "source")  # before opening: a FIFO would block the read below
     head = read_head(p)
     suffix = p.suffix.lower()

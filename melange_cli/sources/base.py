@@ -28,7 +28,10 @@ class SourceOptions:
     src_crs: CRS of a point file's coordinates, overriding the file's own. band: the band of a
     multi-band raster (index or description such as ``mean``). beams: ATL06 beams (``strong``,
     ``weak``, ``all`` or names). chunk_size: points per chunk of a cloud. subsample: keep every
-    n-th point (every n-th row and column of a raster).
+    n-th point (every n-th row and column of a raster). flowline: the line (vector file) a
+    profile table's distances run along; date: its date column (``YYYYMMDD``); flowline_sign,
+    flowline_origin: where its distances lie on the flowline, s = origin + sign · distance (m;
+    :mod:`melange_cli.science.flowline`, origin None: the first vertex for +1, the last for −1).
     """
 
     src_crs: str | None = None
@@ -36,6 +39,10 @@ class SourceOptions:
     beams: str | None = None
     chunk_size: int = 2_000_000
     subsample: int = 1
+    flowline: str | None = None
+    date: str | None = None
+    flowline_sign: int = 1
+    flowline_origin: float | None = None
 
     def as_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}

@@ -24,10 +24,11 @@ class RasterSource(Source):
     samples_rock = True
 
     def __init__(self, path, options=None, what: str = "source raster"):
-        from ..io.rasters import band_index, check_input_file, open_strip
+        from ..io.rasters import band_index, check_input_file, is_url, open_strip
 
         super().__init__(path, options)
-        check_input_file(path, what)  # before any open: a FIFO would block the reader
+        if not is_url(path):  # before any open: a FIFO would block the reader
+            check_input_file(path, what)
         self._opened = open_strip(path, what)
         self.src = self._opened.__enter__()
         try:
@@ -38,6 +39,8 @@ class RasterSource(Source):
         self.crs = self.src.crs.to_string()
         self._sampler = None
         self.pixel_m = abs(self.src.transform.a)
+        self._unshifted = self.src
+        self.shift_xy = (0.0, 0.0)
 
     @classmethod
     def sniff(cls, path: Path, head: bytes) -> bool:
@@ -93,6 +96,26 @@ class RasterSource(Source):
             self._sampler = TiledSampler(self.src, self.band)
         return self._sampler.sample(np.asarray(x, float), np.asarray(y, float))
 
+    def forget_tiles(self) -> None:
+        """Drop the tiles :meth:`sample` has read (memory stays at one band of samples)."""
+        if self._sampler is not None:
+            self._sampler.tiles.clear()
+
+    def shift(self, dx: float, dy: float) -> None:
+        """Move the strip by (dx, dy) m east and north (EPSG:3413) from its own georeferencing:
+        batches, samples and bounds from now on are those of the shifted strip (co-registration)."""
+        self.shift_xy = (float(dx), float(dy))
+        self._sampler = None
+        self.src = _Shifted(self._unshifted, *self._shift_in_raster_crs(dx, dy))
+
+    def _shift_in_raster_crs(self, dx: float, dy: float) -> tuple[float, float]:
+        from ..io.rasters import raster_bounds
+
+        left, bottom, right, top = raster_bounds(self._unshifted)
+        cx, cy = (left + right) / 2, (bottom + top) / 2
+        x, y = to_crs(np.array([cx, cx + dx]), np.array([cy, cy + dy]), PIPELINE_CRS, self.crs)
+        return float(x[1] - x[0]), float(y[1] - y[0])
+
     def identity(self) -> dict:
         from ..io.strips import parse_strip_name
 
@@ -100,3 +123,28 @@ class RasterSource(Source):
         return {**super().identity(), "strip_id": name.strip_id if name else Path(self.path).stem,
                 "sensor": name.sensor if name else self.sensor, "band": self.band,
                 "bitmask": self.src.bitmask}
+
+
+class _Shifted:
+    """A dataset whose georeferencing is moved by (dx, dy) in its own CRS units."""
+
+    def __init__(self, src, dx: float, dy: float):
+        from rasterio.transform import Affine
+
+        self._src = src
+        self.transform = Affine.translation(dx, dy) @ src.transform
+
+    def window_transform(self, window):
+        from rasterio.windows import transform
+
+        return transform(window, self.transform)
+
+    @property
+    def bounds(self):
+        from rasterio.coords import BoundingBox
+        from rasterio.transform import array_bounds
+
+        return BoundingBox(*array_bounds(self._src.height, self._src.width, self.transform))
+
+    def __getattr__(self, name):
+        return getattr(self._src, name)
