@@ -308,3 +308,14 @@ def test_measures_shapefile_many_features(realdata):
     f, rule = select_terminus(lines, fjord, datetime(2019, 3, 1, tzinfo=UTC))
     assert f.properties["Glacier_ID"] == 175
     assert f.properties["SourceDate"] == "2019-02-07"
+
+
+def test_a_terminus_with_repeated_end_vertices_is_extended():
+    from shapely.geometry import LineString, Polygon
+
+    from melange_cli.science.profile import seaward_region
+
+    fjord = Polygon([(0, 0), (1000, 0), (1000, 400), (0, 400)])
+    line = LineString([(500, 100), (500, 200), (500, 300), (500, 300)])  # last vertex repeated
+    region, inside = seaward_region(fjord, line, (900, 200))
+    assert abs(region.area - 500 * 400) < 1.0 and inside.length > 0

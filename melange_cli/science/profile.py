@@ -121,7 +121,11 @@ def _extend(line, length: float):
     """The line with both end segments extended by ``length`` metres."""
     from shapely.geometry import LineString
 
-    c = np.asarray(line.coords, float)
+    c = np.asarray(line.coords, float)[:, :2]
+    keep = np.r_[True, np.any(np.diff(c, axis=0) != 0, axis=1)]  # repeated vertices: no direction
+    c = c[keep]
+    if len(c) < 2:
+        raise MelangeError("the terminus line has fewer than two distinct vertices")
     d0 = c[0] - c[1]
     d1 = c[-1] - c[-2]
     c = np.vstack([c[0] + d0 / np.hypot(*d0) * length, c, c[-1] + d1 / np.hypot(*d1) * length])
