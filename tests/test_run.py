@@ -96,3 +96,24 @@ def test_run_equals_the_four_steps_on_a_cloud_with_a_mosaic(tmp_path):
     compare(tmp_path / "fused", steps(tmp_path / "steps", laz, reg_args=reg, prof_args=prof))
     got = json.loads((tmp_path / "fused" / "registration.json").read_text())
     assert got["registered"] and got["offset_m"] == pytest.approx(0.5, abs=0.1)
+
+
+@pytest.mark.skipif(not (SAMPLE / "truth.json").exists(), reason="no sample scene")
+def test_run_from_the_fjord_polygon_alone(tmp_path):
+    """Terminus and stable rock found in the strip: the hand-made lines' accuracy, without them."""
+    cfg = (ROOT / "config" / "termini" / "sample_helheim.toml").read_text()
+    cfg = "\n".join('rock = "auto"' if ln.startswith("rock =") else
+                    'terminus = "auto"' if ln.startswith("terminus =") else ln
+                    for ln in cfg.splitlines())
+    (tmp_path / "cfg").mkdir()
+    auto = tmp_path / "cfg" / "auto.toml"
+    auto.write_text(cfg.replace('"../../', f'"{ROOT}/'))
+    truth = json.loads((SAMPLE / "truth.json").read_text())
+    got = json.loads(invoke("run", strip_path(), "--terminus-config", auto, "-o", tmp_path / "a",
+                            "--json", "--no-plot").stdout)
+    hand = json.loads(invoke("run", strip_path(), "--terminus-config",
+                             ROOT / "config" / "termini" / "sample_helheim.toml", "-o", tmp_path / "h",
+                             "--json", "--no-plot").stdout)
+    assert got["terminus"] == "detected" and not got["terminus_flag"]
+    assert abs(got["offset_m"] - truth["offset_m"]) <= abs(hand["offset_m"] - truth["offset_m"]) + 0.01
+    assert abs(got["z0_m"] - truth["z0_m"]) <= abs(hand["z0_m"] - truth["z0_m"]) + 0.05
