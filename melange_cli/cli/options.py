@@ -192,3 +192,31 @@ def terminus_detect_options(f):
 TERMINUS_HELP = ("Terminus line(s) (vector file, any CRS); with many lines (e.g. MEaSUREs) the one "
                  "crossing the fjord dated nearest the acquisition is used. 'auto': found from "
                  "the source's ice cliff (the jump from melange to glacier above --iceberg-max).")
+
+
+def bin_options(f):
+    """The profile's bins, iceberg cut-off, Z0 rule and mode estimate (``dx``, ``dz``,
+    ``iceberg_max``, ``z0_within``, ``z0_stat``, ``min_count``, ``mode``)."""
+    opts = [
+        click.option("--dx", type=float, default=50.0, show_default=True, callback=bounded("dx"),
+                     help=f"Distance bin width (m; {bound_help('dx')})."),
+        click.option("--dz", type=float, default=0.5, show_default=True, callback=bounded("dz"),
+                     help=f"Elevation bin width (m; {bound_help('dz')})."),
+        click.option("--iceberg-max", type=float, default=30.0, show_default=True,
+                     callback=bounded("iceberg_max"),
+                     help=f"Elevations above this (m) are icebergs and dropped "
+                          f"({bound_help('iceberg_max')})."),
+        click.option("--z0-within", type=float, default=None, callback=bounded("z0_within"),
+                     help="Z0 window: distance from the terminus (m) [default: 200 for rasters and "
+                          f"profile tables, 1000 for point clouds; {bound_help('z0_within')}]."),
+        click.option("--z0-stat", type=click.Choice(["max", "mean"]), default=None,
+                     help="max: max of Z(x) within --z0-within (DEM strips, paper §3.3); mean: mean "
+                          "of all points within it (TLS, §1.1) [default: max for rasters and "
+                          "profile tables, mean for point clouds]."),
+        click.option("--min-count", type=click.IntRange(1), default=5, show_default=True,
+                     help="Fewest points a distance bin needs to have a mode."),
+        mode_opt,
+    ]
+    for opt in reversed(opts):
+        f = opt(f)
+    return f

@@ -10,12 +10,12 @@ import click
 from .options import (
     STDOUT,
     TERMINUS_HELP,
+    bin_options,
     bound_help,
     bounded,
     density_opts,
     emit,
     json_opt,
-    mode_opt,
     output_opt,
     overwrite_opt,
     phi0_opts,
@@ -214,22 +214,7 @@ def register(strip, mosaic, rock, fjord, geoid, geoid_height, tide, tide_height,
               help="A point in the melange (EPSG:3413 m) telling which side is seaward.")
 @click.option("--time", "time_", metavar="ISO8601",
               help="Acquisition time if there is no registration record.")
-@click.option("--dx", type=float, default=50.0, show_default=True, callback=bounded("dx"),
-              help=f"Distance bin width (m; {bound_help('dx')}).")
-@click.option("--dz", type=float, default=0.5, show_default=True, callback=bounded("dz"),
-              help=f"Elevation bin width (m; {bound_help('dz')}).")
-@click.option("--iceberg-max", type=float, default=30.0, show_default=True,
-              callback=bounded("iceberg_max"),
-              help=f"Elevations above this (m) are icebergs and dropped ({bound_help('iceberg_max')}).")
-@click.option("--z0-within", type=float, default=None, callback=bounded("z0_within"),
-              help="Z0 uses the profile (or points) within this distance of the terminus (m) "
-                   f"[default: 200 for rasters, 1000 for point clouds; {bound_help('z0_within')}].")
-@click.option("--z0-stat", type=click.Choice(["max", "mean"]), default=None,
-              help="max: max of Z(x) within --z0-within; mean: mean of all points within it "
-                   "[default: max for rasters (paper §3.3), mean for point clouds (§1.1)].")
-@click.option("--min-count", type=click.IntRange(1), default=5, show_default=True,
-              help="Fewest pixels a distance bin needs to have a mode.")
-@mode_opt
+@bin_options
 @click.option("--subsample", type=click.IntRange(1), default=1, show_default=True,
               help="Use every n-th pixel in each direction (faster, for large strips).")
 @click.option("--plot", type=click.Path(dir_okay=False),

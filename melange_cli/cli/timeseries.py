@@ -8,9 +8,9 @@ import click
 
 from .options import (
     TERMINUS_HELP,
+    bin_options,
     bound_help,
     bounded,
-    mode_opt,
     point_callback,
     point_source_options,
     terminus_detect_options,
@@ -48,22 +48,7 @@ from .termini import flowline_options
 @click.option("--rock-buffer", type=float, default=10.0, show_default=True,
               help="Points within this distance (m) of a rock segment register the scan.")
 @point_source_options
-@click.option("--dx", type=float, default=50.0, show_default=True, callback=bounded("dx"),
-              help=f"Distance bin width (m; {bound_help('dx')}).")
-@click.option("--dz", type=float, default=0.5, show_default=True, callback=bounded("dz"),
-              help=f"Elevation bin width (m; {bound_help('dz')}).")
-@click.option("--iceberg-max", type=float, default=30.0, show_default=True, callback=bounded("iceberg_max"),
-              help=f"Elevations above this (m) are icebergs and dropped ({bound_help('iceberg_max')}).")
-@click.option("--z0-within", type=float, default=None, callback=bounded("z0_within"),
-              help="Z0 window: distance from the terminus (m) [default: 1000 for point clouds, "
-                   f"200 for gridded DEMs and profile tables; {bound_help('z0_within')}].")
-@click.option("--z0-stat", type=click.Choice(["mean", "max"]), default=None,
-              help="mean: mean of all points within --z0-within (TLS, paper §1.1); max: max of "
-                   "the mode profile within it (DEM strips, §3.3) [default: mean for point "
-                   "clouds, max for gridded DEMs and profile tables].")
-@click.option("--min-count", type=click.IntRange(1), default=5, show_default=True,
-              help="Fewest points a distance bin needs to have a mode.")
-@mode_opt
+@bin_options
 @click.option("--subsample", type=click.IntRange(1), default=1, show_default=True,
               help="Use every n-th point (quick looks).")
 @flowline_options(date=False)

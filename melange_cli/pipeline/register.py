@@ -199,21 +199,11 @@ class Registration:
         self.rock_in_pass = bool(self.lines) and not source.samples_rock
         if self.auto_rock:
             self.mosaic = MosaicWindows(opts.mosaic, [self._band()], "the band outside the fjord")
-            try:
-                self.offset = self._rock_offset()
-            except MelangeError as exc:
-                self._rock_failed(exc)
-            finally:
-                self.mosaic.close()
+            self._offset_before_pass()
         if self.lines:
             self.mosaic = MosaicWindows(opts.mosaic, self.lines)
             if source.samples_rock:
-                try:
-                    self.offset = self._rock_offset()
-                except MelangeError as exc:
-                    self._rock_failed(exc)
-                finally:
-                    self.mosaic.close()
+                self._offset_before_pass()
             else:
                 self.lines_segs = [segments_of(g) for g in self.lines]
                 self.zs, self.zm, self.zi = [], [], []
@@ -238,6 +228,15 @@ class Registration:
             self.geo, self.geoid_source = geoid_grid(area, opts.geoid, opts.geoid_height)
         self.dem = None  # a CogBlockWriter, set by the caller to write the corrected DEM
         self.hist, self.n_stats, self.t_stats = ShiftableHistogram(), RunningStats(), RunningStats()
+
+    def _offset_before_pass(self) -> None:
+        """The rock offset from samples of the source and the mosaic, then the mosaic closed."""
+        try:
+            self.offset = self._rock_offset()
+        except MelangeError as exc:
+            self._rock_failed(exc)
+        finally:
+            self.mosaic.close()
 
     @property
     def offset_known(self) -> bool:
