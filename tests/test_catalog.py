@@ -431,3 +431,36 @@ def test_csv_dtypes_are_stable(serial, tmp_path):
     again = tmp_path / "again.csv"
     write_catalog(again, rows)
     assert again.read_bytes() == out.read_bytes()
+
+
+def test_terminus_and_rock_found_in_the_strip_reach_the_catalog(serial, tmp_path):
+    """With ``terminus = "auto"`` and ``rock = "auto"`` the row says how the line was found, how
+    sure, how many points the Z0 window held, and the misregistration check; with the hand-made
+    inputs the same columns say "nearest date" and "segments"."""
+    cfg = _config(tmp_path, terminus="auto", rock="auto")
+    out = tmp_path / "auto.csv"
+    r = _cli("catalog", SAMPLE, "--terminus", cfg, "-o", out)
+    assert r.exit_code == 0, r.output
+    row = pd.read_csv(out).iloc[0]
+    assert row["terminus"] == "detected" and row["rock_source"] == "auto"
+    assert 0.5 <= row["terminus_confidence"] <= 1.0 and not row["terminus_flag"]
+    assert row["n_window"] > 1000 and row["registration_method"] == "mosaic on rock"
+    assert row["misregistration_flag"] == False  # noqa: E712 (numpy bool)
+    assert abs(row["z0_m"] - json.loads((SAMPLE / "truth.json").read_text())["z0_m"]) <= 0.1
+    hand = next(r for r in serial[1] if r["status"] == "ok")
+    assert hand["terminus"] == "nearest date" and hand["rock_source"] == "segments"
+    assert hand["n_window"] > 1000
+
+
+def test_a_strip_lists_acqdate_times_a_strip_without_meta(strips, tmp_path):
+    """A strip list (as `melange strips search` writes it) gives the time of a strip that has no
+    *_meta.txt beside it (a URL strip, a bare download), instead of its name's date at noon."""
+    bare = strips / _renamed("20190616")
+    listed = tmp_path / "list.csv"
+    listed.write_text(f"dem_id,acqdate,overlap,path\nx,2019-06-16T14:31:07Z,1.0,{bare}\n")
+    out = tmp_path / "cat.csv"
+    r = _cli("catalog", listed, "--terminus", CONFIG, "-o", out)
+    assert r.exit_code == 0, r.output
+    row = pd.read_csv(out).iloc[0]
+    assert row["status"] == "ok" and row["acquisition_time"] == "2019-06-16T14:31:07Z"
+    assert row["time_source"] == "strip list acqdate (PGC index)"

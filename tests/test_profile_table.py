@@ -282,3 +282,35 @@ def test_jakobshavn_table_distance_runs_with_maqit(realdata):
     assert np.median(offsets) == pytest.approx(T_ON_CENTRELINE_M, abs=150)
     q25, q75 = np.percentile(offsets, [25, 75])
     assert q75 - q25 < 400
+
+
+def test_jakobshavn_dates_registered_on_their_open_water(realdata, tmp_path):
+    """A profile table has no mosaic: --sea-level-offset registers each date on the open water
+    along the line (the tide at acquisition in the offset); a date without flat open water (a
+    packed winter fjord) is a failed row that says so, and the series goes on."""
+    from shapely.ops import substring
+
+    from melange_cli.io.vectors import read_lines
+
+    base = "terminus/jakobshavn_picton/"
+    table = real(realdata, "profiles/jakobshavn_picton/jakobshavn_isbrae_ArcticDEM_2M.csv")
+    centre = real(realdata, base + "jakobshavn_centreline.shp")
+    line = read_lines(centre)[0].geometry
+    fjord = tmp_path / "fjord.geojson"
+    fjord.write_text(json.dumps({"type": "FeatureCollection", "crs": CRS_3413, "features": [
+        {"type": "Feature", "properties": {},
+         "geometry": shapely.geometry.mapping(substring(line, 45_000, 75_000).buffer(2000))}]}))
+    sea = line.interpolate(T_ON_CENTRELINE_M - 1000)
+    out = tmp_path / "z0.csv"
+    r = invoke("timeseries", table, "--flowline", centre, "--flowline-origin", T_ON_CENTRELINE_M,
+               "--terminus", "auto", "--fjord", fjord, f"--seaward={sea.x:.0f},{sea.y:.0f}",
+               "--sea-level-offset", "--geoid-height", 0, "-o", out, "--no-progress")
+    assert r.exit_code == 0, r.output
+    rows = list(csv.DictReader(out.read_text().splitlines()))
+    ok = [r for r in rows if r["z0_m"]]
+    assert len(ok) >= 15 and all(r["registered"] == "True" for r in ok)
+    offsets = np.array([float(r["offset_m"]) for r in ok])
+    assert np.all(np.abs(offsets) < 5.0) and np.ptp(offsets) > 2.0  # strips differ by metres
+    assert any("no open water" in r["reason"] for r in rows if not r["z0_m"])
+    by_date = {r["date_column"]: r for r in ok}
+    assert float(by_date["20180627"]["offset_m"]) == pytest.approx(0.8, abs=0.3)

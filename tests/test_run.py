@@ -117,3 +117,33 @@ def test_run_from_the_fjord_polygon_alone(tmp_path):
     assert got["terminus"] == "detected" and not got["terminus_flag"]
     assert abs(got["offset_m"] - truth["offset_m"]) <= abs(hand["offset_m"] - truth["offset_m"]) + 0.01
     assert abs(got["z0_m"] - truth["z0_m"]) <= abs(hand["z0_m"] - truth["z0_m"]) + 0.05
+
+
+def test_run_writes_the_proposed_rock_and_the_line_it_used(tmp_path):
+    """--write-rock and --write-terminus on `run`: the rock register would propose, in lon/lat."""
+    rock = tmp_path / "rock.geojson"
+    line = tmp_path / "front.geojson"
+    invoke("run", strip_path(), "--terminus-config", ROOT / "config" / "termini" / "sample_helheim.toml",
+           "--rock", "auto", "--terminus", "auto", "--write-rock", rock, "--write-terminus", line,
+           "-o", tmp_path / "out", "--no-plot")
+    reg = json.loads((tmp_path / "out" / "registration.json").read_text())
+    walls = json.loads(rock.read_text())["features"]
+    assert reg["rock_source"] == "auto" and len(walls) == 2
+    lon, lat = np.asarray(walls[0]["geometry"]["coordinates"][0][0]).T
+    assert (-50 < lon).all() and (lon < -30).all() and (60 < lat).all() and (lat < 70).all()
+    assert json.loads(line.read_text())["features"][0]["properties"]["terminus"] == "detected"
+
+
+def test_run_leaves_no_folder_behind_on_bad_input(tmp_path):
+    """-o DIR made for the run is removed again when the input is refused; --write-rock
+    without a proposed rock is refused before any work."""
+    cfg = ROOT / "config" / "termini" / "sample_helheim.toml"
+    res = CliRunner().invoke(cli, ["run", str(tmp_path / "missing_dem.tif"), "--terminus-config",
+                                   str(cfg), "-o", str(tmp_path / "new")])
+    assert res.exit_code == 1 and "missing_dem.tif" in res.output
+    assert not (tmp_path / "new").exists()
+    res = CliRunner().invoke(cli, ["run", str(strip_path()), "--terminus-config", str(cfg),
+                                   "--write-rock", str(tmp_path / "r.geojson"),
+                                   "-o", str(tmp_path / "new")])
+    assert res.exit_code == 1 and "--rock auto" in res.output
+    assert not (tmp_path / "new").exists() and not (tmp_path / "r.geojson").exists()

@@ -118,6 +118,14 @@ def test_sea_level_registration_recovers_the_truth_offset():
     # the geoid and tide drop out: the water defines the sea surface
     rec2 = register(STRIP, "--sea-level-offset", "--tide-height", 0.0, mosaic=False)
     assert rec2["offset_m"] == pytest.approx(rec["offset_m"] - TRUTH["tide_m"], abs=0.01)
+    # so without a tide the open water at acquisition stands for it (Z0 unchanged)
+    res = CliRunner().invoke(cli, ["register", str(STRIP), "--fjord", str(SAMPLE / "fjord.geojson"),
+                                   "--geoid", str(SAMPLE / "geoid_egm_like.tif"),
+                                   "--sea-level-offset", "--json"])
+    assert res.exit_code == 0, res.output
+    rec3 = json.loads(res.output)
+    assert rec3["tide_m"] == 0.0 and "sea-level offset" in rec3["tide_source"]
+    assert rec3["offset_m"] == pytest.approx(rec2["offset_m"], abs=1e-9)
 
 
 @needs_scene

@@ -181,7 +181,7 @@ def test_outputs_are_checked_first_and_gpkg_holds_the_footprints(tmp_path, index
     geoms = shapely.from_wkb(wkb)
     np.testing.assert_allclose(shapely.area(shapely.intersection(geoms, fjord)) / fjord.area,
                                cols["overlap"], atol=1e-6)
-    assert read_strip_list(tmp_path / "strips.gpkg") == list(cols["fileurl"])
+    assert list(read_strip_list(tmp_path / "strips.gpkg")) == list(cols["fileurl"])
 
 
 def test_parse_months_and_dem_url():

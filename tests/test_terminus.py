@@ -405,3 +405,8 @@ def test_jakobshavn_detected_against_maqit(realdata, tmp_path):
     z0 = {s: np.mean([float(r["z0_m"]) for r in rows if r["terminus_state"] == s])
           for s in ("advance", "retreat")}
     assert z0["advance"] > z0["retreat"] + 5.0
+    # the paper's own strips among these dates (Fig. 6c-e): winter Z0 19.2-26.8 m, summer 2.8-3.9 m
+    by_date = {r["date_column"]: float(r["z0_m"]) for r in rows}
+    assert 19.2 - 1.0 <= by_date["20180918"] <= 26.8 + 1.0
+    assert 19.2 - 1.0 <= by_date["20190327"] <= 26.8 + 1.0
+    assert by_date["20180627"] < 5.0  # unregistered: this strip's open water sits near -0.9 m

@@ -403,11 +403,13 @@ def force(thick_json, h0, z0, phi0, phi0_range, method, seed, z0_error, rho_i, r
                    "and the mosaic (see `register`).")
 @click.option("--coregister", type=click.Choice(["nuth-kaab"]),
               help="Instead of the config's [register] coregister: " + COREGISTER_HELP)
+@click.option("--write-rock", type=click.Path(dir_okay=False), metavar="ROCK.geojson",
+              help="With rock 'auto': also write the proposed rock as GeoJSON in lon/lat.")
 @overwrite_opt
 @json_opt
 def run_cmd(source, terminus_cfg, out_dir, plot, src_crs, band, subsample, flowline,
             flowline_sign, flowline_origin, date, terminus, detect_terminus, write_terminus,
-            overwrite, as_json, rock=None, coregister=None):
+            overwrite, as_json, rock=None, coregister=None, write_rock=None):
     """Register, profile, thickness and force of SOURCE in one pass over its pixels or points.
 
     SOURCE is any source `register` and `profile` take (a DEM strip, a gridded scan, LAS/LAZ,
@@ -449,7 +451,8 @@ def run_cmd(source, terminus_cfg, out_dir, plot, src_crs, band, subsample, flowl
                       SourceOptions(src_crs=src_crs, band=band, subsample=subsample,
                                     flowline=flowline or cfg.flowline, date=date,
                                     flowline_sign=flowline_sign, flowline_origin=flowline_origin),
-                      plot=plot, overwrite=overwrite, write_terminus=write_terminus)
+                      plot=plot, overwrite=overwrite, write_terminus=write_terminus,
+                      write_rock=write_rock)
     reg, force, prof = recs["registration"], recs["force"], recs["profile"]
     summary = {"z0_m": force["z0_m"], "h0_m": force["h0_m"], "fw_n_per_m": force["fw_n_per_m"],
                "offset_m": reg["offset_m"], "status": reg["status"]}

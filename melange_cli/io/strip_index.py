@@ -322,9 +322,10 @@ def write_strip_list(path: str | Path, found: StripSearch, fmt: str) -> None:
                       promote_to_multi=True, crs=CRS.from_epsg(3413).to_wkt())
 
 
-def read_strip_list(path: str | Path) -> list[str]:
-    """The strips a CSV or GeoPackage strip list names: its ``fileurl`` column, else its
-    ``path`` column (URLs or file paths, as written)."""
+def read_strip_list(path: str | Path) -> dict[str, str | None]:
+    """The strips a CSV or GeoPackage strip list names, in its order: its ``fileurl`` column,
+    else its ``path`` column (URLs or file paths, as written), each with its ``acqdate`` (ISO
+    8601 UTC, as ``melange strips search`` writes it; None where the list has none)."""
     p = Path(path)
     try:
         if p.suffix.lower() == ".gpkg":
@@ -352,4 +353,6 @@ def read_strip_list(path: str | Path) -> list[str]:
                            f"{empty[0]})", p)
     if not values:
         raise MelangeError("strip list names no strip", p)
-    return values
+    times = [("" if v is None else str(v)).strip() or None
+             for v in table.get("acqdate", [None] * len(values))]
+    return dict(zip(values, times, strict=True))

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import AUTO_TERMINUS, TerminusConfig
+from ..config import AUTO_ROCK, AUTO_TERMINUS, TerminusConfig
 from ..errors import MelangeError
 from . import batch
 from .batch import connected
@@ -44,18 +44,21 @@ log = logging.getLogger("melange_cli")
 COLUMNS = (
     "terminus_id", "terminus_name", "region", "strip_id", "sensor", "acquisition_time",
     "time_source", "state", "state_detail", "offset_m", "offset_std_m", "offset_nmad_m",
-    "n_samples", "geoid_m", "tide_m", "sea_level_peak_m", "sea_level_ok", "z0_m", "z0_spread_m",
+    "n_samples", "registration_method", "rock_source", "misregistration_flag", "misregistration_shift_m",
+    "shift_x_m", "shift_y_m", "geoid_m", "tide_m", "sea_level_peak_m", "sea_level_ok",
+    "sea_level_estimate_m", "terminus", "terminus_confidence", "terminus_distance_mean_m",
+    "terminus_offset_m", "terminus_flag", "n_window", "z0_m", "z0_spread_m",
     "h0_m", "h0_low_m", "h0_high_m", "fw_n_per_m", "fw_low_n_per_m", "fw_high_n_per_m", "method",
     "n_points", "status", "reason", "run_time_s", "version", "strip", "bitmask", "records",
 )
 # Stable CSV dtypes: counts stay integers (nullable Int64, never "123.0" beside a failed row's
 # empty cell), the sea-level check a nullable boolean, text stays text; the rest are floats.
-INT_COLUMNS = ("n_samples", "n_points")
-BOOL_COLUMNS = ("sea_level_ok",)
+INT_COLUMNS = ("n_samples", "n_points", "n_window")
+BOOL_COLUMNS = ("sea_level_ok", "misregistration_flag", "terminus_flag")
 TEXT_COLUMNS = (
     "terminus_id", "terminus_name", "region", "strip_id", "sensor", "acquisition_time",
-    "time_source", "state", "state_detail", "method", "status", "reason", "version", "strip",
-    "bitmask", "records",
+    "time_source", "state", "state_detail", "registration_method", "rock_source", "terminus",
+    "method", "status", "reason", "version", "strip", "bitmask", "records",
 )
 STRIP_GLOB = "*_dem.tif"
 
@@ -65,7 +68,13 @@ def _strips_below(folder: Path) -> set[Path]:
 
 
 def find_strips(inputs: Iterable[str | Path]) -> list[Path | str]:
-    """The strips named by ``inputs``, resolved, sorted, de-duplicated.
+    """The strips named by ``inputs``, resolved, sorted, de-duplicated (`find_strip_times`)."""
+    return sorted(find_strip_times(inputs), key=str)
+
+
+def find_strip_times(inputs: Iterable[str | Path]) -> dict[Path | str, str | None]:
+    """The strips named by ``inputs``, resolved and de-duplicated, each with the acquisition
+    time a strip list gives for it (its ``acqdate``; None for strips found otherwise).
 
     Each input is a folder (every ``*_dem.tif`` below it, recursive), a strip file (taken as
     given), a glob pattern such as ``strips/2019*/*_dem.tif`` (``**`` recurses): the
@@ -78,15 +87,18 @@ def find_strips(inputs: Iterable[str | Path]) -> list[Path | str]:
     from ..io.strip_index import STRIP_LIST_SUFFIXES, read_strip_list
 
     found: set[Path | str] = set()
+    times: dict[Path | str, str | None] = {}
     for item in inputs:
         text = os.path.expanduser(str(item))
         p = Path(text)
         if is_url(item):
             found.add(str(item))
         elif p.suffix.lower() in STRIP_LIST_SUFFIXES and p.is_file():
-            for entry in read_strip_list(p):
+            for entry, when in read_strip_list(p).items():
                 q = Path(os.path.expanduser(entry))
-                found.add(entry if is_url(entry) else (q if q.is_absolute() else p.parent / q).resolve())
+                strip = entry if is_url(entry) else (q if q.is_absolute() else p.parent / q).resolve()
+                found.add(strip)
+                times[strip] = times.get(strip) or when
         elif p.is_dir():
             found.update(_strips_below(p))
         elif p.is_file():
@@ -102,7 +114,7 @@ def find_strips(inputs: Iterable[str | Path]) -> list[Path | str]:
             found.update(hits)
         else:
             raise MelangeError("no such strip file or folder", p)
-    return sorted(found, key=str)
+    return {s: times.get(s) for s in found}
 
 
 def _strip_id(strip: str | Path) -> str:
@@ -149,6 +161,10 @@ def fill_row(row: dict, reg: dict | None, prof: dict, thick: dict, force: dict) 
     """Copy the four step records' keys into a catalog row (status and reason from register)."""
     for rec in (prof, thick, force, reg or {}):  # the registration's time and source win
         row.update({k: rec[k] for k in COLUMNS if k in rec and k not in ("status", "reason")})
+    misreg = (reg or {}).get("misregistration")
+    if misreg:
+        row["misregistration_flag"] = misreg.get("flagged")
+        row["misregistration_shift_m"] = misreg.get("shift_m")
     row["status"] = (reg or {}).get("status", "ok")
     row["reason"] = (reg or {}).get("reason")
     return row
@@ -208,20 +224,21 @@ def run_report(directory: str, output: str, truth: str | None = None,
 
 def process_strip(strip: str | Path, cfg: TerminusConfig, records_root: str | Path,
                   positions: Positions | None = None, overwrite: bool = False,
-                  key: str | None = None) -> dict:
+                  key: str | None = None, acquisition_time: str | None = None) -> dict:
     """The fused run (:func:`melange_cli.pipeline.run.run_source`) on one strip, as its catalog
     row; never raises for bad input.
 
     Records go to ``records_root/<key>/`` (``key`` defaults to the strip id; see
     `strip_keys`), emptied first of what an interrupted attempt left; a MelangeError becomes a
     ``failed`` row with the reason, a strip whose bounds miss the fjord a ``skipped`` row (no
-    pixel read).
+    pixel read). ``acquisition_time`` (a strip list's ``acqdate``) is the strip's time where no
+    ``*_meta.txt`` lies beside it.
     """
     from ..geo import boxes_overlap
     from ..io.rasters import is_url
     from ..io.vectors import read_polygon
     from ..science.classify import classify
-    from ..sources import open_source
+    from ..sources import SourceOptions, open_source
     from ..times import parse_time
     from .run import options_from_config, run_source
 
@@ -239,7 +256,8 @@ def process_strip(strip: str | Path, cfg: TerminusConfig, records_root: str | Pa
         if bounds is not None and not boxes_overlap(bounds, fjord.bounds):
             row.update(status="skipped", reason="strip bounds do not reach the fjord")
             return row
-        recs = run_source(str(strip), options_from_config(cfg), out, overwrite=overwrite)
+        recs = run_source(str(strip), options_from_config(cfg), out,
+                          SourceOptions(acquisition_time=acquisition_time), overwrite=overwrite)
         fill_row(row, recs["registration"], recs["profile"], recs["thickness"], recs["force"])
         if positions is not None:
             when = parse_time(recs["registration"]["acquisition_time"])
@@ -296,7 +314,8 @@ def check_shared_inputs(cfg: TerminusConfig) -> None:
     from .corrections import geoid_grid
 
     fjord = read_polygon(cfg.fjord)
-    read_lines(cfg.rock, "rock segments")
+    if cfg.rock != AUTO_ROCK:
+        read_lines(cfg.rock, "rock segments")
     if cfg.terminus != AUTO_TERMINUS:
         read_lines(cfg.terminus, "terminus lines")
     for m in cfg.mosaic:
@@ -547,7 +566,8 @@ def run_catalog(
     if not out.parent.exists():
         raise MelangeError("output directory does not exist", out.parent)
     inputs = list(inputs)
-    strips = find_strips(inputs)
+    times = find_strip_times(inputs)
+    strips = sorted(times, key=str)
     if not strips:
         raise MelangeError(f"no {STRIP_GLOB} strips under {', '.join(map(str, inputs))}")
     check_shared_inputs(cfg)
@@ -582,7 +602,7 @@ def run_catalog(
     base = dict(cfg=cfg, records_root=str(records_root), positions=positions, overwrite=True)
 
     def args_for(strip: Path) -> dict:
-        return {**base, "key": keys[str(strip)]}
+        return {**base, "key": keys[str(strip)], "acquisition_time": times.get(strip)}
 
     meta_written = False
 

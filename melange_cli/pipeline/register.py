@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
+from ..config import AUTO_ROCK
 from ..errors import MelangeError
 from ..geo import boxes_overlap, union_bounds
 from ..io import records
@@ -33,7 +34,6 @@ from .corrections import (
 log = logging.getLogger("melange_cli")
 
 ROCK_BUFFER_M = 10.0
-AUTO_ROCK = "auto"  # rock given as this is proposed from the strip and the mosaic
 ROCK_BAND_M = (100.0, 1000.0)  # the band outside the fjord searched for stable terrain (m)
 ROCK_BAND_CELLS = 1_000_000  # at most this many samples in the band (its spacing grows)
 COREGISTER_METHODS = ("nuth-kaab",)
@@ -161,7 +161,13 @@ class Registration:
                       fjord=opts.fjord, geoid=opts.geoid, tide=opts.tide)
         check_granule_options(source, opts.granule_geoid, opts.granule_tide)
         _one_correction("geoid", opts.geoid, opts.geoid_height, opts.granule_geoid)
-        _one_correction("tide", opts.tide, opts.tide_height, opts.granule_tide, opts.tide_model)
+        # registered on the open water alone, the tide at acquisition is in the offset already
+        tide_in_offset = (opts.sea_level and opts.mosaic is None and opts.tide is None
+                          and opts.tide_height is None and not opts.granule_tide
+                          and opts.tide_model is None)
+        if not tide_in_offset:
+            _one_correction("tide", opts.tide, opts.tide_height, opts.granule_tide,
+                            opts.tide_model)
         if (opts.tide_model is None) != (opts.tide_model_name is None):
             raise MelangeError("give --tide-model DIR and --tide-model-name NAME together")
         if (opts.mosaic is None) != (opts.rock is None):
@@ -177,6 +183,8 @@ class Registration:
         self.when, self.time_source = found
         if opts.granule_tide:
             self.tide_m, self.tide_source = 0.0, "granule geophysical/tide_ocean (per segment)"
+        elif tide_in_offset:
+            self.tide_m, self.tide_source = 0.0, "in the sea-level offset (open water at acquisition)"
         elif opts.tide_model is None:
             self.tide_m, self.tide_source = tide_at_time(opts.tide, opts.tide_height, self.when)
 

@@ -11,6 +11,7 @@ them together at the end (:class:`melange_cli.io.records.OutputSet`).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -52,16 +53,22 @@ def _finish_dem(reg: Registration, rec: dict, write_dem: str) -> None:
     rec["corrected_dem"] = str(write_dem)
 
 
+def _check_write_rock(write_rock: str | None, rock: str | None) -> None:
+    """--write-rock needs a proposed rock."""
+    from .register import AUTO_ROCK
+
+    if write_rock and rock != AUTO_ROCK:
+        raise MelangeError("--write-rock writes the rock proposed from the strip: give --rock auto "
+                           "(or rock = \"auto\" in the terminus config)")
+
+
 def run_register(path: str, opts: RegisterOptions, output: str | None,
                  source_opts: SourceOptions | None = None, write_dem: str | None = None,
                  overwrite: bool = False, write_rock: str | None = None) -> dict:
     """The register step on any source; the record (and ``write_dem``, a COG, and
     ``write_rock``, the proposed rock as GeoJSON lon/lat) written at the end."""
-    from .register import AUTO_ROCK
-
     require_files(source=path)
-    if write_rock and opts.rock != AUTO_ROCK:
-        raise MelangeError("--write-rock writes the rock proposed from the strip: give --rock auto")
+    _check_write_rock(write_rock, opts.rock)
     outputs = records.OutputSet({"-o": output, "--write-dem": write_dem, "--write-rock": write_rock},
                                 _files((path, opts.mosaic, opts.rock, opts.fjord, opts.geoid,
                                         opts.tide)), overwrite)
@@ -202,10 +209,12 @@ def pick_mosaic(cfg) -> str | None:
 def measure(src: Source, reg_opts: RegisterOptions | None, terminus: str, fjord: str,
             seaward: tuple[float, float], prof_opts: ProfileOptions,
             registration_name: str | None = None, inputs: dict | None = None,
-            reg_record: dict | None = None):
+            reg_record: dict | None = None,
+            on_registration: Callable[[Registration], None] | None = None):
     """Register (when ``reg_opts`` is given) and profile one open source in memory.
 
-    Without ``reg_opts`` the profile applies ``reg_record`` (a registration record) if given.
+    Without ``reg_opts`` the profile applies ``reg_record`` (a registration record) if given;
+    ``on_registration`` is called with the finished `Registration` (its proposed rock).
     One pass over the source when the offset is known before it (rasters, or no mosaic); two
     for a cloud registered on the points near the rock. Returns (registration record or None,
     profile record, Profile).
@@ -231,6 +240,8 @@ def measure(src: Source, reg_opts: RegisterOptions | None, terminus: str, fjord:
         prof = ProfilePass(src, terminus, fjord, seaward, corr, prof_opts, inputs)
         feed(src, [prof], prof.box, prof.region)
     prof.corr.status, prof.corr.name = reg_rec["status"], registration_name
+    if on_registration is not None:
+        on_registration(reg)
     return (reg_rec, *prof.finish())
 
 
@@ -247,32 +258,51 @@ def _apply_shift(src: Source, reg_record: dict | None) -> None:
 
 def run_source(path: str, run: RunOptions, out_dir: str | Path,
                source_opts: SourceOptions | None = None, plot: bool = True,
-               overwrite: bool = False, write_terminus: str | None = None) -> dict[str, dict]:
+               overwrite: bool = False, write_terminus: str | None = None,
+               write_rock: str | None = None) -> dict[str, dict]:
     """Register, profile, thickness and force of one source, reading each block once.
 
     Writes ``registration.json``, ``profile.nc`` (and ``profile.png`` when ``plot``),
-    ``thickness.json`` and ``force.json`` into ``out_dir`` (made if missing), all or none, with
-    the same contents the four steps write (and ``write_terminus``, the terminus line used,
-    GeoJSON lon/lat). Returns the four records by step name.
+    ``thickness.json`` and ``force.json`` into ``out_dir`` (made if missing; removed again
+    when it was made and nothing could be written), all or none, with the same contents the
+    four steps write (and ``write_terminus``, the terminus line used, and ``write_rock``, the
+    rock proposed with ``rock = "auto"``, GeoJSON lon/lat). Returns the four records by step
+    name.
     """
-    from ..io.profile_nc import write_profile_files
-
     out = Path(out_dir)
+    made = not out.exists()
+    try:
+        return _run_source(path, run, out, source_opts, plot, overwrite, write_terminus,
+                           write_rock)
+    except BaseException:
+        if made and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()
+        raise
+
+
+def _run_source(path, run, out, source_opts, plot, overwrite, write_terminus, write_rock):
+    from ..io.profile_nc import write_profile_files
+    r = run.register
     require_files(source=path)
+    _check_write_rock(write_rock, r.rock)
     out.mkdir(parents=True, exist_ok=True)
     files = {k: str(out / v) for k, v in RECORD_NAMES.items()}
     if plot:
         files["plot"] = str(out / "profile.png")
     if write_terminus:
         files["--write-terminus"] = str(write_terminus)
-    r = run.register
+    if write_rock:
+        files["--write-rock"] = str(write_rock)
     outputs = records.OutputSet(files, _files((path, r.mosaic, r.rock, r.fjord, r.geoid, r.tide,
                                                run.terminus)), overwrite)
     inputs = {"source": path, "registration": files["registration"], "terminus": run.terminus,
               "fjord": run.fjord}
+    rock: dict = {}
     with open_source(path, source_opts) as src:
-        reg_rec, prof_rec, p = measure(src, r, run.terminus, run.fjord, run.seaward, run.profile,
-                                       files["registration"], inputs)
+        reg_rec, prof_rec, p = measure(
+            src, r, run.terminus, run.fjord, run.seaward, run.profile, files["registration"],
+            inputs, on_registration=(lambda reg: rock.update(geojson=reg.rock_geojson()))
+            if write_rock else None)
     ph = run.physics
     thick = thickness_record(prof_rec["z0_m"], files["profile"], ph, {"profile": files["profile"]},
                              {"z0": prof_rec["z0_m"], "z0_error": ph.z0_error})
@@ -286,4 +316,6 @@ def run_source(path: str, run: RunOptions, out_dir: str | Path,
         records.write_json(tmp["force"], force, atomic=False)
         if write_terminus:
             _write_terminus(tmp["--write-terminus"], prof_rec, path)
+        if write_rock:
+            records.write_json(tmp["--write-rock"], rock["geojson"], atomic=False)
     return {"registration": reg_rec, "profile": prof_rec, "thickness": thick, "force": force}

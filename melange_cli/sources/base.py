@@ -32,6 +32,8 @@ class SourceOptions:
     profile table's distances run along; date: its date column (``YYYYMMDD``); flowline_sign,
     flowline_origin: where its distances lie on the flowline, s = origin + sign · distance (m;
     :mod:`melange_cli.science.flowline`, origin None: the first vertex for +1, the last for −1).
+    acquisition_time: the source's time (ISO 8601) where the file's own metadata lack one
+    better than its name (a strip list's ``acqdate`` for a strip without ``*_meta.txt``).
     """
 
     src_crs: str | None = None
@@ -43,6 +45,7 @@ class SourceOptions:
     date: str | None = None
     flowline_sign: int = 1
     flowline_origin: float | None = None
+    acquisition_time: str | None = None
 
     def as_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}

@@ -65,6 +65,9 @@ class RasterSource(Source):
             t = meta_acquisition_time(meta)
             if t is not None:
                 return t.timestamp(), f"{meta.name} (mean of image acquisition times)"
+        if self.options.acquisition_time:
+            return (parse_time(self.options.acquisition_time, self.path),
+                    "strip list acqdate (PGC index)")
         tag = self.src.tags().get("ACQUISITION_TIME")
         if tag:
             return parse_time(tag, self.path), "raster tag ACQUISITION_TIME"
