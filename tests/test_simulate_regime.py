@@ -105,6 +105,22 @@ def test_the_drag_is_not_scaled_by_the_speedup_unless_asked(soft_pile, scaled):
     assert run.engine.params[K.P_DRAGH] == pytest.approx(1 / 400 if scaled else 1.0)
 
 
+def test_a_frictionless_deposit_gets_table1s_friction_back_for_the_push(soft_pile):
+    cfg = load(soft_pile, {"protocol.deposit_friction": 0.0})
+    run = Run(cfg)
+    run.engine = make_engine(cfg, np.array([35.4]), np.array([[100.0, 100.0, -10.0]]))
+    run._deposit_settings()
+    assert run.engine.params[K.P_MU_P] == 0.0 and run.engine.mu_p == 0.0
+    run._push_settings()
+    assert run.engine.params[K.P_MU_P] == cfg.contact.friction_particle == 1.0
+    default = Run(load(soft_pile))
+    default.engine = make_engine(default.cfg, np.array([35.4]), np.array([[100.0, 100.0, -10.0]]))
+    default._deposit_settings()
+    assert default.engine.params[K.P_MU_P] == 1.0
+    with pytest.raises(MelangeError, match="deposit_friction must be >= 0"):
+        load(soft_pile, {"protocol.deposit_friction": -0.5})
+
+
 def test_overlap_distribution():
     d = overlap_distribution(np.array([0.0, 0.1, 0.2, 0.3, 0.0, 0.4]))
     assert d == {"median": pytest.approx(0.25), "p95": pytest.approx(0.385), "max": 0.4, "n": 4}
@@ -123,6 +139,8 @@ def test_a_soft_pile_settles_stably_and_reports_its_overlaps(soft_pile, tmp_path
     assert not summary["drag_scaled_by_speedup"]
     ini = summary["initial"]
     assert ini["settle_max_speed_m_s"] < 0.02  # at rest (protocol.settle_speed) before the push
+    volume = 300 * np.mean([35.4**3, 50.0**3])  # roughly: the paper's phi_ini = V / (H_ini L W)
+    assert ini["phi_ini"] == pytest.approx(volume / (ini["H_ini_mean_m"] * 250.0 * 250.0), rel=0.3)
     assert not [w for w in summary["warnings"] if "still moved" in w]  # each batch came to rest
     for ov in (ini["overlap_settled"], summary["overlap_end"]):
         assert ov["n"] > 300 and 0 < ov["median"] < ov["p95"] < ov["max"] < 1.75

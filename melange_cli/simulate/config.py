@@ -19,7 +19,7 @@ Sections and keys (units in brackets)::
     [protocol]   batches, deposit ("rise" | "drop"), deposit_height [m], batch_time_max [s],
                  batch_time_min [s],
                  settle_time_max [s], settle_speed [m/s], settle_damping_time [s],
-                 terminus_velocity [m/day], duration_days [d], speedup,
+                 deposit_friction, terminus_velocity [m/day], duration_days [d], speedup,
                  speedup_scales_drag
     [numerics]   dt [s], dt_safe_fraction, skin [m], check_every, max_overlap_fraction,
                  overlap_check, max_speed [m/s], hertz_reference_speed [m/s], guard_every, threads
@@ -115,6 +115,9 @@ class ProtocolSection:
     settle_time_max: float = 3000.0
     settle_speed: float = 0.02
     settle_damping_time: float = 2.0  # s; extra damping m v / tau while depositing
+    # iceberg-iceberg friction while depositing and settling (a denser initial pile, as DEM deposits
+    # are compacted); contact.friction_particle is restored for the push. < 0: friction_particle
+    deposit_friction: float = -1.0
     terminus_velocity: float = 43.2
     duration_days: float = 16.0
     speedup: float = 1.0
@@ -448,6 +451,9 @@ def validate(cfg: SimConfig, path=None) -> None:
         bad("protocol.terminus_velocity and duration_days must be >= 0")
     if pr.speedup <= 0:
         bad(f"protocol.speedup must be positive, got {pr.speedup}")
+    if pr.deposit_friction < 0 and pr.deposit_friction != -1.0:
+        bad(f"protocol.deposit_friction must be >= 0 (or -1: contact.friction_particle), got "
+            f"{pr.deposit_friction}")
     if pr.settle_speed <= 0 or pr.batch_time_max <= 0 or pr.settle_time_max < 0:
         bad("protocol settle times and speed must be positive")
     if nu.dt <= 0:

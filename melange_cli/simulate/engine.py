@@ -355,6 +355,11 @@ class Engine:
         self._settle_inv = 1.0 / tau if tau > 0 else 0.0
         self.params[K.P_SETTLE] = self._settle_inv
 
+    def set_particle_friction(self, mu: float) -> None:
+        """Iceberg-iceberg Coulomb friction coefficient."""
+        self.mu_p = float(mu)
+        self.params[K.P_MU_P] = self.mu_p
+
     def set_dt(self, dt: float) -> None:
         self.dt = float(dt)
         self.params[K.P_DT] = self.dt

@@ -462,6 +462,7 @@ class Run:
         if e is None:
             self.engine = make_engine(self.cfg, sizes, pos, quat)
             self.engine.set_settling_damping(self.cfg.protocol.settle_damping_time)
+            self._deposit_settings()
         else:
             e.add_bodies(sizes, pos, quat)
         self.st["placed"] = k + 1
@@ -702,6 +703,9 @@ class Run:
             "settle_time_s": e.time,
             "settle_max_speed_m_s": vmax,
             "H_ini_mean_m": float(thick.mean()),
+            # the paper's phi_ini: the ice volume over H_ini x L x W (10,900 icebergs, 378 m: 0.89)
+            "phi_ini": float(np.sum(self.sizes_all**3)
+                             / (thick.mean() * self.cfg.geometry.length * self.cfg.geometry.width)),
             "H0_settled_m": dg.H0,
             "phi0_settled": dg.phi0,
             "max_overlap_settled": e.max_overlap(),
@@ -728,9 +732,14 @@ class Run:
         self.st["next_sample"] = 0.0
         self.st["next_snap"] = 0.0
 
+    def _deposit_settings(self):
+        if self.cfg.protocol.deposit_friction >= 0:
+            self.engine.set_particle_friction(self.cfg.protocol.deposit_friction)
+
     def _push_settings(self):
         e = self.engine
         cfg = self.cfg
+        e.set_particle_friction(cfg.contact.friction_particle)
         e.set_end_wall(False)
         e.set_settling_damping(0.0)
         e.set_terminus_velocity(cfg.terminus_speed)
@@ -943,6 +952,8 @@ class Run:
             run.engine.set_settling_damping(0.0)
         if st["phase"] in ("push", "done"):
             run._push_settings()
+        else:
+            run._deposit_settings()
         # keep records up to the restart time only
         t_r = float(rs["time"])
         ser = rec["series"]

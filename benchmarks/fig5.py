@@ -1,0 +1,255 @@
+"""The paper's Fig. 5 in the paper's own regime (Table 1's soft contacts; issue #18).
+
+Runs, each a ``melange simulate`` subprocess on ``config/simulate/paper_table1_{straight,rugged}.toml``
+with overrides (one thread each, so that ``--jobs`` runs share the cores):
+
+* ``fig5``: the four piles of Fig. 5a, H_ini = 378, 281, 178 and 84 m, straight and rugged walls, at
+  the study's speed-up ``S_STUDY``.  The iceberg count scales with H_ini from the paper's 10,900
+  icebergs at 378 m (35.4-141.4 m, its size ratios);
+* ``speedup``: the thin pile (84 m) on both wall types at S = 40, 20 and 10: F/W against S;
+* ``deposit``: the thin and thick straight piles deposited without iceberg friction (Table 1's
+  friction restored for the push), the protocol knob that packs the initial pile denser;
+* ``buoyancy``: the thin straight pile with the exact immersed-cube buoyancy every step.
+
+Usage::
+
+    .venv/bin/python benchmarks/fig5.py run [--set GROUP|all] [--names A,B] [--jobs 2] [--work DIR]
+    .venv/bin/python benchmarks/fig5.py report [--work DIR]
+
+``run`` skips runs whose run file is complete.  ``report`` appends one row per run file to
+``benchmarks/results/simulate_fig5.csv`` (date, commit, machine), prints the Fig. 5b table in
+Markdown and draws ``docs/figures/fig5_paper_regime.png`` (5a: F/W(t); 5b: steady F/W against H0
+with Eq. 5 at phi0 = 0.5 and 1.0, markers coloured by phi0) and ``docs/figures/fig5_speedup.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from _results import append_rows  # noqa: E402
+
+from melange_cli.simulate.diagnostics import eq5_force  # noqa: E402
+
+CFG = ROOT / "config" / "simulate"
+WORK = ROOT / "benchmarks" / "data" / "simulate_fig5"
+RESULTS = ROOT / "benchmarks" / "results" / "simulate_fig5.csv"
+FIGURES = ROOT / "docs" / "figures"
+S_STUDY = 40.0  # the speed-up of the Fig. 5 series (the `speedup` group shows what it costs)
+PAPER_COUNT, PAPER_H_INI = 10_900, 378.0  # the paper's thick pile (§3.4)
+THICKNESSES = (378.0, 281.0, 178.0, 84.0)  # H_ini of Fig. 5a's piles (m)
+
+
+def count_for(h_ini: float) -> int:
+    """Icebergs of a pile of initial thickness ``h_ini`` (m): the paper's 10,900 at 378 m, scaled."""
+    return int(round(PAPER_COUNT * h_ini / PAPER_H_INI))
+
+
+def _spec(walls: str, h: float, s: float, **extra) -> tuple[str, str, dict]:
+    over = {"particles.count": count_for(h), "protocol.speedup": s, "numerics.threads": 1} | extra
+    return walls, f"paper_table1_{walls}.toml", over
+
+
+def _runs() -> dict[str, tuple[str, str, dict, float]]:
+    """name -> (group, base config, overrides, H_ini target)."""
+    runs = {}
+    for h in THICKNESSES:
+        for walls in ("straight", "rugged"):
+            _, base, over = _spec(walls, h, S_STUDY)
+            runs[f"t1_{walls}_H{h:.0f}_S{S_STUDY:.0f}"] = ("fig5", base, over, h)
+    for s in (20.0, 10.0):
+        for walls in ("straight", "rugged"):
+            _, base, over = _spec(walls, 84.0, s)
+            runs[f"t1_{walls}_H84_S{s:.0f}"] = ("speedup", base, over, 84.0)
+    for h in (84.0, 378.0):
+        _, base, over = _spec("straight", h, S_STUDY, **{"protocol.deposit_friction": 0.0})
+        runs[f"t1_straight_H{h:.0f}_S{S_STUDY:.0f}_mu0deposit"] = ("deposit", base, over, h)
+    _, base, over = _spec("straight", 84.0, S_STUDY, **{"water.buoyancy": "exact",
+                                                          "water.buoyancy_interval": 0.1})
+    runs[f"t1_straight_H84_S{S_STUDY:.0f}_exact"] = ("buoyancy", base, over, 84.0)
+    return runs
+
+
+RUNS = _runs()
+
+
+def run_one(name: str, work: Path) -> str:
+    from melange_cli.io.simrun import read_run
+
+    nc = work / f"{name}.nc"
+    if nc.exists() and read_run(nc)["status"] == "complete":
+        return f"{name}: complete already"
+    _, base, over, _ = RUNS[name]
+    sets = [a for k, v in over.items() for a in ("--set", f"{k}={v}")]
+    t0 = time.perf_counter()
+    res = subprocess.run([str(ROOT / ".venv" / "bin" / "melange"), "simulate", str(CFG / base), "-o",
+                          str(nc), "--overwrite", *sets], capture_output=True, text=True)
+    (work / f"{name}.log").write_text(res.stdout + res.stderr)
+    return f"{name}: exit {res.returncode} after {time.perf_counter() - t0:.0f} s"
+
+
+def cmd_run(args) -> None:
+    work = Path(args.work)
+    work.mkdir(parents=True, exist_ok=True)
+    names = [n for n, (g, *_) in RUNS.items() if args.set in ("all", g)]
+    if args.names:
+        names = [n for n in names if n in args.names.split(",")]
+    with ThreadPoolExecutor(args.jobs) as ex:
+        for msg in ex.map(lambda n: run_one(n, work), names):
+            print(msg, flush=True)
+
+
+def row_of(name: str, rec: dict) -> dict:
+    """The CSV row of one run file: set-up, initial state, steady state, overlaps, cost."""
+    s, cfg = rec["summary"], rec["config"]
+    ini, end = s.get("initial", {}), s.get("overlap_end", {})
+    settled = ini.get("overlap_settled", {})
+    group, _, _, h_target = RUNS[name]
+    fw, h0, phi0 = s.get("F_W_mean"), s.get("H0_mean"), s.get("phi0_mean")
+    lo = eq5_force(0.5, h0) if h0 else None
+    hi = eq5_force(1.0, h0) if h0 else None
+    return {
+        "run": name, "group": group, "status": rec["status"], "walls": cfg["geometry"]["walls"],
+        "shape": cfg["particles"]["shape"], "n_icebergs": s.get("n_icebergs"),
+        "youngs_modulus_pa": cfg["contact"]["youngs_modulus"], "dt_s": cfg["numerics"]["dt"],
+        "speedup": cfg["protocol"]["speedup"], "buoyancy": cfg["water"]["buoyancy"],
+        "deposit_friction": cfg["protocol"].get("deposit_friction", -1.0),
+        "H_ini_target_m": h_target, "H_ini_m": ini.get("H_ini_mean_m"), "phi_ini": ini.get("phi_ini"),
+        "H0_m": h0, "H0_min_m": s.get("H0_spatial_min"), "H0_max_m": s.get("H0_spatial_max"),
+        "phi0": phi0, "F_W_n_per_m": fw, "F_W_std": s.get("F_W_std"), "F_W_min": s.get("F_W_min"),
+        "F_W_max": s.get("F_W_max"), "eq5_phi0_0.5": lo, "eq5_phi0_1.0": hi,
+        "F_W_over_eq5_phi0": s.get("F_W_over_eq5"),
+        "band_position": (fw - lo) / (hi - lo) if fw and lo else None,  # 0: the 0.5 line, 1: the 1.0
+        "overlap_settled_median": settled.get("median"), "overlap_settled_p95": settled.get("p95"),
+        "overlap_settled_max": settled.get("max"), "overlap_end_median": end.get("median"),
+        "overlap_end_p95": end.get("p95"), "overlap_end_max": end.get("max"),
+        "wall_time_s": s.get("wall_time_s"), "ms_per_step": s.get("ms_per_step"),
+        "steps": s.get("steps"),
+    }
+
+
+def _fmt(v, spec: str) -> str:
+    return "" if v is None or (isinstance(v, float) and not np.isfinite(v)) else format(v, spec)
+
+
+def _mega(v) -> str:
+    """N/m as 10^6 N/m, two decimals ('' when missing)."""
+    return _fmt(v / 1e6 if v is not None else None, ".2f")
+
+
+def table(rows: list[dict]) -> str:
+    head = ("| run | N | S | H_ini target / reached (m) | phi_ini | H0 (m) | phi0 | F/W (10^6 N/m) "
+            "| Eq. 5 at phi0 0.5 / 1.0 | position in the band | overlap settled / end, p95 (r) "
+            "| wall time (min) |")
+    out = [head, "|" + "---|" * (head.count("|") - 1)]
+    for r in rows:
+        out.append(
+            f"| {r['run']} | {r['n_icebergs']} | {r['speedup']:g} | {r['H_ini_target_m']:.0f} / "
+            f"{_fmt(r['H_ini_m'], '.0f')} | {_fmt(r['phi_ini'], '.2f')} | {_fmt(r['H0_m'], '.0f')} | "
+            f"{_fmt(r['phi0'], '.2f')} | {_mega(r['F_W_n_per_m'])} ± {_mega(r['F_W_std'])} | "
+            f"{_mega(r['eq5_phi0_0.5'])} / {_mega(r['eq5_phi0_1.0'])} | {_fmt(r['band_position'], '.2f')} | "
+            f"{_fmt(r['overlap_settled_p95'], '.2f')} / {_fmt(r['overlap_end_p95'], '.2f')} | "
+            f"{_fmt(r['wall_time_s'] / 60 if r['wall_time_s'] else None, '.1f')} |")
+    return "\n".join(out)
+
+
+def figures(runs: dict, rows: list[dict]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    FIGURES.mkdir(parents=True, exist_ok=True)
+    colour = dict(zip(THICKNESSES, ("tab:red", "tab:blue", "tab:cyan", "k"), strict=True))
+    fig, (a, b) = plt.subplots(1, 2, figsize=(12.5, 4.8))
+    for r in rows:
+        if r["group"] != "fig5":
+            continue
+        ser = runs[r["run"]]["series"]
+        push = np.asarray(ser["phase"]) >= 2
+        a.plot(np.asarray(ser["days"])[push], np.asarray(ser["F_W"])[push] / 1e6,
+               ls="-" if r["walls"] == "rugged" else "--", color=colour[r["H_ini_target_m"]],
+               label=f"H_ini {r['H_ini_target_m']:.0f} m, {r['walls']}")
+    a.axvspan(5, 15, color="0.92", zorder=0)
+    a.set(xlabel="terminus-equivalent time (days)", ylabel="F/W (10$^6$ N/m)",
+          title=f"(a) F/W(t), Table 1's regime, S = {S_STUDY:g}")
+    a.legend(fontsize=7, ncol=2)
+    shown = [r for r in rows if r["group"] == "fig5" and r["F_W_n_per_m"]]
+    if shown:
+        h = np.linspace(0.0, 1.1 * max(r["H0_m"] for r in shown), 100)
+        for phi, ls in ((0.5, ":"), (1.0, "--")):
+            b.plot(h, eq5_force(phi, h) / 1e6, "k" + ls, lw=1, label=f"Eq. 5, phi0 = {phi}")
+        for r in shown:
+            b.errorbar(r["H0_m"], r["F_W_n_per_m"] / 1e6, yerr=r["F_W_std"] / 1e6,
+                       xerr=[[r["H0_m"] - r["H0_min_m"]], [r["H0_max_m"] - r["H0_m"]]],
+                       fmt="none", ecolor="0.5", elinewidth=0.7, zorder=1)
+        sc = b.scatter([r["H0_m"] for r in shown], [r["F_W_n_per_m"] / 1e6 for r in shown],
+                       c=[r["phi0"] for r in shown], cmap="viridis", vmin=0.4, vmax=0.9, s=60,
+                       marker="o", edgecolors="k", zorder=2)
+        for r in shown:
+            if r["walls"] == "rugged":  # triangles over the circles' colour scale
+                b.scatter(r["H0_m"], r["F_W_n_per_m"] / 1e6, c=[r["phi0"]], cmap="viridis", vmin=0.4,
+                          vmax=0.9, s=70, marker="^", edgecolors="k", zorder=3)
+        fig.colorbar(sc, ax=b, label="phi0 at the terminus")
+    b.set(xlabel="steady H0 (m)", ylabel="steady F/W (10$^6$ N/m)",
+          title="(b) circles straight, triangles rugged walls")
+    b.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(FIGURES / "fig5_paper_regime.png", dpi=120)
+    plt.close(fig)
+
+    curve = [r for r in rows if r["run"].startswith("t1_") and "_H84_S" in r["run"]
+             and r["group"] in ("fig5", "speedup") and r["F_W_n_per_m"]]
+    if curve:
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for walls, m in (("straight", "o"), ("rugged", "^")):
+            sel = sorted((r for r in curve if r["walls"] == walls), key=lambda r: r["speedup"])
+            ax.errorbar([r["speedup"] for r in sel], [r["F_W_n_per_m"] / 1e6 for r in sel],
+                        yerr=[r["F_W_std"] / 1e6 for r in sel], fmt=m + "-", capsize=3, label=walls)
+        ax.set(xscale="log", xlabel="speed-up S of the terminus", ylabel="steady F/W (10$^6$ N/m)",
+               title="H_ini 84 m pile, Table 1's regime")
+        ax.legend()
+        fig.tight_layout()
+        fig.savefig(FIGURES / "fig5_speedup.png", dpi=120)
+        plt.close(fig)
+
+
+def cmd_report(args) -> None:
+    from melange_cli.io.simrun import read_run
+
+    work = Path(args.work)
+    runs = {n: read_run(work / f"{n}.nc") for n in RUNS if (work / f"{n}.nc").exists()}
+    if not runs:
+        sys.exit(f"{work}: no run files; run `fig5.py run` first")
+    rows = [row_of(n, rec) for n, rec in runs.items()]
+    append_rows(RESULTS, rows)
+    print(table(rows))
+    figures(runs, rows)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run")
+    r.add_argument("--set", default="fig5", help="group of runs, or all")
+    r.add_argument("--names", help="comma-separated run names")
+    r.add_argument("--jobs", type=int, default=1)
+    r.add_argument("--work", default=str(WORK))
+    p = sub.add_parser("report")
+    p.add_argument("--work", default=str(WORK))
+    args = ap.parse_args()
+    (cmd_run if args.cmd == "run" else cmd_report)(args)
+
+
+if __name__ == "__main__":
+    main()
