@@ -50,10 +50,18 @@ from ..errors import MelangeError
     "On --resume it changes the run from its last snapshot on (not [run], [particles], "
     "[geometry]); the run file records the new value.",
 )
+@click.option(
+    "--export-lammps",
+    "lammps_dir",
+    type=click.Path(file_okay=False),
+    help="With --resume: write the push that --resume would run (with the --set changes) as a LAMMPS "
+    "deck, DIR/in.melange and DIR/data.melange, and run nothing; sphere contacts only.  Run it in DIR "
+    "with `mpirun -np 4 lmp -in in.melange` (pip install 'lammps[mpi]').",
+)
 @click.option("--overwrite", is_flag=True, help="Replace an existing output file (refused otherwise).")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
 @click.pass_context
-def simulate(ctx, run_toml, output, plot_dir, resume, speedup, settings, overwrite, as_json):
+def simulate(ctx, run_toml, output, plot_dir, resume, speedup, settings, lammps_dir, overwrite, as_json):
     """3-D DEM of cubic icebergs pushed by an advancing terminus (paper §1.4, §3.4-3.5).
 
     \b
@@ -81,6 +89,7 @@ def simulate(ctx, run_toml, output, plot_dir, resume, speedup, settings, overwri
       melange simulate small_demo.toml -o demo.nc --plot demo/
       melange simulate paper_thick_rugged.toml -o rugged.nc --speedup 100 --json
       melange simulate --resume demo.nc
+      melange simulate --resume demo.nc --export-lammps demo_lammps/ --set protocol.duration_days=1
     """
     from ..io.records import check_output, dumps, write_json
     from ..io.simrun import plot_force, plot_views, read_run, write_run
@@ -93,6 +102,9 @@ def simulate(ctx, run_toml, output, plot_dir, resume, speedup, settings, overwri
             raise MelangeError("give either RUN.toml or --resume RUN.nc, not both")
         if not resume and not run_toml:
             raise MelangeError("give a run configuration RUN.toml (or --resume RUN.nc)")
+        if lammps_dir:
+            _export_lammps(resume, lammps_dir, settings, output, plot_dir, speedup, overwrite, quiet)
+            return
         if resume:
             if speedup is not None:
                 raise MelangeError("--speedup cannot change a run being resumed", resume)
@@ -151,6 +163,37 @@ def simulate(ctx, run_toml, output, plot_dir, resume, speedup, settings, overwri
             )
     except MelangeError as exc:
         raise click.ClickException(str(exc)) from None
+
+
+def _export_lammps(resume, folder, settings, output, plot_dir, speedup, overwrite, quiet) -> None:
+    """``--export-lammps DIR``: the deck of the push ``--resume`` would run, written whole."""
+    from ..io.lammps_deck import check_deck_dir, write_deck
+    from ..io.simrun import read_run
+    from ..simulate.config import apply_overrides, from_dict, parse_settings
+    from ..simulate.lammps_export import DATA_NAME, DECK_NAME, RUN_COMMAND, export_deck
+
+    if not resume:
+        raise MelangeError("--export-lammps exports a run file's state: give it with --resume RUN.nc")
+    if output or plot_dir or speedup is not None:
+        raise MelangeError("--export-lammps writes a deck and runs nothing: drop -o, --plot and --speedup "
+                           "(--set protocol.speedup=S changes the speed-up)")
+    check_deck_dir(folder, overwrite)
+    over = parse_settings(settings, resuming=True)
+    rec = read_run(resume)
+    if rec["restart"] is None:
+        raise MelangeError("the run file holds no restart state", resume)
+    cfg = from_dict(apply_overrides(rec["config"], over), resume)
+    try:
+        deck = export_deck(cfg, rec["restart"], source=Path(resume).name)
+    except MelangeError as exc:
+        raise MelangeError(exc.message, exc.path or resume) from None
+    paths = write_deck(folder, {DECK_NAME: deck.deck, DATA_NAME: deck.data}, overwrite=overwrite)
+    if not quiet:
+        click.echo(
+            f"wrote {paths[0]} and {paths[1]}: {deck.n_atoms} spheres, {deck.n_bulges} bulge blocks, "
+            f"{deck.steps} steps; run it with: cd {folder} && {RUN_COMMAND}",
+            err=True,
+        )
 
 
 # a first run's compile of its kernels (s), cold cache, 2-core machine (benchmarks/bench_compile.py)
