@@ -9,7 +9,7 @@ LATEST := .venv-latest
 SCENE  := sample_data/scene_small
 DEMO   := demo_output
 
-.PHONY: venv demo test test-slow test-fast test-latest lock bench-compile bench bench-campaign bench-simulate bench-simulate-piles simulate-validation campaign catalogs campaign-catalogs lint clean
+.PHONY: venv demo test test-slow test-fast test-latest lock bench-compile bench bench-campaign bench-simulate bench-simulate-piles simulate-validation simulate-studies campaign catalogs campaign-catalogs lint clean
 
 # Batch catalogs: one per terminus config, in parallel with `make -j`, then the summary.
 TERMINI  ?= config/termini
@@ -114,7 +114,14 @@ bench-simulate: $(STAMP)
 bench-simulate-piles: $(STAMP)
 	$(BIN)/python benchmarks/bench_simulate_piles.py $(if $(TREE),--tree $(TREE))
 
+# Fig. 5 in Table 1's regime: the four piles x two wall types, F/W against S, one-factor runs
+# (about 5 h on one core; run files in benchmarks/data/simulate_fig5, or WORK=<folder>)
 simulate-validation: $(STAMP)
+	$(BIN)/python benchmarks/fig5.py run --set all --jobs 2 $(if $(WORK),--work $(WORK))
+	$(BIN)/python benchmarks/fig5.py report $(if $(WORK),--work $(WORK))
+
+# the earlier stiff-regime validation runs and studies (docs/simulate_validation.md)
+simulate-studies: $(STAMP)
 	$(BIN)/python benchmarks/sim_validation.py run --jobs 2
 	$(BIN)/python benchmarks/sim_validation.py report
 

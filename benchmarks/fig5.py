@@ -7,9 +7,9 @@ with overrides (one thread each, so that ``--jobs`` runs share the cores):
   the study's speed-up ``S_STUDY``.  The iceberg count scales with H_ini from the paper's 10,900
   icebergs at 378 m (35.4-141.4 m, its size ratios);
 * ``speedup``: the thin pile (84 m) on both wall types at S = 40, 20 and 10: F/W against S;
-* ``deposit``: the thin and thick straight piles deposited without iceberg friction (Table 1's
-  friction restored for the push), the protocol knob that packs the initial pile denser;
-* ``buoyancy``: the thin straight pile with the exact immersed-cube buoyancy every step.
+* ``factors``: the thin pile on both wall types with one difference from our set-up at a time
+  (``FACTORS``): deposited without iceberg friction (Table 1's restored for the push: a denser
+  initial pile), the exact immersed-cube buoyancy every step, true cubes.
 
 Usage::
 
@@ -55,6 +55,13 @@ def count_for(h_ini: float) -> int:
     return int(round(PAPER_COUNT * h_ini / PAPER_H_INI))
 
 
+FACTORS = {  # run-name suffix -> the one change (the speed-up is the `speedup` group)
+    "mu0deposit": {"protocol.deposit_friction": 0.0},  # a denser initial pile (phi_ini)
+    "exact": {"water.buoyancy": "exact", "water.buoyancy_interval": 0.1},  # cube buoyancy, every step
+    "box": {"particles.shape": "box"},  # true cubes instead of volume-equivalent spheres
+}
+
+
 def _spec(walls: str, h: float, s: float, **extra) -> tuple[str, str, dict]:
     over = {"particles.count": count_for(h), "protocol.speedup": s, "numerics.threads": 1} | extra
     return walls, f"paper_table1_{walls}.toml", over
@@ -71,12 +78,11 @@ def _runs() -> dict[str, tuple[str, str, dict, float]]:
         for walls in ("straight", "rugged"):
             _, base, over = _spec(walls, 84.0, s)
             runs[f"t1_{walls}_H84_S{s:.0f}"] = ("speedup", base, over, 84.0)
-    for h in (84.0, 378.0):
-        _, base, over = _spec("straight", h, S_STUDY, **{"protocol.deposit_friction": 0.0})
-        runs[f"t1_straight_H{h:.0f}_S{S_STUDY:.0f}_mu0deposit"] = ("deposit", base, over, h)
-    _, base, over = _spec("straight", 84.0, S_STUDY, **{"water.buoyancy": "exact",
-                                                          "water.buoyancy_interval": 0.1})
-    runs[f"t1_straight_H84_S{S_STUDY:.0f}_exact"] = ("buoyancy", base, over, 84.0)
+    # one factor at a time on the thin pile: each a single difference from the paper's set-up
+    for walls in ("straight", "rugged"):
+        for suffix, extra in FACTORS.items():
+            _, base, over = _spec(walls, 84.0, S_STUDY, **extra)
+            runs[f"t1_{walls}_H84_S{S_STUDY:.0f}_{suffix}"] = ("factors", base, over, 84.0)
     return runs
 
 
@@ -116,6 +122,10 @@ def row_of(name: str, rec: dict) -> dict:
     settled = ini.get("overlap_settled", {})
     group, _, _, h_target = RUNS[name]
     fw, h0, phi0 = s.get("F_W_mean"), s.get("H0_mean"), s.get("phi0_mean")
+    h_ini, g = ini.get("H_ini_mean_m"), cfg["geometry"]
+    # the paper's phi_ini: ice volume over H_ini x L x W (10,900 icebergs in 378 m: 0.89)
+    phi_ini = (float(np.sum(np.asarray(rec["size"], float) ** 3)) / (h_ini * g["length"] * g["width"])
+               if h_ini else None)
     lo = eq5_force(0.5, h0) if h0 else None
     hi = eq5_force(1.0, h0) if h0 else None
     return {
@@ -124,7 +134,7 @@ def row_of(name: str, rec: dict) -> dict:
         "youngs_modulus_pa": cfg["contact"]["youngs_modulus"], "dt_s": cfg["numerics"]["dt"],
         "speedup": cfg["protocol"]["speedup"], "buoyancy": cfg["water"]["buoyancy"],
         "deposit_friction": cfg["protocol"].get("deposit_friction", -1.0),
-        "H_ini_target_m": h_target, "H_ini_m": ini.get("H_ini_mean_m"), "phi_ini": ini.get("phi_ini"),
+        "H_ini_target_m": h_target, "H_ini_m": h_ini, "phi_ini": phi_ini,
         "H0_m": h0, "H0_min_m": s.get("H0_spatial_min"), "H0_max_m": s.get("H0_spatial_max"),
         "phi0": phi0, "F_W_n_per_m": fw, "F_W_std": s.get("F_W_std"), "F_W_min": s.get("F_W_min"),
         "F_W_max": s.get("F_W_max"), "eq5_phi0_0.5": lo, "eq5_phi0_1.0": hi,
@@ -193,13 +203,13 @@ def figures(runs: dict, rows: list[dict]) -> None:
             b.errorbar(r["H0_m"], r["F_W_n_per_m"] / 1e6, yerr=r["F_W_std"] / 1e6,
                        xerr=[[r["H0_m"] - r["H0_min_m"]], [r["H0_max_m"] - r["H0_m"]]],
                        fmt="none", ecolor="0.5", elinewidth=0.7, zorder=1)
-        sc = b.scatter([r["H0_m"] for r in shown], [r["F_W_n_per_m"] / 1e6 for r in shown],
-                       c=[r["phi0"] for r in shown], cmap="viridis", vmin=0.4, vmax=0.9, s=60,
-                       marker="o", edgecolors="k", zorder=2)
-        for r in shown:
-            if r["walls"] == "rugged":  # triangles over the circles' colour scale
-                b.scatter(r["H0_m"], r["F_W_n_per_m"] / 1e6, c=[r["phi0"]], cmap="viridis", vmin=0.4,
-                          vmax=0.9, s=70, marker="^", edgecolors="k", zorder=3)
+        for walls, marker in (("straight", "o"), ("rugged", "^")):
+            sel = [r for r in shown if r["walls"] == walls]
+            if sel:
+                sc = b.scatter([r["H0_m"] for r in sel], [r["F_W_n_per_m"] / 1e6 for r in sel],
+                               c=[r["phi0"] for r in sel], cmap="viridis", vmin=0.4, vmax=0.9,
+                               s=65, marker=marker, edgecolors="k", zorder=2,
+                               label=f"{walls} walls")
         fig.colorbar(sc, ax=b, label="phi0 at the terminus")
     b.set(xlabel="steady H0 (m)", ylabel="steady F/W (10$^6$ N/m)",
           title="(b) circles straight, triangles rugged walls")
@@ -231,6 +241,10 @@ def cmd_report(args) -> None:
     runs = {n: read_run(work / f"{n}.nc") for n in RUNS if (work / f"{n}.nc").exists()}
     if not runs:
         sys.exit(f"{work}: no run files; run `fig5.py run` first")
+    unfinished = {n: rec["status"] for n, rec in runs.items() if rec["status"] != "complete"}
+    for n, status in unfinished.items():
+        print(f"{n}: {status}, left out", file=sys.stderr)
+    runs = {n: rec for n, rec in runs.items() if n not in unfinished}
     rows = [row_of(n, rec) for n, rec in runs.items()]
     append_rows(RESULTS, rows)
     print(table(rows))
