@@ -9,7 +9,9 @@ with overrides (one thread each, so that ``--jobs`` runs share the cores):
 * ``speedup``: the thin pile (84 m) on both wall types at S = 40, 20 and 10: F/W against S;
 * ``factors``: the thin pile on both wall types with one difference from our set-up at a time
   (``FACTORS``): deposited without iceberg friction (Table 1's restored for the push: a denser
-  initial pile), the exact immersed-cube buoyancy every step, true cubes.
+  initial pile), the exact immersed-cube buoyancy every step, true cubes;
+* ``half``: the paper's smaller icebergs (half size) in the thin straight pile, in a fjord of half
+  the width and length.
 
 Usage::
 
@@ -62,6 +64,11 @@ FACTORS = {  # run-name suffix -> the one change (the speed-up is the `speedup` 
 }
 
 
+HALF = {"particles.distribution": "half", "geometry.width": 500.0, "geometry.length": 1500.0,
+        "numerics.dt": 0.05,  # the stiffness limit halves with the size
+        "water.buoyancy_interval": 1.0}  # a 17.7 m iceberg's heave (7.9 s) keeps swinging at 5 s
+
+
 def _spec(walls: str, h: float, s: float, **extra) -> tuple[str, str, dict]:
     over = {"particles.count": count_for(h), "protocol.speedup": s, "numerics.threads": 1} | extra
     return walls, f"paper_table1_{walls}.toml", over
@@ -83,6 +90,11 @@ def _runs() -> dict[str, tuple[str, str, dict, float]]:
         for suffix, extra in FACTORS.items():
             _, base, over = _spec(walls, 84.0, S_STUDY, **extra)
             runs[f"t1_{walls}_H84_S{S_STUDY:.0f}_{suffix}"] = ("factors", base, over, 84.0)
+    # the paper's smaller icebergs (17.7-70.7 m): the thin straight pile in a fjord of half the width
+    # and length (L / W = 3 kept; the same pile at full size in the full fjord is 8 x the icebergs)
+    _, base, over = _spec("straight", 84.0, S_STUDY, **HALF)
+    over["particles.count"] = 2 * count_for(84.0)  # 8 x per volume, a quarter of the area
+    runs[f"t1_straight_H84_S{S_STUDY:.0f}_half"] = ("half", base, over, 84.0)
     return runs
 
 
