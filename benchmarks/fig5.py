@@ -6,7 +6,8 @@ with overrides (one thread each, so that ``--jobs`` runs share the cores):
 * ``fig5``: the four piles of Fig. 5a, H_ini = 378, 281, 178 and 84 m, straight and rugged walls, at
   the study's speed-up ``S_STUDY``.  The iceberg count scales with H_ini from the paper's 10,900
   icebergs at 378 m (35.4-141.4 m, its size ratios);
-* ``speedup``: the thin pile (84 m) on both wall types at S = 40, 20 and 10: F/W against S;
+* ``speedup``: the thin pile (84 m) on both wall types at S = 40, 20 and 10 (straight also 5):
+  F/W against S;
 * ``factors``: the thin pile on both wall types with one difference from our set-up at a time
   (``FACTORS``): deposited without iceberg friction (Table 1's restored for the push: a denser
   initial pile), the exact immersed-cube buoyancy every step, true cubes;
@@ -81,8 +82,8 @@ def _runs() -> dict[str, tuple[str, str, dict, float]]:
         for walls in ("straight", "rugged"):
             _, base, over = _spec(walls, h, S_STUDY)
             runs[f"t1_{walls}_H{h:.0f}_S{S_STUDY:.0f}"] = ("fig5", base, over, h)
-    for s in (20.0, 10.0):
-        for walls in ("straight", "rugged"):
+    for s in (20.0, 10.0, 5.0):
+        for walls in ("straight", "rugged") if s > 5 else ("straight",):
             _, base, over = _spec(walls, 84.0, s)
             runs[f"t1_{walls}_H84_S{s:.0f}"] = ("speedup", base, over, 84.0)
     # one factor at a time on the thin pile: each a single difference from the paper's set-up
@@ -149,7 +150,10 @@ def row_of(name: str, rec: dict) -> dict:
         "H_ini_target_m": h_target, "H_ini_m": h_ini, "phi_ini": phi_ini,
         "H0_m": h0, "H0_min_m": s.get("H0_spatial_min"), "H0_max_m": s.get("H0_spatial_max"),
         "phi0": phi0, "F_W_n_per_m": fw, "F_W_std": s.get("F_W_std"), "F_W_min": s.get("F_W_min"),
-        "F_W_max": s.get("F_W_max"), "eq5_phi0_0.5": lo, "eq5_phi0_1.0": hi,
+        "F_W_max": s.get("F_W_max"), "F_W_side": s.get("F_W_side_mean"),
+        "F_W_bulge": s.get("F_W_bulge_mean"), "F_W_drag": s.get("F_W_drag_mean"),
+        "terminus_stress_ratio": s.get("terminus_stress_ratio"),
+        "eq5_phi0_0.5": lo, "eq5_phi0_1.0": hi,
         "F_W_over_eq5_phi0": s.get("F_W_over_eq5"),
         "band_position": (fw - lo) / (hi - lo) if fw and lo else None,  # 0: the 0.5 line, 1: the 1.0
         "overlap_settled_median": settled.get("median"), "overlap_settled_p95": settled.get("p95"),
@@ -182,6 +186,27 @@ def table(rows: list[dict]) -> str:
             f"{_mega(r['eq5_phi0_0.5'])} / {_mega(r['eq5_phi0_1.0'])} | {_fmt(r['band_position'], '.2f')} | "
             f"{_fmt(r['overlap_settled_p95'], '.2f')} / {_fmt(r['overlap_end_p95'], '.2f')} | "
             f"{_fmt(r['wall_time_s'] / 60 if r['wall_time_s'] else None, '.1f')} |")
+    return "\n".join(out)
+
+
+def speedup_fit(rows: list[dict]) -> str:
+    """F/W = F_1 + b (S - 1) fitted to the thin pile's runs at each S, per wall type: the F/W the
+    curve gives at the paper's terminus speed (S = 1) and the slope, against the drag's share."""
+    out = []
+    for walls in ("straight", "rugged"):
+        sel = [r for r in rows if r["walls"] == walls and r["F_W_n_per_m"] and r["group"] in
+               ("fig5", "speedup") and r["H_ini_target_m"] == 84.0]
+        if len(sel) < 2:
+            continue
+        sp = np.array([r["speedup"] for r in sel])
+        fw = np.array([r["F_W_n_per_m"] for r in sel])
+        b, f1 = np.polyfit(sp - 1.0, fw, 1)
+        drag = np.polyfit(sp, [-r["F_W_drag"] for r in sel], 1)[0]
+        lo, hi = sel[0]["eq5_phi0_0.5"], sel[0]["eq5_phi0_1.0"]
+        out.append(f"{walls}: F/W at S = 1 from S = {', '.join(f'{v:g}' for v in sorted(sp))}: "
+                   f"{f1 / 1e6:.2f}e6 N/m ({f1 / lo:.2f} x the phi0 = 0.5 line, {f1 / hi:.2f} x the "
+                   f"1.0 line, at H0 {sel[0]['H0_m']:.0f} m); slope {b / 1e6:.3f}e6 N/m per unit S, "
+                   f"of which the drag {drag / 1e6:.3f}e6")
     return "\n".join(out)
 
 
@@ -237,8 +262,11 @@ def figures(runs: dict, rows: list[dict]) -> None:
         for walls, m in (("straight", "o"), ("rugged", "^")):
             sel = sorted((r for r in curve if r["walls"] == walls), key=lambda r: r["speedup"])
             ax.errorbar([r["speedup"] for r in sel], [r["F_W_n_per_m"] / 1e6 for r in sel],
-                        yerr=[r["F_W_std"] / 1e6 for r in sel], fmt=m + "-", capsize=3, label=walls)
-        ax.set(xscale="log", xlabel="speed-up S of the terminus", ylabel="steady F/W (10$^6$ N/m)",
+                        yerr=[r["F_W_std"] / 1e6 for r in sel], fmt=m + "-", capsize=3,
+                        label=f"{walls}: F/W")
+            ax.plot([r["speedup"] for r in sel], [-r["F_W_drag"] / 1e6 for r in sel], m + ":",
+                    mfc="none", label=f"{walls}: water drag's share")
+        ax.set(xlabel="speed-up S of the terminus", ylabel="steady F/W (10$^6$ N/m)",
                title="H_ini 84 m pile, Table 1's regime")
         ax.legend()
         fig.tight_layout()
@@ -260,6 +288,7 @@ def cmd_report(args) -> None:
     rows = [row_of(n, rec) for n, rec in runs.items()]
     append_rows(RESULTS, rows)
     print(table(rows))
+    print(speedup_fit(rows))
     figures(runs, rows)
 
 
