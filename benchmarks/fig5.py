@@ -62,6 +62,7 @@ FACTORS = {  # run-name suffix -> the one change (the speed-up is the `speedup` 
     "mu0deposit": {"protocol.deposit_friction": 0.0},  # a denser initial pile (phi_ini)
     "exact": {"water.buoyancy": "exact", "water.buoyancy_interval": 0.1},  # cube buoyancy, every step
     "box": {"particles.shape": "box"},  # true cubes instead of volume-equivalent spheres
+    "drag0.05": {"water.drag_coefficient": 0.05},  # a tenth of our drag law's C_w (the paper's: none)
 }
 
 
