@@ -62,8 +62,12 @@ FACTORS = {  # run-name suffix -> the one change (the speed-up is the `speedup` 
     "mu0deposit": {"protocol.deposit_friction": 0.0},  # a denser initial pile (phi_ini)
     "exact": {"water.buoyancy": "exact", "water.buoyancy_interval": 0.1},  # cube buoyancy, every step
     "box": {"particles.shape": "box"},  # true cubes instead of volume-equivalent spheres
-    "drag0.05": {"water.drag_coefficient": 0.05},  # a tenth of our drag law's C_w (the paper's: none)
+    # a tenth of our drag law's C_w; the surrogate held 5 s then drives the heave unstable (a 52 m/s
+    # blow-up at the push), so this one runs with the exact buoyancy and is compared with "exact"
+    "exact_drag0.05": {"water.buoyancy": "exact", "water.buoyancy_interval": 0.1,
+                       "water.drag_coefficient": 0.05},
 }
+FACTOR_BASE = {"exact_drag0.05": "exact"}  # the run a factor is compared with, if not the base
 
 
 HALF = {"particles.distribution": "half", "geometry.width": 500.0, "geometry.length": 1500.0,
@@ -190,6 +194,33 @@ def table(rows: list[dict]) -> str:
     return "\n".join(out)
 
 
+def factor_table(rows: list[dict]) -> str:
+    """One difference at a time on the thin pile (S_STUDY, each wall type): F/W against the base
+    run's, and where it puts the pile in the band (0: the phi0 = 0.5 line, 1: the 1.0 line)."""
+    by = {r["run"]: r for r in rows}
+    out = ["| walls | change | F/W (10^6 N/m) | change in F/W | H0 (m) | phi0 | position in the band "
+           "| drag's share of F/W |", "|---|---|---|---|---|---|---|---|"]
+    for walls in ("straight", "rugged"):
+        base = by.get(f"t1_{walls}_H84_S{S_STUDY:.0f}")
+        if base is None:
+            continue
+        changes = [("none (base)", base)]
+        changes += [(f"S = {s:g}", by[n]) for s in (20.0, 10.0, 5.0)
+                    if (n := f"t1_{walls}_H84_S{s:.0f}") in by]
+        changes += [(k, by[n]) for k in FACTORS if (n := f"{base['run']}_{k}") in by]
+        for what, r in changes:
+            ref = by.get(f"{base['run']}_{FACTOR_BASE[what]}") if what in FACTOR_BASE else base
+            if ref is None:
+                continue
+            label = f"{what} (against {FACTOR_BASE[what]})" if what in FACTOR_BASE else what
+            out.append(
+                f"| {walls} | {label} | {_mega(r['F_W_n_per_m'])} | "
+                f"{100 * (r['F_W_n_per_m'] / ref['F_W_n_per_m'] - 1):+.0f} % | {_fmt(r['H0_m'], '.0f')} | "
+                f"{_fmt(r['phi0'], '.2f')} | {_fmt(r['band_position'], '.2f')} | "
+                f"{_fmt(-r['F_W_drag'] / r['F_W_n_per_m'], '.2f')} |")
+    return "\n".join(out)
+
+
 def speedup_fit(rows: list[dict]) -> str:
     """F/W = F_1 + b (S - 1) fitted to the thin pile's runs at each S, per wall type: the F/W the
     curve gives at the paper's terminus speed (S = 1) and the slope, against the drag's share."""
@@ -289,6 +320,9 @@ def cmd_report(args) -> None:
     rows = [row_of(n, rec) for n, rec in runs.items()]
     append_rows(RESULTS, rows)
     print(table(rows))
+    print()
+    print(factor_table(rows))
+    print()
     print(speedup_fit(rows))
     figures(runs, rows)
 
