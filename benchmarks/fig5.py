@@ -133,6 +133,13 @@ def cmd_run(args) -> None:
             print(msg, flush=True)
 
 
+def _push_days(rec: dict) -> float:
+    """Days of push in a run file."""
+    ser = rec["series"]
+    days = np.asarray(ser["days"], float)[np.asarray(ser["phase"]) >= 2]
+    return float(days.max()) if days.size else 0.0
+
+
 def row_of(name: str, rec: dict) -> dict:
     """The CSV row of one run file: set-up, initial state, steady state, overlaps, cost."""
     s, cfg = rec["summary"], rec["config"]
@@ -147,7 +154,8 @@ def row_of(name: str, rec: dict) -> dict:
     lo = eq5_force(0.5, h0) if h0 else None
     hi = eq5_force(1.0, h0) if h0 else None
     return {
-        "run": name, "group": group, "status": rec["status"], "walls": cfg["geometry"]["walls"],
+        "run": name, "group": group, "status": rec["status"].split(":")[0],
+        "push_days": _push_days(rec), "walls": cfg["geometry"]["walls"],
         "shape": cfg["particles"]["shape"], "n_icebergs": s.get("n_icebergs"),
         "youngs_modulus_pa": cfg["contact"]["youngs_modulus"], "dt_s": cfg["numerics"]["dt"],
         "speedup": cfg["protocol"]["speedup"], "buoyancy": cfg["water"]["buoyancy"],
@@ -178,6 +186,12 @@ def _mega(v) -> str:
     return _fmt(v / 1e6 if v is not None else None, ".2f")
 
 
+def _label(r: dict, name: str | None = None) -> str:
+    """The run's name, with the day a guard stopped it."""
+    name = name or r["run"]
+    return name if r["status"] == "complete" else f"{name} (stopped at day {r['push_days']:.1f})"
+
+
 def table(rows: list[dict]) -> str:
     head = ("| run | N | S | H_ini target / reached (m) | phi_ini | H0 (m) | phi0 | F/W (10^6 N/m) "
             "| Eq. 5 at phi0 0.5 / 1.0 | position in the band | overlap settled / end, p95 (r) "
@@ -185,7 +199,7 @@ def table(rows: list[dict]) -> str:
     out = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in rows:
         out.append(
-            f"| {r['run']} | {r['n_icebergs']} | {r['speedup']:g} | {r['H_ini_target_m']:.0f} / "
+            f"| {_label(r)} | {r['n_icebergs']} | {r['speedup']:g} | {r['H_ini_target_m']:.0f} / "
             f"{_fmt(r['H_ini_m'], '.0f')} | {_fmt(r['phi_ini'], '.2f')} | {_fmt(r['H0_m'], '.0f')} | "
             f"{_fmt(r['phi0'], '.2f')} | {_mega(r['F_W_n_per_m'])} ± {_mega(r['F_W_std'])} | "
             f"{_mega(r['eq5_phi0_0.5'])} / {_mega(r['eq5_phi0_1.0'])} | {_fmt(r['band_position'], '.2f')} | "
@@ -212,7 +226,7 @@ def factor_table(rows: list[dict]) -> str:
             ref = by.get(f"{base['run']}_{FACTOR_BASE[what]}") if what in FACTOR_BASE else base
             if ref is None:
                 continue
-            label = f"{what} (against {FACTOR_BASE[what]})" if what in FACTOR_BASE else what
+            label = _label(r, f"{what} (against {FACTOR_BASE[what]})" if what in FACTOR_BASE else what)
             out.append(
                 f"| {walls} | {label} | {_mega(r['F_W_n_per_m'])} | "
                 f"{100 * (r['F_W_n_per_m'] / ref['F_W_n_per_m'] - 1):+.0f} % | {_fmt(r['H0_m'], '.0f')} | "
@@ -313,7 +327,10 @@ def cmd_report(args) -> None:
     runs = {n: read_run(work / f"{n}.nc") for n in RUNS if (work / f"{n}.nc").exists()}
     if not runs:
         sys.exit(f"{work}: no run files; run `fig5.py run` first")
-    unfinished = {n: rec["status"] for n, rec in runs.items() if rec["status"] != "complete"}
+    # a run still going is left out; one a guard stopped is kept if its push reached the steady
+    # window (its means cover the days it ran, `push_days` says how many)
+    unfinished = {n: rec["status"] for n, rec in runs.items() if rec["status"] != "complete"
+                  and not (rec["status"].startswith("failed") and _push_days(rec) > 5.0)}
     for n, status in unfinished.items():
         print(f"{n}: {status}, left out", file=sys.stderr)
     runs = {n: rec for n, rec in runs.items() if n not in unfinished}
