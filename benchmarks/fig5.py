@@ -223,10 +223,10 @@ def factor_table(rows: list[dict]) -> str:
                     if (n := f"t1_{walls}_H84_S{s:.0f}") in by]
         changes += [(k, by[n]) for k in FACTORS if (n := f"{base['run']}_{k}") in by]
         for what, r in changes:
-            ref = by.get(f"{base['run']}_{FACTOR_BASE[what]}") if what in FACTOR_BASE else base
-            if ref is None:
-                continue
-            label = _label(r, f"{what} (against {FACTOR_BASE[what]})" if what in FACTOR_BASE else what)
+            ref = by.get(f"{base['run']}_{FACTOR_BASE[what]}", base) if what in FACTOR_BASE else base
+            against = ("" if what not in FACTOR_BASE else f" (against {FACTOR_BASE[what]})"
+                       if ref is not base else " (two changes, against the base)")
+            label = _label(r, what + against)
             out.append(
                 f"| {walls} | {label} | {_mega(r['F_W_n_per_m'])} | "
                 f"{100 * (r['F_W_n_per_m'] / ref['F_W_n_per_m'] - 1):+.0f} % | {_fmt(r['H0_m'], '.0f')} | "
