@@ -312,8 +312,13 @@ def figures(runs: dict, rows: list[dict]) -> None:
                         label=f"{walls}: F/W")
             ax.plot([r["speedup"] for r in sel], [-r["F_W_drag"] / 1e6 for r in sel], m + ":",
                     mfc="none", label=f"{walls}: water drag's share")
-        ax.set(xlabel="speed-up S of the terminus", ylabel="steady F/W (10$^6$ N/m)",
-               title="H_ini 84 m pile, Table 1's regime")
+            if len(sel) >= 2:  # the straight line of speedup_fit, down to the paper's S = 1
+                b, f1 = np.polyfit([r["speedup"] - 1.0 for r in sel], [r["F_W_n_per_m"] for r in sel], 1)
+                sp = np.array([1.0, max(r["speedup"] for r in sel)])
+                ax.plot(sp, (f1 + b * (sp - 1.0)) / 1e6, "--", color="0.6", lw=1)
+                ax.plot(1.0, f1 / 1e6, m, color="0.4", mfc="none", ms=9)
+        ax.set(xlabel="speed-up S of the terminus", ylabel="steady F/W (10$^6$ N/m)", xlim=(0, None),
+               title="H_ini 84 m pile, Table 1's regime (open grey: the line's S = 1)")
         ax.legend()
         fig.tight_layout()
         fig.savefig(FIGURES / "fig5_speedup.png", dpi=120)
