@@ -7,11 +7,13 @@ import math
 
 import numpy as np
 import pytest
+from numba import njit
 from scipy.integrate import quad, solve_ivp
 from scipy.optimize import brentq
 
 from melange_cli.simulate import kernels as K
 from melange_cli.simulate.engine import Engine, Walls, critical_timestep, effective_moduli, random_quaternions
+from melange_cli.simulate.kernels.contact import _coefficients, _contact
 
 RHO_I, RHO_W, G = 910.0, 1028.0, 9.81
 E, NU = 2.6e6, 0.3
@@ -431,6 +433,92 @@ def test_pair_forces_obey_newton_and_do_not_depend_on_the_chunks(shape):
     assert np.abs(body_f.sum(0)).max() < 1e-9 * scale * e.size.size
     ang = body_t + np.cross(e.pos, body_f)
     assert np.abs(ang.sum(0)).max() < 1e-9 * scale * 300 * e.size.size
+
+
+@njit(cache=False)
+def _pair_law_float64(pi, pj, pos, rad, vel, omg, mass, hist, estar, ktc, cnc, ctc, mu, dt):
+    """The float64 contact law on each touching pair of lone spheres: force and torque on i and
+    j, the spring afterwards and 1 where the pair touches (the reference of the float32 kernel)."""
+    out = np.zeros((pi.size, 13))
+    for k in range(pi.size):
+        i, j = pi[k], pj[k]
+        d = pos[j] - pos[i]
+        dist = np.sqrt(np.sum(d * d))
+        delta = rad[i] + rad[j] - dist
+        if delta <= 0.0:
+            continue
+        n = d / dist
+        ri = n * (rad[i] - 0.5 * delta)
+        rj = -n * (rad[j] - 0.5 * delta)
+        vr = vel[i] + np.cross(omg[i], ri) - vel[j] - np.cross(omg[j], rj)
+        fx, fy, fz, fn, en, d0, d1, d2 = _contact(
+            n[0], n[1], n[2], delta, rad[i] * rad[j] / (rad[i] + rad[j]),
+            mass[i] * mass[j] / (mass[i] + mass[j]), vr[0], vr[1], vr[2],
+            hist[k, 0], hist[k, 1], hist[k, 2], estar, ktc, cnc, ctc, mu, dt,
+        )  # fmt: skip
+        f = np.array([fx, fy, fz])
+        out[k, :3] = f
+        out[k, 3:6] = np.cross(ri, f)
+        out[k, 6:9] = np.cross(rj, f)
+        out[k, 9:12] = hist[k, 0] + d0, hist[k, 1] + d1, hist[k, 2] + d2
+        out[k, 12] = 1.0
+    return out
+
+
+def _sphere_pile(n=500, seed=5):
+    rng = np.random.default_rng(seed)
+    size = rng.choice([35.4, 70.7], n, p=[0.8, 0.2])
+    e = Engine(size, rng.random((n, 3)) * [400, 300, 200], shape="sphere", buoyancy="off", drag=0.0,
+               gravity=(0, 0, 0), walls=Walls(**FREE), threads=1)  # fmt: skip
+    e.vel[:] = rng.normal(0, 0.5, e.vel.shape)
+    e.omg[:] = rng.normal(0, 0.01, e.omg.shape)
+    e.hist[:] = rng.normal(0, 0.05, e.hist.shape)
+    return e
+
+
+def _law_constants(e):
+    p = e.params
+    return (p[K.P_ESTAR], *_coefficients(p[K.P_ESTAR], p[K.P_GSTAR], p[K.P_BETA]), p[K.P_MU_P], p[K.P_DT])
+
+
+def test_sphere_pairs_in_float32_agree_with_the_float64_law():
+    """The sphere pair kernel runs the contact law in float32 on float64 positions: forces, torques
+    and springs agree with the float64 law to float32's precision (1e-5 of the largest)."""
+    e = _sphere_pile()
+    acc, stats, hist = np.zeros((1, e.srad.size, 6)), np.zeros((1, 3)), e.hist.copy()
+    K.pair_forces(e.pi, e.pj, e.spos, e.srad, e.sbody, e.pos, e.vel, e.omg, e.mass, hist, e.params,
+                  acc, stats)  # fmt: skip
+    ref = _pair_law_float64(e.pi, e.pj, e.pos, e.srad, e.vel, e.omg, e.mass, e.hist, *_law_constants(e))
+    touching = ref[:, 12] > 0
+    assert touching.sum() > 200 and stats[0, 2] == touching.sum()
+    want = np.zeros((e.srad.size, 6))
+    np.add.at(want, e.pi, ref[:, :6])
+    np.subtract.at(want[:, :3], e.pj, ref[:, :3])
+    np.subtract.at(want[:, 3:], e.pj, ref[:, 6:9])
+    fmax, tmax = np.abs(want[:, :3]).max(), np.abs(want[:, 3:]).max()
+    assert np.abs(acc[0, :, :3] - want[:, :3]).max() < 1e-5 * fmax
+    assert np.abs(acc[0, :, 3:] - want[:, 3:]).max() < 1e-5 * tmax
+    spring = np.where(touching[:, None], ref[:, 9:12], 0.0)
+    assert np.abs(hist - spring).max() < 1e-5 * np.abs(spring).max()
+
+
+def test_a_slow_shear_still_loads_the_spring_in_float32():
+    """Two spheres sheared at 1e-8 m/s with a 0.1 m spring: each step adds 1e-9 m, below half a
+    float32 step of the spring (3.7e-9 m).  The spring is kept in float64 and grows by the full
+    1e-6 m over 1,000 steps."""
+    pos = np.array([[0.0, 0.0, 0.0], [40.0, 0.0, 0.0]])
+    pos = np.array([[0.0, 0.0, 0.0], [40.0, 0.0, 0.0]])
+    e = Engine(np.full(2, 35.4), pos, shape="sphere", buoyancy="off", drag=0.0, gravity=(0, 0, 0),
+               walls=Walls(**FREE), dt=0.1, threads=1)  # fmt: skip
+    e.vel[:] = [[0.0, 1e-8, 0.0], [0.0, 0.0, 0.0]]
+    hist = np.zeros((e.pj.size, 3))
+    hist[:, 1] = 0.1
+    acc, stats = np.zeros((1, 2, 6)), np.zeros((1, 3))
+    for _ in range(1000):
+        K.pair_forces(e.pi, e.pj, e.spos, e.srad, e.sbody, e.pos, e.vel, e.omg, e.mass, hist,
+                      e.params, acc, stats)  # fmt: skip
+    assert stats[0, 2] == 1  # one contact, sticking (mu Fn is far above the spring force)
+    assert hist[0, 1] - 0.1 == pytest.approx(1e-6, rel=1e-3)
 
 
 def test_contact_history_survives_rebuilds():

@@ -22,9 +22,9 @@ IMPORTS: dict[str, tuple[str, ...]] = {
     "params": (),
     "specialise": (),
     "boxgeom": (),  # melange_cli/simulate/boxgeom.py
-    "contact": (),
+    "contact": ("specialise",),
     "neighbor": ("contact",),
-    "pair_sphere": ("contact", "params"),
+    "pair_sphere": ("contact", "params", "specialise"),
     "pair_box": ("boxgeom", "contact", "params"),
     "fix_wall": ("boxgeom", "contact", "params"),
     "fix_buoyancy": ("contact", "params"),

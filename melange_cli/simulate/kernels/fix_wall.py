@@ -60,13 +60,13 @@ def _wall_at(b, cx, cy, cz, nx, ny, nz, delta, rstar, vwx, pos, vel, omg, mass, 
     ry = cy - pos[b, 1]
     rz = cz - pos[b, 2]
     wx, wy, wz = _cross(omg[b, 0], omg[b, 1], omg[b, 2], rx, ry, rz)
-    fx, fy, fz, fn, en, x0, x1, x2 = _contact(
+    fx, fy, fz, fn, en, d0, d1, d2 = _contact(
         nx, ny, nz, delta, rstar, mass[b], vel[b, 0] + wx - vwx, vel[b, 1] + wy, vel[b, 2] + wz,
         xi[0], xi[1], xi[2], coef[0], coef[1], coef[2], coef[3], mu, dt,
     )
-    xi[0] = x0
-    xi[1] = x1
-    xi[2] = x2
+    xi[0] += d0
+    xi[1] += d1
+    xi[2] += d2
     tx, ty, tz = _cross(rx, ry, rz, fx, fy, fz)
     return fx, fy, fz, tx, ty, tz, en
 

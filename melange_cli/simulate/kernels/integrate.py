@@ -182,8 +182,12 @@ def _body_forces(
                 tx += acc[t, s, 3]
                 ty += acc[t, s, 4]
                 tz += acc[t, s, 5]
-                for c in range(6):
-                    acc[t, s, c] = 0.0
+                acc[t, s, 0] = 0.0
+                acc[t, s, 1] = 0.0
+                acc[t, s, 2] = 0.0
+                acc[t, s, 3] = 0.0
+                acc[t, s, 4] = 0.0
+                acc[t, s, 5] = 0.0
             near = near or _needs_walls(s, spos, srad, wtouch, bid, params)
         if near:  # the second pass finishes it
             walled[b] = True
@@ -194,12 +198,13 @@ def _body_forces(
             torque[b, 1] = ty
             torque[b, 2] = tz
         else:
-            bwall[b, 0] = 0.0
-            bwall[b, 1] = 0.0
-            bwall[b, 2] = 0.0
-            bwall[b, 3] = 0.0
-            bov[b] = 0.0
-            ben[b] = 0.0
+            if bov[b] != 0.0:  # off the walls since the last step (no wall force without overlap)
+                bwall[b, 0] = 0.0
+                bwall[b, 1] = 0.0
+                bwall[b, 2] = 0.0
+                bwall[b, 3] = 0.0
+                bov[b] = 0.0
+                ben[b] = 0.0
             _finish_body(
                 b, fx, fy, fz, tx, ty, tz, pos, vel, omg, mass, inert, size, fb, tb, frac, cdrag, params,
                 force, torque, fdrag, hdt,

@@ -82,15 +82,15 @@ def _box_pair_chunk(t, nchunk, pi, pj, pos, rot, size, vel, omg, mass, hist, par
         rstar = hi * hj / (hi + hj)
         mstar = mass[i] * mass[j] / (mass[i] + mass[j])
         d_eff, e_fac = hertz_overlap(s15, s25)
-        fx, fy, fz, fn, en, x0, x1, x2 = _contact(
+        fx, fy, fz, fn, en, d0, d1, d2 = _contact(
             nx, ny, nz, d_eff, rstar, mstar,
             vel[i, 0] + wix - vel[j, 0] - wjx, vel[i, 1] + wiy - vel[j, 1] - wjy,
             vel[i, 2] + wiz - vel[j, 2] - wjz,
             hist[k, 0], hist[k, 1], hist[k, 2], estar, ktc, cnc, ctc, mu, dt,
         )  # fmt: skip
-        hist[k, 0] = x0
-        hist[k, 1] = x1
-        hist[k, 2] = x2
+        hist[k, 0] += d0
+        hist[k, 1] += d1
+        hist[k, 2] += d2
         tix, tiy, tiz = _cross(rix, riy, riz, fx, fy, fz)
         tjx, tjy, tjz = _cross(rjx, rjy, rjz, fx, fy, fz)
         if l2 > 0.0:  # a face: its points' dashpots resist rocking and twisting (equal, opposite)

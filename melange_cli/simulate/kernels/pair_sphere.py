@@ -1,4 +1,5 @@
-"""Pair forces of contact spheres (sphere mode, and the sub-spheres of clumps): LAMMPS' pair style.
+"""Pair forces of contact spheres (sphere mode, and the sub-spheres of clumps): LAMMPS' pair style,
+in mixed precision (the contact law in float32, positions, springs and force sums in float64).
 
 Pair forces are summed onto both spheres in per-thread buffers ``acc (T, M, 6)``.
 """
@@ -11,58 +12,85 @@ import numpy as np
 from numba import njit, prange
 
 from . import _cache
-from .contact import FMA, _coefficients, _contact, _cross
+from .contact import FMA, _coefficients, _contact32, _cross
 from .params import P_BETA, P_DT, P_ESTAR, P_GSTAR, P_MU_P
+from .specialise import specialise
 
 _CACHE = _cache.begin("pair_sphere")
 
 PAIR_BLOCK = 128  # pairs gathered into contiguous rows, so that the contact math vectorizes
+F32 = np.float32
+LEVER = True  # template constant: clump spheres sit off their body centres; lone spheres (False) do not
 
 
-@njit(cache=True, inline="always")
-def _block_contacts(n, D, R, LA, V, W, MS, H, OUT, estar, ktc, cnc, ctc, mu, dt):
-    """Contact law on a gathered block of ``n`` pairs (one pair per column; see :func:`pair_forces`)."""
+def _block_contacts(n, D, G, LA, V, W, M, H, OUT, estar, ktc, cnc, ctc, mu, dt):
+    """Contact law on a gathered block of ``n`` touching pairs in float32 (one pair per column; see
+    :func:`pair_forces`).  ``G`` holds ``(ri + rj)^2 - d^2`` (from float64 positions, so that the
+    overlap keeps its digits where it is a small part of the radii), ``ri`` and ``rj``."""
     for q in range(n):
         dx = D[0, q]
         dy = D[1, q]
         dz = D[2, q]
-        ri = R[0, q]
-        rj = R[1, q]
-        rs = ri + rj
-        d2 = dx * dx + dy * dy + dz * dz
-        dist = math.sqrt(d2)
-        touch = (dist < rs) & (d2 > 0.0)
-        delta = rs - dist if touch else 0.0
-        inv = 1.0 / dist if touch else 0.0
+        ri = G[1, q]
+        rj = G[2, q]
+        dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+        delta = G[0, q] / (ri + rj + dist)  # = ri + rj - dist
+        inv = F32(1.0) / dist
         nx = dx * inv
         ny = dy * inv
         nz = dz * inv
-        arm = ri - 0.5 * delta
-        # lever arms of the contact point from the two body centres
-        rix = LA[0, q] + nx * arm
-        riy = LA[1, q] + ny * arm
-        riz = LA[2, q] + nz * arm
-        rjx = LA[3, q] - dx + nx * arm
-        rjy = LA[4, q] - dy + ny * arm
-        rjz = LA[5, q] - dz + nz * arm
+        arm = ri - F32(0.5) * delta  # body centres to the middle of the overlap
+        if LEVER:
+            rix = LA[0, q] + nx * arm
+            riy = LA[1, q] + ny * arm
+            riz = LA[2, q] + nz * arm
+            rjx = LA[3, q] - dx + nx * arm
+            rjy = LA[4, q] - dy + ny * arm
+            rjz = LA[5, q] - dz + nz * arm
+        else:
+            armj = rj - F32(0.5) * delta
+            rix = nx * arm
+            riy = ny * arm
+            riz = nz * arm
+            rjx = -nx * armj
+            rjy = -ny * armj
+            rjz = -nz * armj
         wix, wiy, wiz = _cross(W[0, q], W[1, q], W[2, q], rix, riy, riz)
         wjx, wjy, wjz = _cross(W[3, q], W[4, q], W[5, q], rjx, rjy, rjz)
-        fx, fy, fz, fn, en, x0, x1, x2 = _contact(
-            nx, ny, nz, delta, ri * rj / rs, MS[q],
+        mi = M[0, q]
+        mj = M[1, q]
+        fx, fy, fz, fn, en, d0, d1, d2 = _contact32(
+            nx, ny, nz, delta, ri * rj / (ri + rj), mi * mj / (mi + mj),
             V[0, q] + wix - wjx, V[1, q] + wiy - wjy, V[2, q] + wiz - wjz,
             H[0, q], H[1, q], H[2, q], estar, ktc, cnc, ctc, mu, dt,
         )  # fmt: skip
-        H[0, q] = x0 if touch else 0.0
-        H[1, q] = x1 if touch else 0.0
-        H[2, q] = x2 if touch else 0.0
         OUT[0, q] = fx
         OUT[1, q] = fy
         OUT[2, q] = fz
-        OUT[3, q], OUT[4, q], OUT[5, q] = _cross(rix, riy, riz, fx, fy, fz)
-        OUT[6, q], OUT[7, q], OUT[8, q] = _cross(rjx, rjy, rjz, fx, fy, fz)
+        if LEVER:
+            OUT[3, q], OUT[4, q], OUT[5, q] = _cross(rix, riy, riz, fx, fy, fz)
+            OUT[6, q], OUT[7, q], OUT[8, q] = _cross(rjx, rjy, rjz, fx, fy, fz)
+        else:  # both lever arms lie along n: one cross product
+            cx, cy, cz = _cross(nx, ny, nz, fx, fy, fz)
+            OUT[3, q] = arm * cx
+            OUT[4, q] = arm * cy
+            OUT[5, q] = arm * cz
+            OUT[6, q] = -armj * cx
+            OUT[7, q] = -armj * cy
+            OUT[8, q] = -armj * cz
         OUT[9, q] = delta / min(ri, rj)
         OUT[10, q] = en
-        OUT[11, q] = 1.0 if touch else 0.0
+        OUT[11, q] = d0
+        OUT[12, q] = d1
+        OUT[13, q] = d2
+
+
+_block_clumps = njit(cache=True, inline="always", fastmath=FMA)(
+    specialise(_block_contacts, "_block_clumps", LEVER=True)
+)
+_block_spheres = njit(cache=True, inline="always", fastmath=FMA)(
+    specialise(_block_contacts, "_block_spheres", LEVER=False)
+)
 
 
 @njit(parallel=True, cache=True, error_model="numpy", fastmath=FMA)
@@ -72,29 +100,32 @@ def pair_forces(pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, ac
     The pairs are split into ``acc.shape[0]`` contiguous chunks, one per thread; chunk ``t`` adds force
     (N) and torque about the body centre (N m) into its own ``acc[t, sphere, 0:6]``, so there are no write
     races; :func:`.integrate.body_forces_spheres` adds the chunks up and clears them.  Within a chunk, the
-    touching pairs are gathered in blocks of :data:`PAIR_BLOCK` into contiguous rows, the contact law runs
-    on the block (vectorized), and the forces are scattered back.  ``stats[t]`` receives the chunk's
+    touching pairs are gathered in blocks of :data:`PAIR_BLOCK` into contiguous float32 rows (offsets
+    taken in float64), the contact law runs on the block (vectorized, eight pairs per AVX2 instruction),
+    and the forces are scattered back and summed in float64; each spring adds its float32 change to
+    its float64 value.  ``stats[t]`` receives the chunk's
     largest overlap / smaller radius, elastic energy (J) and number of touching pairs.  The result is
     reproducible for a given thread count.
     """
-    dt = params[P_DT]
-    estar = params[P_ESTAR]
-    ktc, cnc, ctc = _coefficients(estar, params[P_GSTAR], params[P_BETA])
-    mu = params[P_MU_P]
+    dt = F32(params[P_DT])
+    estar = F32(params[P_ESTAR])
+    k8, c2, c8 = _coefficients(params[P_ESTAR], params[P_GSTAR], params[P_BETA])
+    ktc, cnc, ctc = F32(k8), F32(c2), F32(c8)
+    mu = F32(params[P_MU_P])
     nchunk = acc.shape[0]
     npair = pi.shape[0]
     nb = PAIR_BLOCK
     single = spos.shape[0] == pos.shape[0]  # sphere mode (or 1-sphere clumps): sbody is the identity
     for t in prange(nchunk):
         a = acc[t]  # zero on entry: body_forces clears it as it reads it
-        D = np.empty((3, nb))
-        R = np.empty((2, nb))
-        LA = np.zeros((6, nb))  # sphere centres from their body centres (lever arms)
-        V = np.empty((3, nb))
-        W = np.empty((6, nb))
-        MS = np.empty(nb)
-        H = np.empty((3, nb))
-        OUT = np.empty((12, nb))
+        D = np.empty((3, nb), F32)
+        G = np.empty((3, nb), F32)
+        LA = np.zeros((6, nb), F32)  # sphere centres from their body centres (lever arms; clumps)
+        V = np.empty((3, nb), F32)
+        W = np.empty((6, nb), F32)
+        M = np.empty((2, nb), F32)
+        H = np.empty((3, nb), F32)
+        OUT = np.empty((14, nb), F32)
         omax = 0.0
         energy = 0.0
         touching = 0.0
@@ -136,14 +167,19 @@ def pair_forces(pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, ac
                     W[d, q] = omg[bi, d]
                     W[3 + d, q] = omg[bj, d]
                     H[d, q] = hist[k, d]
-                R[0, q] = srad[i]
-                R[1, q] = srad[j]
-                MS[q] = mass[bi] * mass[bj] / (mass[bi] + mass[bj])
+                G[0, q] = rs * rs - d2
+                G[1, q] = srad[i]
+                G[2, q] = srad[j]
+                M[0, q] = mass[bi]
+                M[1, q] = mass[bj]
                 n += 1
                 k += 1
             if n == 0:
                 continue
-            _block_contacts(n, D, R, LA, V, W, MS, H, OUT, estar, ktc, cnc, ctc, mu, dt)
+            if single:
+                _block_spheres(n, D, G, LA, V, W, M, H, OUT, estar, ktc, cnc, ctc, mu, dt)
+            else:
+                _block_clumps(n, D, G, LA, V, W, M, H, OUT, estar, ktc, cnc, ctc, mu, dt)
             # scatter; rows are sorted by i, so the i side is summed in registers along a run of
             # pairs and stored once per run
             i = pi[KK[0]]
@@ -167,12 +203,12 @@ def pair_forces(pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, ac
                 t1 += OUT[4, q]
                 t2 += OUT[5, q]
                 for d in range(3):
-                    hist[kq, d] = H[d, q]
+                    hist[kq, d] += OUT[11 + d, q]
                     a[j, d] -= OUT[d, q]
                     a[j, 3 + d] -= OUT[6 + d, q]
                 omax = max(omax, OUT[9, q])
                 energy += OUT[10, q]
-                touching += OUT[11, q]
+            touching += n
             a[i, 0] += f0
             a[i, 1] += f1
             a[i, 2] += f2
