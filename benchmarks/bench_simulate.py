@@ -229,9 +229,10 @@ LMP_IN = """units si
 atom_style sphere
 boundary f f f
 lattice sc {spacing}
-region box block -0.5 {nx} -0.5 {ny} -0.5 {nz}
+region box block -5.5 {bx} -5.5 {by} -5.5 {bz}
+region sites block -0.5 {nx} -0.5 {ny} -0.5 {nz}
 create_box 1 box
-create_atoms 1 box
+create_atoms 1 region sites
 set type 1 diameter {d}
 set type 1 density 910
 pair_style gran/hertz/history {kn} {kt} 0.5 0.25 1.0 1
@@ -262,6 +263,9 @@ def lammps(n: int, steps: int, ranks: int) -> dict | None:
                 nx=nx - 0.5,
                 ny=ny - 0.5,
                 nz=nz - 0.5,
+                bx=nx + 4.5,  # the lattice's edge spreads out (it starts 1 % overlapped): room for it
+                by=ny + 4.5,
+                bz=nz + 4.5,
                 d=D,
                 kn=4 / 3 * estar,
                 kt=4 / 3 * estar * 2 / 7,
@@ -334,7 +338,8 @@ def main() -> None:
     ap.add_argument("--modes", default="sphere,cube,cube3,box")
     ap.add_argument("--variant", default="standard", help="label of this run's rows (column variant)")
     ap.add_argument("--threads", default="1,2")
-    ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument("--steps", type=int, default=0,
+                    help="steps timed per run (LAMMPS the same); 0: 5e6 / N, at least 100")
     ap.add_argument("--no-lammps", action="store_true")
     ap.add_argument("--no-packing", action="store_true")
     ap.add_argument("--packing-only", action="store_true", help="only the packing measurement")
@@ -351,6 +356,9 @@ def main() -> None:
     if args.packing_only:
         run_packing(args.modes.split(","))
         return
+    def steps_for(n: int) -> int:  # about 0.3 s of the bare lattice at every N
+        return args.steps or max(100, int(round(5e6 / n, -2)))
+
     rows = []
     load0 = os.getloadavg()
     lammps_missing = args.no_lammps
@@ -358,7 +366,7 @@ def main() -> None:
     def ours(mode: str, n: int, th: int, physics: str) -> None:
         env = dict(os.environ, NUMBA_NUM_THREADS=str(th))
         out = subprocess.run(
-            [sys.executable, __file__, "--worker", mode, str(n), str(args.steps), str(th), physics],
+            [sys.executable, __file__, "--worker", mode, str(n), str(steps_for(n)), str(th), physics],
             env=env,
             capture_output=True,
             text=True,
@@ -383,7 +391,7 @@ def main() -> None:
                     ours(mode, n, th, physics)
                 if mode != "sphere" or lammps_missing:
                     continue
-                r = lammps(n, args.steps * 5, th)
+                r = lammps(n, steps_for(n), th)
                 if r is None:
                     print("LAMMPS not installed (pip install 'lammps[mpi]'); skipped", flush=True)
                     lammps_missing = True

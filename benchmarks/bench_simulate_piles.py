@@ -13,6 +13,7 @@ Usage::
     .venv/bin/python benchmarks/bench_simulate_piles.py [--steps 1500] [--rounds 2]
     git worktree add /tmp/before <commit>
     .venv/bin/python benchmarks/bench_simulate_piles.py --tree /tmp/before
+    .venv/bin/python benchmarks/bench_simulate_piles.py --work DIR --piles t1_rugged_H84_S10  # fig5.py runs
 
 Appends one row per pile and code (``this``, ``other``) to ``benchmarks/results/simulate_piles.csv``
 (date, commit, machine; ``code_commit`` is the timed checkout's commit) and prints the table.
@@ -69,7 +70,8 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=1500)
     ap.add_argument("--rounds", type=int, default=2, help="alternations; the best of them is kept")
     ap.add_argument("--tree", help="another checkout to time against, alternating with this one")
-    ap.add_argument("--piles", default=",".join(PILES))
+    ap.add_argument("--piles", default=",".join(PILES), help="run-file names (without .nc) in --work")
+    ap.add_argument("--work", default=str(WORK), help="folder of the run files")
     ap.add_argument("--worker", nargs=3, metavar=("TREE", "NC", "STEPS"))
     args = ap.parse_args()
     if args.worker:
@@ -79,7 +81,7 @@ def main() -> None:
     trees = {"this": str(ROOT)} | ({"other": str(Path(args.tree).resolve())} if args.tree else {})
     best: dict[tuple[str, str], dict] = {}
     for pile in args.piles.split(","):
-        nc = WORK / f"{pile}.nc"
+        nc = Path(args.work) / f"{pile}.nc"
         if not nc.exists():
             print(f"{nc}: missing (run benchmarks/sim_validation.py run first); skipped", flush=True)
             continue
