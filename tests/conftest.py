@@ -21,6 +21,17 @@ def realdata() -> Path:
     return REALDATA
 
 
+@pytest.fixture(scope="session")
+def reg(tmp_path_factory) -> Path:
+    """A registration record of the sample strip (``melange register``)."""
+    from tests.test_cli import invoke, register_args
+
+    d = tmp_path_factory.mktemp("reg")
+    r = invoke(*register_args(d / "registration.json"))
+    assert r.exit_code == 0, r.output
+    return d / "registration.json"
+
+
 def real(realdata: Path, rel: str) -> Path:
     p = realdata / rel
     if not p.exists():

@@ -52,15 +52,6 @@ def out(tmp_path):
     return d
 
 
-@pytest.fixture(scope="module")
-def reg(tmp_path_factory):
-    """A registration record of the sample strip."""
-    d = tmp_path_factory.mktemp("reg")
-    r = invoke(*register_args(d / "registration.json"))
-    assert r.exit_code == 0, r.output
-    return d / "registration.json"
-
-
 def _copy_strip(dst: Path, edit=None, crs=None) -> Path:
     with rasterio.open(STRIP) as s:
         prof, arr = s.profile, s.read(1)

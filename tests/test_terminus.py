@@ -16,7 +16,7 @@ from melange_cli.errors import MelangeError
 from melange_cli.science.profile import seaward_region
 from melange_cli.science.terminus import detect_terminus, line_distances, otsu_split
 from tests.conftest import ROOT, SAMPLE
-from tests.test_cli import assert_clean_failure, invoke, profile_args, register_args, seaward, strip_path
+from tests.test_cli import assert_clean_failure, invoke, profile_args, seaward, strip_path
 
 X0, Y0 = 300_000.0, -2_500_000.0
 ANGLE = math.radians(33.0)  # fjord axis, glacier -> sea
@@ -139,14 +139,6 @@ def test_otsu_split_between_two_modes():
 
 
 # --------------------------------------------------------------------------- the commands
-@pytest.fixture(scope="module")
-def reg(tmp_path_factory):
-    d = tmp_path_factory.mktemp("terminus")
-    r = invoke(*register_args(d / "registration.json"))
-    assert r.exit_code == 0, r.output
-    return d / "registration.json"
-
-
 @pytest.fixture(scope="module")
 def truth():
     return json.loads((SAMPLE / "truth.json").read_text())
