@@ -21,6 +21,7 @@ machine, and prints the tables.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import platform
@@ -340,6 +341,8 @@ def main() -> None:
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--steps", type=int, default=0,
                     help="steps timed per run (LAMMPS the same); 0: 5e6 / N, at least 100")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="runs of each row, ours and LAMMPS alternating; the fastest is kept")
     ap.add_argument("--no-lammps", action="store_true")
     ap.add_argument("--no-packing", action="store_true")
     ap.add_argument("--packing-only", action="store_true", help="only the packing measurement")
@@ -386,7 +389,7 @@ def main() -> None:
     # compares runs made in the same minute of this shared machine
     for mode in args.modes.split(","):
         for n in map(int, args.n.split(",")):
-            for th in map(int, args.threads.split(",")):
+            for th, _ in itertools.product(map(int, args.threads.split(",")), range(args.repeat)):
                 for physics in ("bare", "full") if mode == "sphere" else ("full",):
                     ours(mode, n, th, physics)
                 if mode != "sphere" or lammps_missing:
@@ -406,6 +409,12 @@ def main() -> None:
                     )
     if not args.no_packing:
         run_packing(args.modes.split(","))
+    best: dict[tuple, dict] = {}  # the fastest of the --repeat runs of each row
+    for r in rows:
+        key = (r["engine"], r["mode"], r.get("physics", "bare"), r["n"], r["threads"])
+        if key not in best or r["ms_per_step"] < best[key]["ms_per_step"]:
+            best[key] = r
+    rows = list(best.values())
     lam = {(r["n"], r["threads"]): r["ms_per_step"] for r in rows if r["engine"] == "lammps"}
     out = []
     for r in rows:
