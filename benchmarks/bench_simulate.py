@@ -6,7 +6,11 @@ sphere system with LAMMPS ``pair gran/hertz/history`` on 1 and 2 MPI ranks when 
 from ``pip install 'lammps[mpi]'`` are present (an optional benchmark extra, never a runtime
 dependency).  The sphere mode runs twice: "bare" (the LAMMPS input's system, like for like) and
 "full" (with gravity, buoyancy, drag and walls, as a run computes), each back to back with LAMMPS.
-The packing density of the two contact modes (a settled box) is measured too.
+Each engine times ``--steps`` steps (100) five times from the same start, its state restored (ours)
+or the lattice made anew (LAMMPS, ``delete_atoms`` / ``create_atoms``), after a 20-step warm-up, and
+keeps the fastest: the lattice starts 1 % overlapped and flies apart within a few hundred steps, so
+longer runs time a dispersing gas with few contacts.  ``--repeat K`` alternates the two engines K
+times.  The packing density of the two contact modes (a settled box) is measured too.
 
 Usage::
 
@@ -66,16 +70,30 @@ def shape_of(mode: str) -> tuple[str, int]:
     return "cube", 3 if mode == "cube3" else 2
 
 
-def timed_steps(e, warmup: int, steps: int) -> tuple[float, int]:
-    """Run ``warmup`` steps (compiling the kernels), zero the section timers, then time ``steps``
-    steps of engine ``e``; returns the wall time (s) and the neighbour-list builds among them."""
+REPEATS = 5  # timed runs from the same state, in each engine; the fastest counts
+
+
+def timed_steps(e, warmup: int, steps: int, repeats: int = REPEATS) -> tuple[float, int]:
+    """Time ``steps`` steps of engine ``e`` from its present state, ``repeats`` times (the state
+    restored before each), after ``warmup`` steps that compile the kernels and warm the caches;
+    returns the fastest wall time (s) and its neighbour-list builds, and leaves that repeat's
+    section times in ``e.counters.timers``.  Restoring keeps every repeat on the same contacts (the
+    bare lattice flies apart within a few hundred steps)."""
+    start = e.state()
     e.step(warmup)
-    for k in e.counters.timers:
-        e.counters.timers[k] = 0.0
-    b0 = e.counters.builds
-    t0 = time.perf_counter()
-    e.step(steps)
-    return time.perf_counter() - t0, e.counters.builds - b0
+    best = (np.inf, 0, {})
+    for _ in range(repeats):
+        e.load_state(start)
+        for k in e.counters.timers:
+            e.counters.timers[k] = 0.0
+        b0 = e.counters.builds
+        t0 = time.perf_counter()
+        e.step(steps)
+        wall = time.perf_counter() - t0
+        if wall < best[0]:
+            best = (wall, e.counters.builds - b0, dict(e.counters.timers))
+    e.counters.timers.update(best[2])
+    return best[0], best[1]
 
 
 def worker(mode: str, n: int, steps: int, threads: int, physics: str = "full") -> dict:
@@ -245,7 +263,15 @@ fix 1 all nve/sphere
 timestep 0.05
 thermo 100000
 run 20
+variable r loop {repeats}
+label rep
+delete_atoms group all
+create_atoms 1 region sites
+set type 1 diameter {d}
+set type 1 density 910
 run {steps}
+next r
+jump SELF rep
 """
 
 
@@ -272,6 +298,7 @@ def lammps(n: int, steps: int, ranks: int) -> dict | None:
                 kt=4 / 3 * estar * 2 / 7,
                 skin=0.125 * D,
                 steps=steps,
+                repeats=REPEATS,
             )
         )
         env = dict(os.environ, LD_LIBRARY_PATH=str(ROOT / ".venv" / "lib"), OMP_NUM_THREADS="1")
@@ -286,7 +313,7 @@ def lammps(n: int, steps: int, ranks: int) -> dict | None:
     m = re.findall(r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps with (\d+) atoms", res.stdout)
     if res.returncode != 0 or not m:
         return {"engine": "lammps", "error": (res.stderr or res.stdout)[-300:]}
-    t, procs, st, atoms = m[-1]
+    t, procs, st, atoms = min(m[1:], key=lambda g: float(g[0]))  # m[0] is the warm-up run
     t, st, atoms = float(t), int(st), int(atoms)
     return {
         "engine": "lammps",
@@ -339,8 +366,8 @@ def main() -> None:
     ap.add_argument("--modes", default="sphere,cube,cube3,box")
     ap.add_argument("--variant", default="standard", help="label of this run's rows (column variant)")
     ap.add_argument("--threads", default="1,2")
-    ap.add_argument("--steps", type=int, default=0,
-                    help="steps timed per run (LAMMPS the same); 0: 5e6 / N, at least 100")
+    ap.add_argument("--steps", type=int, default=100,
+                    help="steps timed (ours: the fastest of 5 from the same state; LAMMPS the same count)")
     ap.add_argument("--repeat", type=int, default=1,
                     help="runs of each row, ours and LAMMPS alternating; the fastest is kept")
     ap.add_argument("--no-lammps", action="store_true")
@@ -359,9 +386,6 @@ def main() -> None:
     if args.packing_only:
         run_packing(args.modes.split(","))
         return
-    def steps_for(n: int) -> int:  # about 0.3 s of the bare lattice at every N
-        return args.steps or max(100, int(round(5e6 / n, -2)))
-
     rows = []
     load0 = os.getloadavg()
     lammps_missing = args.no_lammps
@@ -369,7 +393,7 @@ def main() -> None:
     def ours(mode: str, n: int, th: int, physics: str) -> None:
         env = dict(os.environ, NUMBA_NUM_THREADS=str(th))
         out = subprocess.run(
-            [sys.executable, __file__, "--worker", mode, str(n), str(steps_for(n)), str(th), physics],
+            [sys.executable, __file__, "--worker", mode, str(n), str(args.steps), str(th), physics],
             env=env,
             capture_output=True,
             text=True,
@@ -394,7 +418,7 @@ def main() -> None:
                     ours(mode, n, th, physics)
                 if mode != "sphere" or lammps_missing:
                     continue
-                r = lammps(n, steps_for(n), th)
+                r = lammps(n, args.steps, th)
                 if r is None:
                     print("LAMMPS not installed (pip install 'lammps[mpi]'); skipped", flush=True)
                     lammps_missing = True

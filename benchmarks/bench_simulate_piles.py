@@ -49,7 +49,7 @@ def worker(tree: str, nc: str, steps: int) -> dict:
     run = Run.from_record(read_run(nc))
     e = run.engine
     e.threads_cfg = 1
-    wall, builds = timed_steps(e, 50, steps)
+    wall, builds = timed_steps(e, 50, steps, repeats=1)
     t1 = time.perf_counter()
     for _ in range(5):
         e.rebuild()
