@@ -238,24 +238,34 @@ def factor_table(rows: list[dict]) -> str:
     return "\n".join(out)
 
 
+def _speedup_series(rows: list[dict]) -> dict[tuple[str, float], list[dict]]:
+    """(walls, H_ini target) -> the runs of the study's set-up at each speed-up S, by S."""
+    out: dict[tuple[str, float], list[dict]] = {}
+    for r in rows:
+        if r["group"] in ("fig5", "speedup") and r["F_W_n_per_m"]:
+            out.setdefault((r["walls"], r["H_ini_target_m"]), []).append(r)
+    return {k: sorted(v, key=lambda r: r["speedup"]) for k, v in out.items() if len(v) >= 2}
+
+
+def power_fit(sel: list[dict]) -> tuple[float, float]:
+    """F/W = F_1 S^p through the runs (least squares in log-log): (F_1 in N/m, p).  F/W falls by
+    about the same fraction per halving of S (thin straight pile: 22, 21, 20 %), a power law."""
+    p, logf1 = np.polyfit(np.log([r["speedup"] for r in sel]), np.log([r["F_W_n_per_m"] for r in sel]), 1)
+    return float(np.exp(logf1)), float(p)
+
+
 def speedup_fit(rows: list[dict]) -> str:
-    """F/W = F_1 + b (S - 1) fitted to the thin pile's runs at each S, per wall type: the F/W the
-    curve gives at the paper's terminus speed (S = 1) and the slope, against the drag's share."""
+    """Per pile and wall type: F/W at each S, the change per halving of S, and the power law's F/W
+    at the paper's terminus speed (S = 1) against Eq. 5's band."""
     out = []
-    for walls in ("straight", "rugged"):
-        sel = [r for r in rows if r["walls"] == walls and r["F_W_n_per_m"] and r["group"] in
-               ("fig5", "speedup") and r["H_ini_target_m"] == 84.0]
-        if len(sel) < 2:
-            continue
-        sp = np.array([r["speedup"] for r in sel])
-        fw = np.array([r["F_W_n_per_m"] for r in sel])
-        b, f1 = np.polyfit(sp - 1.0, fw, 1)
-        drag = np.polyfit(sp, [-r["F_W_drag"] for r in sel], 1)[0]
-        lo, hi = sel[0]["eq5_phi0_0.5"], sel[0]["eq5_phi0_1.0"]
-        out.append(f"{walls}: F/W at S = 1 from S = {', '.join(f'{v:g}' for v in sorted(sp))}: "
-                   f"{f1 / 1e6:.2f}e6 N/m ({f1 / lo:.2f} x the phi0 = 0.5 line, {f1 / hi:.2f} x the "
-                   f"1.0 line, at H0 {sel[0]['H0_m']:.0f} m); slope {b / 1e6:.3f}e6 N/m per unit S, "
-                   f"of which the drag {drag / 1e6:.3f}e6")
+    for (walls, h), sel in _speedup_series(rows).items():
+        f1, p = power_fit(sel)
+        last = sel[0]
+        lo, hi = last["eq5_phi0_0.5"], last["eq5_phi0_1.0"]
+        pts = ", ".join(f"S {r['speedup']:g}: {r['F_W_n_per_m'] / 1e6:.2f}" for r in sel)
+        out.append(f"{walls}, H_ini {h:.0f} m: F/W (10^6 N/m) {pts}; {100 * (2**-p - 1):+.0f} % per halving "
+                   f"of S; at S = 1 {f1 / 1e6:.2f}e6 N/m = {f1 / lo:.2f} x the phi0 = 0.5 line, "
+                   f"{f1 / hi:.2f} x the 1.0 line (H0 {last['H0_m']:.0f} m at S = {last['speedup']:g})")
     return "\n".join(out)
 
 
@@ -304,25 +314,38 @@ def figures(runs: dict, rows: list[dict]) -> None:
     fig.savefig(FIGURES / "fig5_paper_regime.png", dpi=120)
     plt.close(fig)
 
-    curve = [r for r in rows if r["run"].startswith("t1_") and "_H84_S" in r["run"]
-             and r["group"] in ("fig5", "speedup") and r["F_W_n_per_m"]]
-    if curve:
-        fig, ax = plt.subplots(figsize=(6, 4))
-        for walls, m in (("straight", "o"), ("rugged", "^")):
-            sel = sorted((r for r in curve if r["walls"] == walls), key=lambda r: r["speedup"])
-            ax.errorbar([r["speedup"] for r in sel], [r["F_W_n_per_m"] / 1e6 for r in sel],
-                        yerr=[r["F_W_std"] / 1e6 for r in sel], fmt=m + "-", capsize=3,
+    series = _speedup_series(rows)
+    if series:
+        fig, (ax, rel) = plt.subplots(1, 2, figsize=(12, 4.5))
+        for (walls, h), sel in series.items():
+            m = "o" if walls == "straight" else "^"
+            sp = np.array([r["speedup"] for r in sel])
+            fw = np.array([r["F_W_n_per_m"] for r in sel])
+            rel.plot(sp, fw / fw[-1], m + "-", color=colour[h], label=f"{walls}, H_ini {h:.0f} m")
+            if h != 84.0:
+                continue
+            ax.errorbar(sp, fw / 1e6, yerr=[r["F_W_std"] / 1e6 for r in sel], fmt=m + "-", capsize=3,
                         label=f"{walls}: F/W")
-            ax.plot([r["speedup"] for r in sel], [-r["F_W_drag"] / 1e6 for r in sel], m + ":",
-                    mfc="none", label=f"{walls}: water drag's share")
-            if len(sel) >= 2:  # the straight line of speedup_fit, down to the paper's S = 1
-                b, f1 = np.polyfit([r["speedup"] - 1.0 for r in sel], [r["F_W_n_per_m"] for r in sel], 1)
-                sp = np.array([1.0, max(r["speedup"] for r in sel)])
-                ax.plot(sp, (f1 + b * (sp - 1.0)) / 1e6, "--", color="0.6", lw=1)
-                ax.plot(1.0, f1 / 1e6, m, color="0.4", mfc="none", ms=9)
-        ax.set(xlabel="speed-up S of the terminus", ylabel="steady F/W (10$^6$ N/m)", xlim=(0, None),
-               title="H_ini 84 m pile, Table 1's regime (open grey: the line's S = 1)")
-        ax.legend()
+            ax.plot(sp, [-r["F_W_drag"] / 1e6 for r in sel], m + ":", mfc="none",
+                    label=f"{walls}: water drag's share")
+            f1, p = power_fit(sel)
+            s_line = np.geomspace(1.0, sp.max(), 50)
+            ax.plot(s_line, f1 * s_line**p / 1e6, "--", color="0.6", lw=1)
+            ax.plot(1.0, f1 / 1e6, m, color="0.4", mfc="none", ms=9)
+            if walls == "straight":  # both piles end near the same H0 (133-136 m): one pair of lines
+                for phi, ls in ((0.5, ":"), (1.0, "--")):
+                    ax.axhline(sel[0][f"eq5_phi0_{phi}"] / 1e6, color="k", ls=ls, lw=0.7,
+                               label=f"Eq. 5, phi0 = {phi}, H0 {sel[0]['H0_m']:.0f} m")
+        ax.set(xlabel="speed-up S of the terminus", ylabel="steady F/W (10$^6$ N/m)",
+               title="H_ini 84 m pile (grey: the same drop per halving down to S = 1)")
+        ax.legend(fontsize=7)
+        rel.set(xlabel="speed-up S of the terminus", ylabel="F/W over F/W at the largest S",
+                title="the thin and the thick pile against S")
+        rel.legend(fontsize=7)
+        for axis in (ax, rel):
+            axis.set_xscale("log")
+            axis.set_xticks([1, 2, 5, 10, 20, 40], ["1", "2", "5", "10", "20", "40"])
+            axis.minorticks_off()
         fig.tight_layout()
         fig.savefig(FIGURES / "fig5_speedup.png", dpi=120)
         plt.close(fig)
