@@ -7,7 +7,7 @@ with overrides (one thread each, so that ``--jobs`` runs share the cores):
   the study's speed-up ``S_STUDY``.  The iceberg count scales with H_ini from the paper's 10,900
   icebergs at 378 m (35.4-141.4 m, its size ratios);
 * ``speedup``: the thin pile (84 m) on both wall types at S = 40, 20 and 10 (straight also 5 and
-  2), and the thick pile (378 m) at S = 20: F/W against S;
+  2, and 1, the paper's own speed), and the thick pile (378 m) at S = 20: F/W against S;
 * ``factors``: the thin pile on both wall types with one difference from our set-up at a time
   (``FACTORS``): deposited without iceberg friction (Table 1's restored for the push: a denser
   initial pile), the exact immersed-cube buoyancy every step, true cubes;
@@ -87,7 +87,7 @@ def _runs() -> dict[str, tuple[str, str, dict, float]]:
         for walls in ("straight", "rugged"):
             _, base, over = _spec(walls, h, S_STUDY)
             runs[f"t1_{walls}_H{h:.0f}_S{S_STUDY:.0f}"] = ("fig5", base, over, h)
-    for s in (20.0, 10.0, 5.0, 2.0):
+    for s in (20.0, 10.0, 5.0, 2.0, 1.0):
         for walls in ("straight", "rugged") if s > 5 else ("straight",):
             _, base, over = _spec(walls, 84.0, s)
             runs[f"t1_{walls}_H84_S{s:.0f}"] = ("speedup", base, over, 84.0)
@@ -222,7 +222,7 @@ def factor_table(rows: list[dict]) -> str:
         if base is None:
             continue
         changes = [("none (base)", base)]
-        changes += [(f"S = {s:g}", by[n]) for s in (20.0, 10.0, 5.0, 2.0)
+        changes += [(f"S = {s:g}", by[n]) for s in (20.0, 10.0, 5.0, 2.0, 1.0)
                     if (n := f"t1_{walls}_H84_S{s:.0f}") in by]
         changes += [(k, by[n]) for k in FACTORS if (n := f"{base['run']}_{k}") in by]
         for what, r in changes:
