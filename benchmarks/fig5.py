@@ -19,8 +19,9 @@ Usage::
     .venv/bin/python benchmarks/fig5.py run [--set GROUP|all] [--names A,B] [--jobs 2] [--work DIR]
     .venv/bin/python benchmarks/fig5.py report [--work DIR]
 
-``run`` skips runs whose run file is complete.  ``report`` appends one row per run file to
-``benchmarks/results/simulate_fig5.csv`` (date, commit, machine), prints the Fig. 5b table in
+``run`` skips runs whose run file is complete and continues (``--resume``) one that was stopped from
+outside while running, so a run of several hours can span sessions.  ``report`` appends one row
+per run file to ``benchmarks/results/simulate_fig5.csv`` (date, commit, machine), prints the Fig. 5b table in
 Markdown and draws ``docs/figures/fig5_paper_regime.png`` (5a: F/W(t); 5b: steady F/W against H0
 with Eq. 5 at phi0 = 0.5 and 1.0, markers coloured by phi0) and ``docs/figures/fig5_speedup.png``.
 """
@@ -114,14 +115,20 @@ def run_one(name: str, work: Path) -> str:
     from melange_cli.io.simrun import read_run
 
     nc = work / f"{name}.nc"
-    if nc.exists() and read_run(nc)["status"] == "complete":
+    melange = str(ROOT / ".venv" / "bin" / "melange")
+    status = read_run(nc)["status"] if nc.exists() else None
+    if status == "complete":
         return f"{name}: complete already"
-    _, base, over, _ = RUNS[name]
-    sets = [a for k, v in over.items() for a in ("--set", f"{k}={v}")]
+    if status == "running":  # stopped from outside (a session's end): go on from its last snapshot
+        cmd = [melange, "simulate", "--resume", str(nc)]
+    else:
+        _, base, over, _ = RUNS[name]
+        sets = [a for k, v in over.items() for a in ("--set", f"{k}={v}")]
+        cmd = [melange, "simulate", str(CFG / base), "-o", str(nc), "--overwrite", *sets]
     t0 = time.perf_counter()
-    res = subprocess.run([str(ROOT / ".venv" / "bin" / "melange"), "simulate", str(CFG / base), "-o",
-                          str(nc), "--overwrite", *sets], capture_output=True, text=True)
-    (work / f"{name}.log").write_text(res.stdout + res.stderr)
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    with open(work / f"{name}.log", "a") as log:
+        log.write(res.stdout + res.stderr)
     return f"{name}: exit {res.returncode} after {time.perf_counter() - t0:.0f} s"
 
 
