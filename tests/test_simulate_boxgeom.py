@@ -156,7 +156,8 @@ def test_the_kernels_cache_follows_boxgeom():
     from melange_cli.simulate.kernels import _cache
 
     here = Path(K.__file__).parent
-    files = [here / "pair_box.py", here.parent / "boxgeom.py", here / "contact.py", here / "params.py"]
+    files = [here / "pair_box.py", here.parent / "boxgeom.py", here / "contact.py", here / "params.py",
+             here / "specialise.py"]
     digest = hashlib.sha1(b"".join(f.read_bytes() for f in files)).hexdigest()
     assert f"kernels.pair_box-{digest[:12]}" in K.box_pair_forces._cache._cache_path
     assert f"kernels.pair_box-{digest[:12]}" not in str(numba.config.CACHE_DIR)  # restored for other modules
