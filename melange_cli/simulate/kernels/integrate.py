@@ -182,12 +182,8 @@ def _body_forces(
                 tx += acc[t, s, 3]
                 ty += acc[t, s, 4]
                 tz += acc[t, s, 5]
-                acc[t, s, 0] = 0.0
-                acc[t, s, 1] = 0.0
-                acc[t, s, 2] = 0.0
-                acc[t, s, 3] = 0.0
-                acc[t, s, 4] = 0.0
-                acc[t, s, 5] = 0.0
+                for c in range(6):
+                    acc[t, s, c] = 0.0
             near = near or _needs_walls(s, spos, srad, wtouch, bid, params)
         if near:  # the second pass finishes it
             walled[b] = True
