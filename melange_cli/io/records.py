@@ -150,14 +150,16 @@ class OutputSet:
         self._temporaries: dict[str, str] = {}
         self._scratch: list[str] = []
         self._previous: dict[int, object] = {}
-        self._committing = False
+        self._holding = False  # a stop signal waits (a temporary being made, the renames)
         self._held: int | None = None
 
     def __enter__(self) -> dict[str, str]:
         self._install_handlers()
         try:
             for name, p in self.paths.items():
-                self._temporaries[name] = self._temporary(p)
+                with self._hold():
+                    self._temporaries[name] = self._temporary(p)
+                self._stop_if_held()
         except BaseException:
             self._remove_temporaries()
             self._restore_handlers()
@@ -166,8 +168,10 @@ class OutputSet:
 
     def scratch(self, name: str, suffix: str = ".tmp") -> str:
         """One more temporary beside output ``name``, always removed on leaving (never renamed)."""
-        tmp = self._temporary(self.paths[name], suffix)
-        self._scratch.append(tmp)
+        with self._hold():
+            tmp = self._temporary(self.paths[name], suffix)
+            self._scratch.append(tmp)
+        self._stop_if_held()
         return tmp
 
     def __exit__(self, exc_type, exc, tb) -> None:
@@ -200,15 +204,12 @@ class OutputSet:
                     raise MelangeError("output appeared while this command ran; pass "
                                        "--overwrite to replace it", p)
         mode = output_mode()
-        self._committing = True
-        try:
+        with self._hold():  # a signal now stops the process once the outputs are whole (__exit__)
             for name, p in self.paths.items():
                 tmp = self._temporaries[name]
                 os.chmod(tmp, mode)  # a writer may have made the file anew
                 os.replace(tmp, p)
                 del self._temporaries[name]
-        finally:
-            self._committing = False
 
     def _remove_temporaries(self) -> None:
         for tmp in [*self._temporaries.values(), *self._scratch]:
@@ -220,8 +221,24 @@ class OutputSet:
         self._scratch.clear()
 
     # signals ------------------------------------------------------------------------------
+    @contextmanager
+    def _hold(self) -> Iterator[None]:
+        """Stop signals wait until the block is done: a temporary is on the list before a signal
+        can remove the list, and the renames finish once begun."""
+        self._holding = True
+        try:
+            yield
+        finally:
+            self._holding = False
+
+    def _stop_if_held(self) -> None:
+        """Act on a signal held while a temporary was made: stop as it would have."""
+        if self._held is not None:
+            signum, self._held = self._held, None
+            raise KeyboardInterrupt(f"signal {signum}")
+
     def _on_signal(self, signum, frame) -> None:
-        if self._committing:
+        if self._holding:
             self._held = signum
             return
         raise KeyboardInterrupt(f"signal {signum}")
