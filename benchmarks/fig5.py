@@ -7,7 +7,8 @@ with overrides (one thread each, so that ``--jobs`` runs share the cores):
   the study's speed-up ``S_STUDY``.  The iceberg count scales with H_ini from the paper's 10,900
   icebergs at 378 m (35.4-141.4 m, its size ratios);
 * ``speedup``: the thin pile (84 m) on both wall types at S = 40, 20 and 10 (straight also 5 and
-  2, and 1, the paper's own speed), and the thick pile (378 m) at S = 20: F/W against S;
+  2, and 1, the paper's own speed), and the thick pile (378 m) at S = 20 (straight also 10):
+  F/W against S;
 * ``factors``: the thin pile on both wall types with one difference from our set-up at a time
   (``FACTORS``): deposited without iceberg friction (Table 1's restored for the push: a denser
   initial pile), the exact immersed-cube buoyancy every step, true cubes;
@@ -92,9 +93,10 @@ def _runs() -> dict[str, tuple[str, str, dict, float]]:
         for walls in ("straight", "rugged") if s > 5 else ("straight",):
             _, base, over = _spec(walls, 84.0, s)
             runs[f"t1_{walls}_H84_S{s:.0f}"] = ("speedup", base, over, 84.0)
-    for walls in ("straight", "rugged"):  # does the thick pile depend on S as the thin one does?
-        _, base, over = _spec(walls, 378.0, 20.0)
-        runs[f"t1_{walls}_H378_S20"] = ("speedup", base, over, 378.0)
+    # does the thick pile depend on S as the thin one does? (rugged: -3 % from S = 40 to 20)
+    for walls, s in (("straight", 20.0), ("rugged", 20.0), ("straight", 10.0)):
+        _, base, over = _spec(walls, 378.0, s)
+        runs[f"t1_{walls}_H378_S{s:.0f}"] = ("speedup", base, over, 378.0)
     # one factor at a time on the thin pile: each a single difference from the paper's set-up
     for walls in ("straight", "rugged"):
         for suffix, extra in FACTORS.items():
