@@ -284,7 +284,7 @@ def steady_glacio(rec: dict) -> float | None:
         pos = np.ascontiguousarray(sn["pos"], float)
         quat = np.ascontiguousarray(sn["quat"], float)
         fb, tb, frac = np.zeros_like(pos), np.zeros_like(pos), np.zeros(size.size)
-        K.buoyancy(pos, quat, size, mode, params, fb, tb, frac)
+        K.buoyancy(pos, quat, size, mode, params, fb, tb, frac, 1)
         x_t = float(np.interp(sn["time_s"], ser["time_s"][push], ser["x_terminus"][push]))
         net = rho_i * size**3 * g - fb[:, 2]
         vals.append(glaciostatic_force(pos[:, 0], pos[:, 2], net, x_t, cfg["geometry"]["width"]))

@@ -4,6 +4,7 @@ energy and momentum conservation, rest, neighbour lists and contact history."""
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -433,6 +434,35 @@ def test_pair_forces_obey_newton_and_do_not_depend_on_the_chunks(shape):
     assert np.abs(body_f.sum(0)).max() < 1e-9 * scale * e.size.size
     ang = body_t + np.cross(e.pos, body_f)
     assert np.abs(ang.sum(0)).max() < 1e-9 * scale * 300 * e.size.size
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two cores")
+@pytest.mark.parametrize("shape", ["sphere", "cube", "box"])
+def test_one_thread_loops_match_the_parallel_ones(shape):
+    """On one thread the per-body kernels (kick and drift, clump spheres or box frames, the
+    displacement check, buoyancy, the body pass with walls and bulges) loop on the calling thread;
+    on two they run in parallel.  A floating pile pushed against rugged walls follows the same path
+    either way, to the rounding of the two pair-force chunks' sums."""
+    rng = np.random.default_rng(5)
+    n = 300
+    size = rng.choice([35.4, 70.7], n, p=[0.8, 0.2])
+    pos = np.column_stack([rng.uniform(60, 560, n), rng.uniform(40, 260, n), rng.uniform(-40, 30, n)])
+    quat = random_quaternions(n, np.random.default_rng(6))
+    runs = {}
+    for threads in (1, 2):
+        walls = Walls(terminus=True, x_t=0.0, v_t=0.5, side=True, width=300.0, floor=False, rugged=True,
+                      bulge_size=40.0, bulge_spacing=120.0, bulge_x0=60.0)  # the engine moves x_t
+        e = Engine(size, pos.copy(), quat.copy(), shape=shape, clump_per_edge=2, buoyancy="surrogate",
+                   buoyancy_every=5, drag=0.5, dt=0.05, walls=walls, threads=threads)  # fmt: skip
+        e.step(400)
+        runs[threads] = e
+    one, two = runs[1], runs[2]
+    assert one.counters.builds > 1 and one.bov.max() > 0  # rebuilt lists, touched the walls
+    assert np.abs(one.bwall[:, 3]).max() > 0  # and the bulges
+    assert np.allclose(two.pos, one.pos, rtol=0, atol=1e-6)
+    assert np.allclose(two.vel, one.vel, rtol=0, atol=1e-8)
+    assert np.allclose(two.quat, one.quat, rtol=0, atol=1e-9)
+    assert np.allclose(two.bwall, one.bwall, rtol=1e-9, atol=1e-9 * np.abs(one.bwall).max())
 
 
 @njit(cache=False)

@@ -367,9 +367,9 @@ class Engine:
     # ------------------------------------------------------------------ the step
     def _update_spheres(self):
         if self.shape == "cube":
-            K.update_subspheres(self.pos, self.quat, self.sbody, self.soff, self.spos)
+            K.update_subspheres(self.pos, self.quat, self.sbody, self.soff, self.spos, self.threads())
         elif self.shape == "box":
-            K.box_frames(self.quat, self.rot)
+            K.box_frames(self.quat, self.rot, self.threads())
 
     def rebuild(self) -> None:
         """Rebuild the neighbour list, carrying the tangential springs of surviving pairs."""
@@ -408,6 +408,7 @@ class Engine:
             self.fb,
             self.tb,
             self.frac,
+            self.threads(),
         )
 
     def _chunk_buffers(self) -> int:

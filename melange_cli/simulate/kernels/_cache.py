@@ -21,15 +21,17 @@ _HERE = Path(__file__).parent
 IMPORTS: dict[str, tuple[str, ...]] = {
     "params": (),
     "specialise": (),
+    "threads": (),
     "boxgeom": (),  # melange_cli/simulate/boxgeom.py
     "contact": ("specialise",),
-    "neighbor": ("contact",),
+    "neighbor": ("contact", "threads"),
     "pair_sphere": ("contact", "params", "specialise"),
-    "pair_box": ("boxgeom", "contact", "params"),
+    "pair_box": ("boxgeom", "contact", "params", "threads"),
     "fix_wall": ("boxgeom", "contact", "params"),
-    "fix_buoyancy": ("contact", "params"),
+    "fix_buoyancy": ("contact", "params", "threads"),
     "integrate": (
         "contact", "fix_buoyancy", "fix_wall", "neighbor", "pair_box", "pair_sphere", "params", "specialise",
+        "threads",
     ),  # fmt: skip
 }
 

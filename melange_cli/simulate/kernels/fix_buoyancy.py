@@ -12,6 +12,7 @@ from numba import njit, prange
 from . import _cache
 from .contact import _cross, _rotate
 from .params import P_G, P_RHOW
+from .threads import serial
 
 _CACHE = _cache.begin("fix_buoyancy")
 
@@ -98,39 +99,52 @@ def cube_immersed(cx, cy, cz, q, a, faces, normals):
 
 
 @njit(parallel=True, cache=True)
-def buoyancy(pos, quat, size, mode, params, fb, tb, frac):
+def buoyancy(pos, quat, size, mode, params, fb, tb, frac, threads):
     """Buoyant force (N) and torque (N m) on every body; ``frac`` = immersed volume fraction.
 
     mode 0: the paper's surrogate sphere of equal volume (force at the centre, no torque);
     mode 1: the exact immersed volume of the oriented cube, applied at its centre of buoyancy.
+    ``threads``: see :func:`.threads.serial`.
     """
     rhow_g = params[P_RHOW] * params[P_G]
     faces = _CUBE_FACES
     normals = _CUBE_NORMALS
-    for b in prange(pos.shape[0]):
-        a = size[b]
-        v = a * a * a
-        if mode == 0:
-            r = (3.0 * v / (4.0 * math.pi)) ** (1.0 / 3.0)
-            d = min(max(r - pos[b, 2], 0.0), 2.0 * r)
-            vim = math.pi * d * d * (3.0 * r - d) / 3.0
-            fb[b, 0] = 0.0
-            fb[b, 1] = 0.0
-            fb[b, 2] = rhow_g * vim
-            tb[b, 0] = 0.0
-            tb[b, 1] = 0.0
-            tb[b, 2] = 0.0
-        else:
-            vim, bx, by, bz = cube_immersed(pos[b, 0], pos[b, 1], pos[b, 2], quat[b], a, faces, normals)
-            f = rhow_g * vim
-            fb[b, 0] = 0.0
-            fb[b, 1] = 0.0
-            fb[b, 2] = f
-            tx, ty, tz = _cross(bx - pos[b, 0], by - pos[b, 1], bz - pos[b, 2], 0.0, 0.0, f)
-            tb[b, 0] = tx
-            tb[b, 1] = ty
-            tb[b, 2] = tz
-        frac[b] = vim / v
+    n = pos.shape[0]
+    if serial(threads):
+        for b in range(n):
+            _buoyancy(b, pos, quat, size, mode, rhow_g, faces, normals, fb, tb, frac)
+    else:
+        for b in prange(n):
+            _buoyancy(b, pos, quat, size, mode, rhow_g, faces, normals, fb, tb, frac)
+
+
+@njit(cache=True, inline="always")
+def _buoyancy(b, pos, quat, size, mode, rhow_g, faces, normals, fb, tb, frac):
+    """:func:`buoyancy` of body ``b``."""
+    a = size[b]
+    v = a * a * a
+    if mode == 0:
+        r = (3.0 * v / (4.0 * math.pi)) ** (1.0 / 3.0)
+        d = min(max(r - pos[b, 2], 0.0), 2.0 * r)
+        vim = math.pi * d * d * (3.0 * r - d) / 3.0
+        fb[b, 0] = 0.0
+        fb[b, 1] = 0.0
+        fb[b, 2] = rhow_g * vim
+        tb[b, 0] = 0.0
+        tb[b, 1] = 0.0
+        tb[b, 2] = 0.0
+    else:
+        x, y, z = pos[b, 0], pos[b, 1], pos[b, 2]
+        vim, bx, by, bz = cube_immersed(x, y, z, quat[b], a, faces, normals)
+        f = rhow_g * vim
+        fb[b, 0] = 0.0
+        fb[b, 1] = 0.0
+        fb[b, 2] = f
+        tx, ty, tz = _cross(bx - pos[b, 0], by - pos[b, 1], bz - pos[b, 2], 0.0, 0.0, f)
+        tb[b, 0] = tx
+        tb[b, 1] = ty
+        tb[b, 2] = tz
+    frac[b] = vim / v
 
 
 _cache.end(_CACHE)

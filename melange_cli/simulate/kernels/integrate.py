@@ -37,6 +37,7 @@ from .params import (
     P_XT,
 )
 from .specialise import specialise
+from .threads import serial
 
 _CACHE = _cache.begin("integrate")
 
@@ -44,42 +45,54 @@ BOX = False  # the templates' contact mode (true cubes); each specialisation bin
 
 
 @njit(parallel=True, cache=True, fastmath=FMA)
-def kick_drift(pos, vel, omg, quat, force, torque, mass, inert, dt):
-    """First half of velocity Verlet: half kick, full drift, orientation update."""
-    for b in prange(pos.shape[0]):
-        im = 0.5 * dt / mass[b]
-        ii = 0.5 * dt / inert[b]
-        for d in range(3):
-            vel[b, d] += im * force[b, d]
-            omg[b, d] += ii * torque[b, d]
-            pos[b, d] += dt * vel[b, d]
-        wx = omg[b, 0]
-        wy = omg[b, 1]
-        wz = omg[b, 2]
-        w = math.sqrt(wx * wx + wy * wy + wz * wz)
-        if w > 0.0:
-            ang = 0.5 * w * dt
-            if ang < 1e-3:  # series of cos and sin(ang)/w, exact to rounding here and cheaper
-                a2 = ang * ang
-                c = 1.0 - a2 * (0.5 - a2 / 24.0)
-                s = 0.5 * dt * (1.0 - a2 * (1.0 / 6.0 - a2 / 120.0))
-            else:
-                c = math.cos(ang)
-                s = math.sin(ang) / w
-            dw = c
-            dx = s * wx
-            dy = s * wy
-            dz = s * wz
-            q0, q1, q2, q3 = quat[b, 0], quat[b, 1], quat[b, 2], quat[b, 3]
-            n0 = dw * q0 - dx * q1 - dy * q2 - dz * q3
-            n1 = dw * q1 + dx * q0 + dy * q3 - dz * q2
-            n2 = dw * q2 - dx * q3 + dy * q0 + dz * q1
-            n3 = dw * q3 + dx * q2 - dy * q1 + dz * q0
-            inn = 1.0 / math.sqrt(n0 * n0 + n1 * n1 + n2 * n2 + n3 * n3)
-            quat[b, 0] = n0 * inn
-            quat[b, 1] = n1 * inn
-            quat[b, 2] = n2 * inn
-            quat[b, 3] = n3 * inn
+def kick_drift(pos, vel, omg, quat, force, torque, mass, inert, dt, threads):
+    """First half of velocity Verlet: half kick, full drift, orientation update (on ``threads``
+    threads: see :func:`.threads.serial`)."""
+    n = pos.shape[0]
+    if serial(threads):
+        for b in range(n):
+            _kick_drift(b, pos, vel, omg, quat, force, torque, mass, inert, dt)
+    else:
+        for b in prange(n):
+            _kick_drift(b, pos, vel, omg, quat, force, torque, mass, inert, dt)
+
+
+@njit(cache=True, inline="always", fastmath=FMA)
+def _kick_drift(b, pos, vel, omg, quat, force, torque, mass, inert, dt):
+    """:func:`kick_drift` of body ``b``."""
+    im = 0.5 * dt / mass[b]
+    ii = 0.5 * dt / inert[b]
+    for d in range(3):
+        vel[b, d] += im * force[b, d]
+        omg[b, d] += ii * torque[b, d]
+        pos[b, d] += dt * vel[b, d]
+    wx = omg[b, 0]
+    wy = omg[b, 1]
+    wz = omg[b, 2]
+    w = math.sqrt(wx * wx + wy * wy + wz * wz)
+    if w > 0.0:
+        ang = 0.5 * w * dt
+        if ang < 1e-3:  # series of cos and sin(ang)/w, exact to rounding here and cheaper
+            a2 = ang * ang
+            c = 1.0 - a2 * (0.5 - a2 / 24.0)
+            s = 0.5 * dt * (1.0 - a2 * (1.0 / 6.0 - a2 / 120.0))
+        else:
+            c = math.cos(ang)
+            s = math.sin(ang) / w
+        dw = c
+        dx = s * wx
+        dy = s * wy
+        dz = s * wz
+        q0, q1, q2, q3 = quat[b, 0], quat[b, 1], quat[b, 2], quat[b, 3]
+        n0 = dw * q0 - dx * q1 - dy * q2 - dz * q3
+        n1 = dw * q1 + dx * q0 + dy * q3 - dz * q2
+        n2 = dw * q2 - dx * q3 + dy * q0 + dz * q1
+        n3 = dw * q3 + dx * q2 - dy * q1 + dz * q0
+        inn = 1.0 / math.sqrt(n0 * n0 + n1 * n1 + n2 * n2 + n3 * n3)
+        quat[b, 0] = n0 * inn
+        quat[b, 1] = n1 * inn
+        quat[b, 2] = n2 * inn
+        quat[b, 3] = n3 * inn
 
 
 @njit(cache=True, inline="always")
@@ -116,34 +129,9 @@ def _finish_body(
 
 
 def _body_forces(
-    bstart,
-    acc,
-    spos,
-    srad,
-    rot,
-    pos,
-    vel,
-    omg,
-    mass,
-    inert,
-    size,
-    whist,
-    wtouch,
-    bhist,
-    bid,
-    fb,
-    tb,
-    frac,
-    cdrag,
-    params,
-    force,
-    torque,
-    fdrag,
-    bwall,
-    bov,
-    ben,
-    hdt,
-):
+    bstart, acc, spos, srad, rot, pos, vel, omg, mass, inert, size, whist, wtouch, bhist, bid, fb, tb, frac,
+    cdrag, params, force, torque, fdrag, bwall, bov, ben, hdt,
+):  # fmt: skip
     """Total force and torque on each body, then the closing half kick of velocity Verlet.
 
     Sums what acts on the body's contact spheres (the pair-force chunks of
@@ -159,98 +147,136 @@ def _body_forces(
 
     Two passes: the first sums the chunks and finishes every body none of whose spheres is near a
     wall (most of them); the second adds the wall contacts of the rest and finishes them.  Keeping
-    the wall code out of the first loop makes it 1.5-2x faster (measured on 15,360 spheres).
+    the wall code out of the first loop makes it 1.5-2x faster (measured on 15,360 spheres).  Both
+    loop on the calling thread where :func:`.threads.serial` says so.
     """
     ew = params[P_ESTAR_W]
     ktc, cnc, ctc = _coefficients(ew, params[P_GSTAR_W], params[P_BETA])
     coef = (ew, ktc, cnc, ctc)
     nb = mass.shape[0]
     walled = np.zeros(nb, np.bool_)
-    for b in prange(nb):
-        fx = 0.0
-        fy = 0.0
-        fz = 0.0
-        tx = 0.0
-        ty = 0.0
-        tz = 0.0
-        near = False
-        for s in range(bstart[b], bstart[b + 1]):
-            for t in range(acc.shape[0]):  # the chunks, cleared for the next step as they are read
-                fx += acc[t, s, 0]
-                fy += acc[t, s, 1]
-                fz += acc[t, s, 2]
-                tx += acc[t, s, 3]
-                ty += acc[t, s, 4]
-                tz += acc[t, s, 5]
-                for c in range(6):
-                    acc[t, s, c] = 0.0
-            near = near or _needs_walls(s, spos, srad, wtouch, bid, params)
-        if near:  # the second pass finishes it
-            walled[b] = True
-            force[b, 0] = fx
-            force[b, 1] = fy
-            force[b, 2] = fz
-            torque[b, 0] = tx
-            torque[b, 1] = ty
-            torque[b, 2] = tz
-        else:
-            if bov[b] != 0.0:  # off the walls since the last step (no wall force without overlap)
-                bwall[b, 0] = 0.0
-                bwall[b, 1] = 0.0
-                bwall[b, 2] = 0.0
-                bwall[b, 3] = 0.0
-                bov[b] = 0.0
-                ben[b] = 0.0
-            _finish_body(
-                b, fx, fy, fz, tx, ty, tz, pos, vel, omg, mass, inert, size, fb, tb, frac, cdrag, params,
-                force, torque, fdrag, hdt,
+    if serial(acc.shape[0]):
+        for b in range(nb):
+            walled[b] = _contact_pass(
+                b, bstart, acc, spos, srad, pos, vel, omg, mass, inert, size, wtouch, bid, fb, tb, frac,
+                cdrag, params, force, torque, fdrag, bwall, bov, ben, hdt,
             )  # fmt: skip
-    for b in prange(nb):
-        if not walled[b]:
-            continue
-        fx = force[b, 0]
-        fy = force[b, 1]
-        fz = force[b, 2]
-        tx = torque[b, 0]
-        ty = torque[b, 1]
-        tz = torque[b, 2]
-        ov = 0.0
-        en = 0.0
-        wt = 0.0
-        ws = 0.0
-        we = 0.0
-        wb = 0.0
-        for s in range(bstart[b], bstart[b + 1]):
-            if BOX:  # one bounding sphere per body: s == b
-                f0, f1, f2, t0, t1, t2, o, e, w0, w1, w2, w3 = _box_walls(
-                    b, pos, rot, size, vel, omg, mass, whist, wtouch, bhist, bid, params, coef
-                )
-            else:
-                f0, f1, f2, t0, t1, t2, o, e, w0, w1, w2, w3 = _sphere_walls(
-                    s, b, spos, srad, pos, vel, omg, mass, whist, wtouch, bhist, bid, params, coef
-                )
-            fx += f0
-            fy += f1
-            fz += f2
-            tx += t0
-            ty += t1
-            tz += t2
-            ov = max(ov, o)
-            en += e
-            wt += w0
-            ws += w1
-            we += w2
-            wb += w3
-        bwall[b, 0] = wt
-        bwall[b, 1] = ws
-        bwall[b, 2] = we
-        bwall[b, 3] = wb
-        bov[b] = ov
-        ben[b] = en
-        _finish_body(
-            b, fx, fy, fz, tx, ty, tz, pos, vel, omg, mass, inert, size, fb, tb, frac, cdrag, params,
-            force, torque, fdrag, hdt,
-        )  # fmt: skip
+        for b in range(nb):
+            if walled[b]:
+                _wall_pass(
+                    b, bstart, spos, srad, rot, pos, vel, omg, mass, inert, size, whist, wtouch, bhist, bid,
+                    fb, tb, frac, cdrag, params, force, torque, fdrag, bwall, bov, ben, hdt, coef,
+                )  # fmt: skip
+    else:
+        for b in prange(nb):
+            walled[b] = _contact_pass(
+                b, bstart, acc, spos, srad, pos, vel, omg, mass, inert, size, wtouch, bid, fb, tb, frac,
+                cdrag, params, force, torque, fdrag, bwall, bov, ben, hdt,
+            )  # fmt: skip
+        for b in prange(nb):
+            if walled[b]:
+                _wall_pass(
+                    b, bstart, spos, srad, rot, pos, vel, omg, mass, inert, size, whist, wtouch, bhist, bid,
+                    fb, tb, frac, cdrag, params, force, torque, fdrag, bwall, bov, ben, hdt, coef,
+                )  # fmt: skip
+
+
+@njit(cache=True, inline="always", fastmath=FMA)
+def _contact_pass(
+    b, bstart, acc, spos, srad, pos, vel, omg, mass, inert, size, wtouch, bid, fb, tb, frac, cdrag, params,
+    force, torque, fdrag, bwall, bov, ben, hdt,
+):  # fmt: skip
+    """First pass of :func:`_body_forces` on body ``b``: sum its chunks (clearing them) and finish it,
+    unless one of its spheres is near a wall: then store the sums and return True."""
+    fx = 0.0
+    fy = 0.0
+    fz = 0.0
+    tx = 0.0
+    ty = 0.0
+    tz = 0.0
+    near = False
+    for s in range(bstart[b], bstart[b + 1]):
+        for t in range(acc.shape[0]):  # the chunks, cleared for the next step as they are read
+            fx += acc[t, s, 0]
+            fy += acc[t, s, 1]
+            fz += acc[t, s, 2]
+            tx += acc[t, s, 3]
+            ty += acc[t, s, 4]
+            tz += acc[t, s, 5]
+            for c in range(6):
+                acc[t, s, c] = 0.0
+        near = near or _needs_walls(s, spos, srad, wtouch, bid, params)
+    if near:  # the second pass finishes it
+        force[b, 0] = fx
+        force[b, 1] = fy
+        force[b, 2] = fz
+        torque[b, 0] = tx
+        torque[b, 1] = ty
+        torque[b, 2] = tz
+        return True
+    if bov[b] != 0.0:  # off the walls since the last step (no wall force without overlap)
+        bwall[b, 0] = 0.0
+        bwall[b, 1] = 0.0
+        bwall[b, 2] = 0.0
+        bwall[b, 3] = 0.0
+        bov[b] = 0.0
+        ben[b] = 0.0
+    _finish_body(
+        b, fx, fy, fz, tx, ty, tz, pos, vel, omg, mass, inert, size, fb, tb, frac, cdrag, params,
+        force, torque, fdrag, hdt,
+    )  # fmt: skip
+    return False
+
+
+def _wall_pass_template(
+    b, bstart, spos, srad, rot, pos, vel, omg, mass, inert, size, whist, wtouch, bhist, bid, fb, tb, frac,
+    cdrag, params, force, torque, fdrag, bwall, bov, ben, hdt, coef,
+):  # fmt: skip
+    """Second pass of :func:`_body_forces` on body ``b``: add its wall and bulge contacts to the
+    sums the first pass stored, and finish it."""
+    fx = force[b, 0]
+    fy = force[b, 1]
+    fz = force[b, 2]
+    tx = torque[b, 0]
+    ty = torque[b, 1]
+    tz = torque[b, 2]
+    ov = 0.0
+    en = 0.0
+    wt = 0.0
+    ws = 0.0
+    we = 0.0
+    wb = 0.0
+    for s in range(bstart[b], bstart[b + 1]):
+        if BOX:  # one bounding sphere per body: s == b
+            f0, f1, f2, t0, t1, t2, o, e, w0, w1, w2, w3 = _box_walls(
+                b, pos, rot, size, vel, omg, mass, whist, wtouch, bhist, bid, params, coef
+            )
+        else:
+            f0, f1, f2, t0, t1, t2, o, e, w0, w1, w2, w3 = _sphere_walls(
+                s, b, spos, srad, pos, vel, omg, mass, whist, wtouch, bhist, bid, params, coef
+            )
+        fx += f0
+        fy += f1
+        fz += f2
+        tx += t0
+        ty += t1
+        tz += t2
+        ov = max(ov, o)
+        en += e
+        wt += w0
+        ws += w1
+        we += w2
+        wb += w3
+    bwall[b, 0] = wt
+    bwall[b, 1] = ws
+    bwall[b, 2] = we
+    bwall[b, 3] = wb
+    bov[b] = ov
+    ben[b] = en
+    _finish_body(
+        b, fx, fy, fz, tx, ty, tz, pos, vel, omg, mass, inert, size, fb, tb, frac, cdrag, params,
+        force, torque, fdrag, hdt,
+    )  # fmt: skip
 
 
 @njit(parallel=True, cache=True)
@@ -305,27 +331,28 @@ def _advance(
     """
     dt = params[P_DT]
     single = spos.shape[0] == pos.shape[0]
+    threads = acc.shape[0]  # one pair-force chunk per thread
     for k in range(nsteps):
         c0 = _cycles()
-        kick_drift(pos, vel, omg, quat, force, torque, mass, inert, dt)
+        kick_drift(pos, vel, omg, quat, force, torque, mass, inert, dt, threads)
         if BOX:
-            box_frames(quat, rot)
+            box_frames(quat, rot, threads)
         elif not single:
-            update_subspheres(pos, quat, sbody, soff, spos)
+            update_subspheres(pos, quat, sbody, soff, spos, threads)
         if move_terminus:
             params[P_XT] = params[P_XT] + params[P_VT] * dt
         c1 = _cycles()
         cycles[0] += c1 - c0
         step = steps0 + k + 1
         if step % check_every == 0:
-            a, b = displacement_top2(spos, spos0, d2)
+            a, b = displacement_top2(spos, spos0, d2, threads)
             c0 = _cycles()
             cycles[1] += c0 - c1
             c1 = c0
             if a + b > skin:
                 return k + 1, True
         if buoyancy_mode >= 0 and step % buoyancy_every == 0:
-            buoyancy(pos, quat, size, buoyancy_mode, params, fb, tb, frac)
+            buoyancy(pos, quat, size, buoyancy_mode, params, fb, tb, frac, threads)
             c0 = _cycles()
             cycles[2] += c0 - c1
             c1 = c0
@@ -351,11 +378,18 @@ def _advance(
 
 # BOX: oriented-box (true cube) contacts; otherwise spheres or clumps of spheres.  A run calls only
 # the pair of its mode, so a sphere run never compiles the box code (and the reverse).
+_wall_pass_spheres = njit(cache=True, inline="always", fastmath=FMA)(
+    specialise(_wall_pass_template, "_wall_pass_spheres", BOX=False)
+)
+_wall_pass_boxes = njit(cache=True, inline="always", fastmath=FMA)(
+    specialise(_wall_pass_template, "_wall_pass_boxes", BOX=True)
+)
+_wall_pass = _wall_pass_spheres  # the template's; each body-forces specialisation binds its mode's
 body_forces_spheres = njit(parallel=True, cache=True, fastmath=FMA)(
-    specialise(_body_forces, "body_forces_spheres", BOX=False)
+    specialise(_body_forces, "body_forces_spheres", BOX=False, _wall_pass=_wall_pass_spheres)
 )
 body_forces_boxes = njit(parallel=True, cache=True, fastmath=FMA)(
-    specialise(_body_forces, "body_forces_boxes", BOX=True)
+    specialise(_body_forces, "body_forces_boxes", BOX=True, _wall_pass=_wall_pass_boxes)
 )
 advance_spheres = njit(cache=True)(specialise(_advance, "advance_spheres", BOX=False))
 advance_boxes = njit(cache=True)(specialise(_advance, "advance_boxes", BOX=True))

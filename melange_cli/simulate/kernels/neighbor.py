@@ -16,30 +16,52 @@ from numba import njit, prange
 
 from . import _cache
 from .contact import _rotate
+from .threads import serial
 
 _CACHE = _cache.begin("neighbor")
 
 
-@njit(parallel=True, cache=True)
-def update_subspheres(pos, quat, sbody, soff, spos):
-    """World positions of the clump spheres from the body pose."""
-    for s in prange(sbody.shape[0]):
-        b = sbody[s]
-        rx, ry, rz = _rotate(quat[b], soff[s, 0], soff[s, 1], soff[s, 2])
-        spos[s, 0] = pos[b, 0] + rx
-        spos[s, 1] = pos[b, 1] + ry
-        spos[s, 2] = pos[b, 2] + rz
+@njit(cache=True, inline="always")
+def _place_subsphere(s, pos, quat, sbody, soff, spos):
+    b = sbody[s]
+    rx, ry, rz = _rotate(quat[b], soff[s, 0], soff[s, 1], soff[s, 2])
+    spos[s, 0] = pos[b, 0] + rx
+    spos[s, 1] = pos[b, 1] + ry
+    spos[s, 2] = pos[b, 2] + rz
 
 
 @njit(parallel=True, cache=True)
-def displacement_top2(spos, spos0, d2):
-    """The two largest displacements (m) of contact spheres since the last neighbour build."""
+def update_subspheres(pos, quat, sbody, soff, spos, threads):
+    """World positions of the clump spheres from the body pose (on ``threads`` threads: see
+    :func:`.threads.serial`)."""
+    m = sbody.shape[0]
+    if serial(threads):
+        for s in range(m):
+            _place_subsphere(s, pos, quat, sbody, soff, spos)
+    else:
+        for s in prange(m):
+            _place_subsphere(s, pos, quat, sbody, soff, spos)
+
+
+@njit(cache=True, inline="always")
+def _displacement2(s, spos, spos0, d2):
+    dx = spos[s, 0] - spos0[s, 0]
+    dy = spos[s, 1] - spos0[s, 1]
+    dz = spos[s, 2] - spos0[s, 2]
+    d2[s] = dx * dx + dy * dy + dz * dz
+
+
+@njit(parallel=True, cache=True)
+def displacement_top2(spos, spos0, d2, threads):
+    """The two largest displacements (m) of contact spheres since the last neighbour build (on
+    ``threads`` threads: see :func:`.threads.serial`)."""
     m = spos.shape[0]
-    for s in prange(m):
-        dx = spos[s, 0] - spos0[s, 0]
-        dy = spos[s, 1] - spos0[s, 1]
-        dz = spos[s, 2] - spos0[s, 2]
-        d2[s] = dx * dx + dy * dy + dz * dz
+    if serial(threads):
+        for s in range(m):
+            _displacement2(s, spos, spos0, d2)
+    else:
+        for s in prange(m):
+            _displacement2(s, spos, spos0, d2)
     a = 0.0
     b = 0.0
     for s in range(m):

@@ -14,15 +14,22 @@ from ..boxgeom import box_box, box_box_inline, hertz_overlap, patch_damping, qua
 from . import _cache
 from .contact import FMA, _coefficients, _contact, _cross
 from .params import P_BETA, P_DT, P_ESTAR, P_GSTAR, P_MU_P
+from .threads import serial
 
 _CACHE = _cache.begin("pair_box")
 
 
 @njit(parallel=True, cache=True)
-def box_frames(quat, rot):
-    """Rotation matrices (columns = body axes, world frame) of every body, for box contacts."""
-    for b in prange(quat.shape[0]):
-        quat_matrix(quat[b], rot[b])
+def box_frames(quat, rot, threads):
+    """Rotation matrices (columns = body axes, world frame) of every body, for box contacts (on
+    ``threads`` threads: see :func:`.threads.serial`)."""
+    n = quat.shape[0]
+    if serial(threads):
+        for b in range(n):
+            quat_matrix(quat[b], rot[b])
+    else:
+        for b in prange(n):
+            quat_matrix(quat[b], rot[b])
 
 
 @njit(parallel=True, cache=True, error_model="numpy", fastmath=FMA)
