@@ -25,7 +25,7 @@ IMPORTS: dict[str, tuple[str, ...]] = {
     "boxgeom": (),  # melange_cli/simulate/boxgeom.py
     "contact": ("specialise",),
     "neighbor": ("contact", "threads"),
-    "pair_sphere": ("contact", "params", "specialise"),
+    "pair_sphere": ("contact", "params", "specialise", "threads"),
     "pair_box": ("boxgeom", "contact", "params", "threads"),
     "fix_wall": ("boxgeom", "contact", "params"),
     "fix_buoyancy": ("contact", "params", "threads"),

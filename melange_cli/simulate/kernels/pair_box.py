@@ -42,9 +42,12 @@ def box_pair_forces(pi, pj, pos, rot, size, vel, omg, mass, hist, params, acc, s
     Forces and torques go to ``acc`` per chunk as in :func:`.pair_sphere.pair_forces`; ``stats`` receives the
     largest overlap / smaller inscribed radius, the elastic energy (J) and the touching pairs.
     """
-    nchunk = acc.shape[0]
-    for t in prange(nchunk):
-        _box_pair_chunk(t, nchunk, pi, pj, pos, rot, size, vel, omg, mass, hist, params, acc[t], stats)
+    n = acc.shape[0]
+    if serial(n):
+        _box_pair_chunk(0, 1, pi, pj, pos, rot, size, vel, omg, mass, hist, params, acc[0], stats)
+    else:
+        for t in prange(n):
+            _box_pair_chunk(t, n, pi, pj, pos, rot, size, vel, omg, mass, hist, params, acc[t], stats)
 
 
 @njit(cache=True, error_model="numpy", fastmath=FMA)

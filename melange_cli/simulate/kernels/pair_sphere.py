@@ -15,6 +15,7 @@ from . import _cache
 from .contact import FMA, _coefficients, _contact32, _cross
 from .params import P_BETA, P_DT, P_ESTAR, P_GSTAR, P_MU_P
 from .specialise import specialise
+from .threads import serial
 
 _CACHE = _cache.begin("pair_sphere")
 
@@ -107,117 +108,125 @@ def pair_forces(pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, ac
     largest overlap / smaller radius, elastic energy (J) and number of touching pairs.  The result is
     reproducible for a given thread count.
     """
+    n = acc.shape[0]
+    if serial(n):
+        _pair_chunk(0, 1, pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, acc[0], stats)
+    else:
+        for t in prange(n):
+            _pair_chunk(t, n, pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, acc[t], stats)
+
+
+@njit(cache=True, error_model="numpy", fastmath=FMA)
+def _pair_chunk(t, nchunk, pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, a, stats):
+    """The pairs of chunk ``t`` of :func:`pair_forces`, summed into ``a`` (its ``acc[t]``)."""
     dt = F32(params[P_DT])
     estar = F32(params[P_ESTAR])
     k8, c2, c8 = _coefficients(params[P_ESTAR], params[P_GSTAR], params[P_BETA])
     ktc, cnc, ctc = F32(k8), F32(c2), F32(c8)
     mu = F32(params[P_MU_P])
-    nchunk = acc.shape[0]
     npair = pi.shape[0]
     nb = PAIR_BLOCK
     single = spos.shape[0] == pos.shape[0]  # sphere mode (or 1-sphere clumps): sbody is the identity
-    for t in prange(nchunk):
-        a = acc[t]  # zero on entry: body_forces clears it as it reads it
-        D = np.empty((3, nb), F32)
-        G = np.empty((3, nb), F32)
-        LA = np.zeros((6, nb), F32)  # sphere centres from their body centres (lever arms; clumps)
-        V = np.empty((3, nb), F32)
-        W = np.empty((6, nb), F32)
-        M = np.empty((2, nb), F32)
-        H = np.empty((3, nb), F32)
-        OUT = np.empty((14, nb), F32)
-        omax = 0.0
-        energy = 0.0
-        touching = 0.0
-        KK = np.empty(nb, np.int64)
-        k1 = npair * (t + 1) // nchunk
-        k = npair * t // nchunk
-        while k < k1:
-            n = 0
-            while k < k1 and n < nb:  # gather the touching pairs; a pair out of touch loses its spring
-                i = pi[k]
-                j = pj[k]
-                dx = spos[j, 0] - spos[i, 0]
-                dy = spos[j, 1] - spos[i, 1]
-                dz = spos[j, 2] - spos[i, 2]
-                d2 = dx * dx + dy * dy + dz * dz
-                rs = srad[i] + srad[j]
-                if d2 >= rs * rs or d2 == 0.0:
-                    hist[k, 0] = 0.0
-                    hist[k, 1] = 0.0
-                    hist[k, 2] = 0.0
-                    k += 1
-                    continue
-                q = n
-                KK[q] = k
-                if single:  # one sphere per body, at its centre: no lever arms to gather
-                    bi = i
-                    bj = j
-                else:
-                    bi = sbody[i]
-                    bj = sbody[j]
-                    for d in range(3):
-                        LA[d, q] = spos[i, d] - pos[bi, d]
-                        LA[3 + d, q] = spos[j, d] - pos[bj, d]
-                D[0, q] = dx
-                D[1, q] = dy
-                D[2, q] = dz
-                for d in range(3):
-                    V[d, q] = vel[bi, d] - vel[bj, d]
-                    W[d, q] = omg[bi, d]
-                    W[3 + d, q] = omg[bj, d]
-                    H[d, q] = hist[k, d]
-                G[0, q] = rs * rs - d2
-                G[1, q] = srad[i]
-                G[2, q] = srad[j]
-                M[0, q] = mass[bi]
-                M[1, q] = mass[bj]
-                n += 1
+    D = np.empty((3, nb), F32)
+    G = np.empty((3, nb), F32)
+    LA = np.zeros((6, nb), F32)  # sphere centres from their body centres (lever arms; clumps)
+    V = np.empty((3, nb), F32)
+    W = np.empty((6, nb), F32)
+    M = np.empty((2, nb), F32)
+    H = np.empty((3, nb), F32)
+    OUT = np.empty((14, nb), F32)
+    omax = 0.0
+    energy = 0.0
+    touching = 0.0
+    KK = np.empty(nb, np.int64)
+    k1 = npair * (t + 1) // nchunk
+    k = npair * t // nchunk
+    while k < k1:
+        n = 0
+        while k < k1 and n < nb:  # gather the touching pairs; a pair out of touch loses its spring
+            i = pi[k]
+            j = pj[k]
+            dx = spos[j, 0] - spos[i, 0]
+            dy = spos[j, 1] - spos[i, 1]
+            dz = spos[j, 2] - spos[i, 2]
+            d2 = dx * dx + dy * dy + dz * dz
+            rs = srad[i] + srad[j]
+            if d2 >= rs * rs or d2 == 0.0:
+                hist[k, 0] = 0.0
+                hist[k, 1] = 0.0
+                hist[k, 2] = 0.0
                 k += 1
-            if n == 0:
                 continue
-            if single:
-                _block_spheres(n, D, G, LA, V, W, M, H, OUT, estar, ktc, cnc, ctc, mu, dt)
+            q = n
+            KK[q] = k
+            if single:  # one sphere per body, at its centre: no lever arms to gather
+                bi = i
+                bj = j
             else:
-                _block_clumps(n, D, G, LA, V, W, M, H, OUT, estar, ktc, cnc, ctc, mu, dt)
-            # scatter; rows are sorted by i, so the i side is summed in registers along a run of
-            # pairs and stored once per run
-            i = pi[KK[0]]
-            f0 = f1 = f2 = t0 = t1 = t2 = 0.0
-            for q in range(n):
-                kq = KK[q]
-                if pi[kq] != i:
-                    a[i, 0] += f0
-                    a[i, 1] += f1
-                    a[i, 2] += f2
-                    a[i, 3] += t0
-                    a[i, 4] += t1
-                    a[i, 5] += t2
-                    f0 = f1 = f2 = t0 = t1 = t2 = 0.0
-                    i = pi[kq]
-                j = pj[kq]
-                f0 += OUT[0, q]
-                f1 += OUT[1, q]
-                f2 += OUT[2, q]
-                t0 += OUT[3, q]
-                t1 += OUT[4, q]
-                t2 += OUT[5, q]
+                bi = sbody[i]
+                bj = sbody[j]
                 for d in range(3):
-                    hist[kq, d] += OUT[11 + d, q]
-                    a[j, d] -= OUT[d, q]
-                    a[j, 3 + d] -= OUT[6 + d, q]
-                omax = max(omax, OUT[9, q])
-                energy += OUT[10, q]
-            touching += n
-            a[i, 0] += f0
-            a[i, 1] += f1
-            a[i, 2] += f2
-            a[i, 3] += t0
-            a[i, 4] += t1
-            a[i, 5] += t2
-        stats[t, 0] = omax
-        stats[t, 1] = energy
-        stats[t, 2] = touching
+                    LA[d, q] = spos[i, d] - pos[bi, d]
+                    LA[3 + d, q] = spos[j, d] - pos[bj, d]
+            D[0, q] = dx
+            D[1, q] = dy
+            D[2, q] = dz
+            for d in range(3):
+                V[d, q] = vel[bi, d] - vel[bj, d]
+                W[d, q] = omg[bi, d]
+                W[3 + d, q] = omg[bj, d]
+                H[d, q] = hist[k, d]
+            G[0, q] = rs * rs - d2
+            G[1, q] = srad[i]
+            G[2, q] = srad[j]
+            M[0, q] = mass[bi]
+            M[1, q] = mass[bj]
+            n += 1
+            k += 1
+        if n == 0:
+            continue
+        if single:
+            _block_spheres(n, D, G, LA, V, W, M, H, OUT, estar, ktc, cnc, ctc, mu, dt)
+        else:
+            _block_clumps(n, D, G, LA, V, W, M, H, OUT, estar, ktc, cnc, ctc, mu, dt)
+        # scatter; rows are sorted by i, so the i side is summed in registers along a run of
+        # pairs and stored once per run
+        i = pi[KK[0]]
+        f0 = f1 = f2 = t0 = t1 = t2 = 0.0
+        for q in range(n):
+            kq = KK[q]
+            if pi[kq] != i:
+                a[i, 0] += f0
+                a[i, 1] += f1
+                a[i, 2] += f2
+                a[i, 3] += t0
+                a[i, 4] += t1
+                a[i, 5] += t2
+                f0 = f1 = f2 = t0 = t1 = t2 = 0.0
+                i = pi[kq]
+            j = pj[kq]
+            f0 += OUT[0, q]
+            f1 += OUT[1, q]
+            f2 += OUT[2, q]
+            t0 += OUT[3, q]
+            t1 += OUT[4, q]
+            t2 += OUT[5, q]
+            for d in range(3):
+                hist[kq, d] += OUT[11 + d, q]
+                a[j, d] -= OUT[d, q]
+                a[j, 3 + d] -= OUT[6 + d, q]
+            omax = max(omax, OUT[9, q])
+            energy += OUT[10, q]
+        touching += n
+        a[i, 0] += f0
+        a[i, 1] += f1
+        a[i, 2] += f2
+        a[i, 3] += t0
+        a[i, 4] += t1
+        a[i, 5] += t2
+    stats[t, 0] = omax
+    stats[t, 1] = energy
+    stats[t, 2] = touching
 
 
 _cache.end(_CACHE)

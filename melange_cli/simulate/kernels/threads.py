@@ -1,10 +1,10 @@
-"""Whether a per-body kernel runs its loop on the calling thread rather than numba's pool.
+"""Whether a kernel of the step runs its loop on the calling thread rather than numba's pool.
 
 Starting a parallel loop costs 3.6 us even on one thread (numba's OpenMP layer, measured on the
-2-core benchmark machine), and a step starts four or five of them besides the pair kernel's: on
-1,008 spheres, 8 % of a one-thread step.  On more threads the loops stay parallel: running them on
-the calling thread measured no faster even at 1,008 spheres (the pair-force chunks written by the
-other thread are read across the caches either way).
+2-core benchmark machine), and a step starts five or six of them: on 1,008 spheres, a tenth of a
+one-thread step.  On more threads the loops stay parallel: running the per-body ones on the calling
+thread measured no faster even at 1,008 spheres (the pair-force chunks written by the other thread
+are read across the caches either way).
 """
 
 from __future__ import annotations
