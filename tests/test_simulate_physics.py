@@ -449,14 +449,15 @@ def test_one_thread_loops_match_the_parallel_ones(shape):
     pos = np.column_stack([rng.uniform(60, 560, n), rng.uniform(40, 260, n), rng.uniform(-40, 30, n)])
     quat = random_quaternions(n, np.random.default_rng(6))
     runs = {}
+    walls = Walls(terminus=True, x_t=0.0, v_t=0.5, side=True, width=300.0, floor=False, rugged=True,
+                  bulge_size=40.0, bulge_spacing=120.0, bulge_x0=60.0)  # fmt: skip
     for threads in (1, 2):
-        walls = Walls(terminus=True, x_t=0.0, v_t=0.5, side=True, width=300.0, floor=False, rugged=True,
-                      bulge_size=40.0, bulge_spacing=120.0, bulge_x0=60.0)  # the engine moves x_t
         e = Engine(size, pos.copy(), quat.copy(), shape=shape, clump_per_edge=2, buoyancy="surrogate",
                    buoyancy_every=5, drag=0.5, dt=0.05, walls=walls, threads=threads)  # fmt: skip
         e.step(400)
         runs[threads] = e
     one, two = runs[1], runs[2]
+    assert walls.x_t == 0.0 and one.walls.x_t == two.walls.x_t == pytest.approx(400 * 0.05 * 0.5)
     assert one.counters.builds > 1 and one.bov.max() > 0  # rebuilt lists, touched the walls
     assert np.abs(one.bwall[:, 3]).max() > 0  # and the bulges
     assert np.allclose(two.pos, one.pos, rtol=0, atol=1e-6)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
@@ -207,7 +207,7 @@ class Engine:
         self.local_damping = float(local_damping)
         self.dt = float(dt)
         self.check_every = max(int(check_every), 1)
-        self.walls = walls if walls is not None else Walls()
+        self.walls = replace(walls) if walls is not None else Walls()  # moved as the terminus advances
         self.counters = Counters()
         self.E, self.nu, self.mu_p, self.mu_w, self.beta = (
             float(E),
