@@ -316,8 +316,19 @@ def figures(runs: dict, rows: list[dict]) -> None:
                                s=65, marker=marker, edgecolors="k", zorder=2,
                                label=f"{walls} walls")
         fig.colorbar(sc, ax=b, label="phi0 at the terminus")
+        for (walls, _), sel in _speedup_series(rows).items():  # where each pile goes at lower S
+            study = [r for r in sel if r["speedup"] == S_STUDY]
+            low = sel[0]
+            if not study or low["speedup"] >= S_STUDY:
+                continue
+            m = "o" if walls == "straight" else "^"
+            b.plot([study[0]["H0_m"], low["H0_m"]], [study[0]["F_W_n_per_m"] / 1e6, low["F_W_n_per_m"] / 1e6],
+                   "-", color="0.5", lw=0.8, zorder=1)
+            b.plot(low["H0_m"], low["F_W_n_per_m"] / 1e6, m, mfc="none", mec="k", ms=8, zorder=2)
+            b.annotate(f"S = {low['speedup']:g}", (low["H0_m"], low["F_W_n_per_m"] / 1e6), fontsize=7,
+                       xytext=(4, -10), textcoords="offset points")
     b.set(xlabel="steady H0 (m)", ylabel="steady F/W (10$^6$ N/m)",
-          title="(b) circles straight, triangles rugged walls")
+          title=f"(b) circles straight, triangles rugged; filled S = {S_STUDY:g}, open: lowest S run")
     b.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     fig.savefig(FIGURES / "fig5_paper_regime.png", dpi=120)
