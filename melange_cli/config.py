@@ -6,6 +6,9 @@ import math
 from dataclasses import asdict, dataclass, field
 
 from .errors import MelangeError
+from .settings import BOUNDS, SECTIONS, Bound, default, section_settings
+
+__all__ = ["BOUNDS", "Bound", "Ranged", "TerminusConfig", "ConfigError"]
 
 G = 9.81  # m s-2
 
@@ -22,97 +25,25 @@ class Ranged:
         return asdict(self)
 
 
-RHO_I = Ranged(910.0, 870.0, 920.0)  # kg m-3, iceberg density
-RHO_W = Ranged(1028.0, 1020.0, 1029.0)  # kg m-3, sea-water density
-PHI0 = Ranged(0.9, 0.64, 1.0)  # melange packing density at the terminus
-Z0_ERROR_M = 1.06  # m, registered ArcticDEM strip vertical accuracy (paper §3.3)
-ICEBERG_MAX_M = 30.0  # m, freeboards above this are icebergs, not melange
+def _ranged(name: str) -> Ranged:
+    return Ranged(default(f"physics.{name}"), *default(f"physics.{name}_range"))
+
+
+RHO_I = _ranged("rho_i")  # kg m-3, iceberg density
+RHO_W = _ranged("rho_w")  # kg m-3, sea-water density
+PHI0 = _ranged("phi0")  # melange packing density at the terminus
+Z0_ERROR_M = default("physics.z0_error")  # m, registered ArcticDEM vertical accuracy (§3.3)
+ICEBERG_MAX_M = default("profile.iceberg_max")  # m, freeboards above this are icebergs
 AUTO_TERMINUS = "auto"  # a terminus given as this is found from the data (its ice cliff)
 AUTO_ROCK = "auto"  # rock given as this is proposed from each strip and the mosaic
-TERMINUS_TOLERANCE_M = 200.0  # m, a detected and a dated terminus further apart are flagged
+TERMINUS_TOLERANCE_M = default("profile.terminus_tolerance")  # m, detected vs dated: flagged
 SEA_LEVEL_BIN_M = 0.25  # m, histogram bin for the sea-level check
 SEA_LEVEL_WINDOW_M = 5.0  # m, open water is looked for within this of the corrected 0 m
 SEA_LEVEL_TOLERANCE_M = 1.0  # m, open water further from 0 m flags the registration
 
 
 # --------------------------------------------------------------------------- accepted input ranges
-@dataclass(frozen=True)
-class Bound:
-    """The interval an input must lie in where it enters (an option, a config key, a file).
-
-    Wider than the plausible ranges above: it refuses nonsense (a wrong unit, a typo, 1e308),
-    not unusual values. ``warn_above`` marks values that are accepted but worth a warning.
-    """
-
-    what: str
-    low: float
-    high: float
-    unit: str = ""
-    low_open: bool = False
-    warn_above: float | None = None
-    why: str = ""
-
-    def interval(self) -> str:
-        """The interval as text, e.g. ``[0, 100] m`` or ``(0, 1]``."""
-        text = f"{'(' if self.low_open else '['}{self.low:g}, {self.high:g}]"
-        return f"{text} {self.unit}" if self.unit else text
-
-    def help(self) -> str:
-        """The accepted range for an option's --help."""
-        warn = f", warning above {self.warn_above:g}" if self.warn_above is not None else ""
-        return f"accepted: {self.interval()}{warn}"
-
-    def check(self, name: str, value) -> float:
-        """``value`` as float; MelangeError naming ``name`` if not finite or outside the bound."""
-        subject = f"{name} must" if name else "must"
-        try:
-            v = float(value)
-        except (TypeError, ValueError):
-            raise MelangeError(f"{subject} be a number ({self.what}), got {value!r}") from None
-        if not math.isfinite(v):
-            raise MelangeError(f"{subject} be a finite number ({self.what}), got {v}")
-        unit = f" {self.unit}" if self.unit else ""
-        why = f"; {self.why}" if self.why else ""
-        too_low = v <= self.low if self.low_open else v < self.low
-        if too_low or v > self.high:
-            op, limit = (">" if self.low_open else ">=", self.low) if too_low else ("<=", self.high)
-            raise MelangeError(f"{subject} be {op} {limit:g}{unit} ({self.what}, accepted: "
-                               f"{self.interval()}{why}), got {v:g}")
-        return v
-
-    def warning(self, name: str, value: float) -> str | None:
-        """A warning text when ``value`` is accepted but above ``warn_above``."""
-        if self.warn_above is not None and value > self.warn_above:
-            return (f"{name} {value:g} {self.unit} is above {self.warn_above:g} {self.unit}: "
-                    f"{self.why or 'unusual'}").replace("  ", " ")
-        return None
-
-
-# Every accepted input range, by the option's name without dashes (config keys use the same).
-BOUNDS: dict[str, Bound] = {
-    "z0": Bound("freeboard Z0", 0.0, 100.0, "m", warn_above=ICEBERG_MAX_M,
-                why="thicker than any melange measured (freeboards above 30 m are icebergs)"),
-    "h0": Bound("thickness H0", 0.0, 1000.0, "m", warn_above=300.0,
-                why="thicker than any melange measured"),
-    "rho_i": Bound("ice density", 800.0, 1000.0, "kg/m3",
-                   why="ice must also stay below sea-water density"),
-    "rho_w": Bound("sea-water density", 1000.0, 1100.0, "kg/m3"),
-    "phi0": Bound("packing density", 0.0, 1.0, low_open=True),
-    "z0_error": Bound("Z0 error", 0.0, 10.0, "m"),
-    "dx": Bound("distance bin width", 1.0, 1000.0, "m"),
-    "dz": Bound("elevation bin width", 0.01, 5.0, "m"),
-    "iceberg_max": Bound("iceberg cut-off", 1.0, 100.0, "m"),
-    "z0_within": Bound("Z0 window", 1.0, 20_000.0, "m"),
-    "tide": Bound("tide", -10.0, 10.0, "m"),
-    "geoid": Bound("geoid height", -120.0, 120.0, "m"),
-    "window_days": Bound("classification window", 1.0, 3650.0, "days"),
-    "tolerance_m": Bound("position tolerance", 0.0, 10_000.0, "m"),
-    "terminus_tolerance": Bound("terminus disagreement tolerance", 0.0, 20_000.0, "m"),
-    "rock_max_slope": Bound("stable-terrain slope limit", 0.0, 90.0, "degrees", low_open=True),
-    "rock_band": Bound("distance of the stable-terrain band from the fjord", 0.0, 20_000.0, "m"),
-    "wall_tolerance": Bound("wall disagreement tolerance", 0.0, 100.0, "m"),
-    "shift_tolerance": Bound("horizontal shift tolerance", 0.0, 1000.0, "m"),
-}
+# Declared once, with every other setting, in melange_cli/settings.py.
 DEGREE_LIKE_M = 360.0  # |x| and |y| both below this: degrees given where EPSG:3413 m are expected
 
 
@@ -210,27 +141,6 @@ _TOP = {"tide_model", "tide_model_name",
         "id", "name", "region", "fjord", "seaward", "rock", "mosaic", "terminus", "geoid",
         "geoid_height", "tide", "tide_height", "terminus_where", "positions", "positions_lines",
         "flowline", "strips", "register", "profile", "physics", "classify"}
-# Section keys: ("bound", BOUNDS key) | ("int", minimum) | ("choice", options) | ("range", BOUNDS key)
-_SECTIONS = {
-    "register": {"stat": ("choice", ("mean", "median")), "min_samples": ("int", 1),
-                 "sea_level": ("bool", None), "coregister": ("choice", ("nuth-kaab",)),
-                 "rock_max_slope": ("bound", "rock_max_slope"), "rock_band": ("range", "rock_band"),
-                 "wall_tolerance": ("bound", "wall_tolerance"),
-                 "shift_tolerance": ("bound", "shift_tolerance")},
-    "profile": {"dx": ("bound", "dx"), "dz": ("bound", "dz"),
-                "iceberg_max": ("bound", "iceberg_max"), "z0_within": ("bound", "z0_within"),
-                "z0_stat": ("choice", ("max", "mean")), "min_count": ("int", 1),
-                "mode": ("choice", ("kde", "parabola", "binned")),
-                "detect_terminus": ("choice", ("check", "use")),
-                "terminus_tolerance": ("bound", "terminus_tolerance")},
-    "physics": {"rho_i": ("bound", "rho_i"), "rho_i_range": ("range", "rho_i"),
-                "rho_w": ("bound", "rho_w"), "rho_w_range": ("range", "rho_w"),
-                "phi0": ("bound", "phi0"), "phi0_range": ("range", "phi0"),
-                "z0_error": ("bound", "z0_error"),
-                "method": ("choice", ("interval", "montecarlo"))},
-    "classify": {"window_days": ("bound", "window_days"), "tolerance_m": ("bound", "tolerance_m"),
-                 "min_samples": ("int", 2), "rule": ("choice", ("monotonic", "net"))},
-}
 _FILES = ("fjord", "rock", "terminus", "geoid", "tide", "positions", "positions_lines", "flowline")
 _DIRS = ("strips", "tide_model")
 _STRINGS = ("id", "name", "region", "terminus_where", "tide_model_name")
@@ -366,60 +276,36 @@ def terminus_config_from_dict(doc: dict, base_dir, source: str = "") -> Terminus
             except MelangeError as exc:
                 bad("seaward", exc.message)
                 seaward = None
-    for key, bound in (("geoid_height", "geoid"), ("tide_height", "tide")):
+    for key in ("geoid_height", "tide_height"):
         if key in doc:
             try:
                 if not _is_number(doc[key]):
                     raise MelangeError(f"must be a number (m), got {doc[key]!r}")
-                BOUNDS[bound].check("", doc[key])
+                BOUNDS[key].check("", doc[key])
             except MelangeError as exc:
                 bad(key, exc.message)
 
-    for section, allowed in _SECTIONS.items():
+    for section in SECTIONS:
         sec = doc.get(section, {})
         if not isinstance(sec, dict):
             bad(section, "must be a table")
             continue
+        allowed = section_settings(section)
         for key, value in sec.items():
-            name = f"{section}.{key}"
             if key not in allowed:
-                bad(name, "unknown key")
+                bad(f"{section}.{key}", "unknown key")
                 continue
-            kind, arg = allowed[key]
-            if kind == "bool":
-                if not isinstance(value, bool):
-                    bad(name, f"must be true or false, got {value!r}")
-            elif kind == "choice":
-                if value not in arg:
-                    bad(name, f"must be one of {', '.join(arg)}, got {value!r}")
-            elif kind == "int":
-                if not (isinstance(value, int) and not isinstance(value, bool) and value >= arg):
-                    bad(name, f"must be an integer >= {arg}, got {value!r}")
-            elif kind == "bound":
-                if not _is_number(value):
-                    bad(name, f"must be a number, got {value!r}")
-                    continue
-                try:
-                    BOUNDS[arg].check("", value)
-                except MelangeError as exc:
-                    bad(name, exc.message)
-            elif not (isinstance(value, list) and len(value) == 2 and all(map(_is_number, value))):
-                bad(name, f"must be [LOW, HIGH], got {value!r}")
-            else:
-                try:
-                    lo, hi = (BOUNDS[arg].check(n, v) for n, v in zip(("low", "high"), value,
-                                                                       strict=True))
-                    if lo > hi:
-                        raise MelangeError(f"low {lo:g} is above high {hi:g}")
-                except MelangeError as exc:
-                    bad(name, exc.message)
+            try:
+                allowed[key].check(value, name="")
+            except MelangeError as exc:
+                bad(f"{section}.{key}", exc.message)
     physics = doc.get("physics", {})
     if isinstance(physics, dict) and not any(k.startswith(("physics.rho", "physics.phi"))
                                              for k, _ in problems):
         ranges = {}
-        for name, default in (("rho_i", RHO_I), ("rho_w", RHO_W), ("phi0", PHI0)):
-            value = physics.get(name, default.value)
-            lo, hi = physics.get(f"{name}_range", (default.low, default.high))
+        for name, base in (("rho_i", RHO_I), ("rho_w", RHO_W), ("phi0", PHI0)):
+            value = physics.get(name, base.value)
+            lo, hi = physics.get(f"{name}_range", (base.low, base.high))
             if not lo <= value <= hi:
                 bad(f"physics.{name}", f"{value:g} lies outside its range [{lo:g}, {hi:g}]")
             ranges[name] = (lo, hi)

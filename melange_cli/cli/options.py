@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import click
 
-from ..config import BOUNDS, PHI0, RHO_I, RHO_W, Z0_ERROR_M, Ranged, check_bound
+from ..config import BOUNDS, Ranged
+from ..settings import SETTINGS
 
 
 def point_callback(ctx, param, value):
@@ -27,12 +28,61 @@ def point_callback(ctx, param, value):
         raise MelangeError(message) from None
 
 
-def bounded(key: str):
-    """Click callback checking a float option (or each of a LOW HIGH pair) against BOUNDS[key].
+_SCHEMA = object()  # "the setting's own default"
 
-    Out-of-range, NaN and infinite values stop with one line naming the option (exit 1); values
-    above the bound's ``warn_above`` are accepted with a warning.
+
+def setting_callback(key: str):
+    """Click callback checking an option against setting ``key`` (one line naming the flag and
+    the config key on a bad value, exit 1; a warning above the bound's ``warn_above``)."""
+    item = SETTINGS[key]
+
+    def callback(ctx, param, value):
+        if value is None or item.kind in ("choice", "bool", "int"):
+            return value
+        return item.check(value)
+
+    return callback
+
+
+def setting_option(key: str, *decls: str, default=_SCHEMA, help: str | None = None,
+                   metavar: str | None = None, **kwargs):
+    """The click option of setting ``key`` (``profile.dx``): its flag, type, default, choices,
+    bounds and help, all from :data:`melange_cli.settings.SETTINGS`.
+
+    ``decls`` adds parameter names (e.g. the Python name); ``default`` overrides the schema's
+    (None: "not given", for options that override a config); ``help`` replaces the text.
     """
+    item = SETTINGS[key]
+    value = item.default if default is _SCHEMA else default
+    shown = item.default_repr() if default is _SCHEMA or value is not None else ""
+    text = help or item.help
+    accepted = f"accepted: {item.bound.interval()}" if item.bound else ""
+    if item.bound and item.bound.warn_above is not None:
+        accepted += f", warning above {item.bound.warn_above:g}"
+    where = f"config {item.key}" if item.in_config else ""
+    bracket = "; ".join(t for t in (f"default: {shown}" if shown and shown != "none" else "",
+                                    accepted, where) if t)
+    opts = {"default": value, "help": f"{text} [{bracket}]" if bracket else text, **kwargs}
+    if item.kind == "bool":
+        opts["is_flag"] = True
+    elif item.kind == "choice":
+        opts["type"] = click.Choice(list(item.choices))
+    elif item.kind == "int":
+        opts["type"] = click.IntRange(item.minimum)
+        opts["metavar"] = metavar or "N"
+    else:
+        opts.update(type=float, callback=setting_callback(key),
+                    metavar=metavar or ("LOW HIGH" if item.kind == "range" else
+                                        (item.unit.upper().replace("/", "_") or "X")))
+        if item.kind == "range":
+            opts["nargs"] = 2
+    return click.option(item.flag, *decls, **opts)
+
+
+def bounded(key: str):
+    """Click callback checking a float option (or each of a LOW HIGH pair) against BOUNDS[key]
+    (inputs that are not settings, e.g. a --z0 given instead of a record)."""
+    from ..config import check_bound
 
     def callback(ctx, param, value):
         if value is None:
@@ -58,11 +108,7 @@ def bound_help(key: str) -> str:
 
 overwrite_opt = click.option("--overwrite", is_flag=True,
                              help="Replace existing output files (refused otherwise).")
-mode_opt = click.option(
-    "--mode", type=click.Choice(["kde", "parabola", "binned"]), default="kde", show_default=True,
-    help="Most common elevation of each distance bin: kde (a parabola through the peak of the "
-         "Gaussian-smoothed column, sub-bin), parabola (through the fullest bin and its "
-         "neighbours) or binned (the fullest bin's centre, the paper's rule; off by up to dz/2).")
+mode_opt = setting_option("profile.mode")
 json_opt = click.option("--json", "as_json", is_flag=True,
                         help="Print the result as JSON on stdout.")
 
@@ -85,39 +131,19 @@ def output_opt(suffix: str, required: bool = False, stdout: bool | None = None):
                         callback=refuse_stdout, help=f"Output record ({suffix}); written atomically{more}.")
 
 
-def _rho(name: str, default: Ranged, what: str):
-    def deco(f):
-        key = name.replace("-", "_")
-        f = click.option(f"--{name}-range", nargs=2, type=float, default=None,
-                         metavar="LOW HIGH", callback=bounded(key),
-                         help=f"Plausible range of {what} (kg/m3) [default: {default.low:g} "
-                              f"{default.high:g}; {bound_help(key)}].")(f)
-        return click.option(f"--{name}", type=float, default=None, metavar="KG_M3",
-                            callback=bounded(key),
-                            help=f"{what.capitalize()} (kg/m3) [default: {default.value:g}; "
-                                 f"{bound_help(key)}; ice below sea water].")(f)
-    return deco
-
-
 def density_opts(f):
-    """--rho-i/--rho-i-range and --rho-w/--rho-w-range."""
-    f = _rho("rho-w", RHO_W, "sea-water density")(f)
-    return _rho("rho-i", RHO_I, "ice density")(f)
+    """--rho-i/--rho-i-range and --rho-w/--rho-w-range (None when not given)."""
+    for key in ("physics.rho_w_range", "physics.rho_w", "physics.rho_i_range", "physics.rho_i"):
+        f = setting_option(key, default=None)(f)
+    return f
 
 
-z0_error_opt = click.option("--z0-error", type=float, default=None, metavar="M",
-                            callback=bounded("z0_error"),
-                            help=f"Vertical accuracy of Z0 (m) [default: {Z0_ERROR_M}, "
-                                 f"registered ArcticDEM, paper §3.3; {bound_help('z0_error')}].")
+z0_error_opt = setting_option("physics.z0_error", default=None)
 
 
 def phi0_opts(f):
-    f = click.option("--phi0-range", nargs=2, type=float, default=(PHI0.low, PHI0.high),
-                     show_default=True, metavar="LOW HIGH", callback=bounded("phi0"),
-                     help=f"Plausible range of the packing density ({bound_help('phi0')}).")(f)
-    return click.option("--phi0", type=float, default=PHI0.value, show_default=True,
-                        callback=bounded("phi0"),
-                        help="Melange packing density at the terminus, in (0, 1].")(f)
+    f = setting_option("physics.phi0_range")(f)
+    return setting_option("physics.phi0")(f)
 
 
 def ranged(value, rng, default: Ranged) -> Ranged | None:
@@ -171,22 +197,10 @@ def point_source_options(f):
 def terminus_detect_options(f):
     """--detect-terminus, --terminus-tolerance: the line found from the ice cliff beside dated
     lines. Parameters they fill: ``detect_terminus``, ``terminus_tolerance``."""
-    from ..config import TERMINUS_TOLERANCE_M
-
-    opts = [
-        click.option("--detect-terminus", type=click.Choice(["check", "use"]),
-                     help="Also find the terminus from the ice cliff and compare it with the "
-                          "line chosen from --terminus LINES: check keeps the chosen line, use "
-                          "profiles from the detected one. (--terminus auto detects, with "
-                          "nothing to compare.)"),
-        click.option("--terminus-tolerance", type=float, default=TERMINUS_TOLERANCE_M,
-                     show_default=True, metavar="M", callback=bounded("terminus_tolerance"),
-                     help="Flag (terminus_flag) where the detected and chosen lines lie further "
-                          f"apart than this on average (m; {bound_help('terminus_tolerance')})."),
-    ]
-    for opt in reversed(opts):
-        f = opt(f)
-    return f
+    f = setting_option("profile.terminus_tolerance")(f)
+    return setting_option("profile.detect_terminus",
+                          help=SETTINGS["profile.detect_terminus"].help
+                          + " (--terminus auto detects, with nothing to compare.)")(f)
 
 
 TERMINUS_HELP = ("Terminus line(s) (vector file, any CRS); with many lines (e.g. MEaSUREs) the one "
@@ -197,26 +211,6 @@ TERMINUS_HELP = ("Terminus line(s) (vector file, any CRS); with many lines (e.g.
 def bin_options(f):
     """The profile's bins, iceberg cut-off, Z0 rule and mode estimate (``dx``, ``dz``,
     ``iceberg_max``, ``z0_within``, ``z0_stat``, ``min_count``, ``mode``)."""
-    opts = [
-        click.option("--dx", type=float, default=50.0, show_default=True, callback=bounded("dx"),
-                     help=f"Distance bin width (m; {bound_help('dx')})."),
-        click.option("--dz", type=float, default=0.5, show_default=True, callback=bounded("dz"),
-                     help=f"Elevation bin width (m; {bound_help('dz')})."),
-        click.option("--iceberg-max", type=float, default=30.0, show_default=True,
-                     callback=bounded("iceberg_max"),
-                     help=f"Elevations above this (m) are icebergs and dropped "
-                          f"({bound_help('iceberg_max')})."),
-        click.option("--z0-within", type=float, default=None, callback=bounded("z0_within"),
-                     help="Z0 window: distance from the terminus (m) [default: 200 for rasters and "
-                          f"profile tables, 1000 for point clouds; {bound_help('z0_within')}]."),
-        click.option("--z0-stat", type=click.Choice(["max", "mean"]), default=None,
-                     help="max: max of Z(x) within --z0-within (DEM strips, paper §3.3); mean: mean "
-                          "of all points within it (TLS, §1.1) [default: max for rasters and "
-                          "profile tables, mean for point clouds]."),
-        click.option("--min-count", type=click.IntRange(1), default=5, show_default=True,
-                     help="Fewest points a distance bin needs to have a mode."),
-        mode_opt,
-    ]
-    for opt in reversed(opts):
-        f = opt(f)
+    for key in reversed(("dx", "dz", "iceberg_max", "z0_within", "z0_stat", "min_count", "mode")):
+        f = setting_option(f"profile.{key}")(f)
     return f

@@ -7,12 +7,11 @@ from pathlib import Path
 
 import click
 
+from ..settings import SETTINGS
 from .options import (
     STDOUT,
     TERMINUS_HELP,
     bin_options,
-    bound_help,
-    bounded,
     density_opts,
     emit,
     json_opt,
@@ -22,6 +21,7 @@ from .options import (
     point_callback,
     point_source_options,
     ranged,
+    setting_option,
     terminus_detect_options,
     z0_error_opt,
 )
@@ -61,16 +61,9 @@ COREGISTER_HELP = ("Also co-register horizontally on the rock (Nuth & Kääb 201
 
 def rock_options(f):
     """The proposed rock and the horizontal checks of `register`."""
-    f = click.option("--wall-tolerance", type=float, metavar="M", default=1.0, show_default=True,
-                     callback=bounded("wall_tolerance"),
-                     help="Flag the strip when the rock offsets on the fjord's two walls differ "
-                          "by more than this (m; horizontal misregistration; "
-                          f"{bound_help('wall_tolerance')}).")(f)
-    f = click.option("--rock-max-slope", type=float, metavar="DEG", default=20.0,
-                     show_default=True, callback=bounded("rock_max_slope"),
-                     help="With --rock auto: steepest mosaic slope counted as stable terrain "
-                          f"(degrees; {bound_help('rock_max_slope')}).")(f)
-    f = click.option("--coregister", type=click.Choice(["nuth-kaab"]), help=COREGISTER_HELP)(f)
+    f = setting_option("register.wall_tolerance")(f)
+    f = setting_option("register.rock_max_slope", metavar="DEG")(f)
+    f = setting_option("register.coregister", help=COREGISTER_HELP)(f)
     return click.option("--write-rock", type=click.Path(dir_okay=False), metavar="ROCK.geojson",
                         help="With --rock auto: also write the proposed rock (the stable cells, "
                              "one MultiPolygon per wall) as GeoJSON in lon/lat (RFC 7946).")(f)
@@ -105,19 +98,15 @@ def _rock_overrides(run, rock: str | None, coregister: str | None):
               help="Fjord polygon (vector file, any CRS); required for a strip.")
 @click.option("--geoid", type=click.Path(dir_okay=False), metavar="GRID|EGM2008|EGM96",
               help=GEOID_HELP)
-@click.option("--geoid-height", type=float, metavar="M", callback=bounded("geoid"),
-              help=f"Constant geoid height N (m; {bound_help('geoid')}).")
+@setting_option("geoid_height")
 @click.option("--tide", type=click.Path(dir_okay=False), help=TIDE_HELP)
-@click.option("--tide-height", type=float, metavar="M", callback=bounded("tide"),
-              help=f"Constant tide (m; {bound_help('tide')}).")
+@setting_option("tide_height")
 @tide_model_options
-@click.option("--sea-level-offset", "sea_level", is_flag=True, help=SEA_LEVEL_HELP)
+@setting_option("register.sea_level", "sea_level", help=SEA_LEVEL_HELP)
 @click.option("--time", "time_", metavar="ISO8601",
               help="Acquisition time (UTC) [default: the date in the SETSM name, 12:00 UTC].")
-@click.option("--stat", type=click.Choice(["mean", "median"]), default="mean", show_default=True,
-              help="Statistic of mosaic − strip along the segments.")
-@click.option("--min-samples", type=click.IntRange(1), default=30, show_default=True,
-              help="Fewest valid samples a segment needs to count.")
+@setting_option("register.stat")
+@setting_option("register.min_samples")
 @click.option("--write-dem", type=click.Path(dir_okay=False),
               help="Also write the corrected DEM (m above sea level) over the fjord window, as a "
                    "Cloud-Optimized GeoTIFF (float32, 512 px tiles, overviews).")
@@ -302,8 +291,7 @@ def _densities(rho_i, rho_i_range, rho_w, rho_w_range):
 @click.command()
 @click.argument("profile_nc", metavar="[PROFILE.nc]", required=False,
                 type=click.Path(dir_okay=False))
-@click.option("--z0", type=float, metavar="M", callback=bounded("z0"),
-              help=f"Freeboard Z0 (m) instead of PROFILE.nc ({bound_help('z0')}).")
+@setting_option("z0", help="Freeboard Z0 (m) instead of PROFILE.nc.")
 @z0_error_opt
 @density_opts
 @output_opt("JSON")
@@ -334,15 +322,10 @@ def thickness(profile_nc, z0, z0_error, rho_i, rho_i_range, rho_w, rho_w_range, 
 @click.command()
 @click.argument("thick_json", metavar="[THICK.json]", required=False,
                 type=click.Path(dir_okay=False))
-@click.option("--h0", type=float, metavar="M", callback=bounded("h0"),
-              help=f"Thickness H0 (m) instead of THICK.json ({bound_help('h0')}).")
-@click.option("--z0", type=float, metavar="M", callback=bounded("z0"),
-              help=f"Freeboard Z0 (m) instead of THICK.json ({bound_help('z0')}).")
+@setting_option("h0", help="Thickness H0 (m) instead of THICK.json.")
+@setting_option("z0", help="Freeboard Z0 (m) instead of THICK.json.")
 @phi0_opts
-@click.option("--method", type=click.Choice(["interval", "montecarlo"]), default="interval",
-              show_default=True,
-              help="interval: worst case at the input extremes (the paper's); montecarlo: "
-                   "2.5–97.5 percentiles with triangular input distributions.")
+@setting_option("physics.method")
 @click.option("--seed", type=click.IntRange(0), default=0, show_default=True, help="Monte Carlo seed.")
 @z0_error_opt
 @density_opts
@@ -392,17 +375,16 @@ def force(thick_json, h0, z0, phi0, phi0_range, method, seed, z0_error, rho_i, r
 @click.option("--terminus", metavar="LINES|auto", type=click.Path(dir_okay=False),
               help="Terminus line(s) instead of the config's `terminus`; 'auto': found from "
                    "SOURCE's ice cliff (see `profile`).")
-@click.option("--detect-terminus", type=click.Choice(["check", "use"]),
-              help="Instead of the config's [profile] detect_terminus: also find the terminus "
-                   "from the ice cliff and compare (check: keep the chosen line; use: profile "
-                   "from the detected one).")
+@setting_option("profile.detect_terminus",
+                help="Instead of the config's [profile] detect_terminus: "
+                     + SETTINGS["profile.detect_terminus"].help)
 @click.option("--write-terminus", type=click.Path(dir_okay=False), metavar="LINE.geojson",
               help="Also write the terminus line used as GeoJSON in lon/lat (RFC 7946).")
 @click.option("--rock", metavar="LINES|auto", type=click.Path(dir_okay=False),
               help="Rock segments instead of the config's `rock`; 'auto': proposed from SOURCE "
                    "and the mosaic (see `register`).")
-@click.option("--coregister", type=click.Choice(["nuth-kaab"]),
-              help="Instead of the config's [register] coregister: " + COREGISTER_HELP)
+@setting_option("register.coregister",
+                help="Instead of the config's [register] coregister: " + COREGISTER_HELP)
 @click.option("--write-rock", type=click.Path(dir_okay=False), metavar="ROCK.geojson",
               help="With rock 'auto': also write the proposed rock as GeoJSON in lon/lat.")
 @overwrite_opt

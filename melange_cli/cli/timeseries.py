@@ -9,10 +9,9 @@ import click
 from .options import (
     TERMINUS_HELP,
     bin_options,
-    bound_help,
-    bounded,
     point_callback,
     point_source_options,
+    setting_option,
     terminus_detect_options,
 )
 from .steps import GEOID_HELP, SEA_LEVEL_HELP, tide_model_options
@@ -33,15 +32,13 @@ from .termini import flowline_options
 @click.option("--geoid", type=click.Path(dir_okay=False), metavar="GRID|EGM2008|EGM96",
               help=GEOID_HELP + " Without --geoid/--geoid-height (or --granule-geoid) the scans "
                    "must already hold heights above sea level.")
-@click.option("--geoid-height", type=float, metavar="M", callback=bounded("geoid"),
-              help=f"Constant geoid height N (m; {bound_help('geoid')}).")
+@setting_option("geoid_height")
 @click.option("--tide", type=click.Path(dir_okay=False),
               help="Tide CSV (time UTC ISO 8601, tide_m m) or TMD prediction (.out), "
                    "interpolated at each scan's time.")
-@click.option("--tide-height", type=float, metavar="M", callback=bounded("tide"),
-              help=f"Constant tide (m; {bound_help('tide')}).")
+@setting_option("tide_height")
 @tide_model_options
-@click.option("--sea-level-offset", "sea_level", is_flag=True, help=SEA_LEVEL_HELP)
+@setting_option("register.sea_level", "sea_level", help=SEA_LEVEL_HELP)
 @click.option("--mosaic", type=click.Path(dir_okay=False),
               help="Reference mosaic (ellipsoidal m): register every scan on the rock segments.")
 @click.option("--rock", type=click.Path(dir_okay=False), help="Rock line segments (with --mosaic).")
@@ -56,16 +53,9 @@ from .termini import flowline_options
               help="Terminus positions (CSV time, position_m; m, positive = advance) for the "
                    "terminus_state column. Without it, --flowline measures the dated --terminus "
                    "lines along the flowline (advance: toward --seaward).")
-@click.option("--state-rule", type=click.Choice(["monotonic", "net"]), default="monotonic",
-              show_default=True,
-              help="Terminus state: monotonic (every step in the window one way, the paper's) "
-                   "or net (the sign of last minus first position).")
-@click.option("--state-window", type=float, default=60.0, show_default=True,
-              callback=bounded("window_days"),
-              help=f"Full window (days) centred on each scan ({bound_help('window_days')}).")
-@click.option("--state-tolerance", type=float, default=0.0, show_default=True,
-              callback=bounded("tolerance_m"),
-              help=f"Steps at or below this (m) count as no motion ({bound_help('tolerance_m')}).")
+@setting_option("classify.rule", "state_rule")
+@setting_option("classify.window_days", "state_window")
+@setting_option("classify.tolerance_m", "state_tolerance")
 @click.option("--calving", type=click.Path(dir_okay=False),
               help="CSV of calving periods (start, end UTC ISO 8601 [, type]) shaded in --plot.")
 @click.option("--plot", type=click.Path(dir_okay=False),

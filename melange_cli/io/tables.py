@@ -21,7 +21,7 @@ def read_time_series(path: str | Path, column: str, what: str,
     Times out of order are sorted, with a warning naming the first one; a time listed twice
     with the same value is kept once, with a warning; a time listed twice with different
     values is an error naming it (which one is right cannot be known). With ``bound_key``
-    every value must lie in ``config.BOUNDS[bound_key]``.
+    every value must lie in ``settings.BOUNDS[bound_key]``.
 
     Returns
     -------
@@ -53,7 +53,7 @@ def read_time_series(path: str | Path, column: str, what: str,
     secs = ((t[good] - pd.Timestamp(0, tz="UTC")) / pd.Timedelta(seconds=1)).to_numpy(dtype=float)
     vals = vals[good]
     if bound_key is not None:
-        from ..config import BOUNDS
+        from ..settings import BOUNDS
 
         bound = BOUNDS[bound_key]
         outside = np.flatnonzero((vals < bound.low) | (vals > bound.high))
@@ -103,7 +103,7 @@ def read_tide_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         raise MelangeError(f"cannot read tide file: {exc.strerror}", p) from None
     if looks_like_tmd_out(head):
         return read_tmd_out(p)
-    return read_time_series(p, "tide_m", "tide", bound_key="tide")
+    return read_time_series(p, "tide_m", "tide", bound_key="tide_height")
 
 
 # --------------------------------------------------------------------------- TMD tide predictions
@@ -178,7 +178,7 @@ def read_tmd_out(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """
     import pandas as pd
 
-    from ..config import BOUNDS
+    from ..settings import BOUNDS
 
     p = Path(path)
     head = read_tmd_header(p)
@@ -216,7 +216,7 @@ def read_tmd_out(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         log.warning("%s: TMD header announces %g h at %g min steps, the file holds %d rows", p,
                     head["length"], head["step_min"], len(vals))
     secs, vals = secs[good], vals[good]
-    bound = BOUNDS["tide"]
+    bound = BOUNDS["tide_height"]
     outside = np.flatnonzero((vals < bound.low) | (vals > bound.high))
     if outside.size:
         k = outside[0]

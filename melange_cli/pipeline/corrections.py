@@ -95,10 +95,10 @@ def geoid_grid(bounds: tuple[float, float, float, float], geoid_path: str | None
     bilinearly at the nodes; the nodes are later interpolated bilinearly to pixels. Raises
     MelangeError if the file misses any node or holds heights no geoid has.
     """
-    from ..config import BOUNDS
     from ..geo import to_crs
     from ..io.rasters import open_raster, read_window
     from ..science.register import coarse_axes
+    from ..settings import BOUNDS
 
     xs, ys = coarse_axes(bounds, GEOID_STEP_M)
     gx, gy = np.meshgrid(xs, ys)
@@ -119,9 +119,10 @@ def geoid_grid(bounds: tuple[float, float, float, float], geoid_path: str | None
         if not np.isfinite(vals).all():
             raise MelangeError("geoid grid does not cover the scene", geoid_path)
         lo, hi = float(vals.min()), float(vals.max())
-        if lo < BOUNDS["geoid"].low or hi > BOUNDS["geoid"].high:
+        bound = BOUNDS["geoid_height"]
+        if lo < bound.low or hi > bound.high:
             raise MelangeError(f"geoid heights {lo:g}..{hi:g} m over the fjord are outside "
-                               f"{BOUNDS['geoid'].interval()} (not metres, or not a geoid?)", geoid_path)
+                               f"{bound.interval()} (not metres, or not a geoid?)", geoid_path)
         source = geoid_label(geoid_path)
     vals = np.round(vals, 4)  # as the registration record keeps it, so every run uses the same
     node = Grid(vals, xs[0] - GEOID_STEP_M / 2, ys[0] + GEOID_STEP_M / 2,

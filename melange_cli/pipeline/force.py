@@ -8,6 +8,7 @@ from ..config import PHI0, RHO_I, RHO_W, Z0_ERROR_M, Ranged
 from ..errors import MelangeError
 from ..io import records
 from ..science import physics
+from ..settings import default
 
 
 @dataclass(frozen=True)
@@ -19,7 +20,7 @@ class PhysicsOptions:
     rho_i: Ranged = RHO_I
     rho_w: Ranged = RHO_W
     phi0: Ranged = PHI0
-    method: str = "interval"
+    method: str = default("physics.method")
     seed: int = 0
 
 

@@ -15,9 +15,10 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from ..config import AUTO_TERMINUS, ICEBERG_MAX_M, TERMINUS_TOLERANCE_M
+from ..config import AUTO_TERMINUS
 from ..errors import MelangeError
 from ..io import records
+from ..settings import SETTINGS, default
 from ..sources import Region, Source
 from ..times import as_datetime, iso
 from .corrections import Corrections
@@ -41,17 +42,17 @@ class ProfileOptions:
 
     terminus_where: str | None = None
     time: str | None = None
-    dx: float = 50.0
-    dz: float = 0.5
-    iceberg_max: float = ICEBERG_MAX_M
-    z0_within: float | None = None
-    z0_stat: str | None = None
-    min_count: int = 5
-    mode: str = "kde"
+    dx: float = default("profile.dx")
+    dz: float = default("profile.dz")
+    iceberg_max: float = default("profile.iceberg_max")
+    z0_within: float | None = default("profile.z0_within")
+    z0_stat: str | None = default("profile.z0_stat")
+    min_count: int = default("profile.min_count")
+    mode: str = default("profile.mode")
     granule_geoid: bool = False
     granule_tide: bool = False
-    detect_terminus: str | None = None
-    terminus_tolerance: float = TERMINUS_TOLERANCE_M
+    detect_terminus: str | None = default("profile.detect_terminus")
+    terminus_tolerance: float = default("profile.terminus_tolerance")
 
     def as_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -98,18 +99,16 @@ class ProfilePass:
 
     def __init__(self, source: Source, terminus: str, fjord: str, seaward: tuple[float, float],
                  corrections: Corrections, opts: ProfileOptions, inputs: dict | None = None):
-        from ..config import BOUNDS
         from ..io.vectors import read_polygon
         from ..science.profile import Bins, ProfileAccumulator, max_distance, segments_of
         from .corrections import require_files
 
         require_files(terminus=None if terminus == AUTO_TERMINUS else terminus, fjord=fjord)
-        for key in ("dx", "dz", "iceberg_max", "terminus_tolerance"):
-            BOUNDS[key].check(f"--{key.replace('_', '-')}", getattr(opts, key))
+        for key in ("dx", "dz", "iceberg_max", "terminus_tolerance", "mode"):
+            SETTINGS[f"profile.{key}"].check(getattr(opts, key))
         self.z0_stat, self.z0_within = opts.rule(source)
-        BOUNDS["z0_within"].check("--z0-within", self.z0_within)
-        if self.z0_stat not in ("max", "mean"):
-            raise MelangeError(f"unknown Z0 rule {self.z0_stat!r} (max or mean)")
+        SETTINGS["profile.z0_within"].check(self.z0_within)
+        SETTINGS["profile.z0_stat"].check(self.z0_stat)
         self.source, self.opts, self.corr = source, opts, corrections
         self.fjord = fjord_poly = read_polygon(fjord)
         self.terminus = choose_terminus(source, terminus, fjord_poly, seaward, corrections, opts)

@@ -19,7 +19,7 @@ from ..config import AUTO_ROCK
 from ..errors import MelangeError
 from ..geo import boxes_overlap, union_bounds
 from ..io import records
-from ..science.stable_terrain import MAX_SLOPE_DEG, SHIFT_TOLERANCE_M, WALL_TOLERANCE_M
+from ..settings import default
 from ..sources import Region, Source
 from ..times import iso, parse_time
 from .corrections import (
@@ -34,7 +34,7 @@ from .corrections import (
 log = logging.getLogger("melange_cli")
 
 ROCK_BUFFER_M = 10.0
-ROCK_BAND_M = (100.0, 1000.0)  # the band outside the fjord searched for stable terrain (m)
+ROCK_BAND_M = default("register.rock_band")  # the band outside the fjord searched for rock (m)
 ROCK_BAND_CELLS = 1_000_000  # at most this many samples in the band (its spacing grows)
 COREGISTER_METHODS = ("nuth-kaab",)
 
@@ -62,15 +62,15 @@ class RegisterOptions:
     tide_model: str | None = None
     tide_model_name: str | None = None
     time: str | None = None
-    stat: str = "mean"
-    min_samples: int = 30
+    stat: str = default("register.stat")
+    min_samples: int = default("register.min_samples")
     rock_buffer: float = ROCK_BUFFER_M
     rock_band: tuple[float, float] = ROCK_BAND_M
-    rock_max_slope: float = MAX_SLOPE_DEG
-    wall_tolerance: float = WALL_TOLERANCE_M
-    shift_tolerance: float = SHIFT_TOLERANCE_M
-    coregister: str | None = None
-    sea_level: bool = False
+    rock_max_slope: float = default("register.rock_max_slope")
+    wall_tolerance: float = default("register.wall_tolerance")
+    shift_tolerance: float = default("register.shift_tolerance")
+    coregister: str | None = default("register.coregister")
+    sea_level: bool = default("register.sea_level")
 
     def as_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}

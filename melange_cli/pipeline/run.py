@@ -177,7 +177,7 @@ def options_from_config(cfg) -> RunOptions:
     prof = ProfileOptions(terminus_where=cfg.terminus_where, **cfg.profile)
     ph = PhysicsOptions(cfg.physics.get("z0_error", Z0_ERROR_M), ranged("rho_i", RHO_I),
                         ranged("rho_w", RHO_W), ranged("phi0", PHI0),
-                        cfg.physics.get("method", "interval"))
+                        cfg.physics.get("method", PhysicsOptions.method))
     return RunOptions(reg, prof, ph, cfg.terminus, cfg.fjord, cfg.seaward)
 
 

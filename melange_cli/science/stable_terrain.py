@@ -27,12 +27,13 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from ..settings import default
 from .register import nmad
 
-MAX_SLOPE_DEG = 20.0  # steeper rock: a small horizontal shift gives a large vertical error
+MAX_SLOPE_DEG = default("register.rock_max_slope")  # steeper: a small shift, a large error
 NMAD_K = 3.0  # samples further than k NMAD from the median are not stable terrain
-WALL_TOLERANCE_M = 1.0  # the two walls' offsets may differ by this much before a flag
-SHIFT_TOLERANCE_M = 2.0  # a fitted horizontal shift above this (one ArcticDEM pixel) is flagged
+WALL_TOLERANCE_M = default("register.wall_tolerance")  # the walls' offsets may differ by this
+SHIFT_TOLERANCE_M = default("register.shift_tolerance")  # a fitted shift above this: flagged
 END_ANGLE_DEG = 45.0  # band samples whose way out of the fjord is this close to its axis: ends
 COMPASS = ("N", "NE", "E", "SE", "S", "SW", "W", "NW")
 
