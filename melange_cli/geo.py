@@ -1,15 +1,82 @@
 """Coordinate helpers shared by the sources and the pipeline: CRS transforms, boxes, geoid lattices.
 
-Everything in EPSG:3413 (m) unless a CRS is named.
+Everything in the pipeline CRS (metres) unless a CRS is named: :func:`pipeline_crs`, EPSG:3413
+(north polar stereographic) unless a step entered :func:`use_pipeline_crs` with another, e.g.
+EPSG:3031 (Antarctic polar stereographic) for data south of 60°S.
 """
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import functools
+from collections.abc import Iterator
 
 import numpy as np
 
-PIPELINE_CRS = "EPSG:3413"
+from .errors import MelangeError
+
+DEFAULT_CRS = "EPSG:3413"
+NORTH_CRS = "EPSG:3413"
+SOUTH_CRS = "EPSG:3031"
+POLAR_LATITUDE = 60.0
+
+_PIPELINE_CRS: contextvars.ContextVar[str] = contextvars.ContextVar("pipeline_crs",
+                                                                     default=DEFAULT_CRS)
+
+
+def crs_for_latitude(lat: float) -> str:
+    """The polar stereographic CRS for data at latitude ``lat`` (degrees).
+
+    Returns ``"EPSG:3413"`` for ``lat >= 60``, ``"EPSG:3031"`` for ``lat <= -60``; any other
+    latitude (or NaN) raises :class:`MelangeError` asking for ``--crs``.
+    """
+    lat = float(lat)
+    if lat >= POLAR_LATITUDE:
+        return NORTH_CRS
+    if lat <= -POLAR_LATITUDE:
+        return SOUTH_CRS
+    raise MelangeError(f"latitude {lat:g}° is not polar (north of 60°N or south of 60°S): "
+                       "no pipeline CRS follows from it; give --crs EPSG:xxxx (or crs = "
+                       "\"EPSG:xxxx\" in the terminus config)")
+
+
+def pipeline_crs() -> str:
+    """The CRS (an ``EPSG:xxxx`` string) the pipeline works in now: the innermost
+    :func:`use_pipeline_crs`, else EPSG:3413."""
+    return _PIPELINE_CRS.get()
+
+
+@contextlib.contextmanager
+def use_pipeline_crs(crs: str | None) -> Iterator[str]:
+    """Run the body with ``crs`` as :func:`pipeline_crs` (None keeps the one in force).
+
+    Backed by a :class:`contextvars.ContextVar`, so it holds for this thread / task only;
+    yields the CRS in force.
+    """
+    if crs is None:
+        yield pipeline_crs()
+        return
+    token = _PIPELINE_CRS.set(normalise_crs(crs))
+    try:
+        yield pipeline_crs()
+    finally:
+        _PIPELINE_CRS.reset(token)
+
+
+def normalise_crs(crs: str) -> str:
+    """``crs`` as ``EPSG:xxxx`` when it names an EPSG code (``epsg:3031``, ``3031``), else as
+    given; an unknown CRS raises :class:`MelangeError`."""
+    from pyproj import CRS
+    from pyproj.exceptions import CRSError
+
+    text = str(crs).strip()
+    try:
+        c = CRS.from_user_input(int(text) if text.isdigit() else text)
+    except CRSError as e:
+        raise MelangeError(f"unknown CRS {crs!r} (give EPSG:xxxx)") from e
+    epsg = c.to_epsg()
+    return f"EPSG:{epsg}" if epsg is not None else text
 
 Box = tuple[float, float, float, float]
 
@@ -39,10 +106,12 @@ def to_crs(x, y, src_crs: str, dst_crs: str) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(px), np.asarray(py)
 
 
-def geometry_to_crs(geom, dst_crs: str, src_crs: str = PIPELINE_CRS):
+def geometry_to_crs(geom, dst_crs: str, src_crs: str | None = None):
+    """``geom`` (shapely, one or an array) from ``src_crs`` (default the pipeline CRS) to
+    ``dst_crs``."""
     import shapely
 
-    tr = transformer(src_crs, dst_crs)
+    tr = transformer(pipeline_crs() if src_crs is None else src_crs, dst_crs)
     if tr is None:
         return geom
     return shapely.transform(geom, lambda xy: np.column_stack(tr.transform(xy[:, 0], xy[:, 1])))
@@ -104,7 +173,7 @@ def overlap_fractions(footprints, polygon) -> np.ndarray:
     """Area of each footprint inside ``polygon`` as a fraction of the polygon's area (0..1).
 
     ``footprints`` is an array of shapely geometries and ``polygon`` one, all in one projected
-    CRS (EPSG:3413 m). An invalid footprint is repaired (``make_valid``) before intersecting;
+    CRS (the pipeline CRS, m). An invalid footprint is repaired (``make_valid``) before intersecting;
     an empty or missing one gives 0.
     """
     import shapely
