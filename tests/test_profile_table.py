@@ -92,7 +92,7 @@ def test_the_source_places_the_column_on_the_flowline(scene):
         ident = src.identity()
     np.testing.assert_allclose(b.x[:3], X0 + ORIGIN + np.array([0, 2, 4]))
     np.testing.assert_allclose(b.y, Y0)
-    assert t == pytest.approx(1530057600.0) and "date only" in how  # 2018-06-27T00:00:00Z
+    assert t == pytest.approx(1530100800.0) and "date only" in how  # 2018-06-27T12:00:00Z
     assert ident["source_kind"] == "profile_table" and ident["strip_id"] == "profiles_20180627"
     # against the flowline from its last vertex: s = 20 km - d
     opts = SourceOptions(flowline=str(scene["flow"]), date="20180627", flowline_sign=-1)

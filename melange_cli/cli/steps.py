@@ -35,6 +35,16 @@ TIDE_HELP = ("Tide series, interpolated linearly: a CSV with columns time (UTC I
 SEA_LEVEL_HELP = ("Register on sea level: the offset puts the fjord's open-water mode at 0 m "
                   "(for a source without a mosaic; with --mosaic only where the rock "
                   "registration fails).")
+TIME_HELP = ("Acquisition time, ISO 8601 (UTC when no zone is given; a date alone is 12:00 UTC), "
+             "over the source's own: the tide is taken and the terminus line chosen at it "
+             "[default: the SETSM *_meta.txt beside the strip (mean of the image times), else "
+             "the raster's ACQUISITION_TIME tag, else the date in the name at 12:00 UTC; a "
+             "point file's own times].")
+
+
+def time_option(extra: str = ""):
+    """``--time ISO8601``, the same for every command that takes it (register, profile, run)."""
+    return click.option("--time", "time_", metavar="ISO8601", help=TIME_HELP + extra)
 
 
 def tide_model_options(f):
@@ -103,8 +113,7 @@ def _rock_overrides(run, rock: str | None, coregister: str | None):
 @setting_option("tide_height")
 @tide_model_options
 @setting_option("register.sea_level", "sea_level", help=SEA_LEVEL_HELP)
-@click.option("--time", "time_", metavar="ISO8601",
-              help="Acquisition time (UTC) [default: the date in the SETSM name, 12:00 UTC].")
+@time_option()
 @setting_option("register.stat")
 @setting_option("register.min_samples")
 @click.option("--write-dem", type=click.Path(dir_okay=False),
@@ -201,8 +210,8 @@ def register(strip, mosaic, rock, fjord, geoid, geoid_height, tide, tide_height,
 @click.option("--fjord", required=True, type=click.Path(dir_okay=False), help="Fjord polygon.")
 @click.option("--seaward", required=True, callback=point_callback, metavar="X,Y",
               help="A point in the melange (EPSG:3413 m) telling which side is seaward.")
-@click.option("--time", "time_", metavar="ISO8601",
-              help="Acquisition time if there is no registration record.")
+@time_option(" With --registration the record's time holds (its tide was taken then): a "
+             "--time that differs from it is refused.")
 @bin_options
 @click.option("--subsample", type=click.IntRange(1), default=1, show_default=True,
               help="Use every n-th pixel in each direction (faster, for large strips).")
@@ -387,11 +396,12 @@ def force(thick_json, h0, z0, phi0, phi0_range, method, seed, z0_error, rho_i, r
                 help="Instead of the config's [register] coregister: " + COREGISTER_HELP)
 @click.option("--write-rock", type=click.Path(dir_okay=False), metavar="ROCK.geojson",
               help="With rock 'auto': also write the proposed rock as GeoJSON in lon/lat.")
+@time_option(" The registration and the profile both use it, as `register --time`.")
 @overwrite_opt
 @json_opt
 def run_cmd(source, terminus_cfg, out_dir, plot, src_crs, band, subsample, flowline,
             flowline_sign, flowline_origin, date, terminus, detect_terminus, write_terminus,
-            overwrite, as_json, rock=None, coregister=None, write_rock=None):
+            overwrite, as_json, rock=None, coregister=None, write_rock=None, time_=None):
     """Register, profile, thickness and force of SOURCE in one pass over its pixels or points.
 
     SOURCE is any source `register` and `profile` take (a DEM strip, a gridded scan, LAS/LAZ,
@@ -401,7 +411,8 @@ def run_cmd(source, terminus_cfg, out_dir, plot, src_crs, band, subsample, flowl
     registration.json, profile.nc (+ profile.png), thickness.json and force.json into -o DIR,
     all or none, with the numbers the four step commands give; each block of SOURCE is read
     once (a point cloud registered to a mosaic takes a second pass: its offset comes from the
-    points near the rock).
+    points near the rock). The acquisition time, for the tide and the terminus line, is --time
+    when given (as for `register`), else the source's own.
 
     \b
     --json prints z0_m, h0_m, fw_n_per_m (N/m), offset_m and status; with a detected terminus
@@ -410,8 +421,9 @@ def run_cmd(source, terminus_cfg, out_dir, plot, src_crs, band, subsample, flowl
 
     \b
     Example:
-      melange run SETSM_..._2m_lsf_seg1_dem.tif --terminus-config config/termini/helheim.toml \\
-          -o records/2019-06-15
+      melange run sample_data/scene_small/SETSM_*_dem.tif \\
+          --terminus-config config/termini/sample_helheim.toml -o records/2019-06-15
+      melange run STRIP_dem.tif --terminus-config T.toml --time 2019-06-15T14:10:11Z -o DIR
     """
     from dataclasses import replace
 
@@ -429,6 +441,9 @@ def run_cmd(source, terminus_cfg, out_dir, plot, src_crs, band, subsample, flowl
     if detect_terminus is not None:
         run = replace(run, profile=replace(run.profile, detect_terminus=detect_terminus))
     run = _rock_overrides(run, rock, coregister)
+    if time_ is not None:
+        run = replace(run, register=replace(run.register, time=time_),
+                      profile=replace(run.profile, time=time_))
     recs = run_source(source, run, out_dir,
                       SourceOptions(src_crs=src_crs, band=band, subsample=subsample,
                                     flowline=flowline or cfg.flowline, date=date,

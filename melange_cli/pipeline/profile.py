@@ -79,11 +79,24 @@ def corrections_for(source: Source, reg: dict | None, registration: str | None,
         if (c.granule_geoid or c.granule_tide) and source.kind != "atl06":
             raise MelangeError("registration record uses granule geoid/tide but the source is "
                                "not an ATL06 granule", registration)
+        if opts.time:
+            _check_time_against_record(opts.time, c.when, registration)
         return c
     found = acquisition(source, opts.time) if opts.time else _quiet_time(source)
     when, time_source = found or (None, "unknown (give --time to choose a terminus line by date)")
     return Corrections(granule_geoid=opts.granule_geoid, granule_tide=opts.granule_tide, when=when,
                        time_source=time_source)
+
+
+def _check_time_against_record(time: str, when: float | None, registration: str | None) -> None:
+    """A ``--time`` given with a registration record must be the record's time (its tide was
+    taken then); to within a second."""
+    from ..times import parse_time
+
+    if when is not None and abs(parse_time(time) - when) > 1.0:
+        raise MelangeError(f"--time {iso(parse_time(time))} differs from the registration "
+                           f"record's acquisition time {iso(when)} (its tide is for that time): "
+                           "drop --time, or register again with it", registration)
 
 
 def _quiet_time(source: Source):

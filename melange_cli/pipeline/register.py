@@ -21,7 +21,7 @@ from ..geo import boxes_overlap, union_bounds
 from ..io import records
 from ..settings import default
 from ..sources import Region, Source
-from ..times import iso, parse_time
+from ..times import iso, parse_time, time_note
 from .corrections import (
     Corrections,
     geoid_grid,
@@ -96,9 +96,11 @@ def check_granule_options(source: Source, granule_geoid: bool, granule_tide: boo
 
 
 def acquisition(source: Source, time: str | None) -> tuple[float, str] | None:
-    """(POSIX s, where from): ``--time``, else the source's own (file, metadata, name)."""
+    """(POSIX s, where from): ``--time`` (over every time of the source's own; a date alone is
+    12:00 UTC, :func:`melange_cli.times.parse_time`), else the source's own (file, metadata,
+    name)."""
     if time:
-        return parse_time(time), "option --time"
+        return parse_time(time), "option --time" + time_note(time)
     return source.acquisition_time()
 
 

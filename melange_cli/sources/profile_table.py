@@ -6,9 +6,9 @@ data). One source is one date column (``SourceOptions.date``): its points are pl
 flowline (``SourceOptions.flowline``, any CRS) at flowline distance
 s = origin + sign · distance (:mod:`melange_cli.science.flowline`; by default the table's
 distance is measured from the flowline's first vertex in its own direction), z = the
-elevation as stored. The acquisition time is the column's date at 00:00 UTC, recorded as a
-date only. The table is a sampled DEM, so the DEM rule for Z0 applies (max of Z(x) within
-200 m, paper §3.3).
+elevation as stored. The acquisition time is the column's date at 12:00 UTC (a date alone, as
+everywhere: :func:`melange_cli.times.parse_time`), recorded as a date only. The table is a
+sampled DEM, so the DEM rule for Z0 applies (max of Z(x) within 200 m, paper §3.3).
 """
 
 from __future__ import annotations
@@ -81,10 +81,10 @@ class ProfileTableSource(Source):
         return float(x.min()), float(y.min()), float(x.max()), float(y.max())
 
     def acquisition_time(self):
-        import pandas as pd
+        from ..times import DATE_ONLY_NOTE, parse_time
 
-        ts = pd.Timestamp(self._date, tz="UTC").timestamp()
-        return ts, f"profile-table column {self._date} (date only; 00:00 UTC)"
+        return (parse_time(self._date, self.path),
+                f"profile-table column {self._date} ({DATE_ONLY_NOTE})")
 
     def batches(self, box, clip: Region | None = None):
         x, y, z = self._load()

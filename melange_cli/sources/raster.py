@@ -58,7 +58,7 @@ class RasterSource(Source):
 
     def acquisition_time(self):
         from ..io.strips import meta_acquisition_time, meta_path, parse_strip_name
-        from ..times import parse_time
+        from ..times import parse_time, time_note
 
         meta = meta_path(self.path)
         if meta is not None:
@@ -67,7 +67,7 @@ class RasterSource(Source):
                 return t.timestamp(), f"{meta.name} (mean of image acquisition times)"
         if self.options.acquisition_time:
             return (parse_time(self.options.acquisition_time, self.path),
-                    "strip list acqdate (PGC index)")
+                    "strip list acqdate (PGC index)" + time_note(self.options.acquisition_time))
         tag = self.src.tags().get("ACQUISITION_TIME")
         if tag:
             return parse_time(tag, self.path), "raster tag ACQUISITION_TIME"
