@@ -6,7 +6,7 @@ import math
 from dataclasses import asdict, dataclass, field
 
 from .errors import MelangeError
-from .settings import BOUNDS, SECTIONS, Bound, default, section_settings
+from .settings import BOUNDS, SECTIONS, Bound, default, section_settings, setting
 
 __all__ = ["BOUNDS", "Bound", "Ranged", "TerminusConfig", "ConfigError"]
 
@@ -44,7 +44,7 @@ SEA_LEVEL_TOLERANCE_M = 1.0  # m, open water further from 0 m flags the registra
 
 # --------------------------------------------------------------------------- accepted input ranges
 # Declared once, with every other setting, in melange_cli/settings.py.
-DEGREE_LIKE_M = 360.0  # |x| and |y| both below this: degrees given where EPSG:3413 m are expected
+DEGREE_LIKE_M = 360.0  # |x| and |y| both below this: degrees given where metres are expected
 
 
 def check_bound(key: str, name: str, value) -> float:
@@ -59,24 +59,78 @@ def check_bound(key: str, name: str, value) -> float:
     return v
 
 
-def check_pipeline_point(x: float, y: float, name: str = "point") -> tuple[float, float]:
-    """An (x, y) EPSG:3413 point (m), refused when not finite, in degrees or outside the CRS.
+def _area_words(aou) -> str:
+    """An area of use in words: ``north of 60°N``, ``south of 60°S`` or its box (degrees)."""
+    if aou.north >= 90 and aou.south > -90:
+        return f"north of {aou.south:g}°N"
+    if aou.south <= -90 and aou.north < 90:
+        return f"south of {-aou.north:g}°S"
+    return f"lon {aou.west:g}..{aou.east:g}°, lat {aou.south:g}..{aou.north:g}°"
 
-    The area of use of EPSG:3413 (north of 60°N) is checked after transforming to lon/lat.
+
+def _in_area(aou, lon: float, lat: float) -> bool:
+    """Whether lon/lat (degrees) lie in an area of use (a box across the antimeridian too)."""
+    if not (math.isfinite(lon) and math.isfinite(lat) and aou.south <= lat <= aou.north):
+        return False
+    if aou.west <= aou.east:
+        return aou.west <= lon <= aou.east
+    return lon >= aou.west or lon <= aou.east
+
+
+def check_pipeline_point(x: float, y: float, name: str = "point",
+                         crs: str | None = None) -> tuple[float, float]:
+    """An (x, y) point in metres of ``crs`` (default the pipeline CRS in force,
+    :func:`melange_cli.geo.pipeline_crs`), refused when not finite, in degrees or outside the
+    CRS's area of use (checked after transforming to lon/lat; EPSG:3413: north of 60°N,
+    EPSG:3031: south of 60°S).
     """
-    from pyproj import CRS, Transformer
+    from pyproj import CRS
 
+    from .geo import pipeline_crs, to_crs
+
+    crs = pipeline_crs() if crs is None else crs
     if not (math.isfinite(x) and math.isfinite(y)):
-        raise MelangeError(f"{name} must be finite EPSG:3413 metres, got {x:g},{y:g}")
+        raise MelangeError(f"{name} must be finite {crs} metres, got {x:g},{y:g}")
     if abs(x) <= DEGREE_LIKE_M and abs(y) <= DEGREE_LIKE_M:
         raise MelangeError(f"{name} {x:g},{y:g} looks like degrees (lon/lat or lat/lon); give "
-                           "EPSG:3413 metres X,Y")
-    aou = CRS.from_epsg(3413).area_of_use
-    lon, lat = Transformer.from_crs("EPSG:3413", "EPSG:4326", always_xy=True).transform(x, y)
-    if not (math.isfinite(lat) and aou.south <= lat <= aou.north):
-        raise MelangeError(f"{name} {x:g},{y:g} is outside the area of use of EPSG:3413 "
-                           f"(north of {aou.south:g}°N); give EPSG:3413 metres X,Y")
+                           f"{crs} metres X,Y, or LON,LAT with --seaward-crs EPSG:4326")
+    aou = CRS.from_user_input(crs).area_of_use
+    lon, lat = (float(v[0]) for v in to_crs([x], [y], crs, "EPSG:4326"))
+    if aou is not None and not _in_area(aou, lon, lat):
+        raise MelangeError(f"{name} {x:g},{y:g} is outside the area of use of {crs} "
+                           f"({_area_words(aou)}); give {crs} metres X,Y, or LON,LAT with "
+                           "--seaward-crs EPSG:4326")
     return float(x), float(y)
+
+
+def pipeline_point(xy: tuple[float, float], crs: str | None = None,
+                   name: str = "point") -> tuple[float, float]:
+    """A point typed by a user in ``crs`` (None: metres of the pipeline CRS; a geographic CRS
+    such as EPSG:4326: LON,LAT in degrees) as checked pipeline-CRS metres
+    (:func:`check_pipeline_point`)."""
+    from pyproj import CRS
+
+    from .geo import normalise_crs, pipeline_crs, to_crs
+
+    x, y = float(xy[0]), float(xy[1])
+    if crs is None:
+        return check_pipeline_point(x, y, name)
+    crs = normalise_crs(crs)
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise MelangeError(f"{name} must be finite numbers in {crs}, got {x:g},{y:g}")
+    src = CRS.from_user_input(crs)
+    if src.is_geographic and not (-180.0 <= x <= 360.0 and -90.0 <= y <= 90.0):
+        raise MelangeError(f"{name} {x:g},{y:g} is not LON,LAT in degrees ({crs})")
+    dst = pipeline_crs()
+    px, py = (float(v[0]) for v in to_crs([x], [y], crs, dst))
+    if not (math.isfinite(px) and math.isfinite(py)):
+        raise MelangeError(f"{name} {x:g},{y:g} ({crs}) does not transform to {dst}")
+    aou = CRS.from_user_input(dst).area_of_use
+    lon, lat = (float(v[0]) for v in to_crs([px], [py], dst, "EPSG:4326"))
+    if aou is not None and not _in_area(aou, lon, lat):
+        raise MelangeError(f"{name} {x:g},{y:g} ({crs}) is outside the area of use of the "
+                           f"pipeline CRS {dst} ({_area_words(aou)}); give --crs")
+    return px, py
 
 
 def check_finite(name: str, value: float, *, positive: bool = False) -> float:
@@ -132,6 +186,9 @@ class TerminusConfig:
     physics: dict = field(default_factory=dict)  # rho_i, rho_i_range, rho_w, rho_w_range, phi0, …
     classify: dict = field(default_factory=dict)  # window_days, tolerance_m, min_samples
     source: str = ""
+    # the pipeline CRS (EPSG:xxxx): the config's ``crs``, else the polar CRS of a lon/lat
+    # ``seaward``; None: the source's (``seaward`` is then metres of whichever CRS runs)
+    crs: str | None = None
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -140,7 +197,7 @@ class TerminusConfig:
 _TOP = {"tide_model", "tide_model_name",
         "id", "name", "region", "fjord", "seaward", "rock", "mosaic", "terminus", "geoid",
         "geoid_height", "tide", "tide_height", "terminus_where", "positions", "positions_lines",
-        "flowline", "strips", "register", "profile", "physics", "classify"}
+        "flowline", "strips", "register", "profile", "physics", "classify", "crs"}
 _FILES = ("fjord", "rock", "terminus", "geoid", "tide", "positions", "positions_lines", "flowline")
 _DIRS = ("strips", "tide_model")
 _STRINGS = ("id", "name", "region", "terminus_where", "tide_model_name")
@@ -187,7 +244,9 @@ def terminus_config_from_dict(doc: dict, base_dir, source: str = "") -> Terminus
 
     Every key is checked: unknown and missing keys, types, the accepted ranges of
     :data:`BOUNDS`, choices, that each file it names is a regular file and ``strips`` a
-    directory (paths relative to ``base_dir``), and the seaward point (EPSG:3413).
+    directory (paths relative to ``base_dir``), and the seaward point: ``[X, Y]`` in metres of
+    the pipeline CRS (``crs`` when given) or ``{lon = LON, lat = LAT}`` (degrees; the pipeline
+    CRS is then ``crs``, else EPSG:3413 north of 60°N, EPSG:3031 south of 60°S).
     """
     from pathlib import Path
 
@@ -265,17 +324,13 @@ def terminus_config_from_dict(doc: dict, base_dir, source: str = "") -> Terminus
         mosaics = []
     mosaics = [m for m in (check_path("mosaic", m) for m in mosaics) if m is not None]
 
-    seaward = doc.get("seaward")
-    if seaward is not None:
-        if not (isinstance(seaward, list) and len(seaward) == 2 and all(map(_is_number, seaward))):
-            bad("seaward", f"must be [X, Y] in EPSG:3413 metres, got {seaward!r}")
-            seaward = None
-        else:
-            try:
-                seaward = check_pipeline_point(float(seaward[0]), float(seaward[1]), "point")
-            except MelangeError as exc:
-                bad("seaward", exc.message)
-                seaward = None
+    crs = None
+    if "crs" in doc:
+        try:
+            crs = setting("crs").check(doc["crs"], name="")
+        except MelangeError as exc:
+            bad("crs", exc.message)
+    seaward, crs = _config_seaward(doc.get("seaward"), crs, "crs" in doc and crs is None, bad)
     for key in ("geoid_height", "tide_height"):
         if key in doc:
             try:
@@ -318,6 +373,8 @@ def terminus_config_from_dict(doc: dict, base_dir, source: str = "") -> Terminus
             checked["mosaic"] = tuple(mosaics)
         if seaward is not None:
             checked["seaward"] = seaward
+        if crs is not None:
+            checked["crs"] = crs
         raise ConfigError(problems, source or None, checked)
     return TerminusConfig(
         id=str(doc["id"]), name=str(doc.get("name", doc["id"])), region=str(doc.get("region", "")),
@@ -330,7 +387,40 @@ def terminus_config_from_dict(doc: dict, base_dir, source: str = "") -> Terminus
         positions_lines=paths.get("positions_lines"),
         flowline=paths.get("flowline"), register=dict(doc.get("register", {})),
         profile=dict(doc.get("profile", {})), physics=dict(doc.get("physics", {})),
-        classify=dict(doc.get("classify", {})), source=source)
+        classify=dict(doc.get("classify", {})), source=source, crs=crs)
+
+
+def _config_seaward(value, crs: str | None, crs_bad: bool, bad):
+    """A config's ``seaward`` (``[X, Y]`` m or ``{lon, lat}`` degrees) as pipeline-CRS metres
+    and the config's CRS (given, or implied by a lon/lat point); (None, crs) with the problem
+    recorded."""
+    from .geo import crs_for_latitude, pipeline_crs, use_pipeline_crs
+
+    if value is None or crs_bad:
+        return None, crs
+    if isinstance(value, dict):
+        if set(value) != {"lon", "lat"} or not all(map(_is_number, value.values())):
+            bad("seaward", f"a table must be {{lon = LON, lat = LAT}} (degrees), got {value!r}")
+            return None, crs
+        try:
+            lon, lat = float(value["lon"]), float(value["lat"])
+            crs = crs or crs_for_latitude(lat)
+            with use_pipeline_crs(crs):
+                return pipeline_point((lon, lat), "EPSG:4326", "point"), crs
+        except MelangeError as exc:
+            bad("seaward", exc.message.replace("give --crs", 'give crs = "EPSG:xxxx"'))
+            return None, crs
+    if not (isinstance(value, list) and len(value) == 2 and all(map(_is_number, value))):
+        bad("seaward", "must be [X, Y] in metres of the pipeline CRS or {lon = LON, lat = LAT} "
+                       f"(degrees), got {value!r}")
+        return None, crs
+    try:
+        return check_pipeline_point(float(value[0]), float(value[1]), "point",
+                                    crs or pipeline_crs()), crs
+    except MelangeError as exc:
+        bad("seaward", exc.message.replace("with --seaward-crs EPSG:4326",
+                                           "as seaward = {lon = LON, lat = LAT}"))
+        return None, crs
 
 
 def check_terminus_inputs(checked: dict) -> list[tuple[str, str]]:
@@ -339,8 +429,16 @@ def check_terminus_inputs(checked: dict) -> list[tuple[str, str]]:
     ``checked`` maps config keys to resolved paths (``mosaic`` to a tuple of them) and
     ``seaward`` to the point, as in :attr:`ConfigError.checked` or
     :meth:`TerminusConfig.as_dict`. The fjord must be a valid polygon holding the seaward point,
-    line files must hold lines, rasters must open georeferenced, series must read.
+    line files must hold lines, rasters must open georeferenced, series must read. Vectors are
+    read in the config's ``crs`` when it has one (else the pipeline CRS in force).
     """
+    from .geo import use_pipeline_crs
+
+    with use_pipeline_crs(checked.get("crs")):
+        return _check_terminus_inputs(checked)
+
+
+def _check_terminus_inputs(checked: dict) -> list[tuple[str, str]]:
     from .io.rasters import open_raster
     from .io.tables import read_tide_csv, read_time_series
     from .io.vectors import read_lines, read_polygon
@@ -360,7 +458,7 @@ def check_terminus_inputs(checked: dict) -> list[tuple[str, str]]:
         "positions": lambda p: read_time_series(p, "position_m", "terminus-position"),
     }
     problems: list[tuple[str, str]] = []
-    fjord = None
+    fjord = terminus_lines = None
     for key, read in readers.items():
         if not checked.get(key) or (key == "terminus" and checked[key] == AUTO_TERMINUS):
             continue
@@ -373,16 +471,32 @@ def check_terminus_inputs(checked: dict) -> list[tuple[str, str]]:
             continue
         if key == "fjord":
             fjord = result
+        if key == "terminus":
+            terminus_lines = result
     for path in checked.get("mosaic") or ():
         try:
             read_raster(path, "mosaic")
         except MelangeError as exc:
             problems.append(("mosaic", str(exc)))
     seaward = checked.get("seaward")
-    if fjord is not None and seaward is not None:
-        import shapely
+    if fjord is not None:
+        problems += _fjord_problems(fjord, seaward, terminus_lines, checked)
+    return problems
 
-        if not fjord.contains(shapely.Point(*seaward)):
-            problems.append(("seaward", f"point {seaward[0]:g},{seaward[1]:g} lies outside the "
-                                        f"fjord polygon {checked['fjord']}"))
+
+def _fjord_problems(fjord, seaward, lines, checked: dict) -> list[tuple[str, str]]:
+    """The seaward point outside the fjord, and terminus lines none of which crosses it (unless
+    the profile uses the detected line), said as the steps say them
+    (:mod:`melange_cli.science.refusals`)."""
+    import shapely
+
+    from .science.refusals import no_line_message, seaward_outside_message
+
+    problems = []
+    if seaward is not None and not fjord.contains(shapely.Point(*seaward)):
+        problems.append(("seaward", f"{seaward_outside_message(fjord, seaward)} (fjord polygon "
+                                    f"{checked['fjord']})"))
+    detect = (checked.get("profile") or {}).get("detect_terminus")
+    if lines and detect != "use" and not any(f.geometry.intersects(fjord) for f in lines):
+        problems.append(("terminus", f"{checked['terminus']}: {no_line_message(lines, fjord)}"))
     return problems

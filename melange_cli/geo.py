@@ -64,19 +64,45 @@ def use_pipeline_crs(crs: str | None) -> Iterator[str]:
         _PIPELINE_CRS.reset(token)
 
 
+def crs_for_lonlat(lon: float, lat: float) -> str:
+    """:func:`crs_for_latitude` of a point given in degrees (``lon`` is not used: both polar
+    CRSs cover every longitude)."""
+    return crs_for_latitude(lat)
+
+
+def choose_crs(crs: str | None = None, source=None, what: str = "the source") -> str:
+    """The pipeline CRS of a step: ``crs`` when given (``--crs``, a config's ``crs``), else the
+    polar CRS of the centre of ``source``'s footprint (:meth:`Source.centre_lonlat`), else the
+    CRS in force (EPSG:3413 by default) where the footprint is unknown without reading it.
+
+    Raises :class:`MelangeError` where the footprint lies between 60°S and 60°N.
+    """
+    if crs is not None:
+        return normalise_crs(crs)
+    centre = None if source is None else source.centre_lonlat()
+    if centre is None or not np.all(np.isfinite(centre)):
+        return pipeline_crs()
+    try:
+        return crs_for_latitude(centre[1])
+    except MelangeError as exc:
+        raise MelangeError(f"{what} lies at {centre[1]:.2f}°, {centre[0]:.2f}° (lat, lon): "
+                           + exc.message, getattr(source, "path", None)) from None
+
+
+def centre_lonlat(bounds: Box, crs: str) -> tuple[float, float] | None:
+    """Longitude and latitude (degrees) of the centre of ``bounds`` given in ``crs``; None when
+    it does not transform."""
+    cx, cy = (bounds[0] + bounds[2]) / 2, (bounds[1] + bounds[3]) / 2
+    lon, lat = (float(v[0]) for v in to_crs(np.array([cx]), np.array([cy]), crs, "EPSG:4326"))
+    return (lon, lat) if np.isfinite(lon) and np.isfinite(lat) else None
+
+
 def normalise_crs(crs: str) -> str:
     """``crs`` as ``EPSG:xxxx`` when it names an EPSG code (``epsg:3031``, ``3031``), else as
     given; an unknown CRS raises :class:`MelangeError`."""
-    from pyproj import CRS
-    from pyproj.exceptions import CRSError
+    from .settings import _crs
 
-    text = str(crs).strip()
-    try:
-        c = CRS.from_user_input(int(text) if text.isdigit() else text)
-    except CRSError as e:
-        raise MelangeError(f"unknown CRS {crs!r} (give EPSG:xxxx)") from e
-    epsg = c.to_epsg()
-    return f"EPSG:{epsg}" if epsg is not None else text
+    return _crs("the CRS must", crs)
 
 Box = tuple[float, float, float, float]
 

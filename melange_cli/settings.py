@@ -72,7 +72,7 @@ class Bound:
         return None
 
 
-KINDS = ("float", "int", "choice", "bool", "range")
+KINDS = ("float", "int", "choice", "bool", "range", "crs")
 
 
 @dataclass(frozen=True)
@@ -82,7 +82,8 @@ class Setting:
     ``name`` is the field of the options dataclass and the click parameter; ``section`` the
     terminus config's table (``""``: a top-level key, or an option only where ``in_config`` is
     false). ``kind`` is one of :data:`KINDS`; ``range`` is a ``[LOW, HIGH]`` pair checked
-    against ``bound``. ``flag`` is the command-line spelling (None: config only).
+    against ``bound``; ``crs`` a coordinate reference system (``EPSG:3031``) that pyproj
+    knows. ``flag`` is the command-line spelling (None: config only).
     """
 
     name: str
@@ -124,6 +125,8 @@ class Setting:
             return "true or false"
         if self.kind == "int":
             return f"an integer >= {self.minimum}"
+        if self.kind == "crs":
+            return "a CRS pyproj knows (EPSG:xxxx)"
         text = self.bound.help() if self.bound else ""
         return f"[LOW, HIGH], each {text}" if self.kind == "range" else text
 
@@ -160,6 +163,8 @@ class Setting:
                     and value >= self.minimum):
                 raise MelangeError(f"{subject} be an integer >= {self.minimum}, got {value!r}")
             return value
+        if self.kind == "crs":
+            return _crs(subject, value)
         if self.kind == "range":
             if not (isinstance(value, list | tuple) and len(value) == 2):
                 raise MelangeError(f"{subject} be [LOW, HIGH], got {value!r}")
@@ -181,6 +186,23 @@ class Setting:
 
             logging.getLogger("melange_cli").warning("%s", note)
         return v
+
+
+def _crs(subject: str, value) -> str:
+    """``value`` as ``EPSG:xxxx`` (as given where it has no EPSG code); MelangeError if pyproj
+    does not know it."""
+    if not (isinstance(value, str) and value.strip()):
+        raise MelangeError(f"{subject} be a CRS such as \"EPSG:3031\", got {value!r}")
+    from pyproj import CRS
+    from pyproj.exceptions import CRSError
+
+    text = value.strip()
+    try:
+        crs = CRS.from_user_input(int(text) if text.isdigit() else text)
+    except CRSError:
+        raise MelangeError(f"{subject} be a CRS pyproj knows (EPSG:xxxx), got {value!r}") from None
+    epsg = crs.to_epsg()
+    return f"EPSG:{epsg}" if epsg is not None else text
 
 
 _ICEBERG = 30.0  # m, freeboards above this are icebergs, not melange (paper §1.1, §1.6)
@@ -214,6 +236,14 @@ _ALL: list[Setting] = [
             Bound("geoid height", -120.0, 120.0, "m")),
     Setting("tide_height", "", "float", None, "Constant tide (m).", "m",
             Bound("tide", -10.0, 10.0, "m")),
+    Setting("crs", "", "crs", None,
+            "The pipeline CRS: the one fjord, terminus, rock and seaward point are measured in "
+            "(metres).", default_text="EPSG:3413 for a source north of 60°N, EPSG:3031 south "
+            "of 60°S (from its footprint)"),
+    Setting("seaward_crs", "", "crs", None,
+            "CRS of the --seaward point: EPSG:4326 takes LON,LAT in degrees (in a config: "
+            "seaward = {lon = LON, lat = LAT}).", default_text="metres of the pipeline CRS",
+            in_config=False),
     # ------------------------------------------------------------------ register
     Setting("stat", "register", "choice", "mean",
             "Statistic of mosaic − strip along the rock segments.", choices=("mean", "median")),

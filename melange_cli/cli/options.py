@@ -9,12 +9,12 @@ from ..settings import SETTINGS
 
 
 def point_callback(ctx, param, value):
-    """Click callback: ``X,Y`` as a float pair inside EPSG:3413's area of use.
+    """Click callback: ``X,Y`` as a pair of finite floats.
 
-    Raises MelangeError (one line naming the option, exit 1) for anything else, including
-    degrees given instead of metres.
+    Raises MelangeError (one line naming the option, exit 1) for anything else. Where the point
+    lies (metres of the pipeline CRS, or --seaward-crs) is checked by the step once the
+    pipeline CRS is known (:func:`melange_cli.config.pipeline_point`).
     """
-    from ..config import check_pipeline_point
     from ..errors import MelangeError
     from ..io.vectors import parse_point
 
@@ -22,7 +22,7 @@ def point_callback(ctx, param, value):
         return None
     name = param.opts[0] if param is not None else "point"
     try:
-        return check_pipeline_point(*parse_point(value), name)
+        return parse_point(value)
     except MelangeError as exc:
         message = exc.message if exc.message.startswith(name) else f"{name}: {exc.message}"
         raise MelangeError(message) from None
@@ -70,6 +70,8 @@ def setting_option(key: str, *decls: str, default=_SCHEMA, help: str | None = No
     elif item.kind == "int":
         opts["type"] = click.IntRange(item.minimum)
         opts["metavar"] = metavar or "N"
+    elif item.kind == "crs":
+        opts.update(type=str, callback=setting_callback(key), metavar=metavar or "CRS")
     else:
         opts.update(type=float, callback=setting_callback(key),
                     metavar=metavar or ("LOW HIGH" if item.kind == "range" else
@@ -214,3 +216,10 @@ def bin_options(f):
     for key in reversed(("dx", "dz", "iceberg_max", "z0_within", "z0_stat", "min_count", "mode")):
         f = setting_option(f"profile.{key}")(f)
     return f
+
+
+crs_opt = setting_option("crs", help="The pipeline CRS: fjord, terminus, rock and seaward point "
+                                     "are measured in its metres (e.g. EPSG:3031 for REMA).")
+seaward_crs_opt = setting_option("seaward_crs")
+SEAWARD_HELP = ("A point in the melange telling which side is seaward: metres of the pipeline "
+                "CRS, or LON,LAT with --seaward-crs EPSG:4326.")

@@ -9,9 +9,11 @@ import click
 
 from ..settings import SETTINGS
 from .options import (
+    SEAWARD_HELP,
     STDOUT,
     TERMINUS_HELP,
     bin_options,
+    crs_opt,
     density_opts,
     emit,
     json_opt,
@@ -21,6 +23,7 @@ from .options import (
     point_callback,
     point_source_options,
     ranged,
+    seaward_crs_opt,
     setting_option,
     terminus_detect_options,
     z0_error_opt,
@@ -120,6 +123,7 @@ def _rock_overrides(run, rock: str | None, coregister: str | None):
               help="Also write the corrected DEM (m above sea level) over the fjord window, as a "
                    "Cloud-Optimized GeoTIFF (float32, 512 px tiles, overviews).")
 @point_source_options
+@crs_opt
 @output_opt("JSON")
 @overwrite_opt
 @json_opt
@@ -127,7 +131,7 @@ def register(strip, mosaic, rock, fjord, geoid, geoid_height, tide, tide_height,
              min_samples, write_dem, src_crs, band, beams, use_granule_geoid, use_granule_tide,
              chunk_size, output, overwrite, as_json, tide_model=None, tide_model_name=None,
              sea_level=False, write_rock=None, coregister=None, rock_max_slope=20.0,
-             wall_tolerance=1.0):
+             wall_tolerance=1.0, crs=None):
     """Register STRIP vertically to a mosaic on bedrock, then geoid, tide and a sea-level check.
 
     STRIP is a DEM strip (GeoTIFF) or a point cloud (LAS/LAZ, CSV/XYZ x,y,z[,time], ATL06 HDF5);
@@ -188,7 +192,7 @@ def register(strip, mosaic, rock, fjord, geoid, geoid_height, tide, tide_height,
                    wall_tolerance=wall_tolerance)
     rec = run_register(strip, opts, output, SourceOptions(src_crs=src_crs, band=band, beams=beams,
                                                           chunk_size=chunk_size),
-                       write_dem=write_dem, overwrite=overwrite, write_rock=write_rock)
+                       write_dem=write_dem, overwrite=overwrite, write_rock=write_rock, crs=crs)
     emit(rec if to_stdout else {k: v for k, v in rec.items() if k not in ("geoid_grid", "provenance")},
           as_json or to_stdout)
 
@@ -209,7 +213,9 @@ def register(strip, mosaic, rock, fjord, geoid, geoid_height, tide, tide_height,
                    "lon/lat (RFC 7946); it serves as --terminus again.")
 @click.option("--fjord", required=True, type=click.Path(dir_okay=False), help="Fjord polygon.")
 @click.option("--seaward", required=True, callback=point_callback, metavar="X,Y",
-              help="A point in the melange (EPSG:3413 m) telling which side is seaward.")
+              help=SEAWARD_HELP)
+@seaward_crs_opt
+@crs_opt
 @time_option(" With --registration the record's time holds (its tide was taken then): a "
              "--time that differs from it is refused.")
 @bin_options
@@ -226,7 +232,7 @@ def profile(source, registration, terminus, terminus_where, detect_terminus, ter
             write_terminus, fjord, seaward, time_, dx, dz,
             iceberg_max, z0_within, z0_stat, min_count, mode, subsample, plot, src_crs, band, beams,
             use_granule_geoid, use_granule_tide, chunk_size, flowline, flowline_sign,
-            flowline_origin, date, output, overwrite, as_json):
+            flowline_origin, date, output, overwrite, as_json, crs=None, seaward_crs=None):
     """Melange elevation profile against distance from the terminus, and Z0.
 
     SOURCE is a DEM strip or gridded DEM (GeoTIFF; --band for a min/max/mean TLS grid) or a point
@@ -235,7 +241,7 @@ def profile(source, registration, terminus, terminus_where, detect_terminus, ter
     YYYYMMDD: --date picks the column, --flowline places it; DEM rule for Z0).
 
     Every valid pixel of SOURCE inside the fjord on the seaward side of the terminus gets its
-    distance to the terminus line (EPSG:3413 m); pixels above --iceberg-max are dropped; a 2-D
+    distance to the terminus line (pipeline-CRS m); pixels above --iceberg-max are dropped; a 2-D
     histogram (distance × elevation) gives in each distance bin the most common elevation, the
     profile Z(x). Z0 (m) follows --z0-stat; its spread is the standard deviation of Z0 over
     bin widths {dx/2, dx, 2dx} × {dz/2, dz, 2dz}.
@@ -276,7 +282,8 @@ def profile(source, registration, terminus, terminus_where, detect_terminus, ter
                       SourceOptions(src_crs=src_crs, band=band, beams=beams, chunk_size=chunk_size,
                                     subsample=subsample, flowline=flowline, date=date,
                                     flowline_sign=flowline_sign, flowline_origin=flowline_origin),
-                      plot=plot, overwrite=overwrite, write_terminus=write_terminus)
+                      plot=plot, overwrite=overwrite, write_terminus=write_terminus, crs=crs,
+                      seaward_crs=seaward_crs)
     emit(rec, as_json, profile_keys(rec))
 
 
@@ -397,11 +404,14 @@ def force(thick_json, h0, z0, phi0, phi0_range, method, seed, z0_error, rho_i, r
 @click.option("--write-rock", type=click.Path(dir_okay=False), metavar="ROCK.geojson",
               help="With rock 'auto': also write the proposed rock as GeoJSON in lon/lat.")
 @time_option(" The registration and the profile both use it, as `register --time`.")
+@setting_option("crs", help="The pipeline CRS instead of the config's `crs` (default: the "
+                            "source's polar CRS); a config's seaward point is carried into it.")
 @overwrite_opt
 @json_opt
 def run_cmd(source, terminus_cfg, out_dir, plot, src_crs, band, subsample, flowline,
             flowline_sign, flowline_origin, date, terminus, detect_terminus, write_terminus,
-            overwrite, as_json, rock=None, coregister=None, write_rock=None, time_=None):
+            overwrite, as_json, rock=None, coregister=None, write_rock=None, time_=None,
+            crs=None):
     """Register, profile, thickness and force of SOURCE in one pass over its pixels or points.
 
     SOURCE is any source `register` and `profile` take (a DEM strip, a gridded scan, LAS/LAZ,
@@ -444,6 +454,8 @@ def run_cmd(source, terminus_cfg, out_dir, plot, src_crs, band, subsample, flowl
     if time_ is not None:
         run = replace(run, register=replace(run.register, time=time_),
                       profile=replace(run.profile, time=time_))
+    if crs is not None:
+        run = replace(run, crs=crs)
     recs = run_source(source, run, out_dir,
                       SourceOptions(src_crs=src_crs, band=band, subsample=subsample,
                                     flowline=flowline or cfg.flowline, date=date,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from .options import json_opt, output_opt, overwrite_opt
+from .options import crs_opt, json_opt, output_opt, overwrite_opt
 from .synth import SubcommandGroup
 
 DATE = click.DateTime(["%Y-%m-%d"])
@@ -12,7 +12,7 @@ DATE = click.DateTime(["%Y-%m-%d"])
 
 @click.group("strips", cls=SubcommandGroup)
 def strips():
-    """Find ArcticDEM strips over a fjord (`strips search`), for `melange catalog`.
+    """Find ArcticDEM (or REMA) strips over a fjord (`strips search`), for `melange catalog`.
 
     \b
     Example:
@@ -40,16 +40,19 @@ def strips():
 @click.option("--max-cloud", type=click.FloatRange(0, 1), metavar="FRACTION",
               help="Largest cloud fraction of the strip (0-1, index column cloud_area_percent, "
                    "which PGC stores as a fraction).")
+@crs_opt
 @output_opt("CSV, or GeoPackage when it ends in .gpkg", required=True, stdout=False)
 @overwrite_opt
 @json_opt
 def search(index_path, fjord, start, end, months, min_overlap, max_rmse, max_cloud, output,
-           overwrite, as_json):
+           overwrite, as_json, crs=None):
     """Find the strips of PGC's ArcticDEM (or REMA) strip index over a fjord.
 
     Reads the index (GeoParquet) and keeps the strips acquired between --start and --end, in
     --months, within --max-rmse and --max-cloud, whose footprint covers at least
-    --min-overlap of the fjord's area (EPSG:3413). The acquisition time is the midpoint of
+    --min-overlap of the fjord's area, measured in --crs (default: EPSG:3413 for a fjord north
+    of 60°N, ArcticDEM; EPSG:3031 south of 60°S, REMA; the index's footprints may be in
+    lon/lat or any projected CRS). The acquisition time is the midpoint of
     the index's acqdate1 and acqdate2 (UTC). A filter whose column the index lacks is
     refused.
 
@@ -59,7 +62,7 @@ def search(index_path, fjord, start, end, months, min_overlap, max_rmse, max_clo
     index's s3url; the index's own fileurl is a .tar.gz archive, kept as archive_url), and
     the index's pairname, sensor1/2, acqdate1/2, gsd, epsg, geocell, is_xtrack, rmse,
     cloud_area_percent, valid_area_percent, s3url. A .gpkg output adds the footprints
-    (EPSG:3413, layer "strips"). `melange catalog` takes the file as its list of strips and
+    (in that CRS, layer "strips"). `melange catalog` takes the file as its list of strips and
     reads them over HTTP, only the windows it needs.
     --json prints {"output", "counts" (strips left after each filter), "columns" (the
     index columns used), "strips"}.
@@ -71,9 +74,10 @@ def search(index_path, fjord, start, end, months, min_overlap, max_rmse, max_clo
       melange strips search --index index.parquet --fjord fjord.gpkg --start 2019-01-01 \\
           --end 2019-12-31 -o strips_2019.gpkg --json
     """
+    from ..geo import use_pipeline_crs
     from ..io import records
     from ..io.strip_index import StripQuery, parse_months, search_strips, write_strip_list
-    from ..io.vectors import read_polygon
+    from ..io.vectors import polar_crs_of, read_polygon
 
     fmt = "gpkg" if str(output).lower().endswith(".gpkg") else "csv"
     if start and end and end < start:
@@ -83,10 +87,11 @@ def search(index_path, fjord, start, end, months, min_overlap, max_rmse, max_clo
                        months=parse_months(months) if months is not None else None,
                        min_overlap=min_overlap, max_rmse=max_rmse, max_cloud=max_cloud)
     outputs = records.OutputSet({"-o": output}, (index_path, fjord), overwrite)
-    polygon = read_polygon(fjord)
-    found = search_strips(index_path, polygon, query)
-    with outputs as tmp:
-        write_strip_list(tmp["-o"], found, fmt)
+    with use_pipeline_crs(crs or polar_crs_of(fjord)):
+        polygon = read_polygon(fjord)
+        found = search_strips(index_path, polygon, query)
+        with outputs as tmp:
+            write_strip_list(tmp["-o"], found, fmt)
     counts = ", ".join(f"{k} {v}" for k, v in found.counts.items())
     click.echo(f"{output}: {len(found.rows)} strips ({counts})", err=as_json)
     if as_json:

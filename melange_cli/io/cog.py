@@ -19,9 +19,10 @@ class CogBlockWriter:
     def __init__(self, path: str, scratch: str, src, region):
         import rasterio
 
+        from ..geo import pipeline_crs
         from .rasters import _bounds_in_src, _window
 
-        b, margin = _bounds_in_src(src, region.bounds, "EPSG:3413")
+        b, margin = _bounds_in_src(src, region.bounds, pipeline_crs())
         row0, row1, col0, col1 = _window(src, b, margin)
         t = src.transform
         self.path, self.scratch = path, scratch

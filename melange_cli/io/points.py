@@ -36,7 +36,6 @@ from .rasters import band_index as raster_band  # noqa: F401  (the gridded-TLS b
 
 log = logging.getLogger(__name__)
 
-PIPELINE_CRS = "EPSG:3413"
 DEFAULT_CHUNK = 2_000_000
 KINDS = ("las", "csv", "atl06", "raster")
 
@@ -144,12 +143,16 @@ def _transformer_from_wkt(src_wkt: str, dst: str, thread: int):
     return Transformer.from_crs(src, dst, always_xy=True)
 
 
-def transformer(crs, dst: str = PIPELINE_CRS):
-    """A cached always-xy pyproj Transformer from ``crs`` to ``dst`` (None if they are equal),
+def transformer(crs, dst: str | None = None):
+    """A cached always-xy pyproj Transformer from ``crs`` to ``dst`` (default the pipeline CRS;
+    None if they are equal),
     one per thread (a Transformer must not be shared between threads)."""
     import threading
 
-    return _transformer_from_wkt(crs.to_wkt(), dst, threading.get_ident())
+    from ..geo import pipeline_crs
+
+    return _transformer_from_wkt(crs.to_wkt(), pipeline_crs() if dst is None else dst,
+                                 threading.get_ident())
 
 
 def parse_crs_option(src_crs: str, what: str = "--src-crs"):
@@ -214,7 +217,9 @@ def _bbox_in_src(bbox_3413, crs, margin: float = 1.0):
     else:
         from pyproj import Transformer
 
-        inv = Transformer.from_crs(PIPELINE_CRS, crs, always_xy=True)
+        from ..geo import pipeline_crs
+
+        inv = Transformer.from_crs(pipeline_crs(), crs, always_xy=True)
         b = inv.transform_bounds(*bbox_3413, densify_pts=51)
     if not np.all(np.isfinite(b)):
         return None
@@ -440,8 +445,10 @@ def _las_errors() -> tuple:
     return tuple(errs)
 
 
-def las_bounds_3413(path: str | Path, src_crs: str | None = None) -> tuple[float, float, float, float]:
-    """Bounds (left, bottom, right, top) of a LAS/LAZ file in EPSG:3413 from its header only."""
+def las_bounds_3413(path: str | Path, src_crs: str | None = None,
+                    dst_crs: str | None = None) -> tuple[float, float, float, float]:
+    """Bounds (left, bottom, right, top) of a LAS/LAZ file in ``dst_crs`` (default the
+    pipeline CRS) from its header only."""
     laspy = _laspy()
     p = Path(path)
     stats = ReadStats()
@@ -452,7 +459,7 @@ def las_bounds_3413(path: str | Path, src_crs: str | None = None) -> tuple[float
             mins, maxs = hdr.mins, hdr.maxs
     except _las_errors() as exc:
         raise MelangeError(f"cannot read LAS/LAZ file: {str(exc).splitlines()[0]}", p) from None
-    tr = transformer(crs)
+    tr = transformer(crs, dst_crs)
     if tr is None:
         return float(mins[0]), float(mins[1]), float(maxs[0]), float(maxs[1])
     return tuple(float(v) for v in tr.transform_bounds(mins[0], mins[1], maxs[0], maxs[1],

@@ -551,10 +551,13 @@ def _bounds_in_src(src, bounds: tuple[float, float, float, float], crs: str):
 
 
 def read_window_in_crs(
-    src, bounds_3413: tuple[float, float, float, float], dst_crs: str = "EPSG:3413"
+    src, bounds_3413: tuple[float, float, float, float], dst_crs: str | None = None
 ) -> Grid | None:
-    """Read the window of ``src`` that covers ``bounds_3413`` given in ``dst_crs``."""
-    b, margin = _bounds_in_src(src, bounds_3413, dst_crs)
+    """Read the window of ``src`` that covers ``bounds_3413`` given in ``dst_crs`` (default the
+    pipeline CRS)."""
+    from ..geo import pipeline_crs
+
+    b, margin = _bounds_in_src(src, bounds_3413, pipeline_crs() if dst_crs is None else dst_crs)
     return read_window(src, b, margin_px=margin)
 
 
@@ -585,14 +588,17 @@ def band_index(src, band: int | str | None, path: str | Path | None = None) -> i
     raise MelangeError(f"--band {band!r}: no band (or several) described so ({listing})", path)
 
 
-def iter_blocks(src, bounds: tuple[float, float, float, float], crs: str = "EPSG:3413",
+def iter_blocks(src, bounds: tuple[float, float, float, float], crs: str | None = None,
                 block_rows: int = 512, subsample: int = 1, band: int = 1) -> Iterator[Grid]:
-    """Row blocks of the window of ``src`` over ``bounds`` (given in ``crs``), top to bottom.
+    """Row blocks of the window of ``src`` over ``bounds`` (given in ``crs``, default the
+    pipeline CRS), top to bottom.
 
     Memory stays at one block whatever the window size. ``subsample`` > 1 keeps every n-th row
     and column (the same lattice across blocks).
     """
-    b, margin = _bounds_in_src(src, bounds, crs)
+    from ..geo import pipeline_crs
+
+    b, margin = _bounds_in_src(src, bounds, pipeline_crs() if crs is None else crs)
     win = _window(src, b, margin)
     if win is None:
         return
@@ -606,11 +612,15 @@ def iter_blocks(src, bounds: tuple[float, float, float, float], crs: str = "EPSG
         yield g
 
 
-def raster_bounds(src, dst_crs: str = "EPSG:3413") -> tuple[float, float, float, float]:
-    """Bounds of ``src`` in ``dst_crs``, from the header only (no pixels read)."""
+def raster_bounds(src, dst_crs: str | None = None) -> tuple[float, float, float, float]:
+    """Bounds of ``src`` in ``dst_crs`` (default the pipeline CRS), from the header only (no
+    pixels read)."""
     from rasterio.warp import transform_bounds
 
-    return tuple(transform_bounds(src.crs, dst_crs, *src.bounds, densify_pts=21))
+    from ..geo import pipeline_crs
+
+    dst = pipeline_crs() if dst_crs is None else dst_crs
+    return tuple(transform_bounds(src.crs, dst, *src.bounds, densify_pts=21))
 
 
 def write_geotiff(path: str | Path, grid: Grid, overwrite: bool, nodata: float = -9999.0,
@@ -632,12 +642,16 @@ def write_geotiff(path: str | Path, grid: Grid, overwrite: bool, nodata: float =
 
 
 class TiledSampler:
-    """Bilinear samples of one band of ``src`` at scattered EPSG:3413 points, reading only the
+    """Bilinear samples of one band of ``src`` at scattered points in ``crs`` (default the
+    pipeline CRS when the sampler is made), reading only the
     tiles of ``tile_px`` pixels the points fall in (each once, with a 2-pixel margin), so a
     long diagonal line never reads its whole bounding box. NaN where not covered."""
 
-    def __init__(self, src, band: int = 1, crs: str = "EPSG:3413", tile_px: int = 256):
-        self.src, self.band, self.crs, self.tile = src, band, crs, int(tile_px)
+    def __init__(self, src, band: int = 1, crs: str | None = None, tile_px: int = 256):
+        from ..geo import pipeline_crs
+
+        self.src, self.band, self.tile = src, band, int(tile_px)
+        self.crs = pipeline_crs() if crs is None else crs
         self.tiles: dict[tuple[int, int], Grid | None] = {}
 
     def _tile(self, key: tuple[int, int]) -> Grid | None:

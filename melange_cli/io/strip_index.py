@@ -10,7 +10,9 @@ The index columns used (PGC's names): ``dem_id``; the acquisition time from ``ac
 ``cloud_area_percent`` (a fraction 0–1 despite its name); the DEM's URL from ``fileurl`` when it
 is a GeoTIFF, else from ``s3url`` (PGC's STAC item of the strip, whose ``_dem.tif`` lies beside
 it in the same bucket). Footprints are WKB in the CRS of the GeoParquet ``geo`` metadata
-(OGC:CRS84 when it names none) and are compared with the fjord in EPSG:3413.
+(OGC:CRS84 when it names none; ArcticDEM's are lon/lat or EPSG:3413, REMA's EPSG:3031) and are
+compared with the fjord in the pipeline CRS (:func:`melange_cli.geo.pipeline_crs`: EPSG:3413 for
+an Arctic fjord, EPSG:3031 for an Antarctic one).
 """
 
 from __future__ import annotations
@@ -174,14 +176,15 @@ def search_strips(index: str | Path, fjord, query: StripQuery) -> StripSearch:
     index : path
         ArcticDEM/REMA strip index (GeoParquet, as PGC distributes it).
     fjord : shapely Polygon or MultiPolygon
-        The fjord in EPSG:3413 (m); overlap is the footprint's area inside it over its area.
+        The fjord in the pipeline CRS (m); overlap is the footprint's area inside it over its
+        area.
     query : StripQuery
         The filters.
     """
     import pyarrow.parquet as pq
     import shapely
 
-    from ..geo import PIPELINE_CRS, geometry_to_crs, overlap_fractions
+    from ..geo import geometry_to_crs, overlap_fractions, pipeline_crs
     from .rasters import check_input_file
 
     path = check_input_file(index, "strip index")
@@ -235,11 +238,11 @@ def search_strips(index: str | Path, fjord, query: StripQuery) -> StripSearch:
     except shapely.errors.GEOSException as exc:
         raise MelangeError(f"footprint column {geom_col!r} holds unreadable WKB ({exc})", path) from None
     near = _near_fjord(footprints, fjord, crs)
-    # vertices reprojected, edges straight in EPSG:3413 (the strips' CRS), where a footprint
-    # across the antimeridian stays whole
+    # vertices reprojected, edges straight in the pipeline CRS (the strips' CRS), where a
+    # footprint across the antimeridian stays whole
     fp3413 = np.full(len(idx), None, dtype=object)
     if near.any():
-        fp3413[near] = geometry_to_crs(footprints[near], PIPELINE_CRS, crs.to_wkt())
+        fp3413[near] = geometry_to_crs(footprints[near], pipeline_crs(), crs.to_wkt())
     overlap = np.zeros(len(idx))
     overlap[near] = overlap_fractions(fp3413[near], fjord)
     hit = (overlap > 0) & (overlap >= query.min_overlap)
@@ -272,15 +275,15 @@ def search_strips(index: str | Path, fjord, query: StripQuery) -> StripSearch:
 def _near_fjord(footprints: np.ndarray, fjord, crs) -> np.ndarray:
     """Footprints whose box in the index's CRS comes near the fjord's box: a cheap first cut
     that keeps every footprint that can overlap the fjord (the margin covers the bulge of an
-    EPSG:3413 edge beyond its lon/lat box; a box across the antimeridian is always kept)."""
+    polar stereographic edge beyond its lon/lat box; a box across the antimeridian is always
+    kept)."""
     import shapely
 
-    from ..geo import PIPELINE_CRS, geometry_to_crs
+    from ..geo import geometry_to_crs
 
     if len(footprints) == 0:
         return np.zeros(0, bool)
-    x0, y0, x1, y1 = geometry_to_crs(shapely.segmentize(fjord, 100.0), crs.to_wkt(),
-                                     PIPELINE_CRS).bounds
+    x0, y0, x1, y1 = geometry_to_crs(shapely.segmentize(fjord, 100.0), crs.to_wkt()).bounds
     b = shapely.bounds(footprints)
     if crs.is_geographic:
         if x1 - x0 > 180:
@@ -300,8 +303,8 @@ def _iso(times: np.ndarray) -> list[str | None]:
 
 # ----------------------------------------------------------------------------- strip lists
 def write_strip_list(path: str | Path, found: StripSearch, fmt: str) -> None:
-    """Write ``found`` to ``path`` as ``fmt`` ``csv`` or ``gpkg`` (footprints in EPSG:3413, one
-    layer ``strips``); ``path`` may be an existing empty temporary."""
+    """Write ``found`` to ``path`` as ``fmt`` ``csv`` or ``gpkg`` (footprints in the pipeline
+    CRS, one layer ``strips``); ``path`` may be an existing empty temporary."""
     import pandas as pd
 
     names = list(dict.fromkeys(k for r in found.rows for k in r)) or ["dem_id", "acqdate",
@@ -314,12 +317,14 @@ def write_strip_list(path: str | Path, found: StripSearch, fmt: str) -> None:
     import shapely
     from pyproj import CRS
 
+    from ..geo import pipeline_crs
+
     os.remove(path)  # GDAL creates a GeoPackage anew
     fields = [np.asarray(frame[c].to_numpy(), dtype=object if frame[c].dtype == object else None)
               for c in names]
     pyogrio.raw.write(str(path), shapely.to_wkb(np.asarray(found.footprints, dtype=object)),
                       fields, names, layer="strips", driver="GPKG", geometry_type="MultiPolygon",
-                      promote_to_multi=True, crs=CRS.from_epsg(3413).to_wkt())
+                      promote_to_multi=True, crs=CRS.from_user_input(pipeline_crs()).to_wkt())
 
 
 def read_strip_list(path: str | Path) -> dict[str, str | None]:

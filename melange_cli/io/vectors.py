@@ -1,4 +1,5 @@
-"""Vector inputs (GeoJSON, GeoPackage, shapefile …) read with pyogrio and reprojected to EPSG:3413."""
+"""Vector inputs (GeoJSON, GeoPackage, shapefile …) read with pyogrio and reprojected to the
+pipeline CRS (:func:`melange_cli.geo.pipeline_crs`, EPSG:3413 unless a step chose another)."""
 
 from __future__ import annotations
 
@@ -9,19 +10,17 @@ import numpy as np
 
 from ..errors import MelangeError
 
-PIPELINE_CRS = "EPSG:3413"
-
 
 @dataclass
 class Feature:
-    """One vector feature: a shapely geometry in EPSG:3413 and its attributes."""
+    """One vector feature: a shapely geometry in the pipeline CRS and its attributes."""
 
     geometry: object
     properties: dict = field(default_factory=dict)
 
 
 def read_features(path: str | Path, what: str = "vector file", layer: str | None = None) -> list:
-    """All features of ``path`` as :class:`Feature` objects in EPSG:3413.
+    """All features of ``path`` as :class:`Feature` objects in the pipeline CRS.
 
     GeoJSON without a ``crs`` member is RFC 7946 lon/lat (EPSG:4326); other files must carry
     their CRS (e.g. a shapefile's .prj).
@@ -30,6 +29,8 @@ def read_features(path: str | Path, what: str = "vector file", layer: str | None
     import pyogrio.raw
     import shapely
     from pyproj import CRS, Transformer
+
+    from ..geo import pipeline_crs
 
     p = Path(path)
     if not p.exists():
@@ -51,15 +52,15 @@ def read_features(path: str | Path, what: str = "vector file", layer: str | None
         else:
             raise MelangeError(f"{what} has no CRS (add a .prj or a crs member)", p)
     geoms = shapely.from_wkb(np.asarray(wkb, dtype=object))
-    src_crs = CRS.from_user_input(crs)
-    if src_crs != CRS.from_user_input(PIPELINE_CRS):
-        tr = Transformer.from_crs(src_crs, PIPELINE_CRS, always_xy=True)
+    src_crs, dst_crs = CRS.from_user_input(crs), pipeline_crs()
+    if src_crs != CRS.from_user_input(dst_crs):
+        tr = Transformer.from_crs(src_crs, dst_crs, always_xy=True)
         geoms = shapely.transform(geoms, lambda xy: np.column_stack(tr.transform(xy[:, 0], xy[:, 1])))
         if not np.isfinite(shapely.get_coordinates(geoms)).all():
-            hint = (" (EPSG:3413 metres in a GeoJSON without a crs member? RFC 7946 GeoJSON is "
+            hint = (f" ({dst_crs} metres in a GeoJSON without a crs member? RFC 7946 GeoJSON is "
                     "lon/lat)" if p.suffix.lower() in (".geojson", ".json") else "")
             raise MelangeError(f"{what}: coordinates do not transform from {src_crs.to_string()} "
-                               f"to EPSG:3413{hint}", p)
+                               f"to {dst_crs}{hint}", p)
     names = list(meta["fields"])
     out = []
     for i, g in enumerate(geoms):
@@ -81,8 +82,25 @@ def _py(v):
     return v
 
 
+def polar_crs_of(path: str | Path, what: str = "fjord polygon") -> str:
+    """The pipeline CRS for the features of ``path``: EPSG:3413 when the centre of their
+    lon/lat box lies north of 60°N, EPSG:3031 south of 60°S (:func:`melange_cli.geo.crs_for_latitude`;
+    MelangeError, naming the file, in between)."""
+    import shapely
+
+    from ..geo import crs_for_latitude, use_pipeline_crs
+
+    with use_pipeline_crs("EPSG:4326"):
+        feats = read_features(path, what)
+    b = shapely.bounds(shapely.union_all([f.geometry for f in feats]))
+    try:
+        return crs_for_latitude(0.5 * (b[1] + b[3]))
+    except MelangeError as exc:
+        raise MelangeError(f"{what}: {exc.message}", path) from None
+
+
 def read_polygon(path: str | Path, what: str = "fjord polygon"):
-    """The union of all polygon features of ``path`` (EPSG:3413).
+    """The union of all polygon features of ``path`` (pipeline CRS).
 
     An invalid polygon (self-intersecting, a ring that crosses itself or another) is refused
     with shapely's reason rather than repaired: a repaired fjord silently differs from the one
@@ -98,12 +116,12 @@ def read_polygon(path: str | Path, what: str = "fjord polygon"):
     for i, f in enumerate(feats):
         if not f.geometry.is_valid:
             raise MelangeError(f"{what} is not a valid polygon (feature {i + 1}: "
-                               f"{explain_validity(f.geometry)}, EPSG:3413 m)", path)
+                               f"{explain_validity(f.geometry)}, {_crs_now()} m)", path)
     return shapely.union_all([f.geometry for f in feats])
 
 
 def read_lines(path: str | Path, what: str = "line file") -> list:
-    """All line features of ``path`` (EPSG:3413); MultiLineStrings stay whole."""
+    """All line features of ``path`` (pipeline CRS); MultiLineStrings stay whole."""
     feats = [f for f in read_features(path, what)
              if f.geometry.geom_type in ("LineString", "MultiLineString")]
     if not feats:
@@ -111,12 +129,18 @@ def read_lines(path: str | Path, what: str = "line file") -> list:
     return feats
 
 
+def _crs_now() -> str:
+    from ..geo import pipeline_crs
+
+    return pipeline_crs()
+
+
 def parse_point(text: str) -> tuple[float, float]:
-    """Parse ``"X,Y"`` (EPSG:3413 metres)."""
+    """Parse ``"X,Y"`` (metres of the pipeline CRS, or LON,LAT degrees where a CRS says so)."""
     try:
         x, y = (float(v) for v in text.split(","))
     except ValueError:
-        raise MelangeError(f"expected X,Y in EPSG:3413 metres, got {text!r}") from None
+        raise MelangeError(f"expected X,Y (metres) or LON,LAT (degrees), got {text!r}") from None
     if not (np.isfinite(x) and np.isfinite(y)):
         raise MelangeError(f"point must be finite, got {text!r}")
     return x, y

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import MelangeError
-from ..geo import PIPELINE_CRS
+from ..geo import pipeline_crs
 from ..io.rasters import Grid
 
 GEOID_STEP_M = 250.0  # the geoid is smooth: evaluate it on a coarse grid, interpolate to pixels
@@ -88,7 +88,7 @@ def geoid_label(path: str) -> str:
 
 def geoid_grid(bounds: tuple[float, float, float, float], geoid_path: str | None,
                geoid_height: float | None) -> tuple[Grid, str]:
-    """The geoid N (m) on a coarse EPSG:3413 grid over ``bounds`` (nodes every GEOID_STEP_M).
+    """The geoid N (m) on a coarse pipeline-CRS grid over ``bounds`` (nodes every GEOID_STEP_M).
 
     ``geoid_path`` is a grid file or a geoid name (:data:`GEOID_GRIDS`, found among PROJ's
     grids by :func:`resolve_geoid`). The grid (any CRS, GeoTIFF or netCDF) is sampled
@@ -100,6 +100,7 @@ def geoid_grid(bounds: tuple[float, float, float, float], geoid_path: str | None
     from ..science.register import coarse_axes
     from ..settings import BOUNDS
 
+    crs = pipeline_crs()
     xs, ys = coarse_axes(bounds, GEOID_STEP_M)
     gx, gy = np.meshgrid(xs, ys)
     geoid_path = resolve_geoid(geoid_path)
@@ -110,7 +111,7 @@ def geoid_grid(bounds: tuple[float, float, float, float], geoid_path: str | None
         source = f"constant {geoid_height} m"
     else:
         with open_raster(geoid_path, "geoid grid") as src:
-            px, py = to_crs(gx.ravel(), gy.ravel(), PIPELINE_CRS, src.crs.to_string())
+            px, py = to_crs(gx.ravel(), gy.ravel(), crs, src.crs.to_string())
             if src.crs.is_geographic and src.bounds.right > 180:  # 0..360 longitude grids
                 px = np.mod(px, 360.0)
             grid = read_window(src, (px.min(), py.min(), px.max(), py.max()), margin_px=2)
@@ -126,7 +127,7 @@ def geoid_grid(bounds: tuple[float, float, float, float], geoid_path: str | None
         source = geoid_label(geoid_path)
     vals = np.round(vals, 4)  # as the registration record keeps it, so every run uses the same
     node = Grid(vals, xs[0] - GEOID_STEP_M / 2, ys[0] + GEOID_STEP_M / 2,
-                GEOID_STEP_M, GEOID_STEP_M, PIPELINE_CRS)
+                GEOID_STEP_M, GEOID_STEP_M, crs)
     return node, source
 
 

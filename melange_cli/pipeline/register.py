@@ -120,14 +120,14 @@ class MosaicWindows:
 
     @property
     def pixel_m(self) -> float:
-        """The mosaic's pixel width in EPSG:3413 metres, at its centre."""
-        from ..geo import PIPELINE_CRS, to_crs
+        """The mosaic's pixel width in pipeline-CRS metres, at its centre."""
+        from ..geo import pipeline_crs, to_crs
 
         src = self.sampler.src
         t = src.transform
         cx, cy = t * (src.width / 2, src.height / 2)
         x, y = to_crs(np.array([cx, cx + t.a]), np.array([cy, cy]), src.crs.to_string(),
-                      PIPELINE_CRS)
+                      pipeline_crs())
         return float(np.hypot(x[1] - x[0], y[1] - y[0]))
 
     def forget_tiles(self) -> None:
@@ -271,7 +271,7 @@ class Registration:
         it), or at the source's centre without a fjord."""
         import shapely
 
-        from ..geo import PIPELINE_CRS, to_crs
+        from ..geo import pipeline_crs, to_crs
         from .corrections import model_tide
 
         if self.fjord is not None:
@@ -284,7 +284,7 @@ class Registration:
         else:
             raise MelangeError("--tide-model needs --fjord (the tide is predicted at its centroid)",
                                self.source.path)
-        lon, lat = (float(v[0]) for v in to_crs([point.x], [point.y], PIPELINE_CRS, "EPSG:4326"))
+        lon, lat = (float(v[0]) for v in to_crs([point.x], [point.y], pipeline_crs(), "EPSG:4326"))
         tide = model_tide(self.opts.tide_model, self.opts.tide_model_name, lon, lat, self.when)
         return tide, (f"pyTMD model {self.opts.tide_model_name} in {self.opts.tide_model} at "
                       f"{lat:.4f}N, {lon:.4f}E ({where})")

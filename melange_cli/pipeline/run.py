@@ -7,6 +7,11 @@ block once where the two steps decode it twice. (A cloud registered to a mosaic 
 exception: its offset comes from the points near the rock, known only after a pass, so its
 profile takes a second pass.) Every function checks its outputs before any work and writes
 them together at the end (:class:`melange_cli.io.records.OutputSet`).
+
+Each works in one pipeline CRS (:func:`melange_cli.geo.use_pipeline_crs`): the ``crs`` given
+(``--crs``, a terminus config's ``crs``), else the registration's (profile), else the polar
+stereographic CRS of the source's footprint (:func:`melange_cli.geo.choose_crs`: EPSG:3413
+north of 60°N, EPSG:3031 south of 60°S).
 """
 
 from __future__ import annotations
@@ -15,8 +20,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..config import pipeline_point
 from ..errors import MelangeError
-from ..geo import union_bounds
+from ..geo import choose_crs, union_bounds, use_pipeline_crs
 from ..io import records
 from ..sources import Source, SourceOptions, open_source
 from .corrections import check_registration_source, read_registration, require_files
@@ -64,15 +70,17 @@ def _check_write_rock(write_rock: str | None, rock: str | None) -> None:
 
 def run_register(path: str, opts: RegisterOptions, output: str | None,
                  source_opts: SourceOptions | None = None, write_dem: str | None = None,
-                 overwrite: bool = False, write_rock: str | None = None) -> dict:
+                 overwrite: bool = False, write_rock: str | None = None,
+                 crs: str | None = None) -> dict:
     """The register step on any source; the record (and ``write_dem``, a COG, and
-    ``write_rock``, the proposed rock as GeoJSON lon/lat) written at the end."""
+    ``write_rock``, the proposed rock as GeoJSON lon/lat) written at the end. ``crs``: the
+    pipeline CRS (default: the source's polar CRS)."""
     require_files(source=path)
     _check_write_rock(write_rock, opts.rock)
     outputs = records.OutputSet({"-o": output, "--write-dem": write_dem, "--write-rock": write_rock},
                                 _files((path, opts.mosaic, opts.rock, opts.fjord, opts.geoid,
                                         opts.tide)), overwrite)
-    with open_source(path, source_opts) as src:
+    with open_source(path, source_opts) as src, use_pipeline_crs(choose_crs(crs, src)):
         reg = Registration(src, opts)
         with outputs as tmp:
             if write_dem:
@@ -125,9 +133,14 @@ def run_profile(path: str, terminus: str, fjord: str, seaward: tuple[float, floa
                 output: str | None, opts: ProfileOptions | None = None,
                 registration: str | None = None, source_opts: SourceOptions | None = None,
                 plot: str | None = None, overwrite: bool = False,
-                registration_record: dict | None = None, write_terminus: str | None = None) -> dict:
+                registration_record: dict | None = None, write_terminus: str | None = None,
+                crs: str | None = None, seaward_crs: str | None = None) -> dict:
     """The profile step on any source; netCDF ``output``, figure ``plot`` and the terminus line
-    used (``write_terminus``, GeoJSON lon/lat) written together."""
+    used (``write_terminus``, GeoJSON lon/lat) written together.
+
+    ``crs`` is the pipeline CRS (default: the registration's, else the source's polar CRS);
+    ``seaward`` is in ``seaward_crs`` (default: metres of the pipeline CRS; EPSG:4326: lon,
+    lat in degrees)."""
     from ..io.profile_nc import write_profile_files
 
     opts = opts or ProfileOptions()
@@ -138,14 +151,22 @@ def run_profile(path: str, terminus: str, fjord: str, seaward: tuple[float, floa
     if registration is not None:
         check_registration_source(reg, registration, path)
     inputs = {"source": path, "registration": registration, "terminus": terminus, "fjord": fjord}
-    with open_source(path, source_opts) as src:
+    with open_source(path, source_opts) as src, \
+            use_pipeline_crs(choose_crs(crs or registration_crs(reg), src)):
+        seaward = pipeline_point(seaward, seaward_crs, "--seaward")
         _, rec, p = measure(src, None, terminus, fjord, seaward, opts,
                             registration or (reg and "in-memory record"), inputs, reg)
-    with outputs as tmp:
-        write_profile_files(p, rec, tmp.get("-o"), tmp.get("--plot"), Path(path).name)
-        if write_terminus:
-            _write_terminus(tmp["--write-terminus"], rec, path)
+        with outputs as tmp:
+            write_profile_files(p, rec, tmp.get("-o"), tmp.get("--plot"), Path(path).name)
+            if write_terminus:
+                _write_terminus(tmp["--write-terminus"], rec, path)
     return rec
+
+
+def registration_crs(reg: dict | None) -> str | None:
+    """The pipeline CRS a registration record was made in (its geoid grid's), or None."""
+    grid = (reg or {}).get("geoid_grid") or {}
+    return grid.get("crs") if isinstance(grid, dict) else None
 
 
 @dataclass(frozen=True)
@@ -159,6 +180,8 @@ class RunOptions:
     terminus: str
     fjord: str
     seaward: tuple[float, float]
+    crs: str | None = None  # the pipeline CRS; None: the source's
+    seaward_crs: str | None = None  # the CRS ``seaward`` is in; None: the pipeline CRS
 
 
 def options_from_config(cfg) -> RunOptions:
@@ -178,7 +201,7 @@ def options_from_config(cfg) -> RunOptions:
     ph = PhysicsOptions(cfg.physics.get("z0_error", Z0_ERROR_M), ranged("rho_i", RHO_I),
                         ranged("rho_w", RHO_W), ranged("phi0", PHI0),
                         cfg.physics.get("method", PhysicsOptions.method))
-    return RunOptions(reg, prof, ph, cfg.terminus, cfg.fjord, cfg.seaward)
+    return RunOptions(reg, prof, ph, cfg.terminus, cfg.fjord, cfg.seaward, cfg.crs, cfg.crs)
 
 
 def pick_mosaic(cfg) -> str | None:
@@ -281,7 +304,6 @@ def run_source(path: str, run: RunOptions, out_dir: str | Path,
 
 
 def _run_source(path, run, out, source_opts, plot, overwrite, write_terminus, write_rock):
-    from ..io.profile_nc import write_profile_files
     r = run.register
     require_files(source=path)
     _check_write_rock(write_rock, r.rock)
@@ -298,12 +320,20 @@ def _run_source(path, run, out, source_opts, plot, overwrite, write_terminus, wr
     inputs = {"source": path, "registration": files["registration"], "terminus": run.terminus,
               "fjord": run.fjord}
     rock: dict = {}
-    with open_source(path, source_opts) as src:
+    with open_source(path, source_opts) as src, use_pipeline_crs(choose_crs(run.crs, src)):
+        seaward = pipeline_point(run.seaward, run.seaward_crs, "seaward")
         reg_rec, prof_rec, p = measure(
-            src, r, run.terminus, run.fjord, run.seaward, run.profile, files["registration"],
+            src, r, run.terminus, run.fjord, seaward, run.profile, files["registration"],
             inputs, on_registration=(lambda reg: rock.update(geojson=reg.rock_geojson()))
             if write_rock else None)
-    ph = run.physics
+        return _write_run(path, files, outputs, reg_rec, prof_rec, p, run.physics, rock,
+                          write_terminus, write_rock)
+
+
+def _write_run(path, files, outputs, reg_rec, prof_rec, p, ph, rock, write_terminus, write_rock):
+    """Thickness and force from the profile, and every record written together."""
+    from ..io.profile_nc import write_profile_files
+
     thick = thickness_record(prof_rec["z0_m"], files["profile"], ph, {"profile": files["profile"]},
                              {"z0": prof_rec["z0_m"], "z0_error": ph.z0_error})
     force = force_record(thick["z0_m"], None, files["thickness"], ph,

@@ -18,8 +18,6 @@ from typing import ClassVar
 
 import numpy as np
 
-PIPELINE_CRS = "EPSG:3413"
-
 
 @dataclass(frozen=True)
 class SourceOptions:
@@ -189,7 +187,14 @@ class Source:
         """Release the file."""
 
     def bounds(self) -> tuple[float, float, float, float] | None:
-        """EPSG:3413 bounds from the header, or None where only reading every point would tell."""
+        """Pipeline-CRS bounds (m) from the header, or None where only reading every point
+        would tell."""
+        return None
+
+    def centre_lonlat(self) -> tuple[float, float] | None:
+        """Longitude and latitude (degrees) of the centre of the footprint, from the header or
+        a first chunk, whatever the pipeline CRS (it picks the pipeline CRS,
+        :func:`melange_cli.geo.choose_crs`); None where unknown."""
         return None
 
     def acquisition_time(self) -> tuple[float, str] | None:
@@ -198,11 +203,11 @@ class Source:
 
     def batches(self, box: tuple[float, float, float, float] | None,
                 clip: Region | None = None):
-        """Batches of the points inside ``box`` (EPSG:3413) and, if given, inside ``clip``."""
+        """Batches of the points inside ``box`` (pipeline CRS) and, if given, inside ``clip``."""
         raise NotImplementedError
 
     def sample(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Bilinear values at EPSG:3413 points (sources with ``samples_rock``)."""
+        """Bilinear values at pipeline-CRS points (sources with ``samples_rock``)."""
         raise NotImplementedError
 
     def identity(self) -> dict:
@@ -222,5 +227,7 @@ class Source:
         b = self.bounds()
         if b is None or not (b[2] < box[0] or b[0] > box[2] or b[3] < box[1] or b[1] > box[3]):
             return None
-        return (f"{self.noun} (x {b[0]:.0f}..{b[2]:.0f}, y {b[1]:.0f}..{b[3]:.0f} in EPSG:3413) "
+        from ..geo import pipeline_crs
+
+        return (f"{self.noun} (x {b[0]:.0f}..{b[2]:.0f}, y {b[1]:.0f}..{b[3]:.0f} in {pipeline_crs()}) "
                 f"does not overlap {what} (x {box[0]:.0f}..{box[2]:.0f}, y {box[1]:.0f}..{box[3]:.0f})")

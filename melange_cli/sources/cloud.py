@@ -36,6 +36,24 @@ class CloudSource(Source):
                 b.clip = clip
             yield b
 
+    def centre_lonlat(self):
+        """The median lon/lat (degrees) of the first chunk of at most 10,000 points."""
+        import numpy as np
+
+        from ..geo import use_pipeline_crs
+        from ..io.points import iter_points
+
+        o = self.options
+        with use_pipeline_crs("EPSG:4326"):
+            chunks = iter_points(self.path, o.src_crs, None, 10_000, kind=self.kind)
+            try:
+                first = next(chunks, None)
+            finally:
+                chunks.close()
+        if first is None or first.x.size == 0:
+            return None
+        return float(np.nanmedian(first.x)), float(np.nanmedian(first.y))
+
     def acquisition_time(self):
         from ..io.points import points_time
 

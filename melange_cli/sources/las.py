@@ -20,3 +20,10 @@ class LasSource(CloudSource):
         from ..io.points import las_bounds_3413
 
         return las_bounds_3413(self.path, self.options.src_crs)
+
+    def centre_lonlat(self):
+        from ..geo import centre_lonlat
+        from ..io.points import las_bounds_3413
+
+        return centre_lonlat(las_bounds_3413(self.path, self.options.src_crs, "EPSG:4326"),
+                             "EPSG:4326")

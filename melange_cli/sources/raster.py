@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MelangeError
-from ..geo import PIPELINE_CRS, to_crs
+from ..geo import pipeline_crs, to_crs
 from .base import RasterBatch, Region, Source
 
 BLOCK_ROWS = 128  # rows per batch: per-batch temporaries ~40 MB for a 10,000-column strip
@@ -56,6 +56,11 @@ class RasterSource(Source):
 
         return raster_bounds(self.src)
 
+    def centre_lonlat(self):
+        from ..geo import centre_lonlat
+
+        return centre_lonlat(tuple(self._unshifted.bounds), self.crs)
+
     def acquisition_time(self):
         from ..io.strips import meta_acquisition_time, meta_path, parse_strip_name
         from ..times import parse_time, time_note
@@ -81,14 +86,14 @@ class RasterSource(Source):
 
         if box is None:
             box = self.bounds()
-        for block in iter_blocks(self.src, box, PIPELINE_CRS, block_rows=BLOCK_ROWS,
+        for block in iter_blocks(self.src, box, pipeline_crs(), block_rows=BLOCK_ROWS,
                                  subsample=self.options.subsample, band=self.band):
             valid = np.isfinite(block.values)
             if clip is not None:
                 valid &= clip.pixel_mask(block)
             rows, cols = np.nonzero(valid)
             xc, yc = block.centres()
-            x, y = to_crs(xc[cols], yc[rows], block.crs, PIPELINE_CRS)
+            x, y = to_crs(xc[cols], yc[rows], block.crs, pipeline_crs())
             yield RasterBatch(x, y, block.values[rows, cols].astype(np.float64), clip=clip,
                               block=block, rows=rows, cols=cols)
 
@@ -105,7 +110,7 @@ class RasterSource(Source):
             self._sampler.tiles.clear()
 
     def shift(self, dx: float, dy: float) -> None:
-        """Move the strip by (dx, dy) m east and north (EPSG:3413) from its own georeferencing:
+        """Move the strip by (dx, dy) m east and north (pipeline CRS) from its own georeferencing:
         batches, samples and bounds from now on are those of the shifted strip (co-registration)."""
         self.shift_xy = (float(dx), float(dy))
         self._sampler = None
@@ -116,7 +121,8 @@ class RasterSource(Source):
 
         left, bottom, right, top = raster_bounds(self._unshifted)
         cx, cy = (left + right) / 2, (bottom + top) / 2
-        x, y = to_crs(np.array([cx, cx + dx]), np.array([cy, cy + dy]), PIPELINE_CRS, self.crs)
+        x, y = to_crs(np.array([cx, cx + dx]), np.array([cy, cy + dy]), pipeline_crs(),
+                      self.crs)
         return float(x[1] - x[0]), float(y[1] - y[0])
 
     def identity(self) -> dict:
