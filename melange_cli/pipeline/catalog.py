@@ -305,19 +305,22 @@ def load_positions(cfg: TerminusConfig) -> Positions | None:
 def check_shared_inputs(cfg: TerminusConfig) -> None:
     """Read the inputs every strip shares once, before the batch; raise naming a bad file.
 
-    The fjord polygon, rock segments, terminus lines, mosaic tile(s), geoid grid (it must cover
+    The fjord polygon (holding the seaward point), rock segments, terminus lines (one crossing
+    the fjord, :mod:`melange_cli.science.refusals`), mosaic tile(s), geoid grid (it must cover
     the fjord) and tide CSV. A bad shared file would otherwise turn every strip into a failed row.
     """
     from ..io.rasters import open_raster
     from ..io.tables import read_tide_csv
     from ..io.vectors import read_lines, read_polygon
+    from ..science.refusals import check_terminus_geometry
     from .corrections import geoid_grid
 
     fjord = read_polygon(cfg.fjord)
     if cfg.rock != AUTO_ROCK:
         read_lines(cfg.rock, "rock segments")
-    if cfg.terminus != AUTO_TERMINUS:
-        read_lines(cfg.terminus, "terminus lines")
+    lines = None if cfg.terminus == AUTO_TERMINUS else read_lines(cfg.terminus, "terminus lines")
+    check_terminus_geometry(fjord, cfg.seaward, lines, cfg.profile.get("detect_terminus"),
+                            cfg.fjord, cfg.terminus)
     for m in cfg.mosaic:
         with open_raster(m, "mosaic"):
             pass

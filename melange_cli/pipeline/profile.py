@@ -114,6 +114,7 @@ class ProfilePass:
                  corrections: Corrections, opts: ProfileOptions, inputs: dict | None = None):
         from ..io.vectors import read_polygon
         from ..science.profile import Bins, ProfileAccumulator, max_distance, segments_of
+        from ..science.refusals import check_seaward
         from .corrections import require_files
 
         require_files(terminus=None if terminus == AUTO_TERMINUS else terminus, fjord=fjord)
@@ -124,6 +125,7 @@ class ProfilePass:
         SETTINGS["profile.z0_stat"].check(self.z0_stat)
         self.source, self.opts, self.corr = source, opts, corrections
         self.fjord = fjord_poly = read_polygon(fjord)
+        check_seaward(fjord_poly, seaward, path=fjord)  # before a terminus is sought
         self.terminus = choose_terminus(source, terminus, fjord_poly, seaward, corrections, opts)
         region, inside_line = self.terminus.region, self.terminus.inside
         self.rule = self.terminus.rule

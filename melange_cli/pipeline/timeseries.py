@@ -221,9 +221,12 @@ def run_timeseries(scans_dir: str, terminus: str, fjord: str, seaward: tuple[flo
                                 (lines, fjord, calving, reg_opts.geoid, reg_opts.tide,
                                  reg_opts.mosaic, reg_opts.rock, positions, flowline), overwrite)
     periods = read_calving_periods(calving) if calving else []
-    read_polygon(fjord)  # bad geometry files fail before any scan
-    if lines:
-        read_lines(lines, "terminus file")
+    from ..science.refusals import check_terminus_geometry
+
+    # bad geometry files, a seaward point off the fjord or lines missing it fail before any scan
+    check_terminus_geometry(read_polygon(fjord), seaward,
+                            read_lines(lines, "terminus file") if lines else None,
+                            prof_opts.detect_terminus, fjord, lines)
     series = load_positions(positions, terminus, flowline, seaward) if positions or lines else None
     if classify_opts:
         from ..science.classify import classify

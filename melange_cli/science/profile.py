@@ -71,6 +71,10 @@ def select_terminus(features: list, fjord, when: datetime | None = None, where: 
     (feature, note) : the chosen Feature and a short description of the rule used.
     """
     cands = [f for f in features if f.geometry.intersects(fjord)]
+    if not cands:
+        from .refusals import no_line_message
+
+        raise MelangeError(no_line_message(features, fjord))
     if where:
         if "=" not in where:
             raise MelangeError(f"--terminus-where must be FIELD=VALUE, got {where!r}")
@@ -81,8 +85,6 @@ def select_terminus(features: list, fjord, when: datetime | None = None, where: 
                 f"{len(cands)} terminus lines crossing the fjord have {key}={val} (need exactly one)"
             )
         return cands[0], f"{key}={val}"
-    if not cands:
-        raise MelangeError("no terminus line crosses the fjord polygon")
     if len(cands) == 1:
         return cands[0], "only line crossing the fjord"
     found = [_feature_when(f.properties) for f in cands]
@@ -141,15 +143,16 @@ def seaward_region(fjord, terminus, seaward_xy: tuple[float, float], extend_m: f
     from shapely.geometry import Point
     from shapely.ops import linemerge, split
 
+    from .refusals import check_seaward, line_outside_message
+
     pt = Point(seaward_xy)
-    if not fjord.contains(pt):
-        raise MelangeError("the seaward point lies outside the fjord polygon")
+    check_seaward(fjord, seaward_xy)
     line = terminus
     if line.geom_type == "MultiLineString":
         merged = linemerge(line)
         line = merged if merged.geom_type == "LineString" else max(line.geoms, key=lambda g: g.length)
     if not line.intersects(fjord):
-        raise MelangeError("the terminus line lies outside the fjord polygon")
+        raise MelangeError(line_outside_message(line, fjord))
     for candidate in (line, _extend(line, extend_m)):
         parts = split(fjord, candidate)
         pieces = [g for g in parts.geoms if g.area > 0]
