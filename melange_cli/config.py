@@ -430,11 +430,19 @@ def check_terminus_inputs(checked: dict) -> list[tuple[str, str]]:
     ``seaward`` to the point, as in :attr:`ConfigError.checked` or
     :meth:`TerminusConfig.as_dict`. The fjord must be a valid polygon holding the seaward point,
     line files must hold lines, rasters must open georeferenced, series must read. Vectors are
-    read in the config's ``crs`` when it has one (else the pipeline CRS in force).
+    read in the config's ``crs`` when it has one, else in the polar CRS of the fjord polygon.
     """
     from .geo import use_pipeline_crs
 
-    with use_pipeline_crs(checked.get("crs")):
+    crs = checked.get("crs")
+    if crs is None and checked.get("fjord"):
+        from .io.vectors import polar_crs_of
+
+        try:
+            crs = polar_crs_of(checked["fjord"])
+        except MelangeError:  # reported by the fjord's own check below
+            crs = None
+    with use_pipeline_crs(crs):
         return _check_terminus_inputs(checked)
 
 

@@ -7,10 +7,13 @@ import sys
 import click
 
 from .options import (
+    SEAWARD_HELP,
     TERMINUS_HELP,
     bin_options,
+    crs_opt,
     point_callback,
     point_source_options,
+    seaward_crs_opt,
     setting_option,
     terminus_detect_options,
 )
@@ -26,7 +29,9 @@ from .termini import flowline_options
 @terminus_detect_options
 @click.option("--fjord", required=True, type=click.Path(dir_okay=False), help="Fjord polygon.")
 @click.option("--seaward", required=True, callback=point_callback, metavar="X,Y",
-              help="A point in the melange (EPSG:3413 m) telling which side is seaward.")
+              help=SEAWARD_HELP)
+@seaward_crs_opt
+@crs_opt
 @click.option("--pattern", metavar="GLOB",
               help="Scan files to take [default: *.las *.laz *.csv *.xyz *.h5 *.hdf5].")
 @click.option("--geoid", type=click.Path(dir_okay=False), metavar="GRID|EGM2008|EGM96",
@@ -77,7 +82,7 @@ def timeseries(scans_dir, terminus, terminus_where, detect_terminus, terminus_to
                z0_stat, min_count, mode, subsample, flowline, flowline_sign, flowline_origin,
                positions, state_rule, state_window, state_tolerance, calving, plot, output,
                overwrite, jobs, scheduler, progress, as_json, tide_model=None,
-               tide_model_name=None, sea_level=False):
+               tide_model_name=None, sea_level=False, crs=None, seaward_crs=None):
     """Melange freeboard at the terminus Z0 (m) for every scan in SCANS_DIR, in time order.
 
     Each scan (LAS/LAZ, CSV/XYZ or ATL06; read in chunks, points outside the fjord's box
@@ -151,7 +156,8 @@ def timeseries(scans_dir, terminus, terminus_where, detect_terminus, terminus_to
         rows = run_timeseries(scans_dir, terminus, fjord, seaward, output, reg_opts, prof_opts,
                               source_opts, plot=plot, calving=calving, pattern=pattern,
                               overwrite=overwrite, jobs=jobs, scheduler=scheduler,
-                              progress=report, positions=positions, classify_opts=classify_opts)
+                              progress=report, positions=positions, classify_opts=classify_opts,
+                              crs=crs, seaward_crs=seaward_crs)
     finally:
         if bar is not None:
             bar.__exit__(None, None, None)

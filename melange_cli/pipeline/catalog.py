@@ -36,6 +36,7 @@ import numpy as np
 
 from ..config import AUTO_ROCK, AUTO_TERMINUS, TerminusConfig
 from ..errors import MelangeError
+from ..geo import use_pipeline_crs
 from . import batch
 from .batch import connected
 
@@ -222,9 +223,18 @@ def run_report(directory: str, output: str, truth: str | None = None,
     return row
 
 
+def catalog_crs(cfg: TerminusConfig) -> str:
+    """The pipeline CRS of a catalog: the config's ``crs`` (given, or implied by a lon/lat
+    ``seaward``), else the polar CRS of its fjord polygon (:func:`melange_cli.io.vectors.polar_crs_of`)."""
+    from ..io.vectors import polar_crs_of
+
+    return cfg.crs or polar_crs_of(cfg.fjord)
+
+
 def process_strip(strip: str | Path, cfg: TerminusConfig, records_root: str | Path,
                   positions: Positions | None = None, overwrite: bool = False,
-                  key: str | None = None, acquisition_time: str | None = None) -> dict:
+                  key: str | None = None, acquisition_time: str | None = None,
+                  crs: str | None = None) -> dict:
     """The fused run (:func:`melange_cli.pipeline.run.run_source`) on one strip, as its catalog
     row; never raises for bad input.
 
@@ -232,8 +242,23 @@ def process_strip(strip: str | Path, cfg: TerminusConfig, records_root: str | Pa
     `strip_keys`), emptied first of what an interrupted attempt left; a MelangeError becomes a
     ``failed`` row with the reason, a strip whose bounds miss the fjord a ``skipped`` row (no
     pixel read). ``acquisition_time`` (a strip list's ``acqdate``) is the strip's time where no
-    ``*_meta.txt`` lies beside it.
+    ``*_meta.txt`` lies beside it. ``crs`` is the catalog's pipeline CRS (default
+    :func:`catalog_crs`; passed, as a worker process has its own context).
     """
+    if crs is None:
+        try:
+            crs = catalog_crs(cfg)
+        except MelangeError:  # the fjord fails again below, as the row's reason
+            crs = None
+    with use_pipeline_crs(crs):
+        return _process_strip(strip, cfg, records_root, positions, overwrite, key,
+                              acquisition_time, crs)
+
+
+def _process_strip(strip, cfg, records_root, positions, overwrite, key, acquisition_time,
+                   crs) -> dict:
+    from dataclasses import replace
+
     from ..geo import boxes_overlap
     from ..io.rasters import is_url
     from ..io.vectors import read_polygon
@@ -256,7 +281,8 @@ def process_strip(strip: str | Path, cfg: TerminusConfig, records_root: str | Pa
         if bounds is not None and not boxes_overlap(bounds, fjord.bounds):
             row.update(status="skipped", reason="strip bounds do not reach the fjord")
             return row
-        recs = run_source(str(strip), options_from_config(cfg), out,
+        run = options_from_config(cfg)
+        recs = run_source(str(strip), replace(run, crs=crs) if crs else run, out,
                           SourceOptions(acquisition_time=acquisition_time), overwrite=overwrite)
         fill_row(row, recs["registration"], recs["profile"], recs["thickness"], recs["force"])
         if positions is not None:
@@ -573,8 +599,10 @@ def run_catalog(
     strips = sorted(times, key=str)
     if not strips:
         raise MelangeError(f"no {STRIP_GLOB} strips under {', '.join(map(str, inputs))}")
-    check_shared_inputs(cfg)
-    positions = load_positions(cfg)
+    crs = catalog_crs(cfg)
+    with use_pipeline_crs(crs):
+        check_shared_inputs(cfg)
+        positions = load_positions(cfg)
     identity = config_identity(cfg)
     rows: list[dict] = []
     old_meta, changes = None, []
@@ -602,7 +630,8 @@ def run_catalog(
     todo = [s for s in strips if str(s) not in done]
     keys = strip_keys(sorted({str(s) for s in strips} | done))
     records_root = out.with_name(out.stem + "_records")
-    base = dict(cfg=cfg, records_root=str(records_root), positions=positions, overwrite=True)
+    base = dict(cfg=cfg, records_root=str(records_root), positions=positions, overwrite=True,
+                crs=crs)
 
     def args_for(strip: Path) -> dict:
         return {**base, "key": keys[str(strip)], "acquisition_time": times.get(strip)}

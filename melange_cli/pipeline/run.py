@@ -205,15 +205,27 @@ def options_from_config(cfg) -> RunOptions:
 
 
 def pick_mosaic(cfg) -> str | None:
-    """The first mosaic tile of a config that covers its rock segments' bounds (else the first)."""
+    """The first mosaic tile of a config that covers its rock segments' bounds (else the first),
+    compared in the config's CRS (else its fjord's polar CRS)."""
+    from ..io.vectors import polar_crs_of
+
+    if not cfg.mosaic:
+        return None
+    try:
+        crs = cfg.crs or polar_crs_of(cfg.fjord)
+    except MelangeError:  # the fjord's own problem is reported by the reads below
+        crs = None
+    with use_pipeline_crs(crs):
+        return _pick_mosaic(cfg)
+
+
+def _pick_mosaic(cfg) -> str:
     import numpy as np
 
     from ..io.rasters import open_raster, raster_bounds
     from ..io.vectors import read_lines
     from .register import AUTO_ROCK
 
-    if not cfg.mosaic:
-        return None
     if cfg.rock == AUTO_ROCK:  # the rock lies around the fjord
         from ..io.vectors import read_polygon
 

@@ -120,10 +120,22 @@ def load_positions(positions: str | None, terminus: str, flowline: str | None,
 
 def scan_row(item: tuple[Path, str | None], reg_opts: RegisterOptions | None, terminus: str,
              fjord: str, seaward: tuple[float, float], prof_opts: ProfileOptions,
-             source_opts: SourceOptions, positions=None, classify_opts: dict | None = None) -> dict:
+             source_opts: SourceOptions, positions=None, classify_opts: dict | None = None,
+             crs: str | None = None) -> dict:
     """One scan's row of the series (``item``: file, date column of a profile table or None);
     a MelangeError becomes a failed row with the reason. With ``positions`` (see
-    :func:`load_positions`) the row gets the terminus state around its acquisition time."""
+    :func:`load_positions`) the row gets the terminus state around its acquisition time.
+    ``crs`` is the series' pipeline CRS (``seaward`` is in its metres; a worker process has
+    its own context, so it is passed, not inherited)."""
+    from ..geo import use_pipeline_crs
+
+    with use_pipeline_crs(crs):
+        return _scan_row(item, reg_opts, terminus, fjord, seaward, prof_opts, source_opts,
+                         positions, classify_opts)
+
+
+def _scan_row(item, reg_opts, terminus, fjord, seaward, prof_opts, source_opts, positions,
+              classify_opts) -> dict:
     from .run import measure
 
     scan, date = item
@@ -188,9 +200,14 @@ def run_timeseries(scans_dir: str, terminus: str, fjord: str, seaward: tuple[flo
                    calving: str | None = None, pattern: str | None = None,
                    overwrite: bool = False, jobs: int = 1, scheduler=None,
                    progress: Callable[[int, int, str], None] | None = None,
-                   positions: str | None = None, classify_opts: dict | None = None) -> list[dict]:
+                   positions: str | None = None, classify_opts: dict | None = None,
+                   crs: str | None = None, seaward_crs: str | None = None) -> list[dict]:
     """Z0 of every scan in ``scans_dir`` (a folder, or a profile table: one scan per date),
     one row each, sorted by time; ``output`` ``-`` is stdout.
+
+    The whole series is measured in one pipeline CRS: ``crs``, else the polar CRS of the first
+    scan's footprint (:func:`melange_cli.geo.choose_crs`); ``seaward`` is in ``seaward_crs``
+    (default: metres of the pipeline CRS; EPSG:4326: lon, lat in degrees).
 
     Corrections apply when ``reg_opts`` names any (geoid, tide, granule, mosaic); otherwise the
     scans must hold heights above sea level. ``jobs`` worker processes or a Dask ``scheduler``
@@ -199,6 +216,38 @@ def run_timeseries(scans_dir: str, terminus: str, fjord: str, seaward: tuple[flo
     (:func:`load_positions`), classified with ``classify_opts`` (window_days, tolerance_m,
     min_samples, rule).
     """
+    from ..config import pipeline_point
+    from ..geo import use_pipeline_crs
+
+    with use_pipeline_crs(series_crs(crs, scans_dir, pattern, source_opts)) as crs:
+        seaward = pipeline_point(seaward, seaward_crs, "--seaward")
+        return _run_timeseries(scans_dir, terminus, fjord, seaward, output, reg_opts, prof_opts,
+                               source_opts, plot, calving, pattern, overwrite, jobs, scheduler,
+                               progress, positions, classify_opts, crs)
+
+
+def series_crs(crs: str | None, scans_dir: str, pattern: str | None,
+               source_opts: SourceOptions | None) -> str:
+    """``crs`` when given, else the polar CRS of the first scan of ``scans_dir`` that opens
+    (the CRS in force where none does: the series then fails as it would have)."""
+    from ..geo import choose_crs
+
+    if crs is not None:
+        return choose_crs(crs)
+    try:
+        scan, date = find_scans(scans_dir, pattern)[0]
+        opts = source_opts or SourceOptions()
+        with open_source(scan, replace(opts, date=date) if date else opts) as src:
+            return choose_crs(None, src, f"the scan {scan.name}")
+    except MelangeError as exc:
+        if "give --crs" in exc.message:
+            raise
+        return choose_crs(None)
+
+
+def _run_timeseries(scans_dir, terminus, fjord, seaward, output, reg_opts, prof_opts,
+                    source_opts, plot, calving, pattern, overwrite, jobs, scheduler, progress,
+                    positions, classify_opts, crs) -> list[dict]:
     import pandas as pd
 
     from ..io.points import read_calving_periods
@@ -241,7 +290,7 @@ def run_timeseries(scans_dir: str, terminus: str, fjord: str, seaward: tuple[flo
                                             reg_opts.rock, positions))
     args = dict(reg_opts=reg_opts if correct else None, terminus=terminus, fjord=fjord,
                 seaward=seaward, prof_opts=prof_opts, source_opts=source_opts,
-                positions=series, classify_opts=classify_opts)
+                positions=series, classify_opts=classify_opts, crs=crs)
     rows = []
     if progress:
         progress(0, len(scans), scans[0][0].name)

@@ -76,6 +76,20 @@ class ProfileTableSource(Source):
         self._points = (x, y, z)
         return self._points
 
+    def centre_lonlat(self):
+        """The centre (degrees) of the flowline's lon/lat box, or None without a flowline."""
+        import shapely
+
+        from ..geo import use_pipeline_crs
+        from ..io.vectors import read_lines
+
+        if not self.options.flowline:
+            return None
+        with use_pipeline_crs("EPSG:4326"):
+            lines = read_lines(self.options.flowline, "flowline")
+        b = shapely.bounds(shapely.union_all([f.geometry for f in lines]))
+        return float(0.5 * (b[0] + b[2])), float(0.5 * (b[1] + b[3]))
+
     def bounds(self):
         x, y, _ = self._load()
         return float(x.min()), float(y.min()), float(x.max()), float(y.max())
