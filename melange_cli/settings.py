@@ -244,6 +244,13 @@ _ALL: list[Setting] = [
             "CRS of the --seaward point: EPSG:4326 takes LON,LAT in degrees (in a config: "
             "seaward = {lon = LON, lat = LAT}).", default_text="metres of the pipeline CRS",
             in_config=False),
+    Setting("radius", "", "float", 10_000.0,
+            "termini init: how far along the water from the point the fjord is followed (m).",
+            "m", Bound("fjord search radius", 500.0, 200_000.0, "m"), in_config=False),
+    Setting("cell", "", "float", None,
+            "termini init: cell size the fjord is found on (m).", "m",
+            Bound("fjord search cell", 1.0, 500.0, "m"), in_config=False,
+            default_text="the mosaic's pixel, at least 10 m"),
     # ------------------------------------------------------------------ register
     Setting("stat", "register", "choice", "mean",
             "Statistic of mosaic − strip along the rock segments.", choices=("mean", "median")),

@@ -139,3 +139,34 @@ def plot_summary(catalog, path: str | Path, overwrite: bool = False, *, atomic: 
     fig.suptitle(f"{len(use)} strips over {len(termini)} termini ({(use['state'] == 'advance').sum()} "
                  f"advance, {(use['state'] == 'retreat').sum()} retreat)", fontsize=9)
     _save(fig, path, overwrite, atomic, fmt)
+
+
+def plot_found_fjord(path: str | Path, found, title: str = "", fmt: str | None = None) -> None:
+    """The heights a fjord was found on (m above sea level), the fjord and glacier reach
+    outlined, the ice cliff, the point given and the seaward point (``termini init --plot``)."""
+    g, f = found.heights, found.found
+    fig, ax = _figure((7.0, 6.0))
+    x0, y0, x1, y1 = g.bounds
+    img = ax.imshow(np.clip(g.values, -5, 150), extent=(x0 / 1e3, x1 / 1e3, y0 / 1e3, y1 / 1e3),
+                    cmap="terrain", vmin=-5, vmax=150, interpolation="nearest")
+    fig.colorbar(img, ax=ax, label="height above sea level (m)", shrink=0.8)
+    xs, ys = g.centres()
+    ax.contour(xs / 1e3, ys / 1e3, f.mask.astype(float), levels=[0.5], colors="navy",
+               linewidths=1.2)
+    ax.contour(xs / 1e3, ys / 1e3, f.polygon_mask.astype(float), levels=[0.5], colors="white",
+               linewidths=0.8, linestyles="--")
+    r, c = np.nonzero(f.cliff)
+    ax.plot(xs[c] / 1e3, ys[r] / 1e3, ",", color="red")
+    ax.plot(*(np.array(found.point) / 1e3), "o", mfc="none", mec="k", label="point given")
+    ax.plot(*(np.array(found.seaward) / 1e3), "s", mfc="none", mec="navy", label="seaward point")
+    ax.plot([], [], color="navy", label="fjord (water and mélange)")
+    ax.plot([], [], color="white", ls="--", label="polygon (with glacier reach)")
+    ax.plot([], [], color="red", label="ice cliff")
+    ax.set_xlabel(f"x (km, {found.crs})")
+    ax.set_ylabel(f"y (km, {found.crs})")
+    ax.set_aspect("equal")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.25, 1.0), fontsize=8, framealpha=0.9)
+    s = found.summary
+    ax.set_title(f"{title}\n{s['area_km2']:g} km², mean width {s['mean_width_m']:g} m, "
+                 f"confidence {s['confidence']:g}", fontsize=9)
+    _save(fig, path, overwrite=True, atomic=False, fmt=fmt)

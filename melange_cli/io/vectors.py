@@ -77,6 +77,8 @@ def _py(v):
     """Attribute value as a plain Python object; dates become ISO 8601 strings."""
     if isinstance(v, np.datetime64):
         return None if np.isnat(v) else str(np.datetime_as_string(v, unit="s"))
+    if isinstance(v, np.ndarray) and v.size != 1:  # a list attribute (GeoJSON arrays)
+        return [_py(x) for x in v.tolist()]
     if hasattr(v, "item"):
         v = v.item()
     return v
