@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, field
 
 from .errors import MelangeError
 from .settings import BOUNDS, SECTIONS, Bound, default, section_settings, setting
+from .urls import is_url
 
 __all__ = ["BOUNDS", "Bound", "Ranged", "TerminusConfig", "ConfigError"]
 
@@ -322,7 +323,9 @@ def terminus_config_from_dict(doc: dict, base_dir, source: str = "") -> Terminus
     if not isinstance(mosaics, list) or (not mosaics and "mosaic" in doc):
         bad("mosaic", "must be a path or a non-empty list of paths")
         mosaics = []
-    mosaics = [m for m in (check_path("mosaic", m) for m in mosaics) if m is not None]
+    mosaics = [m if isinstance(m, str) and is_url(m) else check_path("mosaic", m)
+               for m in mosaics]
+    mosaics = [m for m in mosaics if m is not None]
 
     crs = None
     if "crs" in doc:

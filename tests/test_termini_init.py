@@ -206,3 +206,35 @@ def test_measures_trace_gives_the_point(tmp_path):
                scene / "mosaic_10m.tif", "--geoid", scene / "geoid_egm_like.tif",
                "-o", tmp_path / "cfg2")
     assert r.exit_code == 1 and "no trace with GlacierID = 99" in r.output
+
+
+def test_mosaic_given_as_a_url(tmp_path, monkeypatch):
+    """The mosaic read over HTTP (a loopback server with byte ranges) gives the same fjord, and
+    the config written keeps the URL (check-config reads it remotely)."""
+    import shutil
+
+    from tests.test_remote import Server
+
+    for var in ("NO_PROXY", "no_proxy"):
+        monkeypatch.setenv(var, "127.0.0.1,localhost")
+    scene = Path(__file__).resolve().parents[1] / "sample_data" / "scene_small"
+    truth = json.loads((scene / "truth.json").read_text())
+    (tmp_path / "www").mkdir()
+    shutil.copy(scene / "mosaic_10m.tif", tmp_path / "www" / "mosaic.tif")
+    server = Server(tmp_path / "www")
+    try:
+        url = f"{server.url}/mosaic.tif"
+        at = lonlat(*truth["seaward_xy"])
+        out = {}
+        for name, mosaic in (("local", scene / "mosaic_10m.tif"), ("url", url)):
+            r = invoke("termini", "init", "--at", at, "--mosaic", mosaic, "--geoid",
+                       scene / "geoid_egm_like.tif", "--tide-height", "0", "--id", name,
+                       "--json", "-o", tmp_path / "cfg")
+            assert r.exit_code == 0, r.output
+            out[name] = json.loads(r.output)
+        assert out["url"]["area_km2"] == out["local"]["area_km2"]
+        assert out["url"]["seaward_xy"] == out["local"]["seaward_xy"]
+        assert url in (tmp_path / "cfg" / "url.toml").read_text()
+        assert invoke("check-config", tmp_path / "cfg" / "url.toml").exit_code == 0
+    finally:
+        server.close()

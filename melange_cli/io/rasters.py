@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MelangeError
+from ..urls import URL_PREFIXES, is_url  # noqa: F401  (is_url is this module's API too)
 from .records import NETCDF_LOCK, atomic_path
 
 GEOID_VARIABLES = ("geoid", "geoid_h", "N", "undulation", "geoid_height")
@@ -24,8 +25,6 @@ CHECKSUM_SPAN = 1 << 20  # bytes hashed at each end of a file for its checksum
 HTTP_TIMEOUT_S = 60
 
 # Remote rasters: URLs as given, and the GDAL virtual file systems they are read through.
-URL_PREFIXES = ("http://", "https://", "s3://", "gs://", "/vsicurl/", "/vsis3/", "/vsigs/",
-                "/vsiaz/", "/vsiadls/")
 _TO_GDAL = (("http://", "/vsicurl/http://"), ("https://", "/vsicurl/https://"),
             ("s3://", "/vsis3/"), ("gs://", "/vsigs/"))
 # GDAL options for opening a remote raster; a variable set in the environment wins.
@@ -39,12 +38,6 @@ URL_GDAL_OPTIONS = {
 }
 AWS_CONFIGURED = ("AWS_ACCESS_KEY_ID", "AWS_PROFILE", "AWS_NO_SIGN_REQUEST", "AWS_SHARED_CREDENTIALS_FILE",
                   "AWS_CONFIG_FILE", "AWS_WEB_IDENTITY_TOKEN_FILE")
-
-
-def is_url(path: str | Path | None) -> bool:
-    """Whether ``path`` names a remote file: ``http(s)://``, ``s3://``, ``gs://`` or a GDAL
-    ``/vsicurl/``, ``/vsis3/``, ``/vsigs/``, ``/vsiaz/``, ``/vsiadls/`` path."""
-    return path is not None and str(path).startswith(URL_PREFIXES)
 
 
 def gdal_path(url: str) -> str:
