@@ -32,7 +32,8 @@ def synth():
     """Generate scenes with known ground truth (truth.json) for tests, demos and benchmarks.
 
     \b
-    strips  an ArcticDEM-like strip, its reference mosaic, geoid, tide, vectors
+    strips  an ArcticDEM-like strip (or REMA-like: --hemisphere south), its reference mosaic,
+            geoid, tide, vectors
     tls     terrestrial laser scans (LAS/LAZ/CSV), an ATL06 granule, scan series
 
     Each writes DIR whole or not at all, deterministically for a seed; an existing non-empty
@@ -67,13 +68,19 @@ def synth():
               help="True mosaic - strip offset on rock (m) [default: drawn from the seed in -3..3].")
 @click.option("--z0", type=click.FloatRange(2.0, 30.0), default=None, metavar="M",
               help="True melange freeboard at the terminus (m) [default: drawn from the seed in 8..25].")
+@click.option("--hemisphere", type=click.Choice(["north", "south"]), default="north",
+              show_default=True,
+              help="north: ArcticDEM-like at Helheim (EPSG:3413); south: REMA-like, the same "
+                   "scene at a Pine Island-like terminus near 75°S, 100°W (EPSG:3031).")
 @scene_overwrite_opt
-def strips(out_dir, seed, size, resolution, angle, curvature, obliquity, noise, offset, z0, overwrite):
+def strips(out_dir, seed, size, resolution, angle, curvature, obliquity, noise, offset, z0, overwrite,
+           hemisphere="north"):
     """Write a strip scene with its ground truth (truth.json) to DIR.
 
-    EPSG:3413 at Helheim: reference mosaic, a SETSM-named strip with a known offset, noise and
-    nodata holes, bedrock walls, a glacier with a terminus cliff, a melange wedge with icebergs,
-    open water, a geoid grid (EPSG:4326 GeoTIFF and EPSG:3413 netCDF), a tide CSV, rock segments,
+    EPSG:3413 at Helheim (--hemisphere south: EPSG:3031 near 75°S, 100°W): reference mosaic, a
+    SETSM-named strip with a known offset, noise and nodata holes, bedrock walls, a glacier with
+    a terminus cliff, a melange wedge with icebergs, open water, a geoid grid (EPSG:4326 GeoTIFF
+    and a netCDF in the scene's CRS, geoid_3413.nc or geoid_3031.nc), a tide CSV, rock segments,
     fjord polygon, dated terminus lines and the seaward point (sample_data/README.md lists them).
 
     \b
@@ -81,13 +88,15 @@ def strips(out_dir, seed, size, resolution, angle, curvature, obliquity, noise, 
       melange synth strips scene --seed 3 --angle 50 --curvature 0.05
       melange synth strips sample_data/scene_small --seed 1 --overwrite   # the committed sample
       melange synth strips big --size large --strip-resolution 4          # a benchmark scene
+      melange synth strips rema --hemisphere south                        # REMA-like, EPSG:3031
     """
     from ..synthetic.strips import SceneSpec
     from ..synthetic.write_strips import write_scene
 
     spec = SceneSpec(seed=seed, size=size, strip_resolution_m=float(resolution),
                      fjord_angle_deg=angle, curvature_per_km=curvature,
-                     terminus_obliquity_deg=obliquity, noise_m=noise, offset_m=offset, z0_m=z0)
+                     terminus_obliquity_deg=obliquity, noise_m=noise, offset_m=offset, z0_m=z0,
+                     hemisphere=hemisphere)
     path = write_scene(spec, out_dir, overwrite=overwrite)
     click.echo(f"scene written to {path}")
 

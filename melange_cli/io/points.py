@@ -843,7 +843,8 @@ def read_atl06(path: str | Path, beams=None, bbox_3413=None, use_granule_geoid: 
             x, y = np.array(lon), np.array(lat)
             ok_xy = np.isfinite(x) & np.isfinite(y)
             x[~ok_xy], y[~ok_xy] = 0.0, 90.0
-            tr.transform(x, y, inplace=True)
+            if tr is not None:  # None: the pipeline works in lon/lat (a footprint's centre)
+                tr.transform(x, y, inplace=True)
             x[~ok_xy], y[~ok_xy] = np.nan, np.nan
             in_box = ok_xy & np.isfinite(x_atc)
             if bbox_3413 is not None:
@@ -1001,7 +1002,7 @@ def plot_z0_timeseries(times: np.ndarray, z0: np.ndarray, spread: np.ndarray, fl
     ok = np.isfinite(z0) & ~flagged
     if ok.any():
         ax.errorbar(dates(times[ok]), z0[ok], yerr=spread[ok], fmt="o", ms=3.5, color="tab:blue",
-                    ecolor="tab:blue", elinewidth=0.8, label="Z0 (mean within the window)")
+                    ecolor="tab:blue", elinewidth=0.8, label="Z0 ± its spread")
     bad = np.isfinite(z0) & flagged
     if bad.any():
         ax.plot(dates(times[bad]), z0[bad], "o", ms=4, mfc="none", color="tab:gray",

@@ -1,6 +1,8 @@
 """Synthetic ArcticDEM-like scenes of a mélange-filled fjord with known truth (no file I/O).
 
-A scene is placed at Helheim Glacier / Sermilik fjord in EPSG:3413. Every surface is an analytic
+A scene is placed at Helheim Glacier / Sermilik fjord in EPSG:3413 (``hemisphere="south"``: the
+same scene, drawn from the same seed, at a Pine Island-like terminus near 75°S, 100°W in
+EPSG:3031, REMA's CRS). Every surface is an analytic
 function of (x, y) built in local fjord coordinates: ``u`` (m) along the fjord axis from the glacier
 towards the sea and ``v`` (m) across it, rotated by ``fjord_angle_deg`` from the x axis and bent by
 ``curvature_per_km`` (the centreline is then an arc of radius ``1 / curvature``), so that every
@@ -54,6 +56,9 @@ __all__ = [
 CRS = "EPSG:3413"
 NODATA = -9999.0
 HELHEIM_TERMINUS_XY = (311000.0, -2578000.0)  # EPSG:3413 m, centre of the true terminus
+PINE_ISLAND_TERMINUS_XY = (-1614000.0, -285000.0)  # EPSG:3031 m, ~75.0°S 100.0°W
+HEMISPHERES = {"north": ("EPSG:3413", HELHEIM_TERMINUS_XY),
+               "south": ("EPSG:3031", PINE_ISLAND_TERMINUS_XY)}  # CRS, terminus centre (m)
 
 # class codes returned by Scene.classify
 WATER, MELANGE, GLACIER, ROCK = 0, 1, 2, 3
@@ -207,6 +212,8 @@ class SceneSpec:
     height_quantum_m : float
         Written heights are rounded to multiples of this (m). The default 2**-7 m (~0.008 m) is
         exact in float32, which lets DEFLATE with the floating-point predictor compress well.
+    hemisphere : str
+        ``"north"`` (Helheim, EPSG:3413) or ``"south"`` (Pine Island-like, EPSG:3031).
     """
 
     seed: int = 1
@@ -227,8 +234,11 @@ class SceneSpec:
     tide_range_m: float = 1.5
     mosaic_noise_m: float = 0.05
     height_quantum_m: float = 2.0**-7
+    hemisphere: str = "north"
 
     def __post_init__(self) -> None:
+        if self.hemisphere not in HEMISPHERES:
+            raise MelangeError(f"hemisphere must be north or south, got {self.hemisphere!r}")
         if self.size not in SIZES:
             raise MelangeError(f"size must be one of {sorted(SIZES)}, got {self.size!r}")
         if self.strip_resolution_m not in (2.0, 4.0, 8.0):
@@ -273,9 +283,18 @@ class SceneSpec:
             return float(self.mosaic_resolution_m)
         return 2.0 if self.size == "large" else 10.0
 
+    @property
+    def crs(self) -> str:
+        """The scene's CRS: EPSG:3413 north, EPSG:3031 south."""
+        return HEMISPHERES[self.hemisphere][0]
+
     def as_dict(self) -> dict:
-        """The spec as a JSON-serialisable dictionary."""
-        return asdict(self)
+        """The spec as a JSON-serialisable dictionary (``hemisphere`` only when south, so that a
+        northern scene's truth stays as it was)."""
+        d = asdict(self)
+        if self.hemisphere == "north":
+            del d["hemisphere"]
+        return d
 
 
 def _parse_time(text: str) -> datetime:
@@ -310,12 +329,12 @@ def _fmt_res(res: float) -> str:
 
 @dataclass(frozen=True)
 class FjordFrame:
-    """Local fjord coordinates (u along the axis, v across, metres) <-> EPSG:3413 (metres).
+    """Local fjord coordinates (u along the axis, v across, metres) <-> the scene's CRS (metres).
 
     Attributes
     ----------
     x0, y0 : float
-        EPSG:3413 position (m) of the origin, on the centreline at the terminus.
+        Position (m, the scene's CRS) of the origin, on the centreline at the terminus.
     angle_rad : float
         Direction of the fjord axis at the origin, from +x, counter-clockwise (radians).
     curvature : float
@@ -633,16 +652,25 @@ class Scene:
         return f"mosaic_tile_{res}m.tif" if self.spec.params.mosaic_tile_m else f"mosaic_{res}m.tif"
 
     # ---------------------------------------------------------------- geoid
-    def lonlat(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Longitude and latitude (degrees) of EPSG:3413 points (m), analytic and fast.
+    @property
+    def crs(self) -> str:
+        """The scene's CRS (EPSG:3413, or EPSG:3031 for a southern scene)."""
+        return self.spec.crs
 
-        Longitude is exact (``-45 + atan2(x, -y)``); latitude is a quartic in the polar radius
-        fitted to pyproj (max error < 1e-9 degrees over the scene).
+    def lonlat(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Longitude and latitude (degrees) of points (m) of the scene's CRS, analytic and fast.
+
+        Longitude is exact (EPSG:3413: ``-45 + atan2(x, -y)``; EPSG:3031: ``atan2(x, y)``);
+        latitude is a quartic in the polar radius fitted to pyproj (max error < 1e-9 degrees
+        over the scene).
         """
         x = np.asarray(x, float)
         y = np.asarray(y, float)
-        lon = np.degrees(np.arctan2(x, -y))
-        lon -= 45.0
+        if self.crs == CRS:
+            lon = np.degrees(np.arctan2(x, -y))
+            lon -= 45.0
+        else:
+            lon = np.degrees(np.arctan2(x, y))
         rho0, scale, coef = self._lat_poly[0], self._lat_poly[1], self._lat_poly[2:]
         t = np.sqrt(x * x + y * y)
         t -= rho0
@@ -661,7 +689,7 @@ class Scene:
         return g["n0_m"] + g["dn_dlon"] * dlon + g["dn_dlat"] * dlat + g["dn_dlonlat"] * dlon * dlat
 
     def geoid(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Geoid undulation N (m) at EPSG:3413 points (m), exact."""
+        """Geoid undulation N (m) at points (m) of the scene's CRS, exact."""
         return self.geoid_lonlat(*self.lonlat(x, y))
 
     def geoid_grid(self, xs: np.ndarray, ys: np.ndarray, step: int = 32) -> np.ndarray:
@@ -686,7 +714,8 @@ class Scene:
         return self.geoid_lonlat(gg.lons()[None, :], gg.lats()[:, None]).astype(np.float32)
 
     def geoid_xy_values(self) -> np.ndarray:
-        """The EPSG:3413 geoid grid (float32, rows north to south), values at cell centres."""
+        """The projected (scene CRS) geoid grid (float32, rows north to south), values at cell
+        centres."""
         g = self.geoid_xy_grid
         return self.geoid(g.xs()[None, :], g.ys()[:, None]).astype(np.float32)
 
@@ -1034,13 +1063,14 @@ class StripStats:
 # --------------------------------------------------------------------------------------------
 
 
-def _lat_polynomial(rho_lo: float, rho_hi: float) -> np.ndarray:
-    """Fit latitude(polar radius) of EPSG:3413 with pyproj; returns [rho0, scale, coefs...]."""
+def _lat_polynomial(rho_lo: float, rho_hi: float, crs: str = CRS) -> np.ndarray:
+    """Fit latitude(polar radius) of the polar stereographic ``crs`` (EPSG:3413 or EPSG:3031)
+    with pyproj; returns [rho0, scale, coefs...]."""
     from pyproj import Transformer
 
-    tr = Transformer.from_crs("EPSG:3413", "EPSG:4326", always_xy=True)
+    tr = Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
     rho = np.linspace(rho_lo, rho_hi, 801)
-    _, lat = tr.transform(np.zeros_like(rho), -rho)
+    _, lat = tr.transform(np.zeros_like(rho), -rho if crs == CRS else rho)
     rho0, scale = 0.5 * (rho_lo + rho_hi), max(0.5 * (rho_hi - rho_lo), 1.0)
     coef = np.polynomial.polynomial.polyfit((rho - rho0) / scale, lat, 4)
     err = np.abs(np.polynomial.polynomial.polyval((rho - rho0) / scale, coef) - lat).max()
@@ -1093,7 +1123,8 @@ def make_scene(spec: SceneSpec) -> Scene:
     sp = spec.params
     seed = spec.seed
     frame = FjordFrame(
-        *HELHEIM_TERMINUS_XY, math.radians(spec.fjord_angle_deg), spec.curvature_per_km / 1000.0
+        *HEMISPHERES[spec.hemisphere][1], math.radians(spec.fjord_angle_deg),
+        spec.curvature_per_km / 1000.0
     )
     r_par = _rng(seed, "parameters")
     # drawn offsets keep |offset| >= 0.5 m so that forgetting to apply it shows
@@ -1378,7 +1409,7 @@ def make_scene(spec: SceneSpec) -> Scene:
     # the lat(rho) polynomial over the mosaic (and geoid grids) with a margin
     corners = np.array([[mb[0], mb[1]], [mb[0], mb[3]], [mb[2], mb[1]], [mb[2], mb[3]]])
     rho_c = np.hypot(corners[:, 0], corners[:, 1])
-    lat_poly = _lat_polynomial(rho_c.min() - 10000.0, rho_c.max() + 10000.0)
+    lat_poly = _lat_polynomial(rho_c.min() - 10000.0, rho_c.max() + 10000.0, spec.crs)
     geoid_xy_grid = RasterGrid.around((mb[0] - 1000, mb[1] - 1000, mb[2] + 1000, mb[3] + 1000), 500.0)
 
     # ---- tide: hourly samples over +-3 days, M2 + S2 + K1 scaled to the wanted range
@@ -1510,7 +1541,8 @@ def geoid_bilinear_errors(scene: Scene, n: int = 121) -> dict[str, float]:
     Returns
     -------
     dict
-        ``{"geoid_egm_like.tif": err, "geoid_3413.nc": err}`` in metres.
+        ``{"geoid_egm_like.tif": err, "geoid_3413.nc": err}`` in metres (``geoid_3031.nc``
+        for a southern scene).
     """
     mb = scene.mosaic_grid.bounds
     x, y = np.meshgrid(np.linspace(mb[0], mb[2], n), np.linspace(mb[1], mb[3], n))
@@ -1527,7 +1559,13 @@ def geoid_bilinear_errors(scene: Scene, n: int = 121) -> dict[str, float]:
     )
     g = scene.geoid_xy_grid
     e2 = _bilinear(scene.geoid_xy_values(), (x - g.x_min) / g.res - 0.5, (g.y_max - y) / g.res - 0.5) - truth
-    return {"geoid_egm_like.tif": float(np.abs(e1).max()), "geoid_3413.nc": float(np.abs(e2).max())}
+    return {"geoid_egm_like.tif": float(np.abs(e1).max()),
+            geoid_nc_name(scene.crs): float(np.abs(e2).max())}
+
+
+def geoid_nc_name(crs: str) -> str:
+    """The BedMachine-like geoid file of a scene in ``crs``: ``geoid_3413.nc``, ``geoid_3031.nc``."""
+    return f"geoid_{crs.split(':')[-1]}.nc"
 
 
 def _truth(scene: Scene, acq: datetime, tide_truth: float, phases: dict, scale: float) -> dict:
@@ -1538,7 +1576,7 @@ def _truth(scene: Scene, acq: datetime, tide_truth: float, phases: dict, scale: 
     errs = geoid_bilinear_errors(scene)
     tall = scene.tall
     return {
-        "crs": CRS,
+        "crs": scene.crs,
         "acquisition_time": _iso(acq),
         "terminus_date": scene.termini[0][0],
         "strip_file": scene.strip_file,

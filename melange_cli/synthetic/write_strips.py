@@ -1,6 +1,7 @@
 """Write a synthetic strip scene (:mod:`melange_cli.synthetic.strips`) to a directory, with its truth.
 
-Files written (EPSG:3413 unless stated):
+Files written (EPSG:3413 unless stated; a southern scene, ``hemisphere="south"``, is in EPSG:3031
+throughout and its BedMachine-like geoid is ``geoid_3031.nc``):
 
 * ``SETSM_..._2m_lsf_seg1_dem.tif`` -- the strip: float32 ellipsoidal heights (m), nodata -9999,
   256 x 256 tiles, DEFLATE + floating-point predictor, written window by window;
@@ -29,7 +30,7 @@ import numpy as np
 from ..io.records import NETCDF_LOCK
 from ..versions import package_version
 from .staging import check_scene_directory, staged_directory
-from .strips import CRS, NODATA, Scene, SceneSpec, StripStats, make_scene
+from .strips import CRS, NODATA, Scene, SceneSpec, StripStats, geoid_nc_name, make_scene
 
 __all__ = ["write_scene"]
 
@@ -40,9 +41,25 @@ Progress = Callable[[str, float], None]
 _NAMED_CRS_3413 = {"type": "name", "properties": {"name": "urn:ogc:def:crs:EPSG::3413"}}
 GEOID_TIF = "geoid_egm_like.tif"
 GEOID_NC = "geoid_3413.nc"
+# the polar stereographic projections as their netCDF grid mappings and PROJ strings
+_POLAR = {
+    "EPSG:3413": {"latitude_of_projection_origin": 90.0, "standard_parallel": 70.0,
+                  "straight_vertical_longitude_from_pole": -45.0,
+                  "proj4": "+proj=stere +lat_0=90 +lat_ts=70 +lon_0=-45"},
+    "EPSG:3031": {"latitude_of_projection_origin": -90.0, "standard_parallel": -71.0,
+                  "straight_vertical_longitude_from_pole": 0.0,
+                  "proj4": "+proj=stere +lat_0=-90 +lat_ts=-71 +lon_0=0"},
+}
 
 
-def _gtiff_profile(grid, block: int) -> dict:
+def _named_crs(crs: str) -> dict:
+    """A GeoJSON ``crs`` member naming ``crs`` (``EPSG:xxxx``)."""
+    if crs == CRS:
+        return _NAMED_CRS_3413
+    return {"type": "name", "properties": {"name": f"urn:ogc:def:crs:EPSG::{crs.split(':')[-1]}"}}
+
+
+def _gtiff_profile(grid, block: int, crs: str = CRS) -> dict:
     from rasterio.transform import Affine
 
     return {
@@ -51,7 +68,7 @@ def _gtiff_profile(grid, block: int) -> dict:
         "count": 1,
         "width": grid.width,
         "height": grid.height,
-        "crs": CRS,
+        "crs": crs,
         "transform": Affine(*grid.transform),
         "nodata": NODATA,
         "tiled": True,
@@ -74,7 +91,7 @@ def _write_strip(scene: Scene, path: Path, progress: Progress | None) -> dict:
 
     grid = scene.strip_grid
     block = scene.spec.params.strip_block
-    profile = _gtiff_profile(grid, block)
+    profile = _gtiff_profile(grid, block, scene.crs)
     stats = StripStats(scene)
     windows = grid.windows(block)
     with rasterio.open(path, "w", **profile) as dst:
@@ -112,7 +129,7 @@ def _write_mosaic(scene: Scene, path: Path, progress: Progress | None) -> None:
     grid = scene.mosaic_grid
     block = scene.spec.params.mosaic_block
     windows = grid.windows(block)
-    with rasterio.open(path, "w", **_gtiff_profile(grid, block)) as dst:
+    with rasterio.open(path, "w", **_gtiff_profile(grid, block, scene.crs)) as dst:
         dst.update_tags(
             UNITS="m",
             VERTICAL_DATUM="WGS84 ellipsoid",
@@ -148,20 +165,21 @@ def _write_geoid_tif(scene: Scene, path: Path) -> None:
 
 
 def _write_geoid_nc(scene: Scene, path: Path) -> None:
-    """BedMachine-like geoid grid: EPSG:3413, 500 m, ``x``/``y`` centres, ``mapping`` WKT."""
+    """BedMachine-like geoid grid: the scene's CRS (EPSG:3413 or EPSG:3031), 500 m, ``x``/``y``
+    centres, ``mapping`` WKT."""
     import netCDF4
     from pyproj import CRS as ProjCRS
 
     g = scene.geoid_xy_grid
-    wkt = ProjCRS.from_epsg(3413).to_wkt()
+    wkt = ProjCRS.from_user_input(scene.crs).to_wkt()
+    polar = _POLAR[scene.crs]
     vals = scene.geoid_xy_values()
     with NETCDF_LOCK, netCDF4.Dataset(path, "w", format="NETCDF4") as ds:
         ds.setncatts(
             {
                 "Conventions": "CF-1.7",
                 "title": "Synthetic BedMachine-like geoid (melange_cli.synthetic.strips)",
-                "proj4": "+proj=stere +lat_0=90 +lat_ts=70 +lon_0=-45 +x_0=0 +y_0=0 "
-                "+datum=WGS84 +units=m +no_defs",
+                "proj4": polar["proj4"] + " +x_0=0 +y_0=0 +datum=WGS84 +units=m +no_defs",
             }
         )
         ds.createDimension("x", g.width)
@@ -180,16 +198,17 @@ def _write_geoid_nc(scene: Scene, path: Path) -> None:
         mapping.setncatts(
             {
                 "grid_mapping_name": "polar_stereographic",
-                "latitude_of_projection_origin": 90.0,
-                "standard_parallel": 70.0,
-                "straight_vertical_longitude_from_pole": -45.0,
+                "latitude_of_projection_origin": polar["latitude_of_projection_origin"],
+                "standard_parallel": polar["standard_parallel"],
+                "straight_vertical_longitude_from_pole":
+                    polar["straight_vertical_longitude_from_pole"],
                 "false_easting": 0.0,
                 "false_northing": 0.0,
                 "semi_major_axis": 6378137.0,
                 "inverse_flattening": 298.257223563,
                 "crs_wkt": wkt,
                 "spatial_ref": wkt,
-                "epsg_code": "EPSG:3413",
+                "epsg_code": scene.crs,
             }
         )
         var = ds.createVariable("geoid", "f4", ("y", "x"), zlib=True, complevel=4)
@@ -226,7 +245,8 @@ def _line(coords: np.ndarray, ndigits: int) -> dict:
 def _write_vectors(scene: Scene, out: Path) -> None:
     from pyproj import Transformer
 
-    to_ll = Transformer.from_crs("EPSG:3413", "EPSG:4326", always_xy=True)
+    to_ll = Transformer.from_crs(scene.crs, "EPSG:4326", always_xy=True)
+    named = _named_crs(scene.crs)
     rock = []
     for sid, seg in scene.rock_segments:
         xy = np.asarray(seg.coords)
@@ -244,13 +264,13 @@ def _write_vectors(scene: Scene, out: Path) -> None:
             "geometry": {"type": "Polygon", "coordinates": [ring]},
         }
     ]
-    _write_text(out / "fjord.geojson", _feature_collection("fjord", fjord, _NAMED_CRS_3413))
+    _write_text(out / "fjord.geojson", _feature_collection("fjord", fjord, named))
 
     term = [
         {"type": "Feature", "properties": {"date": date}, "geometry": _line(np.asarray(line.coords), 2)}
         for date, line in scene.termini
     ]
-    _write_text(out / "terminus.geojson", _feature_collection("terminus", term, _NAMED_CRS_3413))
+    _write_text(out / "terminus.geojson", _feature_collection("terminus", term, named))
 
     x, y = scene.seaward_xy
     _write_text(out / "seaward.txt", f"{x:.1f},{y:.1f}\n")
@@ -265,7 +285,7 @@ def _write_meta(scene: Scene, out: Path) -> str:
     fmt = "%Y-%m-%dT%H:%M:%S.%fZ"
     lines = [
         "Strip Metadata",
-        "Strip projection (proj4): '+proj=stere +lat_0=90 +lat_ts=70 +lon_0=-45 +k=1 +x_0=0 "
+        f"Strip projection (proj4): '{_POLAR[scene.crs]['proj4']} +k=1 +x_0=0 "
         "+y_0=0 +datum=WGS84 +units=m +no_defs'",
         "",
         "Scene Metadata",
@@ -328,7 +348,8 @@ def write_scene(
         _write_mosaic(scene, tmp / scene.mosaic_file, progress)
         timings["mosaic_s"] = time.perf_counter() - t0
         _write_geoid_tif(scene, tmp / GEOID_TIF)
-        _write_geoid_nc(scene, tmp / GEOID_NC)
+        geoid_nc = geoid_nc_name(scene.crs)
+        _write_geoid_nc(scene, tmp / geoid_nc)
         _write_tide(scene, tmp / "tide.csv")
         meta_name = _write_meta(scene, tmp)
         _write_vectors(scene, tmp)
@@ -338,7 +359,7 @@ def write_scene(
             "strip": scene.strip_file,
             "mosaic": scene.mosaic_file,
             "geoid_tif": GEOID_TIF,
-            "geoid_nc": GEOID_NC,
+            "geoid_nc": geoid_nc,
             "tide": "tide.csv",
             "rock_segments": "rock_segments.geojson",
             "fjord": "fjord.geojson",
