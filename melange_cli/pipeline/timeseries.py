@@ -239,8 +239,8 @@ def series_crs(crs: str | None, scans_dir: str, pattern: str | None,
         opts = source_opts or SourceOptions()
         with open_source(scan, replace(opts, date=date) if date else opts) as src:
             return choose_crs(None, src, f"the scan {scan.name}")
-    except MelangeError as exc:
-        if "give --crs" in exc.message:
+    except Exception as exc:  # a scan that does not open fails again, as its row
+        if isinstance(exc, MelangeError) and "give --crs" in exc.message:
             raise
         return choose_crs(None)
 

@@ -2,8 +2,9 @@
 
 A source is one file: a DEM strip or gridded scan (raster), a LAS/LAZ cloud, a text cloud or an
 ICESat-2 ATL06 granule. Whatever the kind, the pipeline sees :class:`Batch` objects, one per
-block read: x, y in EPSG:3413 (m), z as stored (m; ellipsoidal for strips, TLS and ATL06), and
-what some kinds carry besides (times, the granule's geoid and tide, along-track distance). A
+block read: x, y in the pipeline CRS (m, :func:`melange_cli.geo.pipeline_crs`), z as stored (m;
+ellipsoidal for strips, TLS and ATL06), and what some kinds carry besides (times, the granule's
+geoid and tide, along-track distance). A
 raster's batches also keep their pixel block (:class:`RasterBatch`), so that region masks and
 the geoid are evaluated on the pixel lattice rather than point by point.
 
@@ -50,7 +51,7 @@ class SourceOptions:
 
 
 class Region:
-    """A polygon (EPSG:3413) that batches are tested against, with what the tests need cached:
+    """A polygon (pipeline CRS) that batches are tested against, with what the tests need cached:
     the exact point-in-polygon mask for clouds and the polygon in each raster CRS."""
 
     def __init__(self, polygon):
@@ -62,7 +63,7 @@ class Region:
         self._in_crs: dict[str, object] = {}
 
     def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Points (EPSG:3413 m) strictly inside the polygon."""
+        """Points (pipeline-CRS m) strictly inside the polygon."""
         return self._points.contains(x, y)
 
     def pixel_mask(self, block) -> np.ndarray:
@@ -79,7 +80,7 @@ class Region:
 
 @dataclass
 class Batch:
-    """Points of one read block: x, y (EPSG:3413 m), z (m as stored); t (POSIX s) when known;
+    """Points of one read block: x, y (pipeline-CRS m), z (m as stored); t (POSIX s) when known;
     for ATL06 the granule's geoid and tide (m), along-track x_atc (m) and the beam."""
 
     x: np.ndarray
