@@ -16,7 +16,7 @@ from click.testing import CliRunner
 
 from melange_cli.cli import cli
 from melange_cli.geo import to_crs
-from melange_cli.synthetic.strips import GLACIER, MELANGE, ROCK, WATER, SceneSpec, make_scene
+from melange_cli.synthetic.strips import GLACIER, ROCK, SceneSpec, make_scene
 
 SCENES = {  # name: (synth options)
     "straight_2m": ["--seed", "2", "--angle", "0", "--obliquity", "0", "--strip-resolution", "2"],
@@ -56,31 +56,14 @@ def init_args(scene: Path, at: str, out: Path, *more):
 
 
 def overlap_with_truth(scene: Path, fjord_file: Path, point_xy, radius_m: float) -> dict:
-    """Coverage of the true water and mélange (with mosaic data, within the radius) by the
-    found fjord, and the found polygon's fraction on rock or glacier, on a 10 m lattice."""
-    import rasterio
-    import shapely
     from shapely.geometry import shape
 
     from melange_cli.geo import geometry_to_crs
+    from melange_cli.synthetic.fjord_truth import fjord_overlap
 
-    truth = json.loads((scene / "truth.json").read_text())
-    sc = make_scene(SceneSpec(**truth["spec"]))
     doc = json.loads(fjord_file.read_text())
     poly = geometry_to_crs(shape(doc["features"][0]["geometry"]), "EPSG:3413", "EPSG:4326")
-    with rasterio.open(scene / "mosaic_10m.tif") as src:
-        valid = src.read_masks(1).ravel() > 0
-        rows, cols = np.indices(src.shape)
-        gx, gy = rasterio.transform.xy(src.transform, rows.ravel(), cols.ravel())
-        gx, gy = np.asarray(gx), np.asarray(gy)
-    cls = sc.classify(gx.ravel(), gy.ravel(), "mosaic")
-    near = np.hypot(gx.ravel() - point_xy[0], gy.ravel() - point_xy[1]) <= radius_m
-    inside = shapely.contains_xy(poly, gx.ravel(), gy.ravel())
-    true_fjord = np.isin(cls, (WATER, MELANGE)) & valid & near
-    land = np.isin(cls, (ROCK, GLACIER))
-    return {"coverage": float((inside & true_fjord).sum() / true_fjord.sum()),
-            "on_land": float((inside & land).sum() / inside.sum()),
-            "on_glacier": float((inside & (cls == GLACIER)).sum() / inside.sum())}
+    return fjord_overlap(scene, poly, point_xy, radius_m)
 
 
 @pytest.fixture(scope="module", params=sorted(SCENES))
