@@ -44,18 +44,34 @@ def _save(fig, path: str | Path, overwrite: bool, atomic: bool = True,
         fig.savefig(tmp, dpi=120, format=fmt)
 
 
+def profile_title(source: str, rec: dict) -> str:
+    """A profile figure's title: sensor and acquisition time (UTC), then the file name."""
+    from .strips import parse_strip_name
+
+    name = parse_strip_name(source)
+    when = (rec.get("acquisition_time") or "").replace("T", " ").replace("Z", " UTC")
+    head = " ".join(t for t in ((name.sensor if name else rec.get("source_kind", "")), when) if t)
+    return f"{head or 'mélange elevation profile'}\n{Path(source).name}"
+
+
 def plot_profile(prof, path: str | Path, title: str = "", overwrite: bool = False, *,
-                 atomic: bool = True, fmt: str | None = None) -> None:
+                 atomic: bool = True, fmt: str | None = None, z0_error_m: float | None = None
+                 ) -> None:
     """Density map (log colour) of elevation against distance from the terminus, Z(x) and Z0.
 
-    ``atomic=False`` writes straight to ``path`` (a temporary of an OutputSet) in format ``fmt``
-    (from :func:`figure_format` of the final name).
+    Z0 is drawn with its error (``z0_error_m``, default the registered ArcticDEM ±1.06 m, paper
+    §3.3) as a band; the spread over bin choices is named as such. The legend sits below the
+    axes, off the data. ``atomic=False`` writes straight to ``path`` (a temporary of an
+    OutputSet) in format ``fmt`` (from :func:`figure_format` of the final name).
     """
     from matplotlib.colors import LogNorm
 
+    from ..config import Z0_ERROR_M
+
+    err = Z0_ERROR_M if z0_error_m is None else float(z0_error_m)
     xe, ze = prof.distance_edges, prof.elevation_edges
     dens = np.where(prof.density > 0, prof.density, np.nan).T
-    fig, ax = _figure((8, 4.2))
+    fig, ax = _figure((8, 5.0))
     vmax = np.nanmax(dens) if np.isfinite(dens).any() else 1
     mesh = ax.pcolormesh(xe / 1000, ze, dens, cmap="viridis", norm=LogNorm(1, max(vmax, 2)),
                          shading="flat")
@@ -68,13 +84,17 @@ def plot_profile(prof, path: str | Path, title: str = "", overwrite: bool = Fals
     ax.axvline(w / 1000, color="tab:orange", lw=1.2, ls=":", zorder=3)
     ax.axvline(0.0, color="black", lw=1.5, zorder=3, label="terminus")
     ax.set_xlim(-0.02 * xe[-1] / 1000, xe[-1] / 1000)
+    spread = "bin spread" if prof.z0_rule == "max" else "standard error"
+    ax.axhspan(prof.z0_m - err, prof.z0_m + err, color="tab:red", alpha=0.12, lw=0, zorder=2,
+               label=f"Z0 error ± {err:g} m")
     ax.axhline(prof.z0_m, color="tab:red", lw=1, ls="--",
-               label=f"Z0 = {prof.z0_m:.2f} ± {prof.z0_spread_m:.2f} m ({prof.z0_rule})")
+               label=f"Z0 = {prof.z0_m:.2f} m ({spread} {prof.z0_spread_m:.2f} m)")
     ax.set_xlabel("distance from terminus (km)")
     ax.set_ylabel("elevation above sea level (m)")
     ax.set_ylim(max(ze[0], -3), ze[-1])
-    ax.set_title(title or "melange elevation profile", fontsize=9)
-    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(title or "mélange elevation profile", fontsize=9)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3, fontsize=7.5,
+              frameon=False)
     fig.colorbar(mesh, ax=ax, label="number of pixels")
     _save(fig, path, overwrite, atomic, fmt)
 
@@ -85,8 +105,9 @@ def _power_of_ten(value: float) -> int:
 
 def plot_summary(catalog, path: str | Path, overwrite: bool = False, *, atomic: bool = True,
                  fmt: str | None = None) -> None:
-    """Paper Fig. 7b: Z0 of every usable strip against its date, one colour per terminus, filled
-    triangles advancing and open circles retreating; the mean Z0 of each state over all termini
+    """Paper Fig. 7b: Z0 of every usable strip (± its Z0 error) against its date, one colour per
+    terminus, filled triangles advancing and open circles retreating, the axes fit to the data;
+    the mean Z0 of each state over all termini
     as a line with its error band (± the Z0 error), and secondary axes for H0 and F/W (central
     densities and φ0)."""
     import pandas as pd
@@ -102,12 +123,21 @@ def plot_summary(catalog, path: str | Path, overwrite: bool = False, *, atomic: 
     colours = dict(zip(termini, (f"C{i % 10}" for i in range(len(termini))), strict=True))
     markers = {"advance": dict(marker="^"), "retreat": dict(marker="o", mfc="none")}
     fig, ax = _figure((8.5, 5.2))
+    err = Z0_ERROR_M
+    strip_err = (use["z0_error_m"].astype(float).fillna(err) if "z0_error_m" in use
+                 else pd.Series(err, index=use.index))
     for tid in termini:
         for state in STATES:
-            g = use[(use["terminus_id"].astype(str) == tid) & (use["state"] == state)]
+            sel = (use["terminus_id"].astype(str) == tid) & (use["state"] == state)
+            g = use[sel]
             t = pd.to_datetime(g["acquisition_time"], utc=True, format="ISO8601")
-            ax.plot(g["z0_m"].astype(float), t, ls="none", ms=6, color=colours[tid], **markers[state])
-    err = Z0_ERROR_M
+            ax.errorbar(g["z0_m"].astype(float), t, xerr=strip_err[sel], ls="none", ms=6,
+                        color=colours[tid], elinewidth=0.6, alpha=0.9, **markers[state])
+    if len(use):
+        t = pd.to_datetime(use["acquisition_time"], utc=True, format="ISO8601")
+        pad = max((t.max() - t.min()) * 0.03, pd.Timedelta(days=15))
+        ax.set_ylim(t.min() - pad, t.max() + pad)
+        ax.set_xlim(0, float((use["z0_m"].astype(float) + strip_err).max()) * 1.05)
     for state, ls in zip(STATES, ("-", "--"), strict=True):
         z = use.loc[use["state"] == state, "z0_m"].astype(float)
         if z.size:
@@ -116,10 +146,11 @@ def plot_summary(catalog, path: str | Path, overwrite: bool = False, *, atomic: 
             ax.axvline(m, color="0.25", lw=1.2, ls=ls)
             ax.annotate(f"mean {state}\n{m:.1f} ± {err:g} m", (m, 1.0), xycoords=("data", "axes fraction"),
                         xytext=(3, -4), textcoords="offset points", va="top", fontsize=7)
-    ax.set_xlabel("melange freeboard at the terminus Z0 (m)")
     ax.set_ylabel("acquisition date")
     ri, rw, phi = RHO_I.value, RHO_W.value, PHI0.value
     ax.set_xlim(left=0)
+    ax.set_xlabel(f"melange freeboard at the terminus Z0 (m), each strip ± its Z0 error "
+                  f"({err:g} m)")
     top = ax.secondary_xaxis(
         "top", functions=(lambda z: physics.thickness(z, ri, rw),
                           lambda h: physics.freeboard(h, ri, rw)))
@@ -169,4 +200,77 @@ def plot_found_fjord(path: str | Path, found, title: str = "", fmt: str | None =
     s = found.summary
     ax.set_title(f"{title}\n{s['area_km2']:g} km², mean width {s['mean_width_m']:g} m, "
                  f"confidence {s['confidence']:g}", fontsize=9)
+    _save(fig, path, overwrite=True, atomic=False, fmt=fmt)
+
+
+STATE_MARKERS = {"advance": dict(marker="^"), "retreat": dict(marker="o", mfc="none"),
+                 "other": dict(marker="s", mfc="none")}
+
+
+def _date_axis(ax, times) -> None:
+    """A concise date axis fit to ``times`` (datetimes), padded by 3 % (at least a day)."""
+    import matplotlib.dates as mdates
+    import pandas as pd
+
+    lo, hi = min(times), max(times)
+    pad = max((hi - lo) * 0.03, pd.Timedelta(days=1))
+    ax.set_xlim(lo - pad, hi + pad)
+    ax.xaxis.set_major_formatter(mdates.ConciseDateFormatter(mdates.AutoDateLocator()))
+
+
+def plot_z0_timeseries(table, path: str | Path, calving=None, name: str = "",
+                       fmt: str | None = None) -> None:
+    """Z0 (m) against time like paper Fig. 1b, from a ``timeseries`` table.
+
+    Each scan is a marker with its vertical accuracy as the error bar (``z0_error_m``: TLS
+    ±0.10 m, §3.1; ArcticDEM ±1.06 m, §3.3), by terminus state (advance ▲, retreat ○, other
+    □), open grey where the sea-level check failed; calving windows shaded; the Z0 rule that
+    was used in the legend; the axes fit the data. Written straight to ``path`` (a temporary
+    of the caller's OutputSet) in format ``fmt``.
+    """
+    import pandas as pd
+
+    good = table[table["z0_m"].notna() & table["acquisition_time"].notna()]
+    t = pd.to_datetime(good["acquisition_time"], utc=True, format="ISO8601").dt.tz_localize(None)
+    fig, ax = _figure((9, 4.0))
+    shaded = set()
+    for a, b, kind in calving or []:
+        label = None if kind in shaded else f"{kind} calving"
+        shaded.add(kind)
+        ax.axvspan(pd.Timestamp(a, unit="s"), pd.Timestamp(b, unit="s"), color="tab:red",
+                   alpha=0.15 if "minor" in kind.lower() else 0.35, lw=0, label=label)
+    rules = sorted({f"{r} within {w:g} m" for r, w in zip(good["z0_rule"], good["z0_within_m"],
+                                                           strict=True) if isinstance(r, str)})
+    errs = sorted({f"±{e:g} m" for e in good["z0_error_m"].dropna()})
+    state = good.get("terminus_state", pd.Series("unknown", index=good.index)).fillna("unknown")
+    flagged = good["status"] == "flagged"
+    for key, sel in (("advance", state == "advance"), ("retreat", state == "retreat"),
+                     ("other", ~state.isin(["advance", "retreat"]))):
+        for bad in (False, True):
+            m = (sel & (flagged == bad)).to_numpy()
+            if not m.any():
+                continue
+            what = {"advance": "terminus advancing", "retreat": "terminus retreating",
+                    "other": "state unknown or mixed" if good["terminus_state"].notna().any()
+                    else "Z0 (no terminus positions given)"}[key]
+            ax.errorbar(t[m], good["z0_m"][m].astype(float),
+                        yerr=good["z0_error_m"][m].astype(float).fillna(0.0), ls="none",
+                        ms=5, color="tab:gray" if bad else "tab:blue", elinewidth=0.8,
+                        capsize=2, label=f"{what}{', sea-level check failed' if bad else ''}",
+                        **STATE_MARKERS[key])
+    if len(good):
+        _date_axis(ax, list(t))
+        z = good["z0_m"].astype(float)
+        e = good["z0_error_m"].astype(float).fillna(0.0)
+        lo, hi = float((z - e).min()), float((z + e).max())
+        ax.set_ylim(lo - 0.08 * (hi - lo + 0.1), hi + 0.08 * (hi - lo + 0.1))
+    ax.set_ylabel("mélange freeboard at the terminus Z0 (m)")
+    ax.set_xlabel("acquisition time (UTC)")
+    rule = "; ".join(rules) or "no Z0"
+    ax.set_title(f"Z0 from {len(good)} of {len(table)} scans{' in ' + name if name else ''} "
+                 f"(Z0: {rule}; error bars: vertical accuracy {', '.join(errs) or 'unknown'})",
+                 fontsize=9)
+    ax.grid(alpha=0.3)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7.5)
     _save(fig, path, overwrite=True, atomic=False, fmt=fmt)

@@ -1,7 +1,8 @@
 """The steps as functions, and the fused run: register → profile → thickness → force in one pass.
 
 :func:`run_register` and :func:`run_profile` are the ``register`` and ``profile`` commands;
-:func:`run_source` is ``melange run`` and the catalog's per-source call. Each reads the source
+:func:`run_source` is ``melange run`` and the catalog's per-source call (:func:`measure_run`
+the same in memory, ``melange_cli.run``). Each reads the source
 through :func:`feed`, which hands every batch to every consumer, so the fused run decodes each
 block once where the two steps decode it twice. (A cloud registered to a mosaic is the one
 exception: its offset comes from the points near the rock, known only after a pass, so its
@@ -204,6 +205,35 @@ def options_from_config(cfg) -> RunOptions:
     return RunOptions(reg, prof, ph, cfg.terminus, cfg.fjord, cfg.seaward, cfg.crs, cfg.crs)
 
 
+def with_time(run: RunOptions, time: str | None) -> RunOptions:
+    """``run`` at the acquisition ``time`` (ISO 8601, UTC without a zone; ``--time``) for both
+    the registration and the profile; ``run`` itself when ``time`` is None."""
+    from dataclasses import replace
+
+    if time is None:
+        return run
+    return replace(run, register=replace(run.register, time=time),
+                   profile=replace(run.profile, time=time))
+
+
+def source_options(cfg, **options) -> SourceOptions:
+    """How a run reads its source (:class:`melange_cli.sources.SourceOptions` fields), the
+    ``flowline`` of a profile table defaulting to the terminus config's."""
+    return SourceOptions(**{**options, "flowline": options.get("flowline") or cfg.flowline})
+
+
+def run_summary(recs: dict[str, dict]) -> dict:
+    """What ``melange run --json`` prints of a run's records: ``z0_m``, ``h0_m`` (m),
+    ``fw_n_per_m`` (N/m), ``offset_m`` (m) and ``status``; with a detected terminus also
+    ``terminus``, ``terminus_confidence`` and ``terminus_flag``."""
+    reg, force, prof = recs["registration"], recs["force"], recs["profile"]
+    out = {"z0_m": force["z0_m"], "h0_m": force["h0_m"], "fw_n_per_m": force["fw_n_per_m"],
+           "offset_m": reg["offset_m"], "status": reg["status"]}
+    if prof.get("terminus_detect"):
+        out.update({k: prof[k] for k in ("terminus", "terminus_confidence", "terminus_flag")})
+    return out
+
+
 def pick_mosaic(cfg) -> str | None:
     """The first mosaic tile of a config that covers its rock segments' bounds (else the first),
     compared in the config's CRS (else its fjord's polar CRS)."""
@@ -304,6 +334,15 @@ def run_source(path: str, run: RunOptions, out_dir: str | Path,
     rock proposed with ``rock = "auto"``, GeoJSON lon/lat). Returns the four records by step
     name.
     """
+    return run_source_with_profile(path, run, out_dir, source_opts, plot, overwrite,
+                                   write_terminus, write_rock)[0]
+
+
+def run_source_with_profile(path: str, run: RunOptions, out_dir: str | Path,
+                            source_opts: SourceOptions | None = None, plot: bool = True,
+                            overwrite: bool = False, write_terminus: str | None = None,
+                            write_rock: str | None = None):
+    """:func:`run_source`, returning (the four records by step name, the Profile)."""
     out = Path(out_dir)
     made = not out.exists()
     try:
@@ -329,35 +368,58 @@ def _run_source(path, run, out, source_opts, plot, overwrite, write_terminus, wr
         files["--write-rock"] = str(write_rock)
     outputs = records.OutputSet(files, _files((path, r.mosaic, r.rock, r.fjord, r.geoid, r.tide,
                                                run.terminus)), overwrite)
-    inputs = {"source": path, "registration": files["registration"], "terminus": run.terminus,
-              "fjord": run.fjord}
     rock: dict = {}
     with open_source(path, source_opts) as src, use_pipeline_crs(choose_crs(run.crs, src)):
-        seaward = pipeline_point(run.seaward, run.seaward_crs, "seaward")
-        reg_rec, prof_rec, p = measure(
-            src, r, run.terminus, run.fjord, seaward, run.profile, files["registration"],
-            inputs, on_registration=(lambda reg: rock.update(geojson=reg.rock_geojson()))
+        recs, p = _measure_run(
+            src, path, run, files, (lambda reg: rock.update(geojson=reg.rock_geojson()))
             if write_rock else None)
-        return _write_run(path, files, outputs, reg_rec, prof_rec, p, run.physics, rock,
-                          write_terminus, write_rock)
+        _write_run(path, files, outputs, recs, p, run.physics, rock, write_terminus, write_rock)
+        return recs, p
 
 
-def _write_run(path, files, outputs, reg_rec, prof_rec, p, ph, rock, write_terminus, write_rock):
-    """Thickness and force from the profile, and every record written together."""
-    from ..io.profile_nc import write_profile_files
+IN_MEMORY = "in-memory record"  # the file name a record kept in memory is recorded under
 
+
+def measure_run(path: str, run: RunOptions, source_opts: SourceOptions | None = None):
+    """The fused run in memory: :func:`run_source` writing nothing.
+
+    Returns (the four records by step name, the Profile); where the written records name
+    each other's files (``registration``, ``source``, provenance ``inputs``) these name
+    :data:`IN_MEMORY`."""
+    require_files(source=path)
+    with open_source(path, source_opts) as src, use_pipeline_crs(choose_crs(run.crs, src)):
+        return _measure_run(src, path, run, dict.fromkeys(RECORD_NAMES, IN_MEMORY))
+
+
+def _measure_run(src: Source, path: str, run: RunOptions, files: dict, on_registration=None):
+    """Register and profile the open ``src``, then thickness and force: (records, Profile)."""
+    inputs = {"source": path, "registration": files["registration"], "terminus": run.terminus,
+              "fjord": run.fjord}
+    seaward = pipeline_point(run.seaward, run.seaward_crs, "seaward")
+    reg_rec, prof_rec, p = measure(src, run.register, run.terminus, run.fjord, seaward,
+                                   run.profile, files["registration"], inputs,
+                                   on_registration=on_registration)
+    ph = run.physics
     thick = thickness_record(prof_rec["z0_m"], files["profile"], ph, {"profile": files["profile"]},
                              {"z0": prof_rec["z0_m"], "z0_error": ph.z0_error})
     force = force_record(thick["z0_m"], None, files["thickness"], ph,
                          {"thickness": files["thickness"]},
                          {"h0": None, "z0": thick["z0_m"], "method": ph.method, "seed": ph.seed})
+    return {"registration": reg_rec, "profile": prof_rec, "thickness": thick, "force": force}, p
+
+
+def _write_run(path, files, outputs, recs, p, ph, rock, write_terminus, write_rock) -> None:
+    """Every record of a run written together."""
+    from ..io.profile_nc import write_profile_files
+
+    reg_rec, prof_rec, thick, force = (recs[k] for k in RECORD_NAMES)
     with outputs as tmp:
         records.write_json(tmp["registration"], reg_rec, atomic=False)
-        write_profile_files(p, prof_rec, tmp["profile"], tmp.get("plot"), Path(path).name)
+        write_profile_files(p, prof_rec, tmp["profile"], tmp.get("plot"), Path(path).name,
+                            ph.z0_error)
         records.write_json(tmp["thickness"], thick, atomic=False)
         records.write_json(tmp["force"], force, atomic=False)
         if write_terminus:
             _write_terminus(tmp["--write-terminus"], prof_rec, path)
         if write_rock:
             records.write_json(tmp["--write-rock"], rock["geojson"], atomic=False)
-    return {"registration": reg_rec, "profile": prof_rec, "thickness": thick, "force": force}

@@ -30,7 +30,8 @@ from .register import RegisterOptions
 
 TIMESERIES_PATTERNS = ("*.las", "*.laz", "*.LAS", "*.LAZ", "*.csv", "*.xyz", "*.h5", "*.hdf5")
 TIMESERIES_COLUMNS = (
-    "file", "kind", "acquisition_time", "time_source", "z0_m", "z0_spread_m", "n_points",
+    "file", "kind", "acquisition_time", "time_source", "z0_m", "z0_spread_m", "z0_error_m",
+    "z0_rule", "z0_within_m", "n_points",
     "n_within", "n_read", "offset_m", "registered", "geoid_m", "tide_m", "sea_level_ok",
     "date_column", "terminus_rule", "terminus", "n_window", "terminus_confidence",
     "terminus_distance_mean_m", "terminus_offset_m", "terminus_flag", "terminus_state",
@@ -146,6 +147,7 @@ def _scan_row(item, reg_opts, terminus, fjord, seaward, prof_opts, source_opts, 
     try:
         row["kind"] = detect_kind(scan)
         with open_source(scan, source_opts, row["kind"]) as src:
+            row["z0_error_m"] = src.z0_error_m
             try:
                 found = src.acquisition_time()
             except MelangeError:
@@ -160,7 +162,8 @@ def _scan_row(item, reg_opts, terminus, fjord, seaward, prof_opts, source_opts, 
         if reg is not None:
             row.update({k: reg.get(k) for k in ("offset_m", "registered", "geoid_m", "tide_m",
                                                 "sea_level_ok", "acquisition_time", "time_source")})
-        row.update({k: prof.get(k) for k in ("z0_m", "z0_spread_m", "n_points", "n_within",
+        row.update({k: prof.get(k) for k in ("z0_m", "z0_spread_m", "z0_rule", "z0_within_m",
+                                             "n_points", "n_within",
                                              "terminus_rule", "terminus", "n_window",
                                              "terminus_confidence", "terminus_distance_mean_m",
                                              "terminus_offset_m", "terminus_flag")})
@@ -308,16 +311,9 @@ def _run_timeseries(scans_dir, terminus, fjord, seaward, output, reg_opts, prof_
         if not to_stdout:
             table.to_csv(tmp["-o"], index=False)
         if plot:
-            from ..io.points import plot_z0_timeseries
+            from ..io.figures import plot_z0_timeseries
 
-            good = [r for r in rows if r["z0_m"] is not None and r["acquisition_time"]]
-            times = np.array([pd.Timestamp(r["acquisition_time"]).timestamp() for r in good])
-            z0 = np.array([r["z0_m"] for r in good], float)
-            spread = np.array([r["z0_spread_m"] or 0.0 for r in good], float)
-            flagged = np.array([r["status"] == "flagged" for r in good], bool)
-            plot_z0_timeseries(times, z0, spread, flagged, tmp["--plot"], periods,
-                               title=f"Z0 from {len(good)} of {len(rows)} scans in {Path(scans_dir).name}",
-                               fmt=fmt)
+            plot_z0_timeseries(table, tmp["--plot"], periods, Path(scans_dir).name, fmt=fmt)
     if to_stdout:
         sys.stdout.write(table.to_csv(index=False))
     return rows

@@ -18,6 +18,7 @@ class Atl06Source(CloudSource):
     kind = "atl06"
     sensor = "ICESat-2 ATL06"
     noun = "granule"
+    z0_error_m = 0.52  # the upper end of ATL06's standard errors (paper §3.2)
 
     @classmethod
     def sniff(cls, path: Path, head: bytes) -> bool:

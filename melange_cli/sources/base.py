@@ -19,6 +19,8 @@ from typing import ClassVar
 
 import numpy as np
 
+from ..settings import default
+
 
 @dataclass(frozen=True)
 class SourceOptions:
@@ -167,6 +169,8 @@ class Source:
     sensor: ClassVar[str] = ""
     noun: ClassVar[str] = "source"  # what messages call it: strip, point cloud, granule
     dem_like: ClassVar[bool] = False
+    # vertical accuracy of Z0 from this kind (m): registered ArcticDEM ±1.06 (paper §3.3)
+    z0_error_m: ClassVar[float] = default("physics.z0_error")
     samples_rock: ClassVar[bool] = False
 
     def __init__(self, path: str | Path, options: SourceOptions | None = None):
