@@ -188,3 +188,8 @@ def test_check_config_says_both(far_lines, tmp_path):
     ok.write_text(ok.read_text() + '\n[profile]\ndetect_terminus = "use"\n')
     r = invoke("check-config", ok)
     assert r.exit_code == 0, r.output
+
+
+def test_a_seaward_point_on_the_fjord_edge_says_so():
+    msg = seaward_outside_message(FJORD, (310_000, -2_579_000), "EPSG:3413")
+    assert "(point 310000,-2579000): the point is on its edge" in msg

@@ -3,10 +3,10 @@
 A seaward point outside the fjord polygon and a terminus file none of whose lines crosses it are
 refused everywhere they are met (``profile``, ``run``, ``timeseries``, ``catalog``,
 ``check-config``) with the one message these functions build: how far the fjord is and in which
-compass direction, and which line is nearest (its id and date attributes, else its index in the
-file). Geometries are in the pipeline CRS (metres, :func:`melange_cli.geo.pipeline_crs`);
-distances are planar in it, directions are geodesic azimuths (true north), so they hold in
-either polar stereographic projection.
+compass direction, and which line is nearest (its index in the file, with its id and date
+attributes where it has them) and how far. Geometries are in the pipeline CRS (metres,
+:func:`melange_cli.geo.pipeline_crs`); distances are planar in it, directions are geodesic
+azimuths (true north), so they hold in either polar stereographic projection.
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ from ..errors import MelangeError
 
 COMPASS = ("north", "north-east", "east", "south-east", "south", "south-west", "west",
            "north-west")
-ID_FIELDS = ("id", "ID", "Id", "fid", "name", "Name", "NAME", "Image_ID", "Glacier_ID",
-             "GlacierID", "glacier_id")
+ID_FIELDS = ("id", "ID", "Id", "fid", "name", "Name", "NAME", "Glacier_ID", "GlacierID",
+             "glacier_id", "Image_ID")  # the first one a line has names it
 NO_LINE = "no terminus line crosses the fjord polygon"
 SEAWARD_OUTSIDE = "the seaward point lies outside the fjord polygon"
 
@@ -49,17 +49,18 @@ def how_far(metres: float) -> str:
 
 
 def seaward_outside_message(fjord, seaward: Sequence[float], crs: str | None = None) -> str:
-    """``the seaward point X,Y lies outside the fjord polygon: the fjord is 1.4 km to the
-    north-east`` (to the polygon's nearest edge)."""
+    """``the seaward point lies outside the fjord polygon (point X,Y): the fjord is 1.4 km to
+    the north-east; …`` (to the polygon's nearest edge; a point on the edge says so)."""
     import shapely
     from shapely.ops import nearest_points
 
     pt = shapely.Point(float(seaward[0]), float(seaward[1]))
     _, near = nearest_points(pt, fjord)
     d = float(pt.distance(fjord))
-    where = f"{how_far(d)} to the {compass(azimuth(pt.x, pt.y, near.x, near.y, crs))}"
-    return (f"{SEAWARD_OUTSIDE} (point {pt.x:.0f},{pt.y:.0f}): the fjord is {where}; give "
-            "--seaward (or seaward in the terminus config) as a point in the melange")
+    where = ("the point is on its edge" if d < 0.5 else
+             f"the fjord is {how_far(d)} to the {compass(azimuth(pt.x, pt.y, near.x, near.y, crs))}")
+    return (f"{SEAWARD_OUTSIDE} (point {pt.x:.0f},{pt.y:.0f}): {where}; give --seaward (or "
+            "seaward in the terminus config) as a point in the melange")
 
 
 def check_seaward(fjord, seaward: Sequence[float], crs: str | None = None,
