@@ -195,3 +195,27 @@ def test_a_terminus_config_falls_back_to_sea_level_where_the_rock_is_out_of_view
     res = CliRunner().invoke(cli, ["check-config", str(bad)])
     assert res.exit_code != 0 and "register.sea_level: must be true or false" in res.output
 
+
+
+def test_a_geoid_11_m_too_high_is_flagged_not_ok(tmp_path):
+    """The sample strip with a geoid 11 m above the scene's own (as EGM2008 is): the fjord's
+    lowest mode sits at +3.9 m, so the strip is flagged with the reason, and --strict counts it."""
+    truth = json.loads((SAMPLE / "truth.json").read_text())
+    high = f"{truth['geoid_m'] + 11.0:.2f}"
+    res = CliRunner().invoke(cli, ["register", str(STRIP), "--fjord", str(SAMPLE / "fjord.geojson"),
+                                   "--geoid-height", high, "--mosaic",
+                                   str(SAMPLE / "mosaic_10m.tif"), "--rock",
+                                   str(SAMPLE / "rock_segments.geojson"), "--tide",
+                                   str(SAMPLE / "tide.csv"), "--json"])
+    assert res.exit_code == 0, res.output
+    rec = json.loads(res.output[res.output.index("{"):])
+    assert rec["status"] == "flagged" and rec["sea_level_estimate_ok"] is False
+    assert "more than 1 m above sea level" in rec["reason"]
+    text = (ROOT / "config" / "termini" / "sample_helheim.toml").read_text().replace(
+        "../../", f"{ROOT}/")
+    text = "\n".join(f"geoid_height = {high}" if line.startswith("geoid =")
+                     else line for line in text.splitlines())
+    (tmp_path / "high.toml").write_text(text + "\n")
+    res = CliRunner().invoke(cli, ["catalog", "--terminus", str(tmp_path / "high.toml"), "-o",
+                                   str(tmp_path / "c.csv"), "--strict"])
+    assert res.exit_code == 3 and "1 flagged row(s) (--strict)" in res.output

@@ -69,7 +69,8 @@ def check_config(config):
 @click.option("--allow-config-change", is_flag=True,
               help="Let --resume add rows made with a terminus config other than the catalog's.")
 @click.option("--force", is_flag=True, help="Redo every strip, replacing the CSV and records.")
-@click.option("--strict", is_flag=True, help="Exit with status 3 when the catalog has failed rows.")
+@click.option("--strict", is_flag=True,
+              help="Exit with status 3 when the catalog has failed or flagged rows.")
 @json_opt
 @click.pass_context
 def catalog(ctx, strips, terminus_cfg, output, jobs, scheduler, resume, retry_failed,
@@ -108,7 +109,7 @@ def catalog(ctx, strips, terminus_cfg, output, jobs, scheduler, resume, retry_fa
     \b
     Exit status: 0 the batch ran (rows may be failed unless --strict); 1 an error stopped it
     (bad input or config, another config, an interruption; the finished rows are kept);
-    2 a usage error; 3 with --strict, the catalog has failed rows (it is written).
+    2 a usage error; 3 with --strict, the catalog has failed or flagged rows (it is written).
     --json prints {"catalog", "counts" (this run's rows by status), "rows" (all rows)}.
 
     \b
@@ -120,18 +121,19 @@ def catalog(ctx, strips, terminus_cfg, output, jobs, scheduler, resume, retry_fa
     import signal
     import threading
 
+    from ..errors import MelangeError
     from ..io.configs import read_terminus_config
-    from ..pipeline.catalog import run_catalog
+    from ..pipeline.catalog import catalog_inputs, run_catalog
 
     if allow_config_change and not (resume or retry_failed):
         raise click.UsageError("--allow-config-change goes with --resume or --retry-failed")
     if force and (resume or retry_failed):
         raise click.UsageError("--force excludes --resume and --retry-failed")
     cfg = read_terminus_config(terminus_cfg)
-    if not strips:
-        if cfg.strips is None:
-            raise click.UsageError("give STRIPS... or set `strips` in the terminus config")
-        strips = (cfg.strips,)
+    try:
+        strips = catalog_inputs(strips, cfg)
+    except MelangeError as exc:
+        raise click.UsageError(exc.message) from None
     counts: dict[str, int] = {}
     bars = []
 
@@ -172,8 +174,9 @@ def catalog(ctx, strips, terminus_cfg, output, jobs, scheduler, resume, retry_fa
 
         click.echo(dumps({"catalog": str(output), "counts": counts, "rows": rows}))
     failed = sum(r["status"] == "failed" for r in rows)
-    if strict and failed:
-        click.echo(f"{output}: {failed} failed row(s) (--strict)", err=True)
+    flagged = sum(r["status"] == "flagged" for r in rows)
+    if strict and (failed or flagged):
+        click.echo(f"{output}: {failed} failed and {flagged} flagged row(s) (--strict)", err=True)
         ctx.exit(3)
 
 

@@ -145,9 +145,9 @@ def register(strip, mosaic, rock, fjord, geoid, geoid_height, tide, tide_height,
 
     Where the fjord shows open water or thin ice, its mode (the lowest well-populated mode of
     the corrected heights within ±5 m of 0 m) is the local sea level as corrected: more than
-    1 m below 0 m flags the strip (more than 1 m above is reported, sea_level_estimate_ok
-    false, not flagged: it may be mélange with no water in view). --sea-level-offset
-    registers on it instead of a mosaic: the
+    1 m from 0 m flags the strip with the reason (above 0 m it may also be thin mélange with
+    no water in view; check the geoid and tide). --sea-level-offset registers on it instead
+    of a mosaic: the
     offset puts that mode at 0 m (registration_method "sea level"); with --mosaic it stands
     in only where the rock registration fails.
 
@@ -438,8 +438,13 @@ def run_cmd(source, terminus_cfg, out_dir, plot, src_crs, band, subsample, flowl
     from dataclasses import replace
 
     from ..io.configs import read_terminus_config
-    from ..pipeline.run import options_from_config, run_source
-    from ..sources import SourceOptions
+    from ..pipeline.run import (
+        options_from_config,
+        run_source,
+        run_summary,
+        source_options,
+        with_time,
+    )
 
     cfg = read_terminus_config(terminus_cfg)
     run = options_from_config(cfg)
@@ -451,27 +456,21 @@ def run_cmd(source, terminus_cfg, out_dir, plot, src_crs, band, subsample, flowl
     if detect_terminus is not None:
         run = replace(run, profile=replace(run.profile, detect_terminus=detect_terminus))
     run = _rock_overrides(run, rock, coregister)
-    if time_ is not None:
-        run = replace(run, register=replace(run.register, time=time_),
-                      profile=replace(run.profile, time=time_))
+    run = with_time(run, time_)
     if crs is not None:
         run = replace(run, crs=crs)
     recs = run_source(source, run, out_dir,
-                      SourceOptions(src_crs=src_crs, band=band, subsample=subsample,
-                                    flowline=flowline or cfg.flowline, date=date,
-                                    flowline_sign=flowline_sign, flowline_origin=flowline_origin),
+                      source_options(cfg, src_crs=src_crs, band=band, subsample=subsample,
+                                     flowline=flowline, date=date, flowline_sign=flowline_sign,
+                                     flowline_origin=flowline_origin),
                       plot=plot, overwrite=overwrite, write_terminus=write_terminus,
                       write_rock=write_rock)
-    reg, force, prof = recs["registration"], recs["force"], recs["profile"]
-    summary = {"z0_m": force["z0_m"], "h0_m": force["h0_m"], "fw_n_per_m": force["fw_n_per_m"],
-               "offset_m": reg["offset_m"], "status": reg["status"]}
-    if prof.get("terminus_detect"):
-        summary.update({k: prof[k] for k in ("terminus", "terminus_confidence", "terminus_flag")})
+    summary = run_summary(recs)
     if as_json:
         emit(summary, True)
     else:
         click.echo(f"{out_dir}: Z0 {summary['z0_m']:.2f} m, H0 {summary['h0_m']:.1f} m, "
-                   f"F/W {summary['fw_n_per_m']:.3g} N/m ({reg['status']})")
+                   f"F/W {summary['fw_n_per_m']:.3g} N/m ({summary['status']})")
 
 
 COMMANDS = (register, profile, thickness, force, run_cmd)

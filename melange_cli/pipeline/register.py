@@ -581,10 +581,12 @@ class Registration:
         if not check.ok:
             status, reason = "flagged", (f"most common corrected fjord elevation {check.peak_m:.2f}"
                                          " m is below sea level")
-        elif sea.ok is False and sea.level_m < 0:  # above 0 m it may be mélange, not water
+        elif sea.ok is False:
+            side = "below" if sea.level_m < 0 else "above"
+            maybe = "" if sea.level_m < 0 else " (or thin mélange with no water in view)"
             status, reason = "flagged", (
-                f"open water at {sea.level_m:+.2f} m after the corrections, more than "
-                f"{sea.tolerance_m:g} m below sea level ({sea.n_points} {unit}; vertical "
+                f"open water{maybe} at {sea.level_m:+.2f} m after the corrections, more than "
+                f"{sea.tolerance_m:g} m {side} sea level ({sea.n_points} {unit}; vertical "
                 "misregistration, or a wrong geoid or tide?)")
         if self.misreg is not None and self.misreg.flagged:
             status = "flagged"
