@@ -190,6 +190,7 @@ class TerminusConfig:
     # the pipeline CRS (EPSG:xxxx): the config's ``crs``, else the polar CRS of a lon/lat
     # ``seaward``; None: the source's (``seaward`` is then metres of whichever CRS runs)
     crs: str | None = None
+    bitmask_bits: tuple[int, ...] = default("bitmask_bits")  # SETSM bitmask bits dropped
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -198,7 +199,8 @@ class TerminusConfig:
 _TOP = {"tide_model", "tide_model_name",
         "id", "name", "region", "fjord", "seaward", "rock", "mosaic", "terminus", "geoid",
         "geoid_height", "tide", "tide_height", "terminus_where", "positions", "positions_lines",
-        "flowline", "strips", "register", "profile", "physics", "classify", "crs"}
+        "flowline", "strips", "register", "profile", "physics", "classify", "crs",
+        "bitmask_bits"}
 _FILES = ("fjord", "rock", "terminus", "geoid", "tide", "positions", "positions_lines", "flowline")
 _DIRS = ("strips", "tide_model")
 _STRINGS = ("id", "name", "region", "terminus_where", "tide_model_name")
@@ -334,6 +336,12 @@ def terminus_config_from_dict(doc: dict, base_dir, source: str = "") -> Terminus
         except MelangeError as exc:
             bad("crs", exc.message)
     seaward, crs = _config_seaward(doc.get("seaward"), crs, "crs" in doc and crs is None, bad)
+    bits = default("bitmask_bits")
+    if "bitmask_bits" in doc:
+        try:
+            bits = setting("bitmask_bits").check(doc["bitmask_bits"], name="")
+        except MelangeError as exc:
+            bad("bitmask_bits", exc.message)
     for key in ("geoid_height", "tide_height"):
         if key in doc:
             try:
@@ -390,7 +398,7 @@ def terminus_config_from_dict(doc: dict, base_dir, source: str = "") -> Terminus
         positions_lines=paths.get("positions_lines"),
         flowline=paths.get("flowline"), register=dict(doc.get("register", {})),
         profile=dict(doc.get("profile", {})), physics=dict(doc.get("physics", {})),
-        classify=dict(doc.get("classify", {})), source=source, crs=crs)
+        classify=dict(doc.get("classify", {})), source=source, crs=crs, bitmask_bits=bits)
 
 
 def _config_seaward(value, crs: str | None, crs_bad: bool, bad):

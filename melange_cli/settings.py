@@ -72,7 +72,7 @@ class Bound:
         return None
 
 
-KINDS = ("float", "int", "choice", "bool", "range", "crs")
+KINDS = ("float", "int", "choice", "bool", "range", "crs", "bits")
 
 
 @dataclass(frozen=True)
@@ -127,6 +127,8 @@ class Setting:
             return f"an integer >= {self.minimum}"
         if self.kind == "crs":
             return "a CRS pyproj knows (EPSG:xxxx)"
+        if self.kind == "bits":
+            return "a list of bit numbers 0-7 (empty: none)"
         text = self.bound.help() if self.bound else ""
         return f"[LOW, HIGH], each {text}" if self.kind == "range" else text
 
@@ -137,7 +139,8 @@ class Setting:
         if self.default is None:
             return "none"
         if isinstance(self.default, tuple):
-            return " ".join(f"{v:g}" for v in self.default)
+            return ",".join(str(v) for v in self.default) if self.kind == "bits" else " ".join(
+                f"{v:g}" for v in self.default)
         if isinstance(self.default, bool):
             return str(self.default).lower()
         return f"{self.default:g}" if isinstance(self.default, float) else str(self.default)
@@ -165,6 +168,8 @@ class Setting:
             return value
         if self.kind == "crs":
             return _crs(subject, value)
+        if self.kind == "bits":
+            return _bits(subject, value)
         if self.kind == "range":
             if not (isinstance(value, list | tuple) and len(value) == 2):
                 raise MelangeError(f"{subject} be [LOW, HIGH], got {value!r}")
@@ -186,6 +191,19 @@ class Setting:
 
             logging.getLogger("melange_cli").warning("%s", note)
         return v
+
+
+def _bits(subject: str, value) -> tuple[int, ...]:
+    """Bit numbers 0-7 from a list or a comma-separated text (``"0,2"``; ``""`` none)."""
+    if isinstance(value, str):
+        parts = [p.strip() for p in value.split(",") if p.strip()]
+        if not all(p.isdigit() for p in parts):
+            raise MelangeError(f"{subject} be bit numbers 0-7 separated by commas, got {value!r}")
+        value = [int(p) for p in parts]
+    if not (isinstance(value, list | tuple) and all(
+            isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 7 for v in value)):
+        raise MelangeError(f"{subject} be a list of bit numbers 0-7, got {value!r}")
+    return tuple(sorted(set(value)))
 
 
 def _crs(subject: str, value) -> str:
@@ -244,6 +262,10 @@ _ALL: list[Setting] = [
             "CRS of the --seaward point: EPSG:4326 takes LON,LAT in degrees (in a config: "
             "seaward = {lon = LON, lat = LAT}).", default_text="metres of the pipeline CRS",
             in_config=False),
+    Setting("bitmask_bits", "", "bits", (0, 2),
+            "Bits of a SETSM strip's *_bitmask.tif that mark bad data and are dropped (PGC: "
+            "bit 0 edge, bit 1 water, bit 2 cloud); water is kept by default, the fjord's water "
+            "and mélange being the measurement."),
     Setting("radius", "", "float", 10_000.0,
             "termini init: how far along the water from the point the fjord is followed (m).",
             "m", Bound("fjord search radius", 500.0, 200_000.0, "m"), in_config=False),

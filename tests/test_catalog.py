@@ -464,3 +464,49 @@ def test_a_strip_lists_acqdate_times_a_strip_without_meta(strips, tmp_path):
     row = pd.read_csv(out).iloc[0]
     assert row["status"] == "ok" and row["acquisition_time"] == "2019-06-16T14:31:07Z"
     assert row["time_source"] == "strip list acqdate (PGC index)"
+
+
+def test_bitmask_bits_choose_what_is_dropped(tmp_path):
+    """PGC's bitmask: bit 0 edge, bit 1 water, bit 2 cloud. By default edge and cloud pixels are
+    dropped and water kept (the fjord is the measurement); --bitmask-bits and --no-bitmask
+    choose otherwise, as does bitmask_bits in a terminus config."""
+    from click.testing import CliRunner
+
+    from melange_cli.cli import cli
+
+    shutil.copy(STRIP, tmp_path / STRIP.name)
+    shutil.copy(next(SAMPLE.glob("*_meta.txt")), tmp_path)
+    with rasterio.open(STRIP) as src:
+        prof = src.profile
+        mask = np.zeros((src.height, src.width), np.uint8)
+    third = src.width // 3
+    mask[:, :third] = 2  # "water" over the western third
+    mask[:, third:2 * third] = 4  # "cloud" over the middle third
+    prof.update(dtype="uint8", nodata=None)
+    with rasterio.open(tmp_path / STRIP.name.replace("_dem.tif", "_bitmask.tif"), "w", **prof) as dst:
+        dst.write(mask, 1)
+    base = ["register", str(tmp_path / STRIP.name), "--mosaic", str(SAMPLE / "mosaic_10m.tif"),
+            "--rock", "auto", "--fjord", str(SAMPLE / "fjord.geojson"), "--geoid",
+            str(SAMPLE / "geoid_egm_like.tif"), "--tide", str(SAMPLE / "tide.csv"), "--json"]
+    n = {}
+    for name, extra in (("default", []), ("all", ["--bitmask-bits", "0,1,2"]),
+                        ("none", ["--no-bitmask"]), ("bad", ["--bitmask-bits", "9"])):
+        res = CliRunner().invoke(cli, base + extra)
+        if name == "bad":
+            assert res.exit_code == 1 and "--bitmask-bits (bitmask_bits)" in res.output
+            continue
+        assert res.exit_code == 0, res.output
+        rec = json.loads(res.output[res.output.index("{"):])
+        n[name] = rec["n_fjord_pixels"]
+        if name != "none":
+            assert rec["bitmask_bits"] == ([0, 2] if name == "default" else [0, 1, 2])
+    assert n["all"] < n["default"] < n["none"]
+    text = (ROOT / "config" / "termini" / "sample_helheim.toml").read_text().replace(
+        "../../", f"{ROOT}/").replace('id = "sample_helheim"',
+                                      'id = "sample_helheim"\nbitmask_bits = []')
+    (tmp_path / "t.toml").write_text(text)
+    res = CliRunner().invoke(cli, ["run", str(tmp_path / STRIP.name), "--terminus-config",
+                                   str(tmp_path / "t.toml"), "-o", str(tmp_path / "r"), "--no-plot"])
+    assert res.exit_code == 0, res.output
+    reg = json.loads((tmp_path / "r" / "registration.json").read_text())
+    assert reg["n_fjord_pixels"] == n["none"] and reg["bitmask"] is None

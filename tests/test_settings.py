@@ -54,7 +54,8 @@ def test_click_options_follow_the_schema(command):
     seen = 0
     for s in SETTINGS.values():
         if s.flag in params and s.default is not None:
-            assert params[s.flag].default == s.default, (command, s.key)
+            given = params[s.flag].default
+            assert (s.check(given) if s.kind == "bits" else given) == s.default, (command, s.key)
             assert s.key in params[s.flag].help or not s.in_config, (command, s.key)
             seen += 1
     assert seen >= 3

@@ -72,6 +72,9 @@ def setting_option(key: str, *decls: str, default=_SCHEMA, help: str | None = No
         opts["metavar"] = metavar or "N"
     elif item.kind == "crs":
         opts.update(type=str, callback=setting_callback(key), metavar=metavar or "CRS")
+    elif item.kind == "bits":
+        opts.update(type=str, callback=setting_callback(key), metavar=metavar or "N,N",
+                    default=None if value is None else ",".join(map(str, value)))
     else:
         opts.update(type=float, callback=setting_callback(key),
                     metavar=metavar or ("LOW HIGH" if item.kind == "range" else
@@ -223,3 +226,25 @@ crs_opt = setting_option("crs", help="The pipeline CRS: fjord, terminus, rock an
 seaward_crs_opt = setting_option("seaward_crs")
 SEAWARD_HELP = ("A point in the melange telling which side is seaward: metres of the pipeline "
                 "CRS, or LON,LAT with --seaward-crs EPSG:4326.")
+
+
+def bitmask_options(over_config: bool = False):
+    """--bitmask-bits N,N and --no-bitmask: which bits of a strip's SETSM bitmask are dropped
+    (``over_config``: the option replaces a terminus config's ``bitmask_bits``, None when not
+    given). Parameters they fill: ``bitmask_bits`` (a tuple of bit numbers) and
+    ``no_bitmask``."""
+
+    def deco(f):
+        f = click.option("--no-bitmask", is_flag=True,
+                         help="Ignore a strip's *_bitmask.tif (every pixel of the DEM is used).")(f)
+        if over_config:
+            return setting_option("bitmask_bits", default=None, help="Instead of the config's "
+                                  "bitmask_bits: " + SETTINGS["bitmask_bits"].help)(f)
+        return setting_option("bitmask_bits")(f)
+
+    return deco
+
+
+def bitmask_bits(bits: tuple[int, ...] | None, no_bitmask: bool) -> tuple[int, ...] | None:
+    """The bits dropped: none with --no-bitmask (None: not given)."""
+    return () if no_bitmask else bits

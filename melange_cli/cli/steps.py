@@ -13,6 +13,7 @@ from .options import (
     STDOUT,
     TERMINUS_HELP,
     bin_options,
+    bitmask_options,
     crs_opt,
     density_opts,
     emit,
@@ -28,6 +29,7 @@ from .options import (
     terminus_detect_options,
     z0_error_opt,
 )
+from .options import bitmask_bits as options_bits
 from .termini import flowline_options
 
 GEOID_HELP = ("Geoid grid N (m; GeoTIFF or netCDF, any CRS, sampled bilinearly), or a geoid by "
@@ -123,6 +125,7 @@ def _rock_overrides(run, rock: str | None, coregister: str | None):
               help="Also write the corrected DEM (m above sea level) over the fjord window, as a "
                    "Cloud-Optimized GeoTIFF (float32, 512 px tiles, overviews).")
 @point_source_options
+@bitmask_options()
 @crs_opt
 @output_opt("JSON")
 @overwrite_opt
@@ -131,7 +134,7 @@ def register(strip, mosaic, rock, fjord, geoid, geoid_height, tide, tide_height,
              min_samples, write_dem, src_crs, band, beams, use_granule_geoid, use_granule_tide,
              chunk_size, output, overwrite, as_json, tide_model=None, tide_model_name=None,
              sea_level=False, write_rock=None, coregister=None, rock_max_slope=20.0,
-             wall_tolerance=1.0, crs=None):
+             wall_tolerance=1.0, crs=None, bitmask_bits=(0, 2), no_bitmask=False):
     """Register STRIP vertically to a mosaic on bedrock, then geoid, tide and a sea-level check.
 
     STRIP is a DEM strip (GeoTIFF) or a point cloud (LAS/LAZ, CSV/XYZ x,y,z[,time], ATL06 HDF5);
@@ -190,8 +193,9 @@ def register(strip, mosaic, rock, fjord, geoid, geoid_height, tide, tide_height,
                            tide_model_name=tide_model_name, sea_level=sea_level)
     opts = replace(opts, coregister=coregister, rock_max_slope=rock_max_slope,
                    wall_tolerance=wall_tolerance)
-    rec = run_register(strip, opts, output, SourceOptions(src_crs=src_crs, band=band, beams=beams,
-                                                          chunk_size=chunk_size),
+    rec = run_register(strip, opts, output,
+                       SourceOptions(src_crs=src_crs, band=band, beams=beams, chunk_size=chunk_size,
+                                     bitmask_bits=options_bits(bitmask_bits, no_bitmask)),
                        write_dem=write_dem, overwrite=overwrite, write_rock=write_rock, crs=crs)
     emit(rec if to_stdout else {k: v for k, v in rec.items() if k not in ("geoid_grid", "provenance")},
           as_json or to_stdout)
@@ -224,6 +228,7 @@ def register(strip, mosaic, rock, fjord, geoid, geoid_height, tide, tide_height,
 @click.option("--plot", type=click.Path(dir_okay=False),
               help="Draw the density map with the mode profile (PNG/PDF/SVG).")
 @point_source_options
+@bitmask_options()
 @flowline_options(date=True)
 @output_opt("netCDF")
 @overwrite_opt
@@ -232,7 +237,8 @@ def profile(source, registration, terminus, terminus_where, detect_terminus, ter
             write_terminus, fjord, seaward, time_, dx, dz,
             iceberg_max, z0_within, z0_stat, min_count, mode, subsample, plot, src_crs, band, beams,
             use_granule_geoid, use_granule_tide, chunk_size, flowline, flowline_sign,
-            flowline_origin, date, output, overwrite, as_json, crs=None, seaward_crs=None):
+            flowline_origin, date, output, overwrite, as_json, crs=None, seaward_crs=None,
+            bitmask_bits=(0, 2), no_bitmask=False):
     """Melange elevation profile against distance from the terminus, and Z0.
 
     SOURCE is a DEM strip or gridded DEM (GeoTIFF; --band for a min/max/mean TLS grid) or a point
@@ -281,7 +287,8 @@ def profile(source, registration, terminus, terminus_where, detect_terminus, ter
     rec = run_profile(source, terminus, fjord, seaward, output, opts, registration,
                       SourceOptions(src_crs=src_crs, band=band, beams=beams, chunk_size=chunk_size,
                                     subsample=subsample, flowline=flowline, date=date,
-                                    flowline_sign=flowline_sign, flowline_origin=flowline_origin),
+                                    flowline_sign=flowline_sign, flowline_origin=flowline_origin,
+                                    bitmask_bits=options_bits(bitmask_bits, no_bitmask)),
                       plot=plot, overwrite=overwrite, write_terminus=write_terminus, crs=crs,
                       seaward_crs=seaward_crs)
     emit(rec, as_json, profile_keys(rec))
@@ -406,12 +413,13 @@ def force(thick_json, h0, z0, phi0, phi0_range, method, seed, z0_error, rho_i, r
 @time_option(" The registration and the profile both use it, as `register --time`.")
 @setting_option("crs", help="The pipeline CRS instead of the config's `crs` (default: the "
                             "source's polar CRS); a config's seaward point is carried into it.")
+@bitmask_options(over_config=True)
 @overwrite_opt
 @json_opt
 def run_cmd(source, terminus_cfg, out_dir, plot, src_crs, band, subsample, flowline,
             flowline_sign, flowline_origin, date, terminus, detect_terminus, write_terminus,
             overwrite, as_json, rock=None, coregister=None, write_rock=None, time_=None,
-            crs=None):
+            crs=None, bitmask_bits=None, no_bitmask=False):
     """Register, profile, thickness and force of SOURCE in one pass over its pixels or points.
 
     SOURCE is any source `register` and `profile` take (a DEM strip, a gridded scan, LAS/LAZ,
@@ -462,7 +470,8 @@ def run_cmd(source, terminus_cfg, out_dir, plot, src_crs, band, subsample, flowl
     recs = run_source(source, run, out_dir,
                       source_options(cfg, src_crs=src_crs, band=band, subsample=subsample,
                                      flowline=flowline, date=date, flowline_sign=flowline_sign,
-                                     flowline_origin=flowline_origin),
+                                     flowline_origin=flowline_origin,
+                                     bitmask_bits=options_bits(bitmask_bits, no_bitmask)),
                       plot=plot, overwrite=overwrite, write_terminus=write_terminus,
                       write_rock=write_rock)
     summary = run_summary(recs)

@@ -10,6 +10,7 @@ from .options import (
     SEAWARD_HELP,
     TERMINUS_HELP,
     bin_options,
+    bitmask_options,
     crs_opt,
     point_callback,
     point_source_options,
@@ -17,6 +18,7 @@ from .options import (
     setting_option,
     terminus_detect_options,
 )
+from .options import bitmask_bits as bitmask_bits_of
 from .steps import GEOID_HELP, SEA_LEVEL_HELP, tide_model_options
 from .termini import flowline_options
 
@@ -53,6 +55,7 @@ from .termini import flowline_options
 @bin_options
 @click.option("--subsample", type=click.IntRange(1), default=1, show_default=True,
               help="Use every n-th point (quick looks).")
+@bitmask_options()
 @flowline_options(date=False)
 @click.option("--positions", type=click.Path(dir_okay=False),
               help="Terminus positions (CSV time, position_m; m, positive = advance) for the "
@@ -82,7 +85,8 @@ def timeseries(scans_dir, terminus, terminus_where, detect_terminus, terminus_to
                z0_stat, min_count, mode, subsample, flowline, flowline_sign, flowline_origin,
                positions, state_rule, state_window, state_tolerance, calving, plot, output,
                overwrite, jobs, scheduler, progress, as_json, tide_model=None,
-               tide_model_name=None, sea_level=False, crs=None, seaward_crs=None):
+               tide_model_name=None, sea_level=False, crs=None, seaward_crs=None,
+               bitmask_bits=(0, 2), no_bitmask=False):
     """Melange freeboard at the terminus Z0 (m) for every scan in SCANS_DIR, in time order.
 
     Each scan (LAS/LAZ, CSV/XYZ or ATL06; read in chunks, points outside the fjord's box
@@ -149,7 +153,8 @@ def timeseries(scans_dir, terminus, terminus_where, detect_terminus, terminus_to
                                terminus_tolerance=terminus_tolerance)
     source_opts = SourceOptions(src_crs=src_crs, band=band, beams=beams, chunk_size=chunk_size,
                                 subsample=subsample, flowline=flowline,
-                                flowline_sign=flowline_sign, flowline_origin=flowline_origin)
+                                flowline_sign=flowline_sign, flowline_origin=flowline_origin,
+                                bitmask_bits=bitmask_bits_of(bitmask_bits, no_bitmask))
     classify_opts = {"rule": state_rule, "window_days": state_window,
                      "tolerance_m": state_tolerance}
     try:

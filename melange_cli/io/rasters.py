@@ -394,14 +394,17 @@ class _WithCRS:
 
 
 class _Masked:
-    """A strip whose SETSM ``*_bitmask.tif`` (non-zero = bad) is applied on every read."""
+    """A strip whose SETSM ``*_bitmask.tif`` is applied on every read: pixels with any of
+    ``bits`` set are nodata."""
 
-    def __init__(self, src, mask, mask_path: str):
+    def __init__(self, src, mask, mask_path: str, bits: tuple[int, ...]):
         self._src, self._mask, self.bitmask = src, mask, mask_path
+        self._value = sum(1 << b for b in bits)
 
     def read(self, band=1, window=None, masked=False):
         values = self._src.read(band, window=window, masked=False)
-        bad = self._mask.read(1, window=window, masked=False) != 0
+        bad = (self._mask.read(1, window=window, masked=False).astype(np.int64)
+               & self._value) != 0
         nodata = self._src.nodata if self._src.nodata is not None else np.nan
         return np.where(bad, np.asarray(nodata, values.dtype), values)
 
@@ -430,13 +433,15 @@ def bitmask_path(strip: str | Path) -> Path | str | None:
 
 
 @contextmanager
-def open_strip(path: str | Path, what: str = "strip") -> Iterator:
-    """Open a strip DEM, applying its SETSM bitmask when one lies beside it.
+def open_strip(path: str | Path, what: str = "strip",
+               bits: tuple[int, ...] = (0, 2)) -> Iterator:
+    """Open a strip DEM, applying its SETSM bitmask when one lies beside it: pixels with any of
+    ``bits`` set are dropped (PGC: bit 0 edge, 1 water, 2 cloud; ``()``: the mask unused).
 
     The yielded dataset has ``bitmask`` (the mask path or None).
     """
     with open_raster(path, what) as src:
-        mask_path = bitmask_path(path)  # after the strip: a URL's host is known to answer
+        mask_path = bitmask_path(path) if bits else None  # after the strip: a URL's host answers
         if mask_path is None:
             src.bitmask = None
             yield src
@@ -454,7 +459,7 @@ def open_strip(path: str | Path, what: str = "strip") -> Iterator:
         if (mask.width, mask.height) != (src.width, src.height) or mask.transform != src.transform:
             mask.close()
             raise MelangeError("bitmask grid differs from its strip's grid", mask_path)
-        yield _Masked(src, mask, str(mask_path))
+        yield _Masked(src, mask, str(mask_path), bits)
         mask.close()
 
 

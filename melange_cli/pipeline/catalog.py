@@ -223,6 +223,21 @@ def run_report(directory: str, output: str, truth: str | None = None,
     return row
 
 
+def catalog_inputs(strips: Iterable[str | Path] | str | Path | None,
+                   cfg: TerminusConfig) -> list[str | Path]:
+    """The strips a catalog runs: ``strips`` (folders, files, globs; one given alone is one),
+    else the terminus config's ``strips`` folder."""
+    if isinstance(strips, str | Path):
+        return [strips]
+    strips = list(strips or ())
+    if strips:
+        return strips
+    if cfg.strips is None:
+        raise MelangeError("give STRIPS... or set `strips` in the terminus config",
+                           cfg.source or None)
+    return [cfg.strips]
+
+
 def catalog_crs(cfg: TerminusConfig) -> str:
     """The pipeline CRS of a catalog: the config's ``crs`` (given, or implied by a lon/lat
     ``seaward``), else the polar CRS of its fjord polygon (:func:`melange_cli.io.vectors.polar_crs_of`)."""
@@ -283,7 +298,8 @@ def _process_strip(strip, cfg, records_root, positions, overwrite, key, acquisit
             return row
         run = options_from_config(cfg)
         recs = run_source(str(strip), replace(run, crs=crs) if crs else run, out,
-                          SourceOptions(acquisition_time=acquisition_time), overwrite=overwrite)
+                          SourceOptions(acquisition_time=acquisition_time,
+                                        bitmask_bits=cfg.bitmask_bits), overwrite=overwrite)
         fill_row(row, recs["registration"], recs["profile"], recs["thickness"], recs["force"])
         if positions is not None:
             when = parse_time(recs["registration"]["acquisition_time"])

@@ -219,7 +219,9 @@ def with_time(run: RunOptions, time: str | None) -> RunOptions:
 def source_options(cfg, **options) -> SourceOptions:
     """How a run reads its source (:class:`melange_cli.sources.SourceOptions` fields), the
     ``flowline`` of a profile table defaulting to the terminus config's."""
-    return SourceOptions(**{**options, "flowline": options.get("flowline") or cfg.flowline})
+    bits = options.get("bitmask_bits")
+    return SourceOptions(**{**options, "flowline": options.get("flowline") or cfg.flowline,
+                            "bitmask_bits": cfg.bitmask_bits if bits is None else bits})
 
 
 def run_summary(recs: dict[str, dict]) -> dict:

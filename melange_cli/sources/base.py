@@ -47,6 +47,7 @@ class SourceOptions:
     flowline_sign: int = 1
     flowline_origin: float | None = None
     acquisition_time: str | None = None
+    bitmask_bits: tuple[int, ...] = default("bitmask_bits")
 
     def as_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}

@@ -29,7 +29,7 @@ class RasterSource(Source):
         super().__init__(path, options)
         if not is_url(path):  # before any open: a FIFO would block the reader
             check_input_file(path, what)
-        self._opened = open_strip(path, what)
+        self._opened = open_strip(path, what, self.options.bitmask_bits)
         self.src = self._opened.__enter__()
         try:
             self.band = band_index(self.src, self.options.band, path)
@@ -131,7 +131,8 @@ class RasterSource(Source):
         name = parse_strip_name(self.path)
         return {**super().identity(), "strip_id": name.strip_id if name else Path(self.path).stem,
                 "sensor": name.sensor if name else self.sensor, "band": self.band,
-                "bitmask": self.src.bitmask}
+                "bitmask": self.src.bitmask,
+                "bitmask_bits": list(self.options.bitmask_bits) if self.src.bitmask else None}
 
 
 class _Shifted:
