@@ -408,7 +408,7 @@ def test_strict_exit_status(serial, strips, tmp_path):
     given = ("catalog", strips, "--terminus", CONFIG, "-o", cat, "--resume")
     assert _cli(*given).exit_code == 0
     r = _cli(*given, "--strict")
-    assert r.exit_code == 3 and "1 failed row" in r.output, r.output
+    assert r.exit_code == 3 and "1 failed and 0 flagged row(s)" in r.output, r.output
     text = _cli("catalog", "--help").output
     assert "Exit status" in text and "--retry-failed" in text and "--strict" in text
 
@@ -510,3 +510,18 @@ def test_bitmask_bits_choose_what_is_dropped(tmp_path):
     assert res.exit_code == 0, res.output
     reg = json.loads((tmp_path / "r" / "registration.json").read_text())
     assert reg["n_fjord_pixels"] == n["none"] and reg["bitmask"] is None
+
+
+def test_summary_csv_has_its_provenance_and_one_format_per_stdout(tmp_path):
+    """summarize writes <csv>.meta.json (version, command, libraries, catalog checksums), and
+    refuses -o - together with --json (two formats on one stdout)."""
+    cat = tmp_path / "c.csv"
+    r = CliRunner().invoke(cli, ["catalog", "--terminus", str(CONFIG), "-o", str(cat)])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(cli, ["summarize", str(cat), "-o", str(tmp_path / "s.csv")])
+    assert r.exit_code == 0, r.output
+    meta = json.loads((tmp_path / "s.csv.meta.json").read_text())
+    assert meta["version"] and "numpy" in meta["library_versions"]
+    assert meta["input_files"]["catalog_0"]["checksum"].startswith("blake2b:")
+    r = CliRunner().invoke(cli, ["summarize", str(cat), "-o", "-", "--json"])
+    assert r.exit_code == 2 and "give one of them" in r.output

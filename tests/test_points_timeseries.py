@@ -47,6 +47,8 @@ def test_timeseries_rows_in_time_order(series, tmp_path):
     res = _run(d, out, "--plot", fig, "--calving", d / "calving.csv")
     assert res.exit_code == 0, res.output
     assert "5 scans, 4 with Z0, 1 failed" in res.output
+    meta = json.loads(out.with_name(out.name + ".meta.json").read_text())
+    assert meta["command"] and "scan:broken.laz" in meta["input_files"]
     assert "scans" in res.stderr and "broken.laz" in res.stderr  # progress bar, failed scan
     df = pd.read_csv(out)
     assert list(df.columns[:6]) == ["file", "kind", "acquisition_time", "time_source", "z0_m",

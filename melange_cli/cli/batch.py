@@ -196,13 +196,19 @@ def summarize(catalogs, output, plot, overwrite, as_json):
     averages), the mean of the per-strip F/W, and the thickest advance / thinnest retreat strip
     with its month (the paper's SI table). Each strip counts once: a catalog given twice is read
     once, and a row of the same strip for the same terminus in several catalogs is kept from
-    the first (a warning says so). --json prints {"summary", "rows"} on stdout.
+    the first (a warning says so). --json prints {"summary", "rows"} on stdout; `-o -` prints
+    the CSV there instead (one format per stdout: not both). Beside the CSV,
+    <csv>.meta.json records the version, command, library versions and the catalogs' checksums.
 
     \b
     Example:
       melange summarize catalogs/*.csv -o summary.csv --plot fig7b.png
     """
     from ..pipeline.catalog import run_summarize
+
+    if output == "-" and as_json:
+        raise click.UsageError("-o - prints the CSV on stdout and --json prints JSON there: "
+                               "give one of them")
 
     df = run_summarize(catalogs, output, plot, overwrite)
     aside = as_json or output == "-"  # stdout carries data: the human lines go to stderr

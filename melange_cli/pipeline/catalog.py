@@ -706,7 +706,9 @@ def run_summarize(catalogs, output: str, plot: str | None = None, overwrite: boo
         from ..io.figures import figure_format, plot_summary
 
         fmt = figure_format(plot, "--plot")
-    outs = records.OutputSet({"-o": None if to_stdout else output, "--plot": plot}, catalogs, overwrite)
+    outs = records.OutputSet({"-o": None if to_stdout else output, "--plot": plot,
+                              "meta": None if to_stdout else str(meta_path(output))},
+                             catalogs, overwrite)
     frames, seen = [], {}
     for c in catalogs:
         p = Path(c)
@@ -733,6 +735,10 @@ def run_summarize(catalogs, output: str, plot: str | None = None, overwrite: boo
             out.to_csv(tmp["-o"], index=False)
         if plot:
             plot_summary(df, tmp["--plot"], atomic=False, fmt=fmt)
+        if not to_stdout:
+            records.write_json(tmp["meta"], records.provenance(
+                {f"catalog_{i}": c for i, c in enumerate(catalogs)},
+                {"strips": int(len(df)), "repeated_dropped": repeated}), atomic=False)
     if to_stdout:
         sys.stdout.write(out.to_csv(index=False))
     return out

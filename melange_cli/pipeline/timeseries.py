@@ -269,7 +269,8 @@ def _run_timeseries(scans_dir, terminus, fjord, seaward, output, reg_opts, prof_
         from ..io.figures import figure_format
 
         fmt = figure_format(plot, "--plot")
-    outputs = records.OutputSet({"-o": None if to_stdout else output, "--plot": plot},
+    outputs = records.OutputSet({"-o": None if to_stdout else output, "--plot": plot,
+                                 "meta": None if to_stdout else f"{output}.meta.json"},
                                 (lines, fjord, calving, reg_opts.geoid, reg_opts.tide,
                                  reg_opts.mosaic, reg_opts.rock, positions, flowline), overwrite)
     periods = read_calving_periods(calving) if calving else []
@@ -310,6 +311,13 @@ def _run_timeseries(scans_dir, terminus, fjord, seaward, output, reg_opts, prof_
     with outputs as tmp:
         if not to_stdout:
             table.to_csv(tmp["-o"], index=False)
+            inputs = {"terminus": lines, "fjord": fjord, "geoid": reg_opts.geoid,
+                      "tide": reg_opts.tide, "mosaic": reg_opts.mosaic, "rock": reg_opts.rock,
+                      "positions": positions, "flowline": flowline, "calving": calving,
+                      **{f"scan:{s.name}": str(s) for s, _ in scans}}
+            records.write_json(tmp["meta"], records.provenance(
+                inputs, {"profile": prof_opts.as_dict(), "classify": classify_opts or {},
+                         "scans": len(rows)}), atomic=False)
         if plot:
             from ..io.figures import plot_z0_timeseries
 
