@@ -525,3 +525,23 @@ def test_summary_csv_has_its_provenance_and_one_format_per_stdout(tmp_path):
     assert meta["input_files"]["catalog_0"]["checksum"].startswith("blake2b:")
     r = CliRunner().invoke(cli, ["summarize", str(cat), "-o", "-", "--json"])
     assert r.exit_code == 2 and "give one of them" in r.output
+
+
+def test_a_failed_row_keeps_the_time_and_state_known(tmp_path):
+    """A strip that fails (here: every pixel nodata) keeps its acquisition time (from its
+    metadata) and its terminus state in the failed row."""
+    d = tmp_path / "strips"
+    d.mkdir()
+    with rasterio.open(STRIP) as src:
+        prof = src.profile
+        data = np.full((src.height, src.width), src.nodata, np.float32)
+    with rasterio.open(d / STRIP.name, "w", **prof) as dst:
+        dst.write(data, 1)
+    shutil.copy(next(SAMPLE.glob("*_meta.txt")), d)
+    cat = tmp_path / "c.csv"
+    r = CliRunner().invoke(cli, ["catalog", str(d), "--terminus", str(CONFIG), "-o", str(cat)])
+    assert r.exit_code == 0, r.output
+    row = pd.read_csv(cat).iloc[0]
+    assert row["status"] == "failed"
+    assert row["acquisition_time"] == "2019-06-15T14:10:11Z"
+    assert row["state"] == "advance"

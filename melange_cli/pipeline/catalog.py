@@ -277,9 +277,8 @@ def _process_strip(strip, cfg, records_root, positions, overwrite, key, acquisit
     from ..geo import boxes_overlap
     from ..io.rasters import is_url
     from ..io.vectors import read_polygon
-    from ..science.classify import classify
     from ..sources import SourceOptions, open_source
-    from ..times import parse_time
+    from ..times import iso
     from .run import options_from_config, run_source
 
     t0 = time.perf_counter()
@@ -291,22 +290,24 @@ def _process_strip(strip, cfg, records_root, positions, overwrite, key, acquisit
         if out.exists():
             shutil.rmtree(out)
         fjord = read_polygon(cfg.fjord)
-        with open_source(strip) as src:
+        source_opts = SourceOptions(acquisition_time=acquisition_time,
+                                    bitmask_bits=cfg.bitmask_bits)
+        with open_source(strip, source_opts) as src:
             bounds = src.bounds()
+            try:  # known before any pixel is read: a failed row keeps its time and state
+                when, row["time_source"] = src.acquisition_time()
+                row["acquisition_time"] = iso(when)
+            except MelangeError:
+                pass
+        _add_state(row, positions, cfg)
         if bounds is not None and not boxes_overlap(bounds, fjord.bounds):
             row.update(status="skipped", reason="strip bounds do not reach the fjord")
             return row
         run = options_from_config(cfg)
-        recs = run_source(str(strip), replace(run, crs=crs) if crs else run, out,
-                          SourceOptions(acquisition_time=acquisition_time,
-                                        bitmask_bits=cfg.bitmask_bits), overwrite=overwrite)
+        recs = run_source(str(strip), replace(run, crs=crs) if crs else run, out, source_opts,
+                          overwrite=overwrite)
         fill_row(row, recs["registration"], recs["profile"], recs["thickness"], recs["force"])
-        if positions is not None:
-            when = parse_time(recs["registration"]["acquisition_time"])
-            st = classify(positions.times_s, positions.positions_m, when, **cfg.classify)
-            row["state"], row["state_detail"] = st.state, st.detail
-        else:
-            row["state"], row["state_detail"] = "unknown", "no terminus-position series"
+        _add_state(row, positions, cfg)
     except MelangeError as exc:
         row.update(status="failed", reason=str(exc))
     except Exception as exc:  # a batch never dies on one strip; the reason is kept
@@ -314,6 +315,21 @@ def _process_strip(strip, cfg, records_root, positions, overwrite, key, acquisit
     finally:
         row["run_time_s"] = round(time.perf_counter() - t0, 3)
     return row
+
+
+def _add_state(row: dict, positions: Positions | None, cfg: TerminusConfig) -> None:
+    """The terminus state at the row's acquisition time (unknown without one or a series)."""
+    from ..science.classify import classify
+    from ..times import parse_time
+
+    if positions is None:
+        row["state"], row["state_detail"] = "unknown", "no terminus-position series"
+    elif not row.get("acquisition_time"):
+        row["state"], row["state_detail"] = "unknown", "acquisition time unknown"
+    else:
+        st = classify(positions.times_s, positions.positions_m,
+                      parse_time(row["acquisition_time"]), **cfg.classify)
+        row["state"], row["state_detail"] = st.state, st.detail
 
 
 def load_positions(cfg: TerminusConfig) -> Positions | None:
