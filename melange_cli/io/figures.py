@@ -267,8 +267,8 @@ def plot_z0_timeseries(table, path: str | Path, calving=None, name: str = "",
     ax.set_ylabel("mélange freeboard at the terminus Z0 (m)")
     ax.set_xlabel("acquisition time (UTC)")
     rule = "; ".join(rules) or "no Z0"
-    ax.set_title(f"Z0 from {len(good)} of {len(table)} scans{' in ' + name if name else ''} "
-                 f"(Z0: {rule}; error bars: vertical accuracy {', '.join(errs) or 'unknown'})",
+    ax.set_title(f"Z0 from {len(good)} of {len(table)} scans{' in ' + name if name else ''}\n"
+                 f"Z0: {rule}; error bars: vertical accuracy {', '.join(errs) or 'unknown'}",
                  fontsize=9)
     ax.grid(alpha=0.3)
     if ax.get_legend_handles_labels()[0]:
