@@ -102,3 +102,18 @@ def test_time_over_the_strips_own_and_refused_against_a_record(tmp_path):
                "2019-06-15T14:10:11Z", "-o", tmp_path / "p.nc")
     assert r.exit_code == 1 and "differs from the registration record" in r.output
     assert not (tmp_path / "p.nc").exists()
+
+
+def test_a_raster_tag_far_from_the_strip_name_is_used_and_warned(tmp_path, caplog):
+    """A raster tag of 2019-06-18 on a strip named 20190615 (no metadata beside it): the tag
+    wins as before, but a warning says so and the record's time_source names the difference."""
+    src = next(SAMPLE.glob("SETSM_*_dem.tif"))
+    strip = tmp_path / src.name
+    shutil.copyfile(src, strip)
+    with rasterio.open(strip, "r+") as ds:
+        ds.update_tags(ACQUISITION_TIME="2019-06-18T12:00:00Z")
+    with caplog.at_level("WARNING", logger="melange_cli"):
+        reg = run(strip, tmp_path / "out")
+    assert reg["acquisition_time"] == "2019-06-18T12:00:00Z"
+    assert "3 days from the strip name's date 2019-06-15" in reg["time_source"]
+    assert sum("days from the strip name's date" in r.getMessage() for r in caplog.records) == 1

@@ -62,6 +62,33 @@ class RasterSource(Source):
         return centre_lonlat(tuple(self._unshifted.bounds), self.crs)
 
     def acquisition_time(self):
+        """(POSIX s, where it came from): the SETSM metadata, else a strip list's acqdate, else
+        the raster's ACQUISITION_TIME tag, else the strip name's date at 12:00 UTC. A time more
+        than a day from the strip name's date is taken but warned about (once), and its source
+        says so."""
+        from ..io.strips import parse_strip_name
+
+        found = self._own_time()
+        name = parse_strip_name(self.path)
+        if found is None or name is None or found[1].startswith("strip name"):
+            return found
+        from datetime import UTC, datetime
+
+        named = datetime.strptime(name.date, "%Y-%m-%d").replace(hour=12, tzinfo=UTC)
+        days = abs(found[0] - named.timestamp()) / 86400.0
+        if days <= 1.0:
+            return found
+        note = f"; {days:.0f} days from the strip name's date {name.date}"
+        if not getattr(self, "_warned_time", False):
+            import logging
+
+            logging.getLogger("melange_cli").warning(
+                "%s: acquisition time from the %s is %.0f days from the strip name's date %s; "
+                "the %s is used", self.path, found[1], days, name.date, found[1])
+            self._warned_time = True
+        return found[0], found[1] + note
+
+    def _own_time(self):
         from ..io.strips import meta_acquisition_time, meta_path, parse_strip_name
         from ..times import parse_time, time_note
 
