@@ -1,7 +1,7 @@
 """`melange termini init` against the hand-made configs (issue: nothing drawn by hand).
 
 ```
-.venv/bin/python benchmarks/termini_init_check.py      # the sample scene and six generated ones, ~1 min
+.venv/bin/python benchmarks/termini_init_check.py      # the sample scene and seven generated ones, ~1 min
 ```
 
 For each scene: a config from one point on the mélange (the truth's seaward point, as lon/lat),
@@ -47,7 +47,7 @@ def check(name: str, scene: Path, work: Path) -> dict:
     truth = json.loads((scene / "truth.json").read_text())
     sx, sy = truth["seaward_xy"]
     t0 = time.perf_counter()
-    found = json.loads(melange("termini", "init", "--at", lonlat(sx, sy), "--mosaic",
+    found = json.loads(melange("termini", "init", "--at", lonlat(sx, sy, truth["crs"]), "--mosaic",
                                scene / "mosaic_10m.tif", "--geoid", scene / "geoid_egm_like.tif",
                                "--tide", scene / "tide.csv", "--id", "found", "--json",
                                "-o", work / "cfg"))

@@ -23,6 +23,7 @@ SCENES = {  # name: (synth options)
     "oblique_4m": ["--seed", "3", "--angle", "50", "--obliquity", "30", "--strip-resolution", "4"],
     "curved_8m": ["--seed", "4", "--angle", "120", "--curvature", "0.05", "--obliquity", "-10",
                   "--strip-resolution", "8"],
+    "antarctic_2m": ["--hemisphere", "south", "--seed", "2"],  # EPSG:3031, about 75°S 100°W
 }
 
 
@@ -30,8 +31,12 @@ def invoke(*args):
     return CliRunner().invoke(cli, [str(a) for a in args], catch_exceptions=False)
 
 
-def lonlat(x: float, y: float) -> str:
-    lon, lat = to_crs(x, y, "EPSG:3413", "EPSG:4326")
+def scene_crs(scene: Path) -> str:
+    return json.loads((scene / "truth.json").read_text())["crs"]
+
+
+def lonlat(x: float, y: float, crs: str = "EPSG:3413") -> str:
+    lon, lat = to_crs(x, y, crs, "EPSG:4326")
     return f"{float(lon):.6f},{float(lat):.6f}"
 
 
@@ -44,7 +49,7 @@ def hand_config(scene: Path, out: Path, rock: str | None = None) -> Path:
         f'rock = "{rock or scene / "rock_segments.geojson"}"',
         f'mosaic = ["{scene / "mosaic_10m.tif"}"]',
         f'terminus = "{scene / "terminus.geojson"}"', f'geoid = "{scene / "geoid_egm_like.tif"}"',
-        f'tide = "{scene / "tide.csv"}"'])
+        f'tide = "{scene / "tide.csv"}"', f'crs = "{scene_crs(scene)}"'])
     out.write_text(text + "\n")
     return out
 
@@ -62,7 +67,7 @@ def overlap_with_truth(scene: Path, fjord_file: Path, point_xy, radius_m: float)
     from melange_cli.synthetic.fjord_truth import fjord_overlap
 
     doc = json.loads(fjord_file.read_text())
-    poly = geometry_to_crs(shape(doc["features"][0]["geometry"]), "EPSG:3413", "EPSG:4326")
+    poly = geometry_to_crs(shape(doc["features"][0]["geometry"]), scene_crs(scene), "EPSG:4326")
     return fjord_overlap(scene, poly, point_xy, radius_m)
 
 
@@ -77,10 +82,12 @@ def scene(request, tmp_path_factory) -> Path:
 def test_found_fjord_and_run_match_the_hand_made_config(scene, tmp_path):
     truth = json.loads((scene / "truth.json").read_text())
     sx, sy = truth["seaward_xy"]
-    r = invoke(*init_args(scene, lonlat(sx, sy), tmp_path / "cfg", "--id", "found", "--json"))
+    r = invoke(*init_args(scene, lonlat(sx, sy, truth["crs"]), tmp_path / "cfg", "--id", "found",
+                          "--json"))
     assert r.exit_code == 0, r.output
     found = json.loads(r.output)
     assert found["confidence"] >= 0.5 and found["distance_to_ice_cliff_m"] > 0
+    assert found["crs"] == truth["crs"]
     ov = overlap_with_truth(scene, tmp_path / "cfg" / "found_fjord.geojson", (sx, sy), 10_000)
     assert ov["coverage"] >= 0.90, ov
     assert ov["on_land"] <= 0.10, ov
