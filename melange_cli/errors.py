@@ -20,3 +20,11 @@ class MelangeError(Exception):
         self.path = None if path is None else str(path)
         self.message = message
         super().__init__(f"{self.path}: {message}" if self.path else message)
+
+
+def first_line(exc: BaseException) -> str:
+    """The first line of an error, or of its GDAL cause when rasterio only points to it."""
+    text = str(exc).strip()
+    if "previous exception" in text and exc.__cause__ is not None:
+        text = str(exc.__cause__).strip()
+    return text.splitlines()[0] if text else type(exc).__name__

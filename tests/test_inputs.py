@@ -176,7 +176,7 @@ def test_tide_values_in_centimetres_refused(tmp_path, out):
 
 # --------------------------------------------------------------------------- 3. record of another strip
 def test_registration_of_another_strip_refused(reg, tmp_path, out):
-    from melange_cli.io.rasters import file_checksum
+    from melange_cli.io.remote import file_checksum
 
     rec = json.loads(reg.read_text())
     assert rec["strip_checksum"] == file_checksum(STRIP)

@@ -14,7 +14,8 @@ import pytest
 from click.testing import CliRunner
 
 from melange_cli.cli import cli
-from melange_cli.io.rasters import file_checksum, gdal_path, is_url
+from melange_cli.io.remote import file_checksum, gdal_path
+from melange_cli.urls import is_url
 from tests.conftest import ROOT, SAMPLE
 from tests.test_cli import profile_args, register_args, strip_path
 from tests.test_run import assert_same_profile
@@ -223,7 +224,7 @@ def test_a_missing_url_is_one_line(served, tmp_path):
 
 
 def test_url_env_sets_gdal_options_and_unsigned_s3_only_without_credentials(tmp_path, monkeypatch):
-    from melange_cli.io.rasters import AWS_CONFIGURED, url_env
+    from melange_cli.io.remote import AWS_CONFIGURED, url_env
 
     monkeypatch.setenv("HOME", str(tmp_path))
     for var in (*AWS_CONFIGURED, "GDAL_HTTP_MAX_RETRY"):

@@ -16,96 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import MelangeError
-from ..urls import URL_PREFIXES, is_url  # noqa: F401  (is_url is this module's API too)
+from ..errors import MelangeError, first_line
+from ..urls import is_url
 from .records import NETCDF_LOCK, atomic_path
+from .remote import gdal_path, url_env, url_exists
 
 GEOID_VARIABLES = ("geoid", "geoid_h", "N", "undulation", "geoid_height")
-CHECKSUM_SPAN = 1 << 20  # bytes hashed at each end of a file for its checksum
-HTTP_TIMEOUT_S = 60
-
-# Remote rasters: URLs as given, and the GDAL virtual file systems they are read through.
-_TO_GDAL = (("http://", "/vsicurl/http://"), ("https://", "/vsicurl/https://"),
-            ("s3://", "/vsis3/"), ("gs://", "/vsigs/"))
-# GDAL options for opening a remote raster; a variable set in the environment wins.
-URL_GDAL_OPTIONS = {
-    "GDAL_DISABLE_READDIR_ON_OPEN": "EMPTY_DIR",  # no listing of the remote folder, no sidecar probes
-    "GDAL_HTTP_MERGE_CONSECUTIVE_RANGES": "YES",  # adjacent tiles in one request
-    "GDAL_HTTP_MAX_RETRY": "3",  # retry 429/5xx answers
-    "GDAL_HTTP_RETRY_DELAY": "1",
-    "GDAL_HTTP_CONNECTTIMEOUT": "30",
-    "GDAL_HTTP_TIMEOUT": str(HTTP_TIMEOUT_S),
-}
-AWS_CONFIGURED = ("AWS_ACCESS_KEY_ID", "AWS_PROFILE", "AWS_NO_SIGN_REQUEST", "AWS_SHARED_CREDENTIALS_FILE",
-                  "AWS_CONFIG_FILE", "AWS_WEB_IDENTITY_TOKEN_FILE")
-
-
-def gdal_path(url: str) -> str:
-    """The GDAL path of a URL (``https://h/a.tif`` → ``/vsicurl/https://h/a.tif``, ``s3://b/k``
-    → ``/vsis3/b/k``); GDAL paths and local paths are returned unchanged."""
-    for prefix, vsi in _TO_GDAL:
-        if url.startswith(prefix):
-            return vsi + url[len(prefix):]
-    return url
-
-
-def _http_url(url: str) -> str | None:
-    """The plain http(s) URL behind ``url``, or None for the object stores (/vsis3/ …)."""
-    u = url[len("/vsicurl/"):] if url.startswith("/vsicurl/") else url
-    return u if u.startswith(("http://", "https://")) else None
-
-
-def url_env(path: str | Path):
-    """A ``rasterio.Env`` with :data:`URL_GDAL_OPTIONS` for opening a remote ``path`` (a null
-    context for a local one). For ``s3://`` without AWS credentials in the environment or in
-    ``~/.aws``, requests go unsigned (public buckets such as PGC's; ``AWS_NO_SIGN_REQUEST=NO``
-    keeps them signed, e.g. with an EC2 instance role)."""
-    from contextlib import nullcontext
-
-    if not is_url(path):
-        return nullcontext()
-    import rasterio
-
-    opts = {k: v for k, v in URL_GDAL_OPTIONS.items() if k not in os.environ}
-    if gdal_path(str(path)).startswith("/vsis3/") and not (
-            any(os.environ.get(k) for k in AWS_CONFIGURED)
-            or any(Path(f).expanduser().exists() for f in ("~/.aws/credentials", "~/.aws/config"))):
-        opts["AWS_NO_SIGN_REQUEST"] = "YES"
-    return rasterio.Env(**opts)
-
-
-def url_exists(url: str) -> bool:
-    """Whether the remote raster ``url`` is there (one request): False when the server answers
-    404 or 403 (what S3 answers for a missing key to a client that may not list the bucket),
-    a MelangeError when it cannot be asked."""
-    import re
-
-    import rasterio.shutil
-
-    try:
-        with url_env(url):
-            return bool(rasterio.shutil.exists(gdal_path(url)))
-    except Exception as exc:  # rasterio raises its private CPLE_* errors here
-        if re.search(r"\b40[34]\b", str(exc)):
-            return False
-        raise MelangeError(f"cannot reach ({_first_line(exc)})", url) from None
-
-
-def _http_range(url: str, start: int, length: int) -> tuple[bytes, int]:
-    """Bytes ``start`` .. ``start + length`` of ``url`` by an HTTP Range request, and the size."""
-    import urllib.request
-
-    req = urllib.request.Request(url, headers={"Range": f"bytes={start}-{start + length - 1}"})
-    with urllib.request.urlopen(req, timeout=HTTP_TIMEOUT_S) as resp:
-        if resp.status == 206:
-            total = resp.headers.get("Content-Range", "").rpartition("/")[2]
-            if not total.isdigit():
-                raise ValueError("the server gives no size in Content-Range")
-            return resp.read(length), int(total)
-        size = int(resp.headers.get("Content-Length") or -1)
-        if start == 0 and 0 <= size <= length:  # the whole (small) file
-            return resp.read(), size
-    raise ValueError("the server ignores HTTP Range requests")
 
 
 def check_input_file(path: str | Path, what: str = "input") -> Path:
@@ -128,55 +44,6 @@ def check_input_file(path: str | Path, what: str = "input") -> Path:
     if st.st_size == 0:
         raise MelangeError(f"{what} is empty (0 bytes)", p)
     return p
-
-
-def file_checksum(path: str | Path) -> str | None:
-    """A cheap identity of a file: blake2b of its size and its first and last MiB.
-
-    Returned as ``blake2b:<size>:<hex>``; enough to tell one strip from another without
-    reading GBs. A remote http(s) file gets the same checksum as its local copy, from two HTTP
-    Range requests (2 MiB, never the whole file); an object-store path (/vsis3/, /vsigs/ …) or
-    a server that refuses the requests gives None (logged).
-    """
-    import hashlib
-
-    if is_url(path):
-        return _url_checksum(str(path))
-    p = Path(path)
-    size = p.stat().st_size
-    h = hashlib.blake2b(digest_size=16)
-    h.update(size.to_bytes(8, "little"))
-    with p.open("rb") as f:
-        h.update(f.read(CHECKSUM_SPAN))
-        if size > CHECKSUM_SPAN:
-            f.seek(max(size - CHECKSUM_SPAN, CHECKSUM_SPAN))
-            h.update(f.read(CHECKSUM_SPAN))
-    return f"blake2b:{size}:{h.hexdigest()}"
-
-
-def _url_checksum(url: str) -> str | None:
-    """:func:`file_checksum` of a remote file by HTTP Range requests; None when not possible."""
-    import hashlib
-    import logging
-
-    http = _http_url(url)
-    why = "an object-store path (only http(s) URLs are checksummed)"
-    if http is not None:
-        try:
-            head, size = _http_range(http, 0, CHECKSUM_SPAN)
-            tail = b""
-            if size > CHECKSUM_SPAN:
-                tail, _ = _http_range(http, max(size - CHECKSUM_SPAN, CHECKSUM_SPAN), CHECKSUM_SPAN)
-        except (OSError, ValueError) as exc:  # urllib's errors are OSErrors
-            why = _first_line(exc)
-        else:
-            h = hashlib.blake2b(digest_size=16)
-            h.update(size.to_bytes(8, "little"))
-            h.update(head)
-            h.update(tail)
-            return f"blake2b:{size}:{h.hexdigest()}"
-    logging.getLogger("melange_cli").info("%s: no checksum recorded (%s)", url, why)
-    return None
 
 
 @dataclass(frozen=True)
@@ -214,9 +81,20 @@ class Grid:
         return from_origin(self.x0, self.y0, self.dx, self.dy)
 
     def bilinear(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Bilinear interpolation at points (x, y) in the grid's CRS; NaN outside or next to NaN."""
-        fx = (np.asarray(x, dtype=float) - self.x0) / self.dx - 0.5
-        fy = (self.y0 - np.asarray(y, dtype=float)) / self.dy - 0.5
+        """Bilinear interpolation at points (x, y) in the grid's CRS → float64 of their
+        broadcast shape.
+
+        Between cell centres: ``scipy.ndimage.map_coordinates(order=1)``. Within half a cell
+        of the outer edge a point takes the edge cells' value along that axis (no
+        extrapolation); further out, or exactly on the outer edge, NaN. NaN wherever one of
+        the 2 × 2 cells around the point is NaN (or ±inf), even one of weight 0: on a cell
+        centre, the cells after it (before it on the last row or column) count too.
+        """
+        from scipy.ndimage import map_coordinates
+
+        x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+        fx = (x - self.x0) / self.dx - 0.5
+        fy = (self.y0 - y) / self.dy - 0.5
         ny, nx = self.shape
         # Points within half a cell of the outer edge clamp to the edge cell (no extrapolation).
         fx = np.where((fx > -0.5) & (fx < 0), 0.0, fx)
@@ -224,22 +102,11 @@ class Grid:
         fx = np.where((fx > nx - 1) & (fx < nx - 0.5), nx - 1.0, fx)
         fy = np.where((fy > ny - 1) & (fy < ny - 0.5), ny - 1.0, fy)
         inside = (fx >= 0) & (fx <= nx - 1) & (fy >= 0) & (fy <= ny - 1)
-        fx = np.where(inside, fx, 0.0)
-        fy = np.where(inside, fy, 0.0)
-        j0 = np.minimum(np.floor(fx).astype(np.intp), max(nx - 2, 0))
-        i0 = np.minimum(np.floor(fy).astype(np.intp), max(ny - 2, 0))
-        j1 = np.minimum(j0 + 1, nx - 1)
-        i1 = np.minimum(i0 + 1, ny - 1)
-        tx = fx - j0
-        ty = fy - i0
-        v = self.values
-        out = (
-            v[i0, j0] * (1 - tx) * (1 - ty)
-            + v[i0, j1] * tx * (1 - ty)
-            + v[i1, j0] * (1 - tx) * ty
-            + v[i1, j1] * tx * ty
-        )
-        return np.where(inside, out, np.nan)
+        coords = np.stack([np.where(inside, fy, 0.0).ravel(), np.where(inside, fx, 0.0).ravel()])
+        # "mirror": on the last row/column the weight-0 neighbour is the one before it (as the
+        # 2 x 2 stencil of the first ones), so a NaN there still gives NaN
+        out = map_coordinates(self.values, coords, output=np.float64, order=1, mode="mirror")
+        return np.where(inside, out.reshape(inside.shape), np.nan)
 
 
     def lattice_rows(self, xs: np.ndarray, ys: np.ndarray):
@@ -257,7 +124,9 @@ class Grid:
         Separable: two 1-D interpolations, so a smooth coarse field (the geoid) is evaluated at
         millions of pixels in a few array operations. NaN outside the grid.
         """
-
+        # Not map_coordinates: on a lattice it would need a (2, ny, nx) float64 array of
+        # coordinates (16 bytes a pixel) and 4 reads per pixel; the two separable passes need
+        # neither, give the same values and NaNs, and lattice_rows' first pass is reused alone.
         (i0, i1, ty, oky), rows, okx = self.lattice_rows(xs, ys)
         out = rows[i0] * (1 - ty)[:, None] + rows[i1] * ty[:, None]
         out[~oky] = np.nan
@@ -320,7 +189,7 @@ def open_raster(path: str | Path, what: str = "raster") -> Iterator:
 
     netCDF files holding several variables open the geoid-like one (see GEOID_VARIABLES).
     A URL (see :func:`is_url`) is opened through GDAL's /vsicurl/ (/vsis3/ …) with
-    :data:`URL_GDAL_OPTIONS`; its blocks are then read by HTTP range requests.
+    :data:`melange_cli.io.remote.URL_GDAL_OPTIONS`; its blocks are then read by HTTP range requests.
     """
     import rasterio
     from rasterio.errors import NotGeoreferencedWarning, RasterioIOError
@@ -347,9 +216,9 @@ def open_raster(path: str | Path, what: str = "raster") -> Iterator:
                 src = rasterio.open(pick)
     except (RasterioIOError, rasterio.errors.RasterioError) as exc:
         if remote:  # the server's answer (404, no connection …) or a file GDAL cannot read
-            raise MelangeError(f"cannot read {what} from the URL ({_first_line(exc)})", path) from None
+            raise MelangeError(f"cannot read {what} from the URL ({first_line(exc)})", path) from None
         raise MelangeError(f"cannot read {what}: not a readable GeoTIFF or netCDF raster "
-                           f"({_first_line(exc)})", path) from None
+                           f"({first_line(exc)})", path) from None
     if src.crs is None and src.driver == "netCDF" and not remote and _has_lonlat_axes(path):
         src = _WithCRS(src, "EPSG:4326")  # CF lat/lon axes without a grid mapping
     try:
@@ -454,7 +323,7 @@ def open_strip(path: str | Path, what: str = "strip",
             with url_env(mask_path):
                 mask = rasterio.open(gdal_path(str(mask_path)))
         except rasterio.errors.RasterioError as exc:
-            raise MelangeError(f"cannot read bitmask: not a readable GeoTIFF ({_first_line(exc)})",
+            raise MelangeError(f"cannot read bitmask: not a readable GeoTIFF ({first_line(exc)})",
                                mask_path) from None
         if (mask.width, mask.height) != (src.width, src.height) or mask.transform != src.transform:
             mask.close()
@@ -499,14 +368,6 @@ def _window(src, bounds: tuple[float, float, float, float], margin_px: int = 1):
     return row0, row1, col0, col1
 
 
-def _first_line(exc: BaseException) -> str:
-    """The first line of an error, or of its GDAL cause when rasterio only points to it."""
-    text = str(exc).strip()
-    if "previous exception" in text and exc.__cause__ is not None:
-        text = str(exc.__cause__).strip()
-    return text.splitlines()[0] if text else type(exc).__name__
-
-
 def _read_rows(src, row0: int, row1: int, col0: int, col1: int, band: int = 1) -> Grid:
     from rasterio.errors import RasterioError
     from rasterio.windows import Window
@@ -516,7 +377,7 @@ def _read_rows(src, row0: int, row1: int, col0: int, col1: int, band: int = 1) -
         raw = src.read(band, window=window, masked=False)
     except RasterioError as exc:  # a truncated or damaged file fails only when its blocks are read
         raise MelangeError(f"truncated or corrupt: rows {row0}..{row1} of band {band} cannot be "
-                           f"read ({_first_line(exc)})", getattr(src, "name", None)) from None
+                           f"read ({first_line(exc)})", getattr(src, "name", None)) from None
     values = _nodata_to_nan(raw, src.nodata)
     t = src.window_transform(window)
     dx, dy, y0 = t.a, -t.e, t.f

@@ -391,7 +391,7 @@ def input_files(inputs: dict) -> dict:
     (strips are GBs), so it tells apart a different, truncated or extended file, but not an edit
     in the middle that keeps the size; ``mtime`` (UTC) hints at that.
     """
-    from .rasters import file_checksum
+    from .remote import file_checksum
 
     out = {}
     for name, path in inputs.items():

@@ -84,8 +84,8 @@ def find_strip_times(inputs: Iterable[str | Path]) -> dict[Path | str, str | Non
     ``path`` column (as ``melange strips search`` writes), whose relative paths are relative
     to the list's folder.
     """
-    from ..io.rasters import is_url
     from ..io.strip_index import STRIP_LIST_SUFFIXES, read_strip_list
+    from ..urls import is_url
 
     found: set[Path | str] = set()
     times: dict[Path | str, str | None] = {}
@@ -275,10 +275,10 @@ def _process_strip(strip, cfg, records_root, positions, overwrite, key, acquisit
     from dataclasses import replace
 
     from ..geo import boxes_overlap
-    from ..io.rasters import is_url
     from ..io.vectors import read_polygon
     from ..sources import SourceOptions, open_source
     from ..times import iso
+    from ..urls import is_url
     from .run import options_from_config, run_source
 
     t0 = time.perf_counter()
@@ -705,12 +705,15 @@ def run_catalog(
     return _sort_rows(rows)
 
 
-def run_summarize(catalogs, output: str, plot: str | None = None, overwrite: bool = False):
-    """Concatenate catalog CSVs, write the by-state summary (and Fig. 7b).
+def run_summarize(catalogs, output: str, plot: str | None = None, overwrite: bool = False,
+                  html: str | None = None):
+    """Concatenate catalog CSVs, write the by-state summary (and Fig. 7b, and with ``html``
+    the campaign page: :mod:`melange_cli.io.report_html`).
 
     Each strip counts once: a catalog given twice (the same file by any path) is read once, and
     a strip's row repeated for the same terminus across catalogs is kept from the first; both
-    are logged as warnings.
+    are logged as warnings. A strip's Z0 error in the figures is the one its catalog's terminus
+    config set (``<csv>.meta.json``), else the default.
     """
     import pandas as pd
 
@@ -723,6 +726,7 @@ def run_summarize(catalogs, output: str, plot: str | None = None, overwrite: boo
 
         fmt = figure_format(plot, "--plot")
     outs = records.OutputSet({"-o": None if to_stdout else output, "--plot": plot,
+                              "--html": html,
                               "meta": None if to_stdout else str(meta_path(output))},
                              catalogs, overwrite)
     frames, seen = [], {}
@@ -746,11 +750,20 @@ def run_summarize(catalogs, output: str, plot: str | None = None, overwrite: boo
         log.warning("%d row(s) repeat a strip of the same terminus from an earlier catalog; "
                     "each strip counted once", repeated)
     out = summarize(df)
-    with outs as tmp:  # the CSV and the figure appear together or not at all
+    from ..io import report_html
+
+    sidecars = report_html.read_sidecars(seen.values())
+    if "z0_error_m" not in df.columns:  # the figures' error bars: each terminus config's
+        df["z0_error_m"] = df["terminus_id"].astype(str).map(report_html.z0_errors(sidecars))
+    page = (report_html.campaign_page(df, out, report_html.locate_termini(df, sidecars),
+                                      catalogs) if html else None)
+    with outs as tmp:  # the CSV, the figure and the page appear together or not at all
         if not to_stdout:
             out.to_csv(tmp["-o"], index=False)
         if plot:
             plot_summary(df, tmp["--plot"], atomic=False, fmt=fmt)
+        if html:
+            report_html.write_page(tmp["--html"], page)
         if not to_stdout:
             records.write_json(tmp["meta"], records.provenance(
                 {f"catalog_{i}": c for i, c in enumerate(catalogs)},

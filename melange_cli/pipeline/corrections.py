@@ -18,7 +18,7 @@ def require_files(**paths: str | None) -> None:
     checked here (opening it says whether it is there)."""
     from pathlib import Path
 
-    from ..io.rasters import is_url
+    from ..urls import is_url
 
     for what, path in paths.items():
         if path is not None and not is_url(path) and not Path(path).exists():
@@ -269,7 +269,7 @@ def check_registration_source(reg: dict, registration: str, source: str) -> None
     without one (an older version) is accepted with a warning, as it cannot be checked."""
     import logging
 
-    from ..io.rasters import file_checksum
+    from ..io.remote import file_checksum
 
     recorded = reg.get("strip_checksum")
     if recorded is None:

@@ -198,7 +198,7 @@ def _toml_value(v) -> str:
 def config_text(terminus_id: str, name: str, found: FoundTerminus, opts: InitOptions,
                 fjord_file: str) -> str:
     """The terminus config (TOML) written for a found fjord."""
-    from ..io.rasters import is_url
+    from ..urls import is_url
 
     def path(p: str) -> str:
         return p if is_url(p) or not Path(p).exists() else str(Path(p).resolve())

@@ -33,7 +33,8 @@ def detect_kind(path: str | Path) -> str:
     that is not ATL06 is a netCDF-4 grid. A URL (``https://``, ``s3://``, ``/vsicurl/`` …) is a
     raster, read through GDAL."""
     from ..io.points import read_head
-    from ..io.rasters import check_input_file, is_url
+    from ..io.rasters import check_input_file
+    from ..urls import is_url
 
     if is_url(path):
         return RasterSource.kind

@@ -218,7 +218,7 @@ class Source:
 
     def identity(self) -> dict:
         """Record keys naming the source: strip, strip_id, source_kind, sensor, strip_checksum."""
-        from ..io.rasters import file_checksum
+        from ..io.remote import file_checksum
 
         return {"strip": self.path, "strip_id": Path(self.path).stem, "source": self.path,
                 "source_kind": self.kind, "sensor": self.sensor,

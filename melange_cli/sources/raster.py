@@ -24,7 +24,8 @@ class RasterSource(Source):
     samples_rock = True
 
     def __init__(self, path, options=None, what: str = "source raster"):
-        from ..io.rasters import band_index, check_input_file, is_url, open_strip
+        from ..io.rasters import band_index, check_input_file, open_strip
+        from ..urls import is_url
 
         super().__init__(path, options)
         if not is_url(path):  # before any open: a FIFO would block the reader
