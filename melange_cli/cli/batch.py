@@ -186,9 +186,12 @@ def catalog(ctx, strips, terminus_cfg, output, jobs, scheduler, resume, retry_fa
 @output_opt("CSV", required=True, stdout=True)
 @click.option("--plot", type=click.Path(dir_okay=False),
               help="Figure like the paper's Fig. 7b (Z0, H0, F/W by terminus state).")
+@click.option("--html", type=click.Path(dir_okay=False),
+              help="Campaign page: one self-contained HTML file (map of the termini, series "
+                   "per terminus, Fig. 7b, sortable tables of the strips and the summary).")
 @overwrite_opt
 @json_opt
-def summarize(catalogs, output, plot, overwrite, as_json):
+def summarize(catalogs, output, plot, html, overwrite, as_json):
     """Summarise catalogs by terminus state, per terminus and over all termini.
 
     Strips with status ok in state advance or retreat count; per group: the number of strips,
@@ -200,9 +203,18 @@ def summarize(catalogs, output, plot, overwrite, as_json):
     the CSV there instead (one format per stdout: not both). Beside the CSV,
     <csv>.meta.json records the version, command, library versions and the catalogs' checksums.
 
+    --html writes a campaign page, one HTML file with everything inline (nothing fetched, opens
+    offline): the termini on a lon/lat map (each at its fjord polygon's centroid, from the
+    terminus config the catalog's .meta.json names; a terminus whose config is not found is
+    listed without a marker), Z0, H0 and F/W against time per terminus by terminus state with
+    the Z0 error as error bars, the Fig. 7b figure, and sortable tables (click a column header)
+    of all strips with status and reason, and of the summary rows. It is written together with
+    the CSV (all or nothing).
+
     \b
     Example:
       melange summarize catalogs/*.csv -o summary.csv --plot fig7b.png
+      melange summarize catalogs/*.csv -o summary.csv --html campaign.html
     """
     from ..pipeline.catalog import run_summarize
 
@@ -210,7 +222,7 @@ def summarize(catalogs, output, plot, overwrite, as_json):
         raise click.UsageError("-o - prints the CSV on stdout and --json prints JSON there: "
                                "give one of them")
 
-    df = run_summarize(catalogs, output, plot, overwrite)
+    df = run_summarize(catalogs, output, plot, overwrite, html)
     aside = as_json or output == "-"  # stdout carries data: the human lines go to stderr
     for _, r in df[df["terminus_id"] == "ALL"].iterrows():
         if r["n_strips"]:

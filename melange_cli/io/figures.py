@@ -274,3 +274,99 @@ def plot_z0_timeseries(table, path: str | Path, calving=None, name: str = "",
     if ax.get_legend_handles_labels()[0]:
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7.5)
     _save(fig, path, overwrite=True, atomic=False, fmt=fmt)
+
+
+def plot_termini_map(sites, path, colours: dict | None = None, fmt: str = "png") -> None:
+    """The termini as markers in longitude and latitude (degrees), each labelled with its id.
+
+    ``sites``: objects with ``terminus_id``, ``lon`` and ``lat`` (None where no location is
+    known; those are left out). The axes are padded by at least 1° and drawn with the aspect of
+    the mean latitude, so distances look right; no background map (the page stays offline).
+    Written to ``path`` (a file or a buffer) in format ``fmt``.
+    """
+    located = [s for s in sites if s.lon is not None and s.lat is not None]
+    fig, ax = _figure((7.5, 5.0))
+    colours = colours or {}
+    for s in located:
+        ax.plot(s.lon, s.lat, "v", ms=9, color=colours.get(s.terminus_id, "0.35"), mec="black",
+                mew=0.6)
+        ax.annotate(s.terminus_id, (s.lon, s.lat), xytext=(6, 4), textcoords="offset points",
+                    fontsize=8)
+    if located:
+        lon = np.array([s.lon for s in located])
+        lat = np.array([s.lat for s in located])
+        pad_x = max(0.15 * np.ptp(lon), 1.0)
+        pad_y = max(0.15 * np.ptp(lat), 1.0)
+        ax.set_xlim(lon.min() - pad_x, lon.max() + 2 * pad_x)
+        ax.set_ylim(lat.min() - pad_y, lat.max() + pad_y)
+        ax.set_aspect(1.0 / max(np.cos(np.radians(float(np.mean(lat)))), 0.05),
+                      adjustable="box")
+    else:
+        ax.text(0.5, 0.5, "no terminus location known", transform=ax.transAxes, ha="center")
+    ax.set_xlabel("longitude (°E)")
+    ax.set_ylabel("latitude (°N)")
+    ax.grid(alpha=0.3)
+    ax.set_title(f"{len(located)} of {len(sites)} termini located (fjord polygon centroids)",
+                 fontsize=9)
+    _save(fig, path, overwrite=True, atomic=False, fmt=fmt)
+
+
+def plot_terminus_series(rows, path, title: str = "", z0_error_m: float | None = None,
+                         fmt: str = "png") -> None:
+    """Z0 (m), H0 (m) and F/W (N/m) of one terminus's strips against acquisition time.
+
+    Markers by terminus state (advance red ▲, retreat black ○, other grey □), lighter where
+    the strip was flagged; Z0 with ± ``z0_error_m`` (default the registered ArcticDEM ±1.06 m,
+    paper §3.3) as error bars, H0 and F/W with the strips' own bounds (propagated from that
+    error and the density ranges). ``rows``: catalog rows (DataFrame) with a finite ``z0_m``
+    and an acquisition time. Written to ``path`` (a file or a buffer) in format ``fmt``.
+    """
+    import pandas as pd
+    from matplotlib.figure import Figure
+
+    from ..config import Z0_ERROR_M
+
+    err = Z0_ERROR_M if z0_error_m is None else float(z0_error_m)
+    t = pd.to_datetime(rows["acquisition_time"], utc=True, format="ISO8601").dt.tz_localize(None)
+    state = rows["state"].where(rows["state"].isin(["advance", "retreat"]), "other")
+    look = {"advance": ("tab:red", "terminus advancing"),
+            "retreat": ("black", "terminus retreating"),
+            "other": ("tab:gray", "state unknown or mixed")}
+    fig = Figure(figsize=(8.5, 6.2), layout="constrained")  # outside pyplot, as _figure
+    axes = fig.subplots(3, 1, sharex=True)
+    f_scale = 10 ** _power_of_ten(float(np.nanmax(rows["fw_n_per_m"].astype(float)))
+                                  if rows["fw_n_per_m"].notna().any() else 1.0)
+    panels = (("z0_m", None, None, 1.0, "Z0 (m)"),
+              ("h0_m", "h0_low_m", "h0_high_m", 1.0, "H0 (m)"),
+              ("fw_n_per_m", "fw_low_n_per_m", "fw_high_n_per_m", f_scale,
+               f"F/W (10$^{{{_power_of_ten(f_scale)}}}$ N/m)"))
+    for ax, (col, lo, hi, scale, label) in zip(axes, panels, strict=True):
+        for key, (colour, words) in look.items():
+            for flagged in (False, True):
+                m = ((state == key) & ((rows["status"] != "ok") == flagged)).to_numpy()
+                if not m.any():
+                    continue
+                v = rows[col][m].astype(float).to_numpy() / scale
+                if lo is None:
+                    yerr = np.full(v.shape, err / scale)
+                else:
+                    yerr = np.vstack([v - rows[lo][m].astype(float).to_numpy() / scale,
+                                      rows[hi][m].astype(float).to_numpy() / scale - v])
+                    yerr = np.where(np.isfinite(yerr), np.clip(yerr, 0, None), 0.0)
+                ax.errorbar(t[m], v, yerr=yerr, ls="none", ms=6, color=colour, capsize=2,
+                            elinewidth=0.8, alpha=0.4 if flagged else 0.95,
+                            label=f"{words}{' (flagged)' if flagged else ''}",
+                            **STATE_MARKERS[key])
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    if len(rows):
+        _date_axis(axes[-1], list(t))
+        lo, hi = axes[-1].get_xlim()
+        if hi - lo < 30:  # days: a few strips close together get a month around them
+            mid = 0.5 * (lo + hi)
+            axes[-1].set_xlim(mid - 15, mid + 15)
+    axes[-1].set_xlabel("acquisition time (UTC)")
+    axes[0].set_title(f"{title}\nZ0 ± {err:g} m; H0 and F/W with their bounds", fontsize=9)
+    if axes[0].get_legend_handles_labels()[0]:
+        axes[0].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7.5)
+    _save(fig, path, overwrite=True, atomic=False, fmt=fmt)
