@@ -11,7 +11,7 @@ from click.testing import CliRunner
 
 from melange_cli.cli import cli
 from melange_cli.errors import MelangeError
-from melange_cli.pipeline.corrections import geoid_name, resolve_geoid
+from melange_cli.geoids import geoid_name, resolve_geoid
 
 from .conftest import ROOT, SAMPLE, real
 

@@ -35,8 +35,9 @@ def check_config(config):
     """
     from pathlib import Path
 
-    from ..config import ConfigError, check_terminus_inputs, terminus_config_from_dict
+    from ..config import ConfigError, terminus_config_from_dict
     from ..io.configs import read_toml
+    from ..pipeline.config_check import check_terminus_inputs
 
     doc = read_toml(config, "terminus config")
     try:

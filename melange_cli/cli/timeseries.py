@@ -140,7 +140,7 @@ def timeseries(scans_dir, terminus, terminus_where, detect_terminus, terminus_to
 
     if as_json and output == "-":
         raise click.UsageError("-o - and --json both write to stdout; give one")
-    from ..pipeline.corrections import resolve_geoid
+    from ..geoids import resolve_geoid
 
     reg_opts = RegisterOptions(mosaic=mosaic, rock=rock, fjord=fjord, geoid=resolve_geoid(geoid),
                                geoid_height=geoid_height, granule_geoid=use_granule_geoid, tide=tide,

@@ -344,11 +344,11 @@ def load_positions(cfg: TerminusConfig) -> Positions | None:
 
         from ..io.vectors import read_lines
         from ..science.classify import positions_from_lines
-        from ..science.profile import _feature_date
+        from ..science.dates import feature_date
 
         feats = read_lines(cfg.positions_lines, "terminus lines")
         flow = read_lines(cfg.flowline, "flowline")[0].geometry
-        dates = [_feature_date(f.properties) for f in feats]
+        dates = [feature_date(f.properties) for f in feats]
         keep = [i for i, d in enumerate(dates) if d is not None]
         if len(keep) < 2:
             raise MelangeError("fewer than two dated terminus lines", cfg.positions_lines)

@@ -96,15 +96,15 @@ def load_positions(positions: str | None, terminus: str, flowline: str | None,
     import pandas as pd
 
     from ..io.vectors import read_lines
+    from ..science.dates import feature_date
     from ..science.flowline import advance_positions, single_line
-    from ..science.profile import _feature_date
 
     try:
         line = single_line([f.geometry for f in read_lines(flowline, "flowline")])
     except MelangeError as exc:
         raise MelangeError(exc.message, exc.path or flowline) from None
     feats = read_lines(terminus, "terminus file")
-    dated = [(f.geometry, d) for f in feats if (d := _feature_date(f.properties)) is not None]
+    dated = [(f.geometry, d) for f in feats if (d := feature_date(f.properties)) is not None]
     crossing = [(g, d) for g, d in dated if g.intersects(line)]
     if len(crossing) < 2:
         log.info("timeseries: %d dated terminus lines cross the flowline; no terminus state",

@@ -17,41 +17,10 @@ import numpy as np
 
 from ..config import ICEBERG_MAX_M
 from ..errors import MelangeError
-
-DATE_FIELDS = ("date", "Date", "DATE", "SourceDate", "source_date", "acq_date", "datetime", "time")
+from .dates import feature_when
 
 
 # --------------------------------------------------------------------------- terminus & geometry
-def _feature_when(props: dict) -> tuple[datetime, bool] | None:
-    """(UTC datetime, date only?) of a feature from its first date field, or None.
-
-    A date without a time of day, or a time of exactly 00:00:00 with no zone (what a date field
-    becomes when read), is date-only: it names a calendar day, not an instant.
-    """
-    import pandas as pd
-
-    for name in DATE_FIELDS:
-        v = props.get(name)
-        if v in (None, ""):
-            continue
-        try:
-            ts = pd.Timestamp(str(v))
-        except ValueError:
-            continue
-        if ts is pd.NaT:
-            continue
-        date_only = ts.tzinfo is None and ts == ts.normalize()
-        ts = ts.tz_localize("UTC") if ts.tzinfo is None else ts.tz_convert("UTC")
-        return ts.to_pydatetime(), bool(date_only)
-    return None
-
-
-def _feature_date(props: dict) -> datetime | None:
-    """UTC datetime of a feature from its first date field (date-only: 00:00 UTC), or None."""
-    found = _feature_when(props)
-    return None if found is None else found[0]
-
-
 def select_terminus(features: list, fjord, when: datetime | None = None, where: str | None = None):
     """Pick the terminus line for a scene from a file of many lines.
 
@@ -59,7 +28,7 @@ def select_terminus(features: list, fjord, when: datetime | None = None, where: 
     attribute; otherwise the line whose date (field ``date``, ``SourceDate``, …) is nearest ``when``;
     a single candidate is taken as is.
 
-    A date-only line (see :func:`_feature_when`) is compared by calendar day: its distance is
+    A date-only line (see :func:`feature_when`) is compared by calendar day: its distance is
     the number of whole days between its day and the UTC day of ``when``, whatever the time
     of day ``when`` holds (a strip dated by its name at 12:00, a profile-table column at
     00:00); a line with a time is compared to the second. Lines at equal distance resolve to
@@ -87,7 +56,7 @@ def select_terminus(features: list, fjord, when: datetime | None = None, where: 
         return cands[0], f"{key}={val}"
     if len(cands) == 1:
         return cands[0], "only line crossing the fjord"
-    found = [_feature_when(f.properties) for f in cands]
+    found = [feature_when(f.properties) for f in cands]
     if when is None or any(d is None for d in found):
         why = "the acquisition time is unknown (--time)" if when is None else "not all are dated"
         raise MelangeError(

@@ -76,10 +76,10 @@ def check_seaward(fjord, seaward: Sequence[float], crs: str | None = None,
 def line_label(properties: dict, index: int) -> str:
     """A line named for a message: its index in the file (0-based) and its id and date
     attributes where it has them, e.g. ``line 3 (id T4, date 2019-06-14)``."""
-    from .profile import _feature_when
+    from .dates import feature_when
 
     bits = [f"{k} {properties[k]}" for k in ID_FIELDS if properties.get(k) not in (None, "")][:1]
-    found = _feature_when(properties)
+    found = feature_when(properties)
     if found is not None:
         when, date_only = found
         bits.append(f"date {when:%Y-%m-%d}" if date_only else f"time {when:%Y-%m-%dT%H:%M:%SZ}")
