@@ -100,9 +100,9 @@ def centre_lonlat(bounds: Box, crs: str) -> tuple[float, float] | None:
 def normalise_crs(crs: str) -> str:
     """``crs`` as ``EPSG:xxxx`` when it names an EPSG code (``epsg:3031``, ``3031``), else as
     given; an unknown CRS raises :class:`MelangeError`."""
-    from .settings import _crs
+    from .settings import parse_crs
 
-    return _crs("the CRS must", crs)
+    return parse_crs("the CRS must", crs)
 
 Box = tuple[float, float, float, float]
 

@@ -167,7 +167,7 @@ class Setting:
                 raise MelangeError(f"{subject} be an integer >= {self.minimum}, got {value!r}")
             return value
         if self.kind == "crs":
-            return _crs(subject, value)
+            return parse_crs(subject, value)
         if self.kind == "bits":
             return _bits(subject, value)
         if self.kind == "range":
@@ -206,7 +206,7 @@ def _bits(subject: str, value) -> tuple[int, ...]:
     return tuple(sorted(set(value)))
 
 
-def _crs(subject: str, value) -> str:
+def parse_crs(subject: str, value) -> str:
     """``value`` as ``EPSG:xxxx`` (as given where it has no EPSG code); MelangeError if pyproj
     does not know it."""
     if not (isinstance(value, str) and value.strip()):

@@ -20,10 +20,10 @@ class CogBlockWriter:
         import rasterio
 
         from ..geo import pipeline_crs
-        from .rasters import _bounds_in_src, _window
+        from .rasters import bounds_in_src, pixel_window
 
-        b, margin = _bounds_in_src(src, region.bounds, pipeline_crs())
-        row0, row1, col0, col1 = _window(src, b, margin)
+        b, margin = bounds_in_src(src, region.bounds, pipeline_crs())
+        row0, row1, col0, col1 = pixel_window(src, b, margin)
         t = src.transform
         self.path, self.scratch = path, scratch
         self.x0, self.y0, self.res = t.c + col0 * t.a, t.f + row0 * t.e, abs(t.a)

@@ -56,6 +56,7 @@ _LEAP_POSIX = np.array([datetime.fromisoformat(d).replace(tzinfo=UTC).timestamp(
 _LEAP_SECONDS = np.array([s for _, s in _LEAPS], float)
 
 ATL06_BEAMS = ("gt1l", "gt1r", "gt2l", "gt2r", "gt3l", "gt3r")
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 ATL06_FILL_MIN = 1.0e30  # float fill values in ATL06 are 3.4028235e38 (and 1.797e308)
 
 
@@ -93,7 +94,7 @@ def read_head(path: Path, n: int = 4096) -> bytes:
         raise MelangeError(f"cannot read file: {exc.strerror}", path) from None
 
 
-def _is_atl06(path: Path) -> bool:
+def is_atl06(path: Path) -> bool:
     h5py = require("h5py", "reading ICESat-2 ATL06 granules")
 
     try:
@@ -103,7 +104,7 @@ def _is_atl06(path: Path) -> bool:
         return False
 
 
-def _looks_like_point_text(head: bytes) -> bool:
+def looks_like_point_text(head: bytes) -> bool:
     try:
         text = head.decode("ascii")
     except UnicodeDecodeError:
@@ -126,10 +127,17 @@ def _looks_like_point_text(head: bytes) -> bool:
     return False
 
 
-def _detect_kind(path) -> str:
-    from ..sources import detect_kind
-
-    return detect_kind(path)
+def point_kind(path: Path) -> str:
+    """``las``, ``atl06`` or ``csv``: which point file ``path`` is, from its first bytes (the
+    sources' own detection, :func:`melange_cli.sources.detect_kind`, also tells rasters)."""
+    head = read_head(path)
+    if head[:4] == b"LASF":
+        return "las"
+    if head[:8] == HDF5_SIGNATURE and is_atl06(path):
+        return "atl06"
+    if looks_like_point_text(head):
+        return "csv"
+    raise MelangeError("a raster, not a point file (LAS/LAZ, CSV/XYZ or ATL06)", path)
 
 
 # --------------------------------------------------------------------------- CRS handling
@@ -379,7 +387,7 @@ def points_time(path: str | Path, kind: str | None = None, src_crs: str | None =
     name (:func:`time_from_name`), then the LAS header's creation date (12:00 UTC assumed).
     """
     p = Path(path)
-    kind = kind or _detect_kind(p)
+    kind = kind or point_kind(p)
     if kind == "las":
         laspy = _laspy()
         try:
@@ -908,7 +916,7 @@ def iter_points(
         x, y (EPSG:3413 m), z (m, ellipsoidal as stored, times the unit factor), t (POSIX s).
     """
     p = Path(path)
-    kind = kind or _detect_kind(p)
+    kind = kind or point_kind(p)
     stats = stats if stats is not None else ReadStats()
     if chunk_size < 1:
         raise MelangeError(f"chunk size must be positive, got {chunk_size}")
@@ -929,7 +937,7 @@ def point_bounds_3413(path: str | Path, src_crs: str | None = None, kind: str | 
                       beams=None) -> tuple[float, float, float, float]:
     """EPSG:3413 bounds of a point file: the LAS header, else one pass over the points."""
     p = Path(path)
-    kind = kind or _detect_kind(p)
+    kind = kind or point_kind(p)
     if kind == "las":
         return las_bounds_3413(p, src_crs)
     lo = np.array([np.inf, np.inf])

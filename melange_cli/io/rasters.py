@@ -353,7 +353,7 @@ def _nodata_to_nan(arr: np.ndarray, nodata) -> np.ndarray:
     return out
 
 
-def _window(src, bounds: tuple[float, float, float, float], margin_px: int = 1):
+def pixel_window(src, bounds: tuple[float, float, float, float], margin_px: int = 1):
     """Pixel window (row0, row1, col0, col1) of ``src`` covering ``bounds``; None if disjoint."""
     from rasterio.windows import from_bounds
 
@@ -396,11 +396,11 @@ def read_window(
     Returns None when the bounds miss the raster. A margin of whole pixels is added so that
     bilinear sampling at the edge of ``bounds`` has its neighbours.
     """
-    win = _window(src, bounds, margin_px)
+    win = pixel_window(src, bounds, margin_px)
     return None if win is None else _read_rows(src, *win, band=band)
 
 
-def _bounds_in_src(src, bounds: tuple[float, float, float, float], crs: str):
+def bounds_in_src(src, bounds: tuple[float, float, float, float], crs: str):
     from pyproj import CRS
     from rasterio.warp import transform_bounds
 
@@ -416,7 +416,7 @@ def read_window_in_crs(
     pipeline CRS)."""
     from ..geo import pipeline_crs
 
-    b, margin = _bounds_in_src(src, bounds_3413, pipeline_crs() if dst_crs is None else dst_crs)
+    b, margin = bounds_in_src(src, bounds_3413, pipeline_crs() if dst_crs is None else dst_crs)
     return read_window(src, b, margin_px=margin)
 
 
@@ -457,8 +457,8 @@ def iter_blocks(src, bounds: tuple[float, float, float, float], crs: str | None 
     """
     from ..geo import pipeline_crs
 
-    b, margin = _bounds_in_src(src, bounds, pipeline_crs() if crs is None else crs)
-    win = _window(src, b, margin)
+    b, margin = bounds_in_src(src, bounds, pipeline_crs() if crs is None else crs)
+    win = pixel_window(src, b, margin)
     if win is None:
         return
     row0, row1, col0, col1 = win

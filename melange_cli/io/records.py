@@ -266,12 +266,12 @@ def atomic_path(path: str | Path, overwrite: bool = False) -> Iterator[str]:
         yield tmp["output"]
 
 
-def _clean(obj):
+def jsonable(obj):
     """JSON-safe copy: NaN/Inf become null, numpy scalars become Python numbers."""
     if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
+        return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
+        return [jsonable(v) for v in obj]
     if hasattr(obj, "item") and not isinstance(obj, str | bytes):
         obj = obj.item()
     if isinstance(obj, float) and not math.isfinite(obj):
@@ -281,7 +281,7 @@ def _clean(obj):
 
 def dumps(record: dict) -> str:
     """Serialise a record as indented JSON (NaN-free)."""
-    return json.dumps(_clean(record), indent=2)
+    return json.dumps(jsonable(record), indent=2)
 
 
 def write_json(path: str | Path, record: dict, overwrite: bool = False, *,

@@ -29,7 +29,7 @@ import numpy as np
 from ..errors import MelangeError
 from ..extras import require
 from ..simulate.engine import RESTART_ARRAYS as _RESTART_ARRAYS
-from .records import NETCDF_LOCK, _clean, write_netcdf
+from .records import NETCDF_LOCK, jsonable, write_netcdf
 
 
 def to_dataset(rec: dict):
@@ -76,8 +76,8 @@ def to_dataset(rec: dict):
         "library_versions_json": json.dumps(rec.get("library_versions", {})),
         "status": rec["status"],
         "config_toml": rec["config_toml"],
-        "config_json": json.dumps(_clean(rec["config"])),
-        "summary_json": json.dumps(_clean(rec["summary"])),
+        "config_json": json.dumps(jsonable(rec["config"])),
+        "summary_json": json.dumps(jsonable(rec["summary"])),
         "log": rec.get("log", ""),
         "wall_time_s": float(rec.get("wall_time_s", 0.0)),
         "Conventions": "CF-1.8",

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..io.points import HDF5_SIGNATURE
 from .base import Batch
 from .cloud import CloudSource
 
-HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 HDF5_SUFFIXES = (".h5", ".hdf5", ".he5")
 
 
@@ -22,9 +22,9 @@ class Atl06Source(CloudSource):
 
     @classmethod
     def sniff(cls, path: Path, head: bytes) -> bool:
-        from ..io.points import _is_atl06
+        from ..io.points import is_atl06
 
-        return head[:8] == HDF5_SIGNATURE and (path.suffix.lower() in HDF5_SUFFIXES or _is_atl06(path))
+        return head[:8] == HDF5_SIGNATURE and (path.suffix.lower() in HDF5_SUFFIXES or is_atl06(path))
 
     def _chunks(self, box):
         from ..io.points import read_atl06

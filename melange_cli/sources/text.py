@@ -17,6 +17,6 @@ class TextSource(CloudSource):
 
     @classmethod
     def sniff(cls, path: Path, head: bytes) -> bool:
-        from ..io.points import _looks_like_point_text
+        from ..io.points import looks_like_point_text
 
-        return path.suffix.lower() in TEXT_SUFFIXES or _looks_like_point_text(head)
+        return path.suffix.lower() in TEXT_SUFFIXES or looks_like_point_text(head)
