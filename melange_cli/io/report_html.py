@@ -168,7 +168,8 @@ def _number(v) -> float | None:
 
 def _cell(column: str, v) -> str:
     """One ``<td>``: the value shown rounded (F/W in 10⁶ N/m), the full value in data-v."""
-    x = None if isinstance(v, bool) or isinstance(v, str) else _number(v)
+    boolean = isinstance(v, bool) or getattr(getattr(v, "dtype", None), "kind", "") == "b"
+    x = None if boolean or isinstance(v, str) else _number(v)
     if x is not None:
         if column in _MEGA:
             shown = f"{x / 1e6:.2f}"
@@ -250,7 +251,7 @@ def campaign_page(catalog, summary, sites: list[Site], catalogs: Iterable[str | 
             f"<td class='num'>{int((sel & (status == 'ok')).sum())}</td>"
             f"<td class='num'>{int((use['terminus_id'].astype(str) == s.terminus_id).sum())}</td>"
             f"<td class='num'>{escape(where[0])}</td><td class='num'>{escape(where[1])}</td>"
-            f"<td class='num'>{(s.z0_error_m or Z0_ERROR_M):g}</td>"
+            f"<td class='num'>{(Z0_ERROR_M if s.z0_error_m is None else s.z0_error_m):g}</td>"
             f"<td>{escape(s.located_from)}</td></tr>")
     unlocated = [s.terminus_id for s in sites if s.lon is None]
     which = "1 terminus" if len(unlocated) == 1 else f"{len(unlocated)} termini"
