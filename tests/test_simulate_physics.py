@@ -14,7 +14,7 @@ from scipy.optimize import brentq
 
 from melange_cli.simulate import kernels as K
 from melange_cli.simulate.engine import Engine, Walls, critical_timestep, effective_moduli, random_quaternions
-from melange_cli.simulate.kernels.contact import _coefficients, _contact
+from melange_cli.simulate.kernels.contact import contact_coefficients, contact_force
 
 RHO_I, RHO_W, G = 910.0, 1028.0, 9.81
 E, NU = 2.6e6, 0.3
@@ -33,21 +33,21 @@ def test_exact_immersed_volume_closed_forms():
     rng = np.random.default_rng(3)
     qs = random_quaternions(20, rng)
     for q in qs:
-        v, cx, cy, cz = K.cube_immersed(1.0, 2.0, 0.0, q, a, K._CUBE_FACES, K._CUBE_NORMALS)
+        v, cx, cy, cz = K.cube_immersed(1.0, 2.0, 0.0, q, a, K.CUBE_FACES, K.CUBE_NORMALS)
         assert v == pytest.approx(a**3 / 2, rel=1e-12)  # plane through the centre: half, any tilt
-        v, cx, cy, cz = K.cube_immersed(1.0, 2.0, -100.0, q, a, K._CUBE_FACES, K._CUBE_NORMALS)
+        v, cx, cy, cz = K.cube_immersed(1.0, 2.0, -100.0, q, a, K.CUBE_FACES, K.CUBE_NORMALS)
         assert v == pytest.approx(a**3, rel=1e-12)
         assert (cx, cy, cz) == pytest.approx((1.0, 2.0, -100.0), abs=1e-9)
     # face-up cube at depth d of its bottom: V = a^2 d, centroid at z = -d/2
     q = np.array([1.0, 0, 0, 0])
-    v, _, _, cz = K.cube_immersed(0.0, 0.0, a / 2 - 7.0, q, a, K._CUBE_FACES, K._CUBE_NORMALS)
+    v, _, _, cz = K.cube_immersed(0.0, 0.0, a / 2 - 7.0, q, a, K.CUBE_FACES, K.CUBE_NORMALS)
     assert v == pytest.approx(a * a * 7.0, rel=1e-12)
     assert cz == pytest.approx(-3.5, rel=1e-12)
     # edge-down cube (45 deg about x), water line at the bottom edge + h: triangular prism a h^2
     q = quat_axis([1, 0, 0], 45)
     h = 5.0
     zc = -h + a / math.sqrt(2)
-    v, _, _, cz = K.cube_immersed(0.0, 0.0, zc, q, a, K._CUBE_FACES, K._CUBE_NORMALS)
+    v, _, _, cz = K.cube_immersed(0.0, 0.0, zc, q, a, K.CUBE_FACES, K.CUBE_NORMALS)
     assert v == pytest.approx(a * h * h, rel=1e-12)
     assert cz == pytest.approx(-h / 3, rel=1e-10)
 
@@ -74,7 +74,7 @@ def _float(shape, buoyancy, a, z0, quat=None, t_end=400.0, dt=0.1):
 def test_lone_cube_floats_at_exact_freeboard_and_rights_itself():
     a = 50.0
     e = _float("cube", "exact", a, 0.0, quat_axis([1, 1, 0], 12.0), t_end=1500.0)
-    up = np.array([K._rotate(e.quat[0], *n) for n in np.eye(3)])
+    up = np.array([K.rotate_vector(e.quat[0], *n) for n in np.eye(3)])
     tilt = math.degrees(math.acos(np.max(np.abs(up[:, 2]))))
     freeboard = e.pos[0, 2] + a / 2
     expected = a * (1 - RHO_I / RHO_W)
@@ -482,7 +482,7 @@ def _pair_law_float64(pi, pj, pos, rad, vel, omg, mass, hist, estar, ktc, cnc, c
         ri = n * (rad[i] - 0.5 * delta)
         rj = -n * (rad[j] - 0.5 * delta)
         vr = vel[i] + np.cross(omg[i], ri) - vel[j] - np.cross(omg[j], rj)
-        fx, fy, fz, fn, en, d0, d1, d2 = _contact(
+        fx, fy, fz, fn, en, d0, d1, d2 = contact_force(
             n[0], n[1], n[2], delta, rad[i] * rad[j] / (rad[i] + rad[j]),
             mass[i] * mass[j] / (mass[i] + mass[j]), vr[0], vr[1], vr[2],
             hist[k, 0], hist[k, 1], hist[k, 2], estar, ktc, cnc, ctc, mu, dt,
@@ -509,7 +509,8 @@ def _sphere_pile(n=500, seed=5):
 
 def _law_constants(e):
     p = e.params
-    return (p[K.P_ESTAR], *_coefficients(p[K.P_ESTAR], p[K.P_GSTAR], p[K.P_BETA]), p[K.P_MU_P], p[K.P_DT])
+    return (p[K.P_ESTAR], *contact_coefficients(p[K.P_ESTAR], p[K.P_GSTAR], p[K.P_BETA]),
+            p[K.P_MU_P], p[K.P_DT])
 
 
 def test_sphere_pairs_in_float32_agree_with_the_float64_law():

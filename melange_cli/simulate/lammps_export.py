@@ -125,7 +125,7 @@ def _refuse(cfg: SimConfig, phase: str) -> None:
 
 def _bulges(cfg: SimConfig, r_max: float) -> tuple[list[tuple[float, ...]], float]:
     """The bulge blocks (xlo, xhi, ylo, yhi, zlo, zhi) of the rugged walls (m), and the clearance
-    (m) within which the terminus removes them (:func:`.kernels.fix_wall._sphere_walls`)."""
+    (m) within which the terminus removes them (:func:`.kernels.fix_wall.sphere_walls`)."""
     g = cfg.geometry
     if g.walls != "rugged":
         return [], 0.0

@@ -35,8 +35,8 @@ body axes in ``rot (N,3,3)``.  Pairs, walls and the contact law: see :mod:`.neig
 :mod:`.fix_wall` and :mod:`.contact`.
 """
 
-from .contact import _rotate
-from .fix_buoyancy import _CUBE_FACES, _CUBE_NORMALS, buoyancy, cube_immersed
+from .contact import rotate_vector
+from .fix_buoyancy import CUBE_FACES, CUBE_NORMALS, buoyancy, cube_immersed
 from .fix_wall import BULGE_SIDE_KEY, NBSLOT, NWALL
 from .integrate import (
     SECTIONS,
@@ -57,7 +57,7 @@ from .params import __all__ as _params_all
 from .specialise import specialise
 
 __all__ = [
-    "BULGE_SIDE_KEY", "NBSLOT", "NWALL", "SECTIONS", "_CUBE_FACES", "_CUBE_NORMALS", "_rotate",
+    "BULGE_SIDE_KEY", "NBSLOT", "NWALL", "SECTIONS", "CUBE_FACES", "CUBE_NORMALS", "rotate_vector",
     "advance_boxes", "advance_spheres", "body_forces_boxes", "body_forces_spheres", "box_frames",
     "box_pair_forces", "build_pairs", "buoyancy", "cube_immersed", "displacement_top2", "health",
     "kick_drift", "pair_forces", "pair_overlaps", "remap_history", "specialise", "step_kernels",

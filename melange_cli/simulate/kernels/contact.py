@@ -26,19 +26,19 @@ FMA = {"contract"}
 
 
 @njit(cache=True, inline="always")
-def _cross(ax, ay, az, bx, by, bz):
+def cross3(ax, ay, az, bx, by, bz):
     return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
 
 
 @njit(cache=True, inline="always")
-def _rotate(q, vx, vy, vz):
+def rotate_vector(q, vx, vy, vz):
     """Rotate a vector by the unit quaternion q = (w, x, y, z)."""
     w, ux, uy, uz = q[0], q[1], q[2], q[3]
-    tx, ty, tz = _cross(ux, uy, uz, vx, vy, vz)
+    tx, ty, tz = cross3(ux, uy, uz, vx, vy, vz)
     tx *= 2.0
     ty *= 2.0
     tz *= 2.0
-    cx, cy, cz = _cross(ux, uy, uz, tx, ty, tz)
+    cx, cy, cz = cross3(ux, uy, uz, tx, ty, tz)
     return vx + w * tx + cx, vy + w * ty + cy, vz + w * tz + cz
 
 
@@ -101,13 +101,13 @@ def _contact_law(nx, ny, nz, delta, rstar, mstar, vrx, vry, vrz, x0, x1, x2, est
 F = np.float64  # the precision of _contact_law's constants; each copy below binds its own
 # float64 for walls and true cubes; float32 for the sphere pairs, whose blocks then vectorize twice as
 # wide (positions, the springs and the force sums stay float64)
-_contact = njit(cache=True, inline="always")(_contact_law)
-_contact32 = njit(cache=True, inline="always")(specialise(_contact_law, "_contact32", F=np.float32))
+contact_force = njit(cache=True, inline="always")(_contact_law)
+contact_force32 = njit(cache=True, inline="always")(specialise(_contact_law, "contact_force32", F=np.float32))
 
 
 @njit(cache=True, inline="always")
-def _coefficients(estar, gstar, beta):
-    """Per-call constants of :func:`_contact`: ``8 G*``, ``2 beta sqrt(2 E*)``, ``2 beta sqrt(8 G*)``."""
+def contact_coefficients(estar, gstar, beta):
+    """Per-call constants of :func:`contact_force`: ``8 G*``, ``2 beta sqrt(2 E*)``, ``2 beta sqrt(8 G*)``."""
     return 8.0 * gstar, 2.0 * beta * math.sqrt(2.0 * estar), 2.0 * beta * math.sqrt(8.0 * gstar)
 
 

@@ -10,16 +10,16 @@ import numpy as np
 from numba import njit, prange
 
 from . import _cache
-from .contact import _cross, _rotate
+from .contact import cross3, rotate_vector
 from .params import P_G, P_RHOW
 from .threads import serial
 
 _CACHE = _cache.begin("fix_buoyancy")
 
-_CUBE_FACES = np.array(
+CUBE_FACES = np.array(
     [[0, 2, 3, 1], [4, 5, 7, 6], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]], np.int64
 )
-_CUBE_NORMALS = np.array(
+CUBE_NORMALS = np.array(
     [[-1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [0.0, 0.0, 1.0]]
 )
 
@@ -40,7 +40,7 @@ def cube_immersed(cx, cy, cz, q, a, faces, normals):
         lx = h if (k & 4) else -h
         ly = h if (k & 2) else -h
         lz = h if (k & 1) else -h
-        rx, ry, rz = _rotate(q, lx, ly, lz)
+        rx, ry, rz = rotate_vector(q, lx, ly, lz)
         vx[k] = cx + rx
         vy[k] = cy + ry
         vz[k] = cz + rz
@@ -52,7 +52,7 @@ def cube_immersed(cx, cy, cz, q, a, faces, normals):
     py = np.empty(8)
     pz = np.empty(8)
     for f in range(6):
-        _, _, nzw = _rotate(q, normals[f, 0], normals[f, 1], normals[f, 2])
+        _, _, nzw = rotate_vector(q, normals[f, 0], normals[f, 1], normals[f, 2])
         if abs(nzw) < 1e-14:
             continue
         # clip the face polygon to z <= 0
@@ -82,7 +82,7 @@ def cube_immersed(cx, cy, cz, q, a, faces, normals):
             bx_ = px[t + 1] - px[0]
             by_ = py[t + 1] - py[0]
             bz_ = pz[t + 1] - pz[0]
-            sx, sy, sz = _cross(ax_, ay_, az_, bx_, by_, bz_)
+            sx, sy, sz = cross3(ax_, ay_, az_, bx_, by_, bz_)
             area = 0.5 * math.sqrt(sx * sx + sy * sy + sz * sz)
             w = area * nzw  # n_z dA of this triangle
             x0, x1, x2 = px[0], px[t], px[t + 1]
@@ -107,8 +107,8 @@ def buoyancy(pos, quat, size, mode, params, fb, tb, frac, threads):
     ``threads``: see :func:`.threads.serial`.
     """
     rhow_g = params[P_RHOW] * params[P_G]
-    faces = _CUBE_FACES
-    normals = _CUBE_NORMALS
+    faces = CUBE_FACES
+    normals = CUBE_NORMALS
     n = pos.shape[0]
     if serial(threads):
         for b in range(n):
@@ -140,7 +140,7 @@ def _buoyancy(b, pos, quat, size, mode, rhow_g, faces, normals, fb, tb, frac):
         fb[b, 0] = 0.0
         fb[b, 1] = 0.0
         fb[b, 2] = f
-        tx, ty, tz = _cross(bx - pos[b, 0], by - pos[b, 1], bz - pos[b, 2], 0.0, 0.0, f)
+        tx, ty, tz = cross3(bx - pos[b, 0], by - pos[b, 1], bz - pos[b, 2], 0.0, 0.0, f)
         tb[b, 0] = tx
         tb[b, 1] = ty
         tb[b, 2] = tz

@@ -16,7 +16,7 @@ from numba import njit
 
 from ..boxgeom import box_box, box_plane, hertz_overlap, patch_damping
 from . import _cache
-from .contact import _contact, _cross
+from .contact import contact_force, cross3
 from .params import (
     P_BCLEAR,
     P_BSIZE,
@@ -59,15 +59,15 @@ def _wall_at(b, cx, cy, cz, nx, ny, nz, delta, rstar, vwx, pos, vel, omg, mass, 
     rx = cx - pos[b, 0]
     ry = cy - pos[b, 1]
     rz = cz - pos[b, 2]
-    wx, wy, wz = _cross(omg[b, 0], omg[b, 1], omg[b, 2], rx, ry, rz)
-    fx, fy, fz, fn, en, d0, d1, d2 = _contact(
+    wx, wy, wz = cross3(omg[b, 0], omg[b, 1], omg[b, 2], rx, ry, rz)
+    fx, fy, fz, fn, en, d0, d1, d2 = contact_force(
         nx, ny, nz, delta, rstar, mass[b], vel[b, 0] + wx - vwx, vel[b, 1] + wy, vel[b, 2] + wz,
         xi[0], xi[1], xi[2], coef[0], coef[1], coef[2], coef[3], mu, dt,
     )
     xi[0] += d0
     xi[1] += d1
     xi[2] += d2
-    tx, ty, tz = _cross(rx, ry, rz, fx, fy, fz)
+    tx, ty, tz = cross3(rx, ry, rz, fx, fy, fz)
     return fx, fy, fz, tx, ty, tz, en
 
 
@@ -84,7 +84,7 @@ def _wall(b, px, py, pz, r, nx, ny, nz, delta, vwx, pos, vel, omg, mass, xi, coe
 
 
 @njit(cache=True, inline="always")
-def _needs_walls(s, spos, srad, wtouch, bid, params):
+def needs_walls(s, spos, srad, wtouch, bid, params):
     """Whether contact sphere ``s`` may touch a wall or bulge, or holds wall springs to clear; most
     spheres do not, and :func:`.integrate.body_forces_spheres` finishes them without the wall code."""
     px = spos[s, 0]
@@ -163,7 +163,7 @@ def _wall_x_forces(w, fx, fterm, fside, fend):
 
 
 @njit(cache=True, inline="always")
-def _sphere_walls(s, b, spos, srad, pos, vel, omg, mass, whist, wtouch, bhist, bid, params, coef):
+def sphere_walls(s, b, spos, srad, pos, vel, omg, mass, whist, wtouch, bhist, bid, params, coef):
     """The wall and bulge contacts of contact sphere ``s`` of body ``b``.
 
     Returns force (N), torque about the body centre (N m), the largest wall overlap / radius, the
@@ -324,9 +324,9 @@ def _box_wall_contact(b, cx, cy, cz, nx, ny, nz, h, s15, s25, l2, vwx, pos, vel,
 
 
 @njit(cache=True, inline="always")
-def _box_walls(b, pos, rot, size, vel, omg, mass, whist, wtouch, bhist, bid, params, coef):
+def box_walls(b, pos, rot, size, vel, omg, mass, whist, wtouch, bhist, bid, params, coef):
     """The wall and bulge contacts of box body ``b`` (``shape = "box"``); returns what
-    :func:`_sphere_walls` returns.
+    :func:`sphere_walls` returns.
 
     Each plane is one contact (:func:`.boxgeom.box_plane`: at the depth-weighted centre of the
     vertices beyond it, so a face flat on a wall is held at its centre); each bulge is an axis-aligned

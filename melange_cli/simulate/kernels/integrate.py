@@ -15,9 +15,9 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 
 from . import _cache
-from .contact import FMA, _coefficients
+from .contact import FMA, contact_coefficients
 from .fix_buoyancy import buoyancy
-from .fix_wall import _box_walls, _needs_walls, _sphere_walls
+from .fix_wall import box_walls, needs_walls, sphere_walls
 from .neighbor import displacement_top2, update_subspheres
 from .pair_box import box_frames, box_pair_forces
 from .pair_sphere import pair_forces
@@ -135,7 +135,7 @@ def _body_forces(
     """Total force and torque on each body, then the closing half kick of velocity Verlet.
 
     Sums what acts on the body's contact spheres (the pair-force chunks of
-    :func:`.pair_sphere.pair_forces`, and the walls and bulges of :func:`.fix_wall._sphere_walls`) and
+    :func:`.pair_sphere.pair_forces`, and the walls and bulges of :func:`.fix_wall.sphere_walls`) and
     adds gravity, buoyancy, drag and the settling damping; then kicks over ``hdt`` = dt/2 (s; 0 = no
     kick).  Drag is linear in velocity, ``-Cw * 2 sqrt(m rho_w g a^2) * f_im * v`` (Cw = fraction of the
     critical damping of free heave, f_im = immersed volume fraction); the same time constant damps
@@ -151,7 +151,7 @@ def _body_forces(
     loop on the calling thread where :func:`.threads.serial` says so.
     """
     ew = params[P_ESTAR_W]
-    ktc, cnc, ctc = _coefficients(ew, params[P_GSTAR_W], params[P_BETA])
+    ktc, cnc, ctc = contact_coefficients(ew, params[P_GSTAR_W], params[P_BETA])
     coef = (ew, ktc, cnc, ctc)
     nb = mass.shape[0]
     walled = np.zeros(nb, np.bool_)
@@ -205,7 +205,7 @@ def _contact_pass(
             tz += acc[t, s, 5]
             for c in range(6):
                 acc[t, s, c] = 0.0
-        near = near or _needs_walls(s, spos, srad, wtouch, bid, params)
+        near = near or needs_walls(s, spos, srad, wtouch, bid, params)
     if near:  # the second pass finishes it
         force[b, 0] = fx
         force[b, 1] = fy
@@ -248,11 +248,11 @@ def _wall_pass_template(
     wb = 0.0
     for s in range(bstart[b], bstart[b + 1]):
         if BOX:  # one bounding sphere per body: s == b
-            f0, f1, f2, t0, t1, t2, o, e, w0, w1, w2, w3 = _box_walls(
+            f0, f1, f2, t0, t1, t2, o, e, w0, w1, w2, w3 = box_walls(
                 b, pos, rot, size, vel, omg, mass, whist, wtouch, bhist, bid, params, coef
             )
         else:
-            f0, f1, f2, t0, t1, t2, o, e, w0, w1, w2, w3 = _sphere_walls(
+            f0, f1, f2, t0, t1, t2, o, e, w0, w1, w2, w3 = sphere_walls(
                 s, b, spos, srad, pos, vel, omg, mass, whist, wtouch, bhist, bid, params, coef
             )
         fx += f0

@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit, prange
 
 from . import _cache
-from .contact import _rotate
+from .contact import rotate_vector
 from .threads import serial
 
 _CACHE = _cache.begin("neighbor")
@@ -24,7 +24,7 @@ _CACHE = _cache.begin("neighbor")
 @njit(cache=True, inline="always")
 def _place_subsphere(s, pos, quat, sbody, soff, spos):
     b = sbody[s]
-    rx, ry, rz = _rotate(quat[b], soff[s, 0], soff[s, 1], soff[s, 2])
+    rx, ry, rz = rotate_vector(quat[b], soff[s, 0], soff[s, 1], soff[s, 2])
     spos[s, 0] = pos[b, 0] + rx
     spos[s, 1] = pos[b, 1] + ry
     spos[s, 2] = pos[b, 2] + rz

@@ -12,7 +12,7 @@ from numba import njit, prange
 
 from ..boxgeom import box_box, box_box_inline, hertz_overlap, patch_damping, quat_matrix
 from . import _cache
-from .contact import FMA, _coefficients, _contact, _cross
+from .contact import FMA, contact_coefficients, contact_force, cross3
 from .params import P_BETA, P_DT, P_ESTAR, P_GSTAR, P_MU_P
 from .threads import serial
 
@@ -37,8 +37,9 @@ def box_pair_forces(pi, pj, pos, rot, size, vel, omg, mass, hist, params, acc, s
     """Contact forces of every pair of oriented boxes (true cubes, ``shape = "box"``).
 
     The lists hold bodies (their bounding spheres); a pair whose bounding spheres overlap is tested
-    with :func:`.boxgeom.box_box`.  The contact law is :func:`.contact._contact` at the contact point, with
-    the Hertz radius ``R* = r_i r_j / (r_i + r_j)`` of the cubes' inscribed spheres (r = a/2).
+    with :func:`.boxgeom.box_box`.  The contact law is :func:`.contact.contact_force` at the
+    contact point, with the Hertz radius ``R* = r_i r_j / (r_i + r_j)`` of the cubes' inscribed
+    spheres (r = a/2).
     Forces and torques go to ``acc`` per chunk as in :func:`.pair_sphere.pair_forces`; ``stats`` receives the
     largest overlap / smaller inscribed radius, the elastic energy (J) and the touching pairs.
     """
@@ -55,7 +56,7 @@ def _box_pair_chunk(t, nchunk, pi, pj, pos, rot, size, vel, omg, mass, hist, par
     """The pairs of chunk ``t`` of :func:`box_pair_forces` (serial, so the box test is inlined)."""
     dt = params[P_DT]
     estar = params[P_ESTAR]
-    ktc, cnc, ctc = _coefficients(estar, params[P_GSTAR], params[P_BETA])
+    ktc, cnc, ctc = contact_coefficients(estar, params[P_GSTAR], params[P_BETA])
     mu = params[P_MU_P]
     npair = pi.shape[0]
     bound = 0.5 * math.sqrt(3.0)
@@ -87,12 +88,12 @@ def _box_pair_chunk(t, nchunk, pi, pj, pos, rot, size, vel, omg, mass, hist, par
         rjx = cx - pos[j, 0]
         rjy = cy - pos[j, 1]
         rjz = cz - pos[j, 2]
-        wix, wiy, wiz = _cross(omg[i, 0], omg[i, 1], omg[i, 2], rix, riy, riz)
-        wjx, wjy, wjz = _cross(omg[j, 0], omg[j, 1], omg[j, 2], rjx, rjy, rjz)
+        wix, wiy, wiz = cross3(omg[i, 0], omg[i, 1], omg[i, 2], rix, riy, riz)
+        wjx, wjy, wjz = cross3(omg[j, 0], omg[j, 1], omg[j, 2], rjx, rjy, rjz)
         rstar = hi * hj / (hi + hj)
         mstar = mass[i] * mass[j] / (mass[i] + mass[j])
         d_eff, e_fac = hertz_overlap(s15, s25)
-        fx, fy, fz, fn, en, d0, d1, d2 = _contact(
+        fx, fy, fz, fn, en, d0, d1, d2 = contact_force(
             nx, ny, nz, d_eff, rstar, mstar,
             vel[i, 0] + wix - vel[j, 0] - wjx, vel[i, 1] + wiy - vel[j, 1] - wjy,
             vel[i, 2] + wiz - vel[j, 2] - wjz,
@@ -101,8 +102,8 @@ def _box_pair_chunk(t, nchunk, pi, pj, pos, rot, size, vel, omg, mass, hist, par
         hist[k, 0] += d0
         hist[k, 1] += d1
         hist[k, 2] += d2
-        tix, tiy, tiz = _cross(rix, riy, riz, fx, fy, fz)
-        tjx, tjy, tjz = _cross(rjx, rjy, rjz, fx, fy, fz)
+        tix, tiy, tiz = cross3(rix, riy, riz, fx, fy, fz)
+        tjx, tjy, tjz = cross3(rjx, rjy, rjz, fx, fy, fz)
         if l2 > 0.0:  # a face: its points' dashpots resist rocking and twisting (equal, opposite)
             root = math.sqrt(mstar * math.sqrt(rstar * d_eff))
             px_, py_, pz_ = patch_damping(

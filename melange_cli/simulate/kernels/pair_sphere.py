@@ -12,7 +12,7 @@ import numpy as np
 from numba import njit, prange
 
 from . import _cache
-from .contact import FMA, _coefficients, _contact32, _cross
+from .contact import FMA, contact_coefficients, contact_force32, cross3
 from .params import P_BETA, P_DT, P_ESTAR, P_GSTAR, P_MU_P
 from .specialise import specialise
 from .threads import serial
@@ -56,11 +56,11 @@ def _block_contacts(n, D, G, LA, V, W, M, H, OUT, estar, ktc, cnc, ctc, mu, dt):
             rjx = -nx * armj
             rjy = -ny * armj
             rjz = -nz * armj
-        wix, wiy, wiz = _cross(W[0, q], W[1, q], W[2, q], rix, riy, riz)
-        wjx, wjy, wjz = _cross(W[3, q], W[4, q], W[5, q], rjx, rjy, rjz)
+        wix, wiy, wiz = cross3(W[0, q], W[1, q], W[2, q], rix, riy, riz)
+        wjx, wjy, wjz = cross3(W[3, q], W[4, q], W[5, q], rjx, rjy, rjz)
         mi = M[0, q]
         mj = M[1, q]
-        fx, fy, fz, fn, en, d0, d1, d2 = _contact32(
+        fx, fy, fz, fn, en, d0, d1, d2 = contact_force32(
             nx, ny, nz, delta, ri * rj / (ri + rj), mi * mj / (mi + mj),
             V[0, q] + wix - wjx, V[1, q] + wiy - wjy, V[2, q] + wiz - wjz,
             H[0, q], H[1, q], H[2, q], estar, ktc, cnc, ctc, mu, dt,
@@ -69,10 +69,10 @@ def _block_contacts(n, D, G, LA, V, W, M, H, OUT, estar, ktc, cnc, ctc, mu, dt):
         OUT[1, q] = fy
         OUT[2, q] = fz
         if LEVER:
-            OUT[3, q], OUT[4, q], OUT[5, q] = _cross(rix, riy, riz, fx, fy, fz)
-            OUT[6, q], OUT[7, q], OUT[8, q] = _cross(rjx, rjy, rjz, fx, fy, fz)
+            OUT[3, q], OUT[4, q], OUT[5, q] = cross3(rix, riy, riz, fx, fy, fz)
+            OUT[6, q], OUT[7, q], OUT[8, q] = cross3(rjx, rjy, rjz, fx, fy, fz)
         else:  # both lever arms lie along n: one cross product
-            cx, cy, cz = _cross(nx, ny, nz, fx, fy, fz)
+            cx, cy, cz = cross3(nx, ny, nz, fx, fy, fz)
             OUT[3, q] = arm * cx
             OUT[4, q] = arm * cy
             OUT[5, q] = arm * cz
@@ -121,7 +121,7 @@ def _pair_chunk(t, nchunk, pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist,
     """The pairs of chunk ``t`` of :func:`pair_forces`, summed into ``a`` (its ``acc[t]``)."""
     dt = F32(params[P_DT])
     estar = F32(params[P_ESTAR])
-    k8, c2, c8 = _coefficients(params[P_ESTAR], params[P_GSTAR], params[P_BETA])
+    k8, c2, c8 = contact_coefficients(params[P_ESTAR], params[P_GSTAR], params[P_BETA])
     ktc, cnc, ctc = F32(k8), F32(c2), F32(c8)
     mu = F32(params[P_MU_P])
     npair = pi.shape[0]

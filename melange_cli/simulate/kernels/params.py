@@ -46,7 +46,7 @@ class _Record:
 
 @dataclass(frozen=True)
 class ContactParams(_Record):
-    """The Hertz-Mindlin contact law (:func:`.contact._contact`) and the time step.
+    """The Hertz-Mindlin contact law (:func:`.contact.contact_force`) and the time step.
 
     Attributes
     ----------
