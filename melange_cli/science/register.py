@@ -14,15 +14,19 @@ import numpy as np
 from ..config import SEA_LEVEL_BIN_M, SEA_LEVEL_TOLERANCE_M, SEA_LEVEL_WINDOW_M
 from ..errors import MelangeError
 
-NMAD_FACTOR = 1.4826
-
 
 def nmad(values: np.ndarray) -> float:
-    """Normalised median absolute deviation, 1.4826 · median|x − median(x)| (same units as x)."""
-    v = np.asarray(values, dtype=float)
+    """Normalised median absolute deviation, 1.4826 · median|x − median(x)| (same units as x).
+
+    ``scipy.stats.median_abs_deviation(x, scale="normal")``, whose factor is 1 / Φ⁻¹(3/4)
+    exactly (1.4826022…); NaN for no values (and NaN in, NaN out).
+    """
+    from scipy.stats import median_abs_deviation
+
+    v = np.asarray(values, dtype=float).ravel()
     if v.size == 0:
         return float("nan")
-    return float(NMAD_FACTOR * np.median(np.abs(v - np.median(v))))
+    return float(median_abs_deviation(v, scale="normal"))
 
 
 def sample_points(lines: list, spacing_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -34,6 +34,7 @@ import numpy as np
 
 from ..config import ICEBERG_MAX_M
 from ..errors import MelangeError
+from .register import nmad
 
 MIN_CELL_M, MAX_CELL_M = 25.0, 50.0
 MIN_STEP_M = 15.0  # a cliff: at least this much higher than the mélange next to it (m)
@@ -454,7 +455,7 @@ def _detect_at(x, y, z, fjord, seaward, threshold_m, cell: float, min_points: in
         sn[~refined], refined[~refined] = sn2, refined2
     smooth = _running_median(sn, SMOOTH_STRIPS)
     resid = sn - smooth
-    residual = float(1.4826 * np.median(np.abs(resid - np.median(resid))))
+    residual = nmad(resid)
 
     # continue straight beyond both walls, clip to the fjord, keep the piece through the front
     reach = 2.0 * (width + cell) + float(np.hypot(x1 - x0, y1 - y0))
