@@ -426,3 +426,9 @@ def provenance(inputs: dict | None = None, parameters: dict | None = None) -> di
         "input_files": input_files(inputs or {}),
         "parameters": parameters or {},
     }
+
+
+def meta_path(table: str | Path) -> Path:
+    """The ``<csv>.meta.json`` sidecar beside a table (a catalog: the terminus config it was
+    made with; a summary or time series: its provenance)."""
+    return Path(f"{table}.meta.json")

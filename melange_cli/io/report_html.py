@@ -53,7 +53,7 @@ class Site:
 def read_sidecars(catalogs: Iterable[str | Path]) -> list[dict]:
     """The ``<csv>.meta.json`` of each catalog that has a readable one (others are skipped
     with a debug message: a catalog from an older version has none)."""
-    from ..pipeline.catalog import meta_path
+    from .records import meta_path
 
     out = []
     for c in catalogs:

@@ -37,6 +37,7 @@ import numpy as np
 from ..config import AUTO_ROCK, AUTO_TERMINUS, TerminusConfig
 from ..errors import MelangeError
 from ..geo import use_pipeline_crs
+from ..io.records import meta_path
 from . import batch
 from .batch import connected
 
@@ -423,11 +424,6 @@ def config_identity(cfg: TerminusConfig) -> dict:
     digest = hashlib.sha256(json.dumps([settings, inputs], sort_keys=True).encode()).hexdigest()
     return {"terminus_id": cfg.id, "config": cfg.source or None, "config_sha256": digest,
             "settings": settings, "inputs": inputs}
-
-
-def meta_path(catalog: str | Path) -> Path:
-    """The sidecar beside a catalog CSV that names the terminus config it was made with."""
-    return Path(f"{catalog}.meta.json")
 
 
 def _config_changes(out: Path, rows: list[dict], identity: dict) -> tuple[list[str], dict | None]:
