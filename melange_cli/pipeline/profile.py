@@ -76,7 +76,7 @@ def corrections_for(source: Source, reg: dict | None, registration: str | None,
             if asked and not held:
                 raise MelangeError(f"the {what} would be applied twice: the registration record "
                                    f"already holds a {what}; drop --granule-{what}", registration)
-        if (c.granule_geoid or c.granule_tide) and source.kind != "atl06":
+        if (c.granule_geoid or c.granule_tide) and not source.granule_corrections:
             raise MelangeError("registration record uses granule geoid/tide but the source is "
                                "not an ATL06 granule", registration)
         if opts.time:
@@ -137,7 +137,7 @@ class ProfilePass:
         if why:
             raise MelangeError(why + ("" if source.dem_like else "; wrong CRS or wrong scan?"),
                                source.path)
-        if source.kind == "atl06":
+        if source.along_track:
             b = self.box
             dmax = float(np.hypot(b[2] - b[0], b[3] - b[1])) * 1.05 + 1.0
             self.distance_rule = "along-track distance to the terminus crossing (ATL06 x_atc)"
@@ -207,7 +207,7 @@ class ProfilePass:
         """(record dict, Profile) once every batch is in; MelangeError naming the source."""
         src, opts, corr = self.source, self.opts, self.corr
         read = src.read_summary()
-        if src.kind == "atl06" and not self.beams_used:
+        if src.along_track and not self.beams_used:
             names = ", ".join(b["beam"] for b in read.get("beams") or []) or "none"
             raise MelangeError("no beam of the track crosses the terminus line inside the fjord "
                                f"(beams read: {names})", src.path)
@@ -219,7 +219,7 @@ class ProfilePass:
             msg = exc.message
             if corr.geo is None and not corr.granule_geoid and "on the chosen side lie above" in msg:
                 msg += ("; or are the heights ellipsoidal? give --registration (geoid, tide)"
-                        + (" or --granule-geoid" if src.kind == "atl06" else ""))
+                        + (" or --granule-geoid" if src.granule_corrections else ""))
             raise MelangeError(msg, exc.path or src.path) from None
         log.info("profile: %d valid %s seaward, %d binned (%g m x %g m), %d in the Z0 window; "
                  "Z0 = %.2f +- %.2f m (%s within %g m)", self.n_region,
@@ -250,8 +250,8 @@ class ProfilePass:
             "distance_rule": self.distance_rule,
             "n_in_region": self.n_region,
             **{k: v for k, v in read.items() if k != "beams"},
-            "beams_used": ",".join(self.beams_used) if src.kind == "atl06" else None,
-            "beams_skipped": ",".join(self.beams_skipped) if src.kind == "atl06" else None,
+            "beams_used": ",".join(self.beams_used) if src.along_track else None,
+            "beams_skipped": ",".join(self.beams_skipped) if src.along_track else None,
             "granule_geoid": int(corr.granule_geoid),
             "granule_tide": int(corr.granule_tide),
             "provenance": records.provenance(

@@ -91,7 +91,7 @@ def _one_correction(what: str, grid, height, granule: bool, model=None) -> None:
 
 
 def check_granule_options(source: Source, granule_geoid: bool, granule_tide: bool) -> None:
-    if (granule_geoid or granule_tide) and source.kind != "atl06":
+    if (granule_geoid or granule_tide) and not source.granule_corrections:
         raise MelangeError("--granule-geoid/--granule-tide apply to ATL06 granules only", source.path)
 
 

@@ -293,7 +293,7 @@ def measure(src: Source, reg_opts: RegisterOptions | None, terminus: str, fjord:
         feed(src, [prof], prof.box, prof.region)
         return (None, *prof.finish())
     reg = Registration(src, reg_opts)
-    if src.kind == "atl06" and (reg_opts.granule_geoid or reg_opts.granule_tide):
+    if src.granule_corrections and (reg_opts.granule_geoid or reg_opts.granule_tide):
         prof_opts = ProfileOptions(**{**prof_opts.as_dict(), "granule_geoid": False,
                                       "granule_tide": False})  # the registration holds them
     if reg.offset_known:

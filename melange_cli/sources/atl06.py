@@ -19,6 +19,8 @@ class Atl06Source(CloudSource):
     sensor = "ICESat-2 ATL06"
     noun = "granule"
     z0_error_m = 0.52  # the upper end of ATL06's standard errors (paper §3.2)
+    along_track = True
+    granule_corrections = True
 
     @classmethod
     def sniff(cls, path: Path, head: bytes) -> bool:

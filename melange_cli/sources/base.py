@@ -172,6 +172,10 @@ class Source:
     dem_like: ClassVar[bool] = False
     # vertical accuracy of Z0 from this kind (m): registered ArcticDEM ±1.06 (paper §3.3)
     z0_error_m: ClassVar[float] = default("physics.z0_error")
+    # ICESat-2-like tracks: distances along each beam to where it crosses the terminus, beams
+    # used and skipped recorded, and the granule's own geoid and ocean tide on offer
+    along_track: ClassVar[bool] = False
+    granule_corrections: ClassVar[bool] = False
     samples_rock: ClassVar[bool] = False
 
     def __init__(self, path: str | Path, options: SourceOptions | None = None):
