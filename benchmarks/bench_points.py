@@ -139,7 +139,7 @@ def _onthefly(spec, seaward, np) -> dict:
     """Rays generated chunk by chunk, written to nothing: UTM 24N -> EPSG:3413 -> ProfilePass."""
     from pyproj import Transformer
 
-    from melange_cli.io.points import _to_3413, parse_crs_option
+    from melange_cli.io.point_crs import parse_crs_option, to_pipeline
     from melange_cli.io.vectors import read_polygon
     from melange_cli.pipeline.corrections import Corrections, geoid_grid
     from melange_cli.pipeline.profile import ProfileOptions, ProfilePass
@@ -167,7 +167,7 @@ def _onthefly(spec, seaward, np) -> dict:
         ux, uy = to_utm.transform(c["x"], c["y"])  # what a scanner file would hold
         truth.add(c)
         t1 = time.perf_counter()
-        x, y = _to_3413(ux, uy, utm)
+        x, y = to_pipeline(ux, uy, utm)
         keep = (x >= box[0]) & (x <= box[2]) & (y >= box[1]) & (y <= box[3])
         prof.add(Batch(x[keep], y[keep], c["z_ell"][keep], c["t"][keep]))
         t2 = time.perf_counter()

@@ -318,7 +318,8 @@ def _csv(path: Path, rows: list[str]) -> Path:
 
 
 def test_csv_rows_without_z_counted_and_warned(tmp_path, caplog):
-    from melange_cli.io.points import ReadStats, iter_points
+    from melange_cli.io.point_crs import ReadStats
+    from melange_cli.io.points import iter_points
 
     rows = [f"{312000 + i},{-2578000 + i},{1.5 if i % 4 else ''}" for i in range(40)]
     stats = ReadStats()

@@ -291,19 +291,19 @@ def test_calving_periods(tmp_path):
 
 def test_lattice_transform_matches_pyproj():
     """Large chunks go through bilinear interpolation on 100 m nodes, checked to 1 mm."""
-    from melange_cli.io.points import _to_3413, parse_crs_option
+    from melange_cli.io.point_crs import parse_crs_option, to_pipeline
 
     rng = np.random.default_rng(2)
     x0, y0 = TO_UTM.transform(311000.0, -2578000.0)
     x = x0 + rng.uniform(-7000, 7000, 60_000)
     y = y0 + rng.uniform(-7000, 7000, 60_000)
     s = ReadStats()
-    fx, fy = _to_3413(x, y, parse_crs_option("EPSG:32624"), s)
+    fx, fy = to_pipeline(x, y, parse_crs_option("EPSG:32624"), s)
     ex, ey = Transformer.from_crs("EPSG:32624", "EPSG:3413", always_xy=True).transform(x, y)
     assert s.n_exact == 0 and 0 < s.lattice_max_error_m < 1e-3
     assert np.abs(fx - ex).max() < 1e-3 and np.abs(fy - ey).max() < 1e-3
     # a chunk spanning half the globe is transformed exactly (too many nodes)
     lon, lat = rng.uniform(-170, 170, 30_000), rng.uniform(0, 85, 30_000)
     s = ReadStats()
-    _to_3413(lon, lat, parse_crs_option("EPSG:4326"), s)
+    to_pipeline(lon, lat, parse_crs_option("EPSG:4326"), s)
     assert s.n_exact == 30_000

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..io.points import ReadStats
+from ..io.point_crs import ReadStats
 from .base import Batch, Region, Source
 
 
