@@ -258,7 +258,49 @@ def terminus_config_from_dict(doc: dict, base_dir, source: str = "") -> Terminus
     def bad(key: str, message: str) -> None:
         problems.append((key, message))
 
-    base = Path(base_dir)
+    _check_keys(doc, bad)
+    paths, mosaics = _check_paths(doc, Path(base_dir), bad)
+    crs = None
+    if "crs" in doc:
+        try:
+            crs = setting("crs").check(doc["crs"], name="")
+        except MelangeError as exc:
+            bad("crs", exc.message)
+    seaward, crs = _config_seaward(doc.get("seaward"), crs, "crs" in doc and crs is None, bad)
+    bits = default("bitmask_bits")
+    if "bitmask_bits" in doc:
+        try:
+            bits = setting("bitmask_bits").check(doc["bitmask_bits"], name="")
+        except MelangeError as exc:
+            bad("bitmask_bits", exc.message)
+    _check_numbers_and_tables(doc, bad)
+    if not any(k.startswith(("physics.rho", "physics.phi")) for k, _ in problems):
+        _check_physics(doc.get("physics", {}), bad)
+    if problems:
+        checked = {k: v for k, v in paths.items() if v and not any(key == k for key, _ in problems)}
+        if "mosaic" not in {key for key, _ in problems}:
+            checked["mosaic"] = tuple(mosaics)
+        if seaward is not None:
+            checked["seaward"] = seaward
+        if crs is not None:
+            checked["crs"] = crs
+        raise ConfigError(problems, source or None, checked)
+    return TerminusConfig(
+        id=str(doc["id"]), name=str(doc.get("name", doc["id"])), region=str(doc.get("region", "")),
+        fjord=paths["fjord"], seaward=(float(seaward[0]), float(seaward[1])), rock=paths["rock"],
+        mosaic=tuple(mosaics), terminus=paths["terminus"], geoid=paths.get("geoid"),
+        geoid_height=doc.get("geoid_height"), tide=paths.get("tide"),
+        tide_height=doc.get("tide_height"), tide_model=paths.get("tide_model"),
+        tide_model_name=doc.get("tide_model_name"), terminus_where=doc.get("terminus_where"),
+        strips=paths.get("strips"), positions=paths.get("positions"),
+        positions_lines=paths.get("positions_lines"),
+        flowline=paths.get("flowline"), register=dict(doc.get("register", {})),
+        profile=dict(doc.get("profile", {})), physics=dict(doc.get("physics", {})),
+        classify=dict(doc.get("classify", {})), source=source, crs=crs, bitmask_bits=bits)
+
+
+def _check_keys(doc: dict, bad) -> None:
+    """Unknown, missing and exclusive keys, strings and the terminus choices."""
     for key in sorted(set(doc) - _TOP):
         bad(key, "unknown key")
     for key in ("id", "fjord", "seaward", "rock", "mosaic", "terminus"):
@@ -287,29 +329,35 @@ def terminus_config_from_dict(doc: dict, base_dir, source: str = "") -> Terminus
     if isinstance(where, str) and where.strip() and "=" not in where:
         bad("terminus_where", f"must be FIELD=VALUE, got {where!r}")
 
-    def resolve(p: str) -> str:
-        q = Path(p)
-        return str(q if q.is_absolute() else (base / q).resolve())
 
-    def check_path(key: str, value, want_dir: bool = False) -> str | None:
-        if not isinstance(value, str) or not value.strip():
-            bad(key, f"must be a path string, got {value!r}")
-            return None
-        path = Path(resolve(value))
-        if not path.exists():
-            bad(key, f"not found: {path}")
-        elif want_dir:
-            if not path.is_dir():
-                bad(key, f"not a directory: {path}")
-        elif path.is_dir():
-            if path.suffix.lower() != ".gdb":  # an Esri FileGDB is a folder
-                bad(key, f"is a directory, not a file: {path}")
-        elif not path.is_file():
-            bad(key, f"not a regular file (a FIFO, socket or device): {path}")
-        elif path.stat().st_size == 0:
-            bad(key, f"is empty (0 bytes): {path}")
-        return str(path)
+def _check_path(key: str, value, base, bad, want_dir: bool = False) -> str | None:
+    """A config path resolved against ``base`` (the config's folder), checked to be a regular,
+    non-empty file (a folder with ``want_dir``; an Esri FileGDB folder counts as a file)."""
+    from pathlib import Path
 
+    if not isinstance(value, str) or not value.strip():
+        bad(key, f"must be a path string, got {value!r}")
+        return None
+    q = Path(value)
+    path = q if q.is_absolute() else (base / q).resolve()
+    if not path.exists():
+        bad(key, f"not found: {path}")
+    elif want_dir:
+        if not path.is_dir():
+            bad(key, f"not a directory: {path}")
+    elif path.is_dir():
+        if path.suffix.lower() != ".gdb":
+            bad(key, f"is a directory, not a file: {path}")
+    elif not path.is_file():
+        bad(key, f"not a regular file (a FIFO, socket or device): {path}")
+    elif path.stat().st_size == 0:
+        bad(key, f"is empty (0 bytes): {path}")
+    return str(path)
+
+
+def _check_paths(doc: dict, base, bad) -> tuple[dict[str, str | None], list[str]]:
+    """The files and folders a config names (resolved; ``auto`` and geoid names kept as such),
+    and its mosaics (URLs kept as given)."""
     paths: dict[str, str | None] = {}
     for key in _FILES + _DIRS:
         if key == "terminus" and doc.get(key) == AUTO_TERMINUS:
@@ -319,29 +367,19 @@ def terminus_config_from_dict(doc: dict, base_dir, source: str = "") -> Terminus
         elif key == "geoid" and _geoid_name(doc.get(key)):
             paths[key] = _named_geoid(doc[key], bad)  # EGM2008, EGM96: PROJ's grid
         elif key in doc:
-            paths[key] = check_path(key, doc[key], want_dir=key in _DIRS)
+            paths[key] = _check_path(key, doc[key], base, bad, want_dir=key in _DIRS)
     mosaics = doc.get("mosaic", [])
     mosaics = [mosaics] if isinstance(mosaics, str) else mosaics
     if not isinstance(mosaics, list) or (not mosaics and "mosaic" in doc):
         bad("mosaic", "must be a path or a non-empty list of paths")
         mosaics = []
-    mosaics = [m if isinstance(m, str) and is_url(m) else check_path("mosaic", m)
+    mosaics = [m if isinstance(m, str) and is_url(m) else _check_path("mosaic", m, base, bad)
                for m in mosaics]
-    mosaics = [m for m in mosaics if m is not None]
+    return paths, [m for m in mosaics if m is not None]
 
-    crs = None
-    if "crs" in doc:
-        try:
-            crs = setting("crs").check(doc["crs"], name="")
-        except MelangeError as exc:
-            bad("crs", exc.message)
-    seaward, crs = _config_seaward(doc.get("seaward"), crs, "crs" in doc and crs is None, bad)
-    bits = default("bitmask_bits")
-    if "bitmask_bits" in doc:
-        try:
-            bits = setting("bitmask_bits").check(doc["bitmask_bits"], name="")
-        except MelangeError as exc:
-            bad("bitmask_bits", exc.message)
+
+def _check_numbers_and_tables(doc: dict, bad) -> None:
+    """The constant geoid and tide heights, and every key of the settings tables."""
     for key in ("geoid_height", "tide_height"):
         if key in doc:
             try:
@@ -350,7 +388,6 @@ def terminus_config_from_dict(doc: dict, base_dir, source: str = "") -> Terminus
                 BOUNDS[key].check("", doc[key])
             except MelangeError as exc:
                 bad(key, exc.message)
-
     for section in SECTIONS:
         sec = doc.get(section, {})
         if not isinstance(sec, dict):
@@ -365,40 +402,22 @@ def terminus_config_from_dict(doc: dict, base_dir, source: str = "") -> Terminus
                 allowed[key].check(value, name="")
             except MelangeError as exc:
                 bad(f"{section}.{key}", exc.message)
-    physics = doc.get("physics", {})
-    if isinstance(physics, dict) and not any(k.startswith(("physics.rho", "physics.phi"))
-                                             for k, _ in problems):
-        ranges = {}
-        for name, base in (("rho_i", RHO_I), ("rho_w", RHO_W), ("phi0", PHI0)):
-            value = physics.get(name, base.value)
-            lo, hi = physics.get(f"{name}_range", (base.low, base.high))
-            if not lo <= value <= hi:
-                bad(f"physics.{name}", f"{value:g} lies outside its range [{lo:g}, {hi:g}]")
-            ranges[name] = (lo, hi)
-        if ranges["rho_i"][1] >= ranges["rho_w"][0]:
-            bad("physics.rho_i", f"ice density up to {ranges['rho_i'][1]:g} kg/m3 must stay below "
-                                 f"sea-water density from {ranges['rho_w'][0]:g} kg/m3 (rho_w)")
-    if problems:
-        checked = {k: v for k, v in paths.items() if v and not any(key == k for key, _ in problems)}
-        if "mosaic" not in {key for key, _ in problems}:
-            checked["mosaic"] = tuple(mosaics)
-        if seaward is not None:
-            checked["seaward"] = seaward
-        if crs is not None:
-            checked["crs"] = crs
-        raise ConfigError(problems, source or None, checked)
-    return TerminusConfig(
-        id=str(doc["id"]), name=str(doc.get("name", doc["id"])), region=str(doc.get("region", "")),
-        fjord=paths["fjord"], seaward=(float(seaward[0]), float(seaward[1])), rock=paths["rock"],
-        mosaic=tuple(mosaics), terminus=paths["terminus"], geoid=paths.get("geoid"),
-        geoid_height=doc.get("geoid_height"), tide=paths.get("tide"),
-        tide_height=doc.get("tide_height"), tide_model=paths.get("tide_model"),
-        tide_model_name=doc.get("tide_model_name"), terminus_where=doc.get("terminus_where"),
-        strips=paths.get("strips"), positions=paths.get("positions"),
-        positions_lines=paths.get("positions_lines"),
-        flowline=paths.get("flowline"), register=dict(doc.get("register", {})),
-        profile=dict(doc.get("profile", {})), physics=dict(doc.get("physics", {})),
-        classify=dict(doc.get("classify", {})), source=source, crs=crs, bitmask_bits=bits)
+
+
+def _check_physics(physics, bad) -> None:
+    """Each central value inside its range, and ice below sea water over both ranges."""
+    if not isinstance(physics, dict):
+        return
+    ranges = {}
+    for name, base in (("rho_i", RHO_I), ("rho_w", RHO_W), ("phi0", PHI0)):
+        value = physics.get(name, base.value)
+        lo, hi = physics.get(f"{name}_range", (base.low, base.high))
+        if not lo <= value <= hi:
+            bad(f"physics.{name}", f"{value:g} lies outside its range [{lo:g}, {hi:g}]")
+        ranges[name] = (lo, hi)
+    if ranges["rho_i"][1] >= ranges["rho_w"][0]:
+        bad("physics.rho_i", f"ice density up to {ranges['rho_i'][1]:g} kg/m3 must stay below "
+                             f"sea-water density from {ranges['rho_w'][0]:g} kg/m3 (rho_w)")
 
 
 def _config_seaward(value, crs: str | None, crs_bad: bool, bad):
