@@ -225,13 +225,11 @@ def campaign_page(catalog, summary, sites: list[Site], catalogs: Iterable[str | 
     catalogs : iterable of path
         The catalog CSVs, named in the page's header.
     """
-    import numpy as np
-    import pandas as pd
 
     from ..config import Z0_ERROR_M
     from ..science.summary import usable
     from ..versions import package_version
-    from .figures import plot_summary, plot_termini_map, plot_terminus_series
+    from .figures import plot_summary
 
     use = usable(catalog)
     in_fig = sorted(use["terminus_id"].astype(str).unique())
@@ -240,43 +238,8 @@ def campaign_page(catalog, summary, sites: list[Site], catalogs: Iterable[str | 
     status = catalog["status"].fillna("").astype(str)
     n_total, n_ok = len(catalog), int((status == "ok").sum())
 
-    site_rows = []
-    for s in sites:
-        sel = tids == s.terminus_id
-        where = ("" if s.lon is None else f"{s.lon:.3f}", "" if s.lat is None else f"{s.lat:.3f}")
-        cls = "" if s.lon is not None else ' class="unlocated"'
-        site_rows.append(
-            f"<tr{cls}><td>{escape(s.terminus_id)}</td><td>{escape(s.name)}</td>"
-            f"<td>{escape(s.region)}</td><td class='num'>{int(sel.sum())}</td>"
-            f"<td class='num'>{int((sel & (status == 'ok')).sum())}</td>"
-            f"<td class='num'>{int((use['terminus_id'].astype(str) == s.terminus_id).sum())}</td>"
-            f"<td class='num'>{escape(where[0])}</td><td class='num'>{escape(where[1])}</td>"
-            f"<td class='num'>{(Z0_ERROR_M if s.z0_error_m is None else s.z0_error_m):g}</td>"
-            f"<td>{escape(s.located_from)}</td></tr>")
-    unlocated = [s.terminus_id for s in sites if s.lon is None]
-    which = "1 terminus" if len(unlocated) == 1 else f"{len(unlocated)} termini"
-    note = (f'<p class="warn">No location found for {which} '
-            f'({escape(", ".join(unlocated))}): listed below without a marker.</p>'
-            if unlocated else "")
-    map_uri = _figure_uri(plot_termini_map, sites, colours=colours, fmt="png")
-
-    series = []
-    t = pd.to_datetime(catalog["acquisition_time"], utc=True, format="ISO8601", errors="coerce")
-    z0 = pd.to_numeric(catalog["z0_m"], errors="coerce")
-    for s in sites:
-        sel = (tids == s.terminus_id).to_numpy()
-        plotted = sel & t.notna().to_numpy() & np.isfinite(z0.to_numpy())
-        head = f"{s.terminus_id}" + (f" — {s.name}" if s.name else "")
-        series.append(f'<h3 id="series-{escape(s.terminus_id)}">{escape(head)}</h3>')
-        if plotted.any():
-            uri = _figure_uri(plot_terminus_series, catalog[plotted], title=head,
-                              z0_error_m=s.z0_error_m, fmt="png")
-            series.append(f'<img src="{uri}" alt="Z0, H0 and F/W of {escape(s.terminus_id)} '
-                          f'against time">')
-        left = int(sel.sum() - plotted.sum())
-        if left:
-            series.append(f'<p class="note">{left} of {int(sel.sum())} strip(s) not plotted '
-                          "(no Z0 or no acquisition time: see the strips table).</p>")
+    site_rows, note, map_uri = _termini_parts(sites, tids, status, use, colours)
+    series = _series_parts(catalog, sites, tids)
     fig7_uri = _figure_uri(plot_summary, catalog, atomic=False, fmt="png")
 
     names = "".join(f"<li><code>{escape(str(c))}</code></li>" for c in catalogs)
@@ -340,6 +303,60 @@ sort last. F/W in 10⁶ N/m.</p>
 </body>
 </html>
 """
+
+
+def _termini_parts(sites, tids, status, use, colours) -> tuple[list[str], str, str]:
+    """The termini table's rows, the note on termini without a location, and the map's URI."""
+    from ..config import Z0_ERROR_M
+    from .figures import plot_termini_map
+
+    site_rows = []
+    for s in sites:
+        sel = tids == s.terminus_id
+        where = ("" if s.lon is None else f"{s.lon:.3f}", "" if s.lat is None else f"{s.lat:.3f}")
+        cls = "" if s.lon is not None else ' class="unlocated"'
+        site_rows.append(
+            f"<tr{cls}><td>{escape(s.terminus_id)}</td><td>{escape(s.name)}</td>"
+            f"<td>{escape(s.region)}</td><td class='num'>{int(sel.sum())}</td>"
+            f"<td class='num'>{int((sel & (status == 'ok')).sum())}</td>"
+            f"<td class='num'>{int((use['terminus_id'].astype(str) == s.terminus_id).sum())}</td>"
+            f"<td class='num'>{escape(where[0])}</td><td class='num'>{escape(where[1])}</td>"
+            f"<td class='num'>{(Z0_ERROR_M if s.z0_error_m is None else s.z0_error_m):g}</td>"
+            f"<td>{escape(s.located_from)}</td></tr>")
+    unlocated = [s.terminus_id for s in sites if s.lon is None]
+    which = "1 terminus" if len(unlocated) == 1 else f"{len(unlocated)} termini"
+    note = (f'<p class="warn">No location found for {which} '
+            f'({escape(", ".join(unlocated))}): listed below without a marker.</p>'
+            if unlocated else "")
+    map_uri = _figure_uri(plot_termini_map, sites, colours=colours, fmt="png")
+    return site_rows, note, map_uri
+
+
+def _series_parts(catalog, sites, tids) -> list[str]:
+    """Each terminus's heading and its Z0/H0/F/W figure (or why strips are left out)."""
+    import numpy as np
+    import pandas as pd
+
+    from .figures import plot_terminus_series
+
+    series = []
+    t = pd.to_datetime(catalog["acquisition_time"], utc=True, format="ISO8601", errors="coerce")
+    z0 = pd.to_numeric(catalog["z0_m"], errors="coerce")
+    for s in sites:
+        sel = (tids == s.terminus_id).to_numpy()
+        plotted = sel & t.notna().to_numpy() & np.isfinite(z0.to_numpy())
+        head = f"{s.terminus_id}" + (f" — {s.name}" if s.name else "")
+        series.append(f'<h3 id="series-{escape(s.terminus_id)}">{escape(head)}</h3>')
+        if plotted.any():
+            uri = _figure_uri(plot_terminus_series, catalog[plotted], title=head,
+                              z0_error_m=s.z0_error_m, fmt="png")
+            series.append(f'<img src="{uri}" alt="Z0, H0 and F/W of {escape(s.terminus_id)} '
+                          f'against time">')
+        left = int(sel.sum() - plotted.sum())
+        if left:
+            series.append(f'<p class="note">{left} of {int(sel.sum())} strip(s) not plotted '
+                          "(no Z0 or no acquisition time: see the strips table).</p>")
+    return series
 
 
 def write_page(path: str | Path, page: str) -> None:
