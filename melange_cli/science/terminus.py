@@ -432,7 +432,41 @@ def _detect_at(x, y, z, fjord, seaward, threshold_m, cell: float, min_points: in
     ea = (np.column_stack([ex, ey]) - centre) @ across
     en = (np.column_stack([ex, ey]) - centre) @ along
 
-    # the most seaward edge in each strip across the fjord
+    sa, sstep, smooth, residual = _front_profile(ea, en, steps, x, y, z, centre, across, along,
+                                                 threshold, cell)
+    # continue straight beyond both walls, clip to the fjord, keep the piece through the front
+    reach = 2.0 * (width + cell) + float(np.hypot(x1 - x0, y1 - y0))
+    lo_slope = _end_trend(sa, smooth)
+    hi_slope = _end_trend(sa[::-1], smooth[::-1])
+    a_all = np.r_[sa[0] - reach, sa, sa[-1] + reach]
+    n_all = np.r_[smooth[0] - reach * lo_slope, smooth, smooth[-1] + reach * hi_slope]
+    xy = centre + a_all[:, None] * across + n_all[:, None] * along
+    inside = shapely.intersection(LineString(xy), fjord)
+    mid = Point(*(centre + sa[sa.size // 2] * across + smooth[sa.size // 2] * along))
+    pieces = [g for g in getattr(inside, "geoms", [inside]) if g.geom_type == "LineString"]
+    if not pieces:
+        raise MelangeError("the detected terminus does not cross the fjord polygon")
+    piece = min(pieces, key=lambda g: g.distance(mid))
+    coords = np.asarray(piece.simplify(SIMPLIFY_CELLS * cell).coords)
+    d0, d1 = coords[0] - coords[1], coords[-1] - coords[-2]
+    coords = np.vstack([coords[0] + d0 / np.hypot(*d0) * cell, coords,
+                        coords[-1] + d1 / np.hypot(*d1) * cell])
+    line = LineString(coords)
+
+    fraction, coverage, seen, step, confidence, n_sharp, n_width = _line_quality(
+        piece, line, centre, across, along, sa, sstep, smooth, valid, cx, cy, cell, reach,
+        min_step_m)
+    return TerminusDetection(line=line, confidence=float(confidence), width_fraction=fraction,
+                             step_m=step, residual_m=residual, n_cells=int(valid.sum()),
+                             cell_m=cell, threshold_m=threshold, n_points=int(x.size),
+                             n_strips=n_sharp, n_strips_width=n_width,
+                             coverage=coverage, seen=seen)
+
+
+def _front_profile(ea, en, steps, x, y, z, centre, across, along, threshold: float, cell: float):
+    """The most seaward glacier/mélange edge in each strip one cell wide across the fjord,
+    refined on the points and smoothed: (strip centres across (m), their steps (m), the
+    smoothed along-fjord positions (m), the NMAD of the residual (m))."""
     strip = np.floor(ea / cell).astype(np.int64)
     order = np.lexsort((en, strip))
     last = order[np.r_[strip[order][1:] != strip[order][:-1], True]]
@@ -456,27 +490,16 @@ def _detect_at(x, y, z, fjord, seaward, threshold_m, cell: float, min_points: in
     smooth = _running_median(sn, SMOOTH_STRIPS)
     resid = sn - smooth
     residual = nmad(resid)
+    return sa, sstep, smooth, residual
 
-    # continue straight beyond both walls, clip to the fjord, keep the piece through the front
-    reach = 2.0 * (width + cell) + float(np.hypot(x1 - x0, y1 - y0))
-    lo_slope = _end_trend(sa, smooth)
-    hi_slope = _end_trend(sa[::-1], smooth[::-1])
-    a_all = np.r_[sa[0] - reach, sa, sa[-1] + reach]
-    n_all = np.r_[smooth[0] - reach * lo_slope, smooth, smooth[-1] + reach * hi_slope]
-    xy = centre + a_all[:, None] * across + n_all[:, None] * along
-    inside = shapely.intersection(LineString(xy), fjord)
-    mid = Point(*(centre + sa[sa.size // 2] * across + smooth[sa.size // 2] * along))
-    pieces = [g for g in getattr(inside, "geoms", [inside]) if g.geom_type == "LineString"]
-    if not pieces:
-        raise MelangeError("the detected terminus does not cross the fjord polygon")
-    piece = min(pieces, key=lambda g: g.distance(mid))
-    coords = np.asarray(piece.simplify(SIMPLIFY_CELLS * cell).coords)
-    d0, d1 = coords[0] - coords[1], coords[-1] - coords[-2]
-    coords = np.vstack([coords[0] + d0 / np.hypot(*d0) * cell, coords,
-                        coords[-1] + d1 / np.hypot(*d1) * cell])
-    line = LineString(coords)
 
-    # how much of the width at the line shows a sharp step
+def _line_quality(piece, line, centre, across, along, sa, sstep, smooth, valid, cx, cy,
+                  cell: float, reach: float, min_step_m: float):
+    """How much of the width at the line shows a sharp step, and how much the data reach:
+    (width fraction, coverage, the part of the line seen, median step (m), confidence,
+    sharp strips, strips across the width)."""
+    import shapely
+
     pa = (np.asarray(piece.coords) - centre) @ across
     span_lo, span_hi = float(pa.min()), float(pa.max())
     n_width = max(int(np.ceil((span_hi - span_lo) / cell)), 1)
@@ -503,11 +526,7 @@ def _detect_at(x, y, z, fjord, seaward, threshold_m, cell: float, min_points: in
     step = float(np.median(pool)) if pool.size else float("nan")
     confidence = fraction * min(1.0, max(step, 0.0) / (2.0 * min_step_m)) if np.isfinite(step) \
         else 0.0
-    return TerminusDetection(line=line, confidence=float(confidence), width_fraction=fraction,
-                             step_m=step, residual_m=residual, n_cells=int(valid.sum()),
-                             cell_m=cell, threshold_m=threshold, n_points=int(x.size),
-                             n_strips=int(sharp.sum()), n_strips_width=n_width,
-                             coverage=coverage, seen=seen)
+    return fraction, coverage, seen, step, confidence, int(sharp.sum()), n_width
 
 
 def line_distances(a, b, spacing_m: float = 10.0) -> tuple[float, float]:
