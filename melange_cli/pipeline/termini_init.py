@@ -25,7 +25,7 @@ from ..settings import default
 
 log = logging.getLogger("melange_cli")
 
-RADIUS_M = 10_000.0  # default search radius along the fjord (m)
+RADIUS_M = default("radius")  # search radius along the fjord (m)
 MIN_CELL_M = 10.0  # the fjord is found on cells at least this large (m)
 MAX_CELLS = 4_000_000  # cells read at most; the cell grows to keep within it
 SEAWARD_STEP_M = (100.0, 200.0, 400.0, 800.0)  # tried either side of a terminus trace (m)

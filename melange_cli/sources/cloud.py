@@ -10,6 +10,8 @@ class CloudSource(Source):
     """A file of points read chunk by chunk (memory: one chunk whatever the file size)."""
 
     sensor = "point cloud"
+    noun = "point cloud"
+    z0_error_m = 0.10  # a terrestrial laser scan's vertical accuracy (paper §3.1)
 
     def __init__(self, path, options=None):
         from ..io.rasters import check_input_file

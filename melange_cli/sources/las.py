@@ -10,8 +10,6 @@ from .cloud import CloudSource
 class LasSource(CloudSource):
     kind = "las"
     sensor = "point cloud (LAS/LAZ)"
-    noun = "point cloud"
-    z0_error_m = 0.10  # a terrestrial laser scan's vertical accuracy (paper §3.1)
 
     @classmethod
     def sniff(cls, path: Path, head: bytes) -> bool:

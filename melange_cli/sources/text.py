@@ -12,8 +12,6 @@ TEXT_SUFFIXES = (".csv", ".xyz", ".txt", ".pts")
 class TextSource(CloudSource):
     kind = "csv"
     sensor = "point cloud (text)"
-    noun = "point cloud"
-    z0_error_m = 0.10  # a terrestrial laser scan's vertical accuracy (paper §3.1)
 
     @classmethod
     def sniff(cls, path: Path, head: bytes) -> bool:
