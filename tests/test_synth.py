@@ -13,16 +13,9 @@ import numpy as np
 import pytest
 
 from melange_cli.errors import MelangeError
-from melange_cli.synthetic.strips import (
-    GLACIER,
-    MELANGE,
-    NODATA,
-    ROCK,
-    WATER,
-    FjordFrame,
-    SceneSpec,
-    make_scene,
-)
+from melange_cli.synthetic.frames import FjordFrame
+from melange_cli.synthetic.strip_spec import NODATA
+from melange_cli.synthetic.strips import GLACIER, MELANGE, ROCK, WATER, SceneSpec, make_scene
 from melange_cli.synthetic.write_strips import write_scene
 
 rasterio = pytest.importorskip("rasterio")

@@ -30,7 +30,9 @@ import numpy as np
 from ..io.records import NETCDF_LOCK
 from ..versions import package_version
 from .staging import check_scene_directory, staged_directory
-from .strips import CRS, NODATA, Scene, SceneSpec, StripStats, geoid_nc_name, make_scene
+from .strip_spec import CRS, NODATA
+from .strip_truth import StripStats, geoid_nc_name
+from .strips import Scene, SceneSpec, make_scene
 
 __all__ = ["write_scene"]
 
