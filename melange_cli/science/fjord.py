@@ -5,7 +5,8 @@ or mélange give:
 
 1. **Fjord surface**: cells within ``iceberg_max`` of sea level (−10 m to ``iceberg_max``) and
    flatter than ``max_slope_deg`` (a rock shore a few metres above the sea is steep; water and
-   mélange are flat but for bergs, whose holes are filled in step 3).
+   mélange are flat but for bergs, whose holes are filled in step 3); steep steps narrower than
+   ``STEP_BRIDGE_M`` with flat surface on both sides (a mélange front) are bridged.
 2. **Along the fjord**: the geodesic distance from the point through fjord-surface cells
    (Dijkstra on blocks of ``route_cell_m``, 8 neighbours); cells further than ``radius_m`` are
    cut off, and of the rest the cells connected to the point (on the fine grid) kept.
@@ -40,6 +41,7 @@ CLIFF_RING_M = 40.0  # a cliff stands above iceberg_max this near the fjord (m; 
 GLACIER_REACH_M = 400.0  # glacier kept beyond the cliff (m): a terminus found later has its cliff inside
 ROUTE_CELL_M = 50.0  # the grid the along-fjord distance is computed on (m)
 SNAP_CELLS = 3  # a point on a berg or a steep patch snaps to fjord surface this near
+STEP_BRIDGE_M = 20.0  # steep steps this narrow between flat water or mélange are bridged (m)
 
 
 @dataclass(frozen=True)
@@ -204,7 +206,13 @@ def find_fjord(z: np.ndarray, cell_m: float, start_rc: tuple[int, int], iceberg_
                            f"(the fjord's water and mélange lie below iceberg_max {iceberg_max:g} "
                            "m); give a point on the mélange")
     with np.errstate(invalid="ignore"):
-        surface = (z >= LOW_M) & (z <= iceberg_max) & (slope_deg(z, cell_m) <= max_slope)
+        low = (z >= LOW_M) & (z <= iceberg_max)
+        surface = low & (slope_deg(z, cell_m) <= max_slope)
+    # a steep step inside the fjord (a mélange front, a berg's edge) is bridged where it lies
+    # between flat surface on both sides; a rock shore, flat on one side only, is not
+    bridge = max(1, int(math.ceil(STEP_BRIDGE_M / cell_m)))
+    surface = low & ndimage.binary_closing(surface, np.ones((3, 3)), iterations=bridge,
+                                           border_value=1)
     start = _snap(surface, (r, c), SNAP_CELLS)
     if start is None:
         raise MelangeError(f"no flat water or mélange within {SNAP_CELLS * cell_m:g} m of the "
