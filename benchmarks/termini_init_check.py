@@ -25,7 +25,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 from _results import append_rows  # noqa: E402
 
-from tests.test_termini_init import SCENES, hand_config, lonlat, overlap_with_truth  # noqa: E402
+from tests.pipeline.test_termini_init import SCENES, hand_config, lonlat, overlap_with_truth  # noqa: E402
 
 MELANGE = str(ROOT / ".venv" / "bin" / "melange")
 EXTRA = {"oblique_8m_north": ["--seed", "5", "--angle", "75", "--obliquity", "-25",

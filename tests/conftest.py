@@ -24,7 +24,7 @@ def realdata() -> Path:
 @pytest.fixture(scope="session")
 def reg(tmp_path_factory) -> Path:
     """A registration record of the sample strip (``melange register``)."""
-    from tests.test_cli import invoke, register_args
+    from tests.cli.test_cli import invoke, register_args
 
     d = tmp_path_factory.mktemp("reg")
     r = invoke(*register_args(d / "registration.json"))

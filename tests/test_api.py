@@ -15,7 +15,7 @@ from click.testing import CliRunner
 import melange_cli
 from melange_cli.cli import cli
 from tests.conftest import ROOT, SAMPLE
-from tests.test_run import assert_same_record
+from tests.pipeline.test_run import assert_same_record
 
 CONFIG = ROOT / "config" / "termini" / "sample_helheim.toml"
 STRIP = next(SAMPLE.glob("SETSM_*_dem.tif"))

@@ -12,8 +12,7 @@ from click.testing import CliRunner
 from melange_cli.cli import cli
 from melange_cli.errors import MelangeError
 from melange_cli.geoids import geoid_name, resolve_geoid
-
-from .conftest import ROOT, SAMPLE, real
+from tests.conftest import ROOT, SAMPLE, real
 
 STRIP = next(SAMPLE.glob("SETSM_*_dem.tif"), None)
 pytestmark = pytest.mark.skipif(STRIP is None, reason="no sample scene")

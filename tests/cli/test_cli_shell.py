@@ -6,7 +6,7 @@ import os
 import subprocess
 import sys
 
-from .conftest import ROOT
+from tests.conftest import ROOT
 
 
 def _complete(words: str) -> list[str]:
@@ -29,7 +29,7 @@ def _melange(*args: str) -> subprocess.CompletedProcess:
 
 def test_verbosity_options_work_after_the_subcommand_too(tmp_path):
     """-v after the subcommand says what each step does, as before it; -q silences warnings."""
-    from .conftest import SAMPLE
+    from tests.conftest import SAMPLE
 
     strip = next(SAMPLE.glob("SETSM_*_dem.tif"))
     reg = tmp_path / "r.json"

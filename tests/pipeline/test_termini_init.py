@@ -111,7 +111,7 @@ def test_found_fjord_and_run_match_the_hand_made_config(scene, tmp_path):
 
 
 def test_the_written_config_passes_check_config(tmp_path):
-    scene = Path(__file__).resolve().parents[1] / "sample_data" / "scene_small"
+    scene = Path(__file__).resolve().parents[2] / "sample_data" / "scene_small"
     truth = json.loads((scene / "truth.json").read_text())
     r = invoke(*init_args(scene, lonlat(*truth["seaward_xy"]), tmp_path, "--name",
                           "Sample Helheim", "--plot", tmp_path / "found.png"))
@@ -134,7 +134,7 @@ def test_the_written_config_passes_check_config(tmp_path):
     ("sea", "no glacier front"),
 ])
 def test_refusals(tmp_path, where, message):
-    scene = Path(__file__).resolve().parents[1] / "sample_data" / "scene_small"
+    scene = Path(__file__).resolve().parents[2] / "sample_data" / "scene_small"
     truth = json.loads((scene / "truth.json").read_text())
     sc = make_scene(SceneSpec(**truth["spec"]))
     sx, sy = truth["seaward_xy"]
@@ -157,7 +157,7 @@ def test_refusals(tmp_path, where, message):
 
 
 def test_points_csv_makes_one_config_per_row_and_goes_on(tmp_path):
-    scene = Path(__file__).resolve().parents[1] / "sample_data" / "scene_small"
+    scene = Path(__file__).resolve().parents[2] / "sample_data" / "scene_small"
     truth = json.loads((scene / "truth.json").read_text())
     good = lonlat(*truth["seaward_xy"]).split(",")
     csv = tmp_path / "termini.csv"
@@ -176,7 +176,7 @@ def test_points_csv_makes_one_config_per_row_and_goes_on(tmp_path):
 def test_measures_trace_gives_the_point(tmp_path):
     """A MEaSUREs-like trace file (GlacierID field, several glaciers and dates): the point is
     found just seaward of the glacier's newest trace."""
-    scene = Path(__file__).resolve().parents[1] / "sample_data" / "scene_small"
+    scene = Path(__file__).resolve().parents[2] / "sample_data" / "scene_small"
     term = json.loads((scene / "terminus.geojson").read_text())
     feats = []
     for k, f in enumerate(term["features"]):
@@ -203,11 +203,11 @@ def test_mosaic_given_as_a_url(tmp_path, monkeypatch):
     the config written keeps the URL (check-config reads it remotely)."""
     import shutil
 
-    from tests.test_remote import Server
+    from tests.io.test_remote import Server
 
     for var in ("NO_PROXY", "no_proxy"):
         monkeypatch.setenv(var, "127.0.0.1,localhost")
-    scene = Path(__file__).resolve().parents[1] / "sample_data" / "scene_small"
+    scene = Path(__file__).resolve().parents[2] / "sample_data" / "scene_small"
     truth = json.loads((scene / "truth.json").read_text())
     (tmp_path / "www").mkdir()
     shutil.copy(scene / "mosaic_10m.tif", tmp_path / "www" / "mosaic.tif")

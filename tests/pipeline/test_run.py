@@ -10,8 +10,8 @@ from click.testing import CliRunner
 from melange_cli.cli import cli
 from melange_cli.synthetic.tls import TLSSpec
 from melange_cli.synthetic.write_tls import write_tls_scene
+from tests.cli.test_cli import profile_args, register_args, strip_path
 from tests.conftest import ROOT, SAMPLE
-from tests.test_cli import profile_args, register_args, strip_path
 
 # what differs between two runs by design: paths of inputs and outputs, times, provenance
 NOT_NUMBERS = {"provenance", "source", "registration", "corrected_dem", "geoid_source", "tide_source",

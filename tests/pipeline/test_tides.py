@@ -15,8 +15,7 @@ from click.testing import CliRunner
 from melange_cli.cli import cli
 from melange_cli.errors import MelangeError
 from melange_cli.io.tables import looks_like_tmd_out, read_tide_csv, read_tmd_header
-
-from .conftest import SAMPLE, real
+from tests.conftest import SAMPLE, real
 
 HELHEIM_TMD = "tide/helheim_shahin/helheim_tides.out"
 STRIP = next(SAMPLE.glob("SETSM_*_dem.tif"), None)

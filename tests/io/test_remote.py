@@ -16,9 +16,9 @@ from click.testing import CliRunner
 from melange_cli.cli import cli
 from melange_cli.io.remote import file_checksum, gdal_path
 from melange_cli.urls import is_url
+from tests.cli.test_cli import profile_args, register_args, strip_path
 from tests.conftest import ROOT, SAMPLE
-from tests.test_cli import profile_args, register_args, strip_path
-from tests.test_run import assert_same_profile
+from tests.pipeline.test_run import assert_same_profile
 
 pytestmark = pytest.mark.skipif(not (SAMPLE / "truth.json").exists(), reason="no sample scene")
 

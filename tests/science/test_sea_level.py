@@ -11,8 +11,7 @@ from click.testing import CliRunner
 
 from melange_cli.cli import cli
 from melange_cli.science.register import estimate_sea_level
-
-from .conftest import ROOT, SAMPLE
+from tests.conftest import ROOT, SAMPLE
 
 STRIP = next(SAMPLE.glob("SETSM_*_dem.tif"), None)
 TRUTH = json.loads((SAMPLE / "truth.json").read_text()) if (SAMPLE / "truth.json").exists() else {}

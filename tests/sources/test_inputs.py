@@ -20,8 +20,8 @@ from click.testing import CliRunner
 from melange_cli.cli import cli
 from melange_cli.errors import MelangeError
 from melange_cli.io.vectors import read_polygon
+from tests.cli.test_cli import profile_args, register_args
 from tests.conftest import SAMPLE
-from tests.test_cli import profile_args, register_args
 
 pytestmark = pytest.mark.skipif(not (SAMPLE / "truth.json").exists(), reason="no sample scene")
 
@@ -364,7 +364,7 @@ def test_check_config_reports_every_problem_one_line_each(tmp_path):
 
 
 def test_check_config_reads_the_files(tmp_path):
-    cfg = (Path(__file__).parents[1] / "config" / "termini" / "sample_helheim.toml").read_text()
+    cfg = (Path(__file__).parents[2] / "config" / "termini" / "sample_helheim.toml").read_text()
     rel = os.path.relpath(SAMPLE, tmp_path)
     cfg = cfg.replace("../../sample_data/scene_small", rel).replace("../../sample_data", rel + "/..")
     ok = tmp_path / "ok.toml"

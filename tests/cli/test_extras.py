@@ -9,8 +9,7 @@ import pytest
 
 from melange_cli.errors import MelangeError
 from melange_cli.extras import EXTRA_OF, require
-
-from .conftest import ROOT, SAMPLE
+from tests.conftest import ROOT, SAMPLE
 
 OPTIONAL = ("laspy", "lazrs", "h5py", "distributed", "dask", "xarray")
 

@@ -18,8 +18,8 @@ from melange_cli.io.tables import looks_like_profile_table, read_profile_table
 from melange_cli.pipeline.profile import ProfileOptions
 from melange_cli.pipeline.run import run_profile
 from melange_cli.sources import SourceOptions, detect_kind, open_source
+from tests.cli.test_termini import CRS_3413, X0, Y0, write_geojson
 from tests.conftest import real
-from tests.test_termini import CRS_3413, X0, Y0, write_geojson
 
 ORIGIN = 5000.0  # flowline distance (m) of the table's distance 0
 FRONT = {"20180627": 4000.0, "20180628": 4100.0}  # table distance of the ice cliff

@@ -15,8 +15,8 @@ from melange_cli.config import ConfigError, terminus_config_from_dict
 from melange_cli.errors import MelangeError
 from melange_cli.science.profile import seaward_region
 from melange_cli.science.terminus import detect_terminus, line_distances, otsu_split
+from tests.cli.test_cli import assert_clean_failure, invoke, profile_args, seaward, strip_path
 from tests.conftest import ROOT, SAMPLE
-from tests.test_cli import assert_clean_failure, invoke, profile_args, seaward, strip_path
 
 X0, Y0 = 300_000.0, -2_500_000.0
 ANGLE = math.radians(33.0)  # fjord axis, glacier -> sea

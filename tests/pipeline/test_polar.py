@@ -20,7 +20,7 @@ from melange_cli.pipeline.run import run_profile, run_register
 from melange_cli.synthetic.strips import SceneSpec, make_scene
 from tests.conftest import SAMPLE
 
-Z0_TOL_M = 0.5  # |Z0 - truth| at the default dz (tests/test_accuracy.py: within dz)
+Z0_TOL_M = 0.5  # |Z0 - truth| at the default dz (tests/science/test_accuracy.py: within dz)
 OFFSET_TOL_M = 0.05
 
 
@@ -292,7 +292,7 @@ def test_catalog_and_timeseries(south, tmp_path):
 
 # --------------------------------------------------------------------------- REMA strip index
 def test_strips_search_over_a_rema_index(south, tmp_path):
-    from tests.test_strip_index import strip, write_index
+    from tests.io.test_strip_index import strip, write_index
 
     pytest.importorskip("pyarrow")
     d, truth, f, _ = south

@@ -576,7 +576,7 @@ def _file_drifts(gen: Path, com: Path) -> list[str]:
 
 def test_committed_sample_matches_the_generator(scene_dir):
     """The committed sample is what the generator makes, within what each number must hold to."""
-    committed = Path(__file__).resolve().parents[1] / "sample_data" / "scene_small"
+    committed = Path(__file__).resolve().parents[2] / "sample_data" / "scene_small"
     if not committed.is_dir():
         pytest.skip("sample_data/scene_small is absent")
     assert {p.name for p in committed.iterdir()} == {p.name for p in scene_dir.iterdir()}

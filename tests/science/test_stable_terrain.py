@@ -19,8 +19,8 @@ from melange_cli.cli import cli
 from melange_cli.config import terminus_config_from_dict
 from melange_cli.io.rasters import Grid
 from melange_cli.science import stable_terrain as st
+from tests.cli.test_cli import register_args, strip_path
 from tests.conftest import ROOT, SAMPLE, real
-from tests.test_cli import register_args, strip_path
 
 TRUTH = json.loads((SAMPLE / "truth.json").read_text()) if (SAMPLE / "truth.json").exists() else {}
 needs_sample = pytest.mark.skipif(not TRUTH, reason="no sample scene")
