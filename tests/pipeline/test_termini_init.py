@@ -228,3 +228,26 @@ def test_mosaic_given_as_a_url(tmp_path, monkeypatch):
         assert invoke("check-config", tmp_path / "cfg" / "url.toml").exit_code == 0
     finally:
         server.close()
+
+
+def test_the_config_text_is_valid_toml_with_its_tables(tmp_path):
+    """config_text writes TOML that reads back: top-level keys, `crs` outside EPSG:3413, the
+    [profile] table of a non-default cut-off."""
+    import tomllib
+
+    from shapely.geometry import box
+
+    from melange_cli.pipeline.termini_init import FoundTerminus, InitOptions, config_text
+
+    summary = {"crs": "EPSG:3031", "cell_m": 10.0, "area_km2": 5.0, "mean_width_m": 1000.0,
+               "distance_to_ice_cliff_m": 1200.0, "confidence": 0.9}
+    found = FoundTerminus("EPSG:3031", box(0, 0, 1, 1), (-1610063.54, -282089.46), (0.0, 0.0),
+                          summary, None, None)
+    opts = InitOptions(mosaic="https://example.org/mosaic.tif", geoid="EGM2008",
+                       tide_height=0.25, extra={"profile": {"iceberg_max": 25.0}})
+    doc = tomllib.loads(config_text("pig", 'Pine "Island"', found, opts, "pig_fjord.geojson"))
+    assert doc["id"] == "pig" and doc["name"] == 'Pine "Island"'
+    assert doc["seaward"] == [-1610063.5, -282089.5] and doc["crs"] == "EPSG:3031"
+    assert doc["mosaic"] == ["https://example.org/mosaic.tif"] and doc["geoid"] == "EGM2008"
+    assert doc["terminus"] == doc["rock"] == "auto" and doc["tide_height"] == 0.25
+    assert doc["profile"] == {"iceberg_max": 25.0}
