@@ -36,12 +36,20 @@ if case == "profile":
     t1 = time.perf_counter()
     distance_to_polyline(np.arange(10.0), np.zeros(10), np.array([[0.0, 1.0, 5.0, 1.0]]))
 else:
-    from melange_cli.simulate.engine import Engine, Walls
+    from dataclasses import replace
+    from melange_cli.simulate.config import SimConfig
+    try:
+        from melange_cli.simulate.build import make_engine, make_walls
+    except ImportError:  # a checkout from before simulate/build.py
+        from melange_cli.simulate.protocol import make_engine, make_walls
     t1 = time.perf_counter()
     rng = np.random.default_rng(1)
     a = np.full(8, 20.0)
     pos = np.column_stack([np.arange(8) * 30.0 + 30.0, np.full(8, 100.0), np.zeros(8)])
-    e = Engine(a, pos, shape=case, dt=0.05, walls=Walls(width=200.0, rugged=True, z_floor=-300.0))
+    cfg = SimConfig()
+    cfg.particles.shape, cfg.numerics.dt = case, 0.05
+    cfg.geometry.width, cfg.geometry.walls, cfg.geometry.floor_depth = 200.0, "rugged", 300.0
+    e = make_engine(cfg, a, pos, walls=replace(make_walls(cfg), end=False))
     e.step(3)
 t2 = time.perf_counter()
 print(json.dumps({"import_s": t1 - t0, "first_call_s": t2 - t1}))

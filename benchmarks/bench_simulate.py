@@ -73,6 +73,21 @@ def shape_of(mode: str) -> tuple[str, int]:
 REPEATS = 5  # timed runs from the same state, in each engine; the fastest counts
 
 
+def _engine(cfg, size, pos, quat=None, *, walls: dict, buoyancy: bool, gravity=None):
+    """An engine of ``cfg``'s physics in its container changed by ``walls``, with buoyancy on or off
+    (updated every ``water.buoyancy_interval``) and ``gravity`` (a vector, m/s2) if given."""
+    from dataclasses import replace
+
+    from melange_cli.simulate.build import engine_params, make_walls
+    from melange_cli.simulate.engine import Engine
+
+    p = engine_params(cfg, replace(make_walls(cfg), **walls))
+    fluid = replace(p.step.fluid, buoyancy=buoyancy)
+    if gravity is not None:
+        fluid = replace(fluid, gravity=gravity)
+    return Engine(size, pos, quat, params=replace(p, step=replace(p.step, fluid=fluid)))
+
+
 def timed_steps(e, warmup: int, steps: int, repeats: int = REPEATS) -> tuple[float, int]:
     """Time ``steps`` steps of engine ``e`` from its present state, ``repeats`` times (the state
     restored before each), after ``warmup`` steps that compile the kernels and warm the caches;
@@ -105,7 +120,7 @@ def worker(mode: str, n: int, steps: int, threads: int, physics: str = "full") -
     lattice at rest), for the like-for-like ratio.
     """
     sys.path.insert(0, str(ROOT))
-    from melange_cli.simulate.engine import Engine, Walls
+    from melange_cli.simulate.config import SimConfig
 
     shape, clump = shape_of(mode)
     spacing = 0.99 * (D if mode == "sphere" else A)
@@ -113,32 +128,19 @@ def worker(mode: str, n: int, steps: int, threads: int, physics: str = "full") -
     n = pos.shape[0]
     rng = np.random.default_rng(0)
     full = physics == "full"
+    cfg = SimConfig()  # Table 1's physics
+    cfg.particles.shape, cfg.particles.clump_per_edge = shape, clump
+    cfg.numerics.dt, cfg.numerics.threads = 0.05, threads
+    cfg.water.buoyancy_interval = 50 * 0.05
     if full:
         pos += rng.normal(0, 0.05, pos.shape)
-        walls = Walls(
-            terminus=True,
-            x_t=0.0,
-            side=True,
-            width=float(pos[:, 1].max() + 200),
-            floor=True,
-            z_floor=float(pos[:, 2].min() - 200),
-            end=False,
-        )
+        walls = dict(terminus=True, x_t=0.0, side=True, width=float(pos[:, 1].max() + 200), floor=True,
+                     z_floor=float(pos[:, 2].min() - 200), end=False)  # fmt: skip
     else:
-        walls = Walls(terminus=False, side=False, floor=False, end=False)
-    e = Engine(
-        np.full(n, A),
-        pos,
-        shape=shape,
-        clump_per_edge=clump,
-        buoyancy="surrogate" if full else "off",
-        buoyancy_every=50,
-        drag=0.5 if full else 0.0,
-        gravity=None if full else (0.0, 0.0, 0.0),
-        dt=0.05,
-        walls=walls,
-        threads=threads,
-    )
+        cfg.water.drag_coefficient = 0.0
+        walls = dict(terminus=False, side=False, floor=False, end=False)
+    gravity = None if full else (0.0, 0.0, 0.0)
+    e = _engine(cfg, np.full(n, A), pos, walls=walls, buoyancy=full, gravity=gravity)
     if full:
         e.vel[:] = rng.normal(0, 0.01, (n, 3))
     wall, builds = timed_steps(e, 20, steps)
@@ -195,7 +197,8 @@ def core_packing(e, box: float, mode: str, samples: int = 200_000) -> float:
 def packing(mode: str, n: int = 400) -> dict:
     """Packing density of a box of equal icebergs settled under weak gravity on a floor (no water)."""
     sys.path.insert(0, str(ROOT))
-    from melange_cli.simulate.engine import Engine, Walls, random_quaternions
+    from melange_cli.simulate.config import SimConfig
+    from melange_cli.simulate.engine import random_quaternions
 
     rng = np.random.default_rng(1)
     L = 10 * A
@@ -210,22 +213,16 @@ def packing(mode: str, n: int = 400) -> dict:
         .T[:n]
     )
     pos = (g + 0.5) * ext + rng.uniform(-0.04, 0.04, (n, 3)) * ext  # jitter: no crystal stacking
-    walls = Walls(terminus=True, x_t=0.0, end=True, x_e=L, side=True, width=L, floor=True, z_floor=0.0)
-    e = Engine(
-        np.full(n, A),
-        pos,
-        random_quaternions(n, rng) if mode != "sphere" else None,
-        shape=shape_of(mode)[0],
-        clump_per_edge=shape_of(mode)[1],
-        buoyancy="off",
-        drag=0.0,
-        E=1e8,
-        dt=0.015,
-        walls=walls,
-        mu_p=0.3,
-        mu_w=0.0,
-        g=0.0981,  # g / 100: the pile's weight then leaves overlaps of a few % of r at E = 100 MPa
-    )
+    cfg = SimConfig()  # Table 1's physics, but for these
+    cfg.particles.shape, cfg.particles.clump_per_edge = shape_of(mode)
+    cfg.water.drag_coefficient = 0.0
+    cfg.contact.youngs_modulus, cfg.contact.friction_particle, cfg.contact.friction_wall = 1e8, 0.3, 0.0
+    cfg.numerics.dt = 0.015
+    # g / 100: the pile's weight then leaves overlaps of a few % of r at E = 100 MPa
+    cfg.water.gravity = 0.0981
+    walls = dict(terminus=True, x_t=0.0, end=True, x_e=L, side=True, width=L, floor=True, z_floor=0.0)
+    quat = random_quaternions(n, rng) if mode != "sphere" else None
+    e = _engine(cfg, np.full(n, A), pos, quat, walls=walls, buoyancy=False)
     e.set_settling_damping(20.0)  # terminal speed g tau = 2 m/s
     t0 = time.perf_counter()
     for _ in range(1200):  # true cubes (box) take about 3,000 s to come to rest from the tall lattice

@@ -275,16 +275,21 @@ def steady_glacio(rec: dict) -> float | None:
     push = ser["phase"] == 2
     size = np.asarray(rec["size"], float)
     rho_i, rho_w, g = cfg["particles"]["density"], cfg["water"]["density"], cfg["water"]["gravity"]
-    params = K.FluidParams(gravity=(0.0, 0.0, -g), rho_w=rho_w, g=g, drag=False).to_vector()
-    mode = 0 if cfg["water"]["buoyancy"] == "surrogate" else 1
+    exact = cfg["water"]["buoyancy"] != "surrogate"
+    params = K.FluidParams(gravity=(0.0, 0.0, -g), rho_w=rho_w, g=g, buoyancy=True, exact_buoyancy=exact,
+                           drag=0.0, drag_h=1.0).to_vector()  # fmt: skip
     vals = []
     for sn in rec["snapshots"]:
         if sn["phase"] < 2 or not w0 <= sn["days"] <= w1:
             continue
         pos = np.ascontiguousarray(sn["pos"], float)
         quat = np.ascontiguousarray(sn["quat"], float)
-        fb, tb, frac = np.zeros_like(pos), np.zeros_like(pos), np.zeros(size.size)
-        K.buoyancy(pos, quat, size, mode, params, fb, tb, frac, 1)
+        n = size.size
+        # the kernel reads the poses and sizes only; the other body arrays are placeholders
+        rest = np.zeros((n, 3))
+        bodies = K.Bodies(pos, rest, rest, quat, np.zeros((n, 3, 3)), size, size, size, rest, rest)
+        fb, tb, frac = np.zeros_like(pos), np.zeros_like(pos), np.zeros(n)
+        K.update_buoyancy(bodies, K.Water(fb, tb, frac, np.zeros(n), np.zeros(n)), params, 1)
         x_t = float(np.interp(sn["time_s"], ser["time_s"][push], ser["x_terminus"][push]))
         net = rho_i * size**3 * g - fb[:, 2]
         vals.append(glaciostatic_force(pos[:, 0], pos[:, 2], net, x_t, cfg["geometry"]["width"]))

@@ -157,7 +157,7 @@ def test_the_kernels_cache_follows_boxgeom():
 
     here = Path(K.__file__).parent
     files = [here / "pair_box.py", here.parent / "boxgeom.py", here / "contact.py", here / "params.py",
-             here / "specialise.py", here / "threads.py"]
+             here / "specialise.py", here / "state.py", here / "threads.py"]
     digest = hashlib.sha1(b"".join(f.read_bytes() for f in files)).hexdigest()
     assert f"kernels.pair_box-{digest[:12]}" in K.box_pair_forces._cache._cache_path
     assert f"kernels.pair_box-{digest[:12]}" not in str(numba.config.CACHE_DIR)  # restored for other modules

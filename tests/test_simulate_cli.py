@@ -13,8 +13,10 @@ from melange_cli.cli.simulate import simulate
 from melange_cli.errors import MelangeError
 from melange_cli.io.simrun import read_run, write_run
 from melange_cli.simulate import kernels as K
+from melange_cli.simulate.build import make_engine, make_walls
 from melange_cli.simulate.config import SimConfig, load
-from melange_cli.simulate.protocol import Run, make_engine, make_walls, overlap_check, timestep_check
+from melange_cli.simulate.preflight import overlap_check, timestep_check
+from melange_cli.simulate.protocol import Run
 
 TINY = """
 [run]

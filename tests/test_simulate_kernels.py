@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import ast
 import shutil
-from dataclasses import fields
+from dataclasses import MISSING, fields
 from pathlib import Path
 
 import numpy as np
@@ -47,15 +47,29 @@ def test_the_records_fill_every_slot_once_and_read_back():
     assert slots == list(range(K.NPARAM))  # every slot has exactly one index
 
 
+def _water(**changes) -> K.FluidParams:
+    kw = dict(gravity=(0.0, 0.0, -9.81), rho_w=1028.0, g=9.81, buoyancy=True, exact_buoyancy=False, drag=0.5,
+              drag_h=1.0)  # fmt: skip
+    return K.FluidParams(**kw | changes)
+
+
 def test_a_record_alone_fills_only_its_slots():
-    v = K.FluidParams(gravity=(0.0, 0.0, -9.81), rho_w=1028.0, g=9.81, drag=True).to_vector()
-    assert v[K.P_RHOW] == 1028.0 and v[K.P_DRAGH] == 1.0 and v[K.P_DRAG] == 1.0
-    assert np.count_nonzero(v) == 5
+    v = _water().to_vector()
+    assert v[K.P_RHOW] == 1028.0 and v[K.P_DRAGH] == 1.0 and v[K.P_DRAG] == 0.5
+    assert v[K.P_BUOYANCY] == 1.0 and v[K.P_EXACT] == 0.0
+    assert np.count_nonzero(v) == 6
 
 
 def test_a_field_of_the_wrong_width_is_refused():
     with pytest.raises(ValueError, match="gravity takes 3 values"):
-        K.FluidParams(gravity=(0.0, -9.81), rho_w=1028.0, g=9.81, drag=False).to_vector()
+        _water(gravity=(0.0, -9.81)).to_vector()
+
+
+def test_the_records_have_no_defaults_of_their_own():
+    """The run configuration declares every default once (simulate/config.py); the engine's records
+    take each value from it (simulate/build.py)."""
+    for rec in (*K.RECORDS, K.StepParams, K.ModelParams, K.LoopParams, K.EngineParams):
+        assert all(f.default is MISSING and f.default_factory is MISSING for f in fields(rec)), rec
 
 
 def _kernel_modules() -> list[str]:
@@ -94,3 +108,23 @@ def test_an_edit_of_one_module_changes_only_the_cache_keys_that_depend_on_it(tmp
         f.write("# edited\n")
     after = keys()
     assert {m for m in before if before[m] != after[m]} == {"fix_wall", "integrate"}
+
+
+def test_the_engine_records_take_every_value_from_the_configuration():
+    from melange_cli.simulate.build import engine_params
+    from melange_cli.simulate.config import SimConfig
+    from melange_cli.simulate.engine import effective_moduli
+
+    cfg = SimConfig()
+    cfg.contact.friction_wall, cfg.contact.local_damping = 0.45, 0.1
+    cfg.water.drag_coefficient, cfg.water.buoyancy, cfg.water.gravity = 0.3, "exact", 9.8
+    cfg.numerics.dt, cfg.numerics.threads, cfg.particles.shape = 0.05, 1, "box"
+    p = engine_params(cfg)
+    assert p.step.contact.mu_w == 0.45 and p.step.damping.local == 0.1 and p.step.damping.settle_rate == 0.0
+    e_wall = effective_moduli(cfg.contact.youngs_modulus, cfg.contact.poisson_ratio)[2]
+    assert p.step.contact.estar_wall == e_wall
+    assert p.step.fluid.drag == 0.3 and p.step.fluid.exact_buoyancy
+    assert p.step.fluid.gravity == (0.0, 0.0, -9.8)
+    assert (p.model.shape, p.model.density) == ("box", cfg.particles.density)
+    assert (p.loop.buoyancy_every, p.loop.threads) == (100, 1)  # 5 s of 0.05 s steps
+    assert p.step.walls.x_e == cfg.geometry.length and p.step.walls.z_floor == -cfg.geometry.floor_depth

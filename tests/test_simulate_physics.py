@@ -3,8 +3,10 @@ energy and momentum conservation, rest, neighbour lists and contact history."""
 
 from __future__ import annotations
 
+import copy
 import math
 import os
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -13,12 +15,45 @@ from scipy.integrate import quad, solve_ivp
 from scipy.optimize import brentq
 
 from melange_cli.simulate import kernels as K
-from melange_cli.simulate.engine import Engine, Walls, critical_timestep, effective_moduli, random_quaternions
+from melange_cli.simulate.build import engine_params, make_walls
+from melange_cli.simulate.config import SimConfig
+from melange_cli.simulate.engine import Engine, critical_timestep, effective_moduli, random_quaternions
 from melange_cli.simulate.kernels.contact import contact_coefficients, contact_force
 
 RHO_I, RHO_W, G = 910.0, 1028.0, 9.81
 E, NU = 2.6e6, 0.3
-FREE = dict(terminus=False, side=False, floor=False, end=False)
+TABLE1 = SimConfig()  # the paper's Table 1: the physics of every engine here unless a test says otherwise
+CONTAINER = replace(make_walls(TABLE1), end=False)  # its fjord, without the end wall
+FREE = replace(CONTAINER, terminus=False, side=False, floor=False)  # no walls at all
+# the settings the tests vary, and their configuration keys
+KEYS = {
+    "shape": ("particles", "shape"), "clump_per_edge": ("particles", "clump_per_edge"),
+    "density": ("particles", "density"), "E": ("contact", "youngs_modulus"),
+    "nu": ("contact", "poisson_ratio"), "beta": ("contact", "damping_ratio"),
+    "mu_p": ("contact", "friction_particle"),
+    "mu_w": ("contact", "friction_wall"), "local_damping": ("contact", "local_damping"),
+    "rho_w": ("water", "density"), "drag": ("water", "drag_coefficient"), "dt": ("numerics", "dt"),
+    "threads": ("numerics", "threads"),
+}  # fmt: skip
+
+
+def engine(size, pos, quat=None, *, walls=FREE, buoyancy="surrogate", buoyancy_every=1, gravity=None,
+           **settings):  # fmt: skip
+    """An engine of Table 1's physics with ``settings`` (named as in :data:`KEYS`) changed, in
+    ``walls``; buoyancy ``"off"``, ``"surrogate"`` or ``"exact"``, updated every ``buoyancy_every``
+    steps; ``gravity`` a vector (m/s2), straight down by default."""
+    cfg = copy.deepcopy(TABLE1)
+    for name, value in settings.items():
+        section, key = KEYS[name]
+        setattr(getattr(cfg, section), key, value)
+    cfg.water.buoyancy = "surrogate" if buoyancy == "off" else buoyancy
+    p = engine_params(cfg, walls)
+    fluid = replace(p.step.fluid, buoyancy=buoyancy != "off")
+    if gravity is not None:
+        fluid = replace(fluid, gravity=tuple(gravity))
+    step = replace(p.step, fluid=fluid)
+    loop = replace(p.loop, buoyancy_every=buoyancy_every)
+    return Engine(size, pos, quat, params=replace(p, step=step, loop=loop))
 
 
 def quat_axis(axis, deg):
@@ -53,7 +88,7 @@ def test_exact_immersed_volume_closed_forms():
 
 
 def _float(shape, buoyancy, a, z0, quat=None, t_end=400.0, dt=0.1):
-    e = Engine(
+    e = engine(
         [a],
         [[0.0, 0.0, z0]],
         None if quat is None else [quat],
@@ -62,7 +97,7 @@ def _float(shape, buoyancy, a, z0, quat=None, t_end=400.0, dt=0.1):
         buoyancy_every=1,
         drag=0.5,
         dt=dt,
-        walls=Walls(**FREE),
+        walls=FREE,
         rho_w=RHO_W,
         density=RHO_I,
     )
@@ -105,7 +140,7 @@ def test_lone_cube_floats_at_surrogate_sphere_freeboard():
 # ----------------------------------------------------------------------------- Hertz collision
 def _collide(beta, v=1.0, a=35.4, dt=0.005):
     r = (3 * a**3 / (4 * math.pi)) ** (1 / 3)
-    e = Engine(
+    e = engine(
         [a, a],
         [[0, 0, 0], [2 * r + 0.05, 0, 0]],
         shape="sphere",
@@ -114,7 +149,7 @@ def _collide(beta, v=1.0, a=35.4, dt=0.005):
         gravity=(0, 0, 0),
         beta=beta,
         dt=dt,
-        walls=Walls(**FREE),
+        walls=FREE,
         E=E,
         nu=NU,
         density=RHO_I,
@@ -144,7 +179,8 @@ def test_hertz_collision_duration_and_restitution_undamped():
     print(f"Hertz undamped: t_c {tc:.4f} s vs analytic {tc_exact:.4f} s; restitution {eps:.6f} vs 1")
     assert tc == pytest.approx(tc_exact, rel=2e-3)
     assert eps == pytest.approx(1.0, abs=1e-4)
-    assert critical_timestep(35.4, RHO_I, E, NU)["hertz_contact_s"] == pytest.approx(tc_exact, rel=1e-4)
+    crit = critical_timestep(35.4, RHO_I, E, NU, "sphere", 2, v_ref=v, overlap=0.8, beta=0.7)
+    assert crit["hertz_contact_s"] == pytest.approx(tc_exact, rel=1e-4)
 
 
 def test_hertz_collision_damped_matches_ode():
@@ -184,13 +220,14 @@ def _block_on_floor(tan_theta, mu=0.3, t_end=60.0, bulge=False, shape="cube"):
     th = math.atan(tan_theta)
     if bulge:
         a, centre = 16.0, [55.0, 10.0, 30.0 + 8.0 - 0.01]
-        walls = Walls(
-            terminus=False, end=False, floor=False, side=True, rugged=True, bulge_zmin=-1.0, bulge_zmax=1.0
-        )
+        walls = replace(
+            CONTAINER, terminus=False, end=False, floor=False, side=True, rugged=True, bulge_zmin=-1.0,
+            bulge_zmax=1.0,
+        )  # fmt: skip
     else:
         a, centre = 40.0, [0.0, 0.0, 40.0 / 2 - 0.01]
-        walls = Walls(terminus=False, side=False, end=False, floor=True, z_floor=0.0)
-    e = Engine(
+        walls = replace(CONTAINER, terminus=False, side=False, end=False, floor=True, z_floor=0.0)
+    e = engine(
         [a],
         [centre],
         shape=shape,
@@ -206,8 +243,7 @@ def _block_on_floor(tan_theta, mu=0.3, t_end=60.0, bulge=False, shape="cube"):
     )
     e.step(4000)  # settle on the floor
     e.vel[:] = 0.0
-    e.gravity = np.array([G * math.sin(th), 0.0, -G * math.cos(th)])
-    e.params[K.P_GX : K.P_GZ + 1] = e.gravity
+    e.params[K.P_GX : K.P_GZ + 1] = [G * math.sin(th), 0.0, -G * math.cos(th)]
     x0 = e.pos[0, 0]
     n = int(t_end / e.dt)
     xs = np.empty(n)
@@ -255,11 +291,12 @@ def test_energy_conserved_without_damping_and_drag():
     a = rng.choice([17.7, 35.4, 70.7], 27)
     g = np.array(np.meshgrid(np.arange(3), np.arange(3), np.arange(3), indexing="ij")).reshape(3, -1).T
     pos = g * 110.0 + rng.normal(0, 3, (27, 3))
-    walls = Walls(
-        terminus=True, x_t=-60, end=True, x_e=280.0, side=True, width=280.0, floor=True, z_floor=-60.0
-    )
+    walls = replace(
+        CONTAINER, terminus=True, x_t=-60, end=True, x_e=280.0, side=True, width=280.0, floor=True,
+        z_floor=-60.0,
+    )  # fmt: skip
     pos[:, 1] += 0.0
-    e = Engine(
+    e = engine(
         a,
         pos,
         shape="sphere",
@@ -290,7 +327,7 @@ def test_momentum_conserved_in_free_collision_of_cubes(shape):
     a = np.array([50.0, 35.4])
     pos = np.array([[0.0, 0.0, 0.0], [46.0, 12.0, 7.0]])
     q = random_quaternions(2, np.random.default_rng(1))
-    e = Engine(
+    e = engine(
         a,
         pos,
         q,
@@ -302,7 +339,7 @@ def test_momentum_conserved_in_free_collision_of_cubes(shape):
         beta=0.7,
         mu_p=1.0,
         dt=0.02,
-        walls=Walls(**FREE),
+        walls=FREE,
     )
     e.vel[0] = [1.0, 0.2, 0.0]
     e.vel[1] = [-1.5, 0.0, 0.3]
@@ -332,8 +369,8 @@ def test_local_damping_scales_the_driving_force_by_one_minus_alpha():
     """PFC-style local damping: a body the force accelerates feels (1 - alpha) F, one it decelerates
     (1 + alpha) F; here gravity on a body falling from rest and on one thrown upwards at 10 m/s."""
     alpha, dt = 0.7, 0.001
-    e = Engine(np.array([50.0, 50.0]), np.array([[0.0, 0, 0], [500.0, 0, 0]]), buoyancy="off", drag=0.0,
-               dt=dt, walls=Walls(**FREE), local_damping=alpha)  # fmt: skip
+    e = engine(np.array([50.0, 50.0]), np.array([[0.0, 0, 0], [500.0, 0, 0]]), buoyancy="off", drag=0.0,
+               dt=dt, walls=FREE, local_damping=alpha)  # fmt: skip
     e.vel[1, 2] = 10.0
     e.step(1000)
     t_top = 10.0 / ((1 + alpha) * G)
@@ -349,9 +386,10 @@ def test_settled_box_of_icebergs_stays_at_rest(shape):
     rng = np.random.default_rng(2)
     n = 48
     a = rng.choice([35.4, 50.0], n)
-    walls = Walls(
-        terminus=True, x_t=0.0, end=True, x_e=300.0, side=True, width=200.0, floor=True, z_floor=-300.0
-    )
+    walls = replace(
+        CONTAINER, terminus=True, x_t=0.0, end=True, x_e=300.0, side=True, width=200.0, floor=True,
+        z_floor=-300.0,
+    )  # fmt: skip
     gx, gy, gz = np.meshgrid(np.arange(6), np.arange(4), np.arange(2), indexing="ij")
     pos = np.stack([35 + gx.ravel() * 46.0, 30 + gy.ravel() * 46.0, 10 + gz.ravel() * 50.0], 1)
     # boxes at Table 1's 2.6 MPa overlap by 0.57 a/2 at corners and creep (4 mm/s after 400 s); at
@@ -359,8 +397,9 @@ def test_settled_box_of_icebergs_stays_at_rest(shape):
     # 0.05 s, beyond it, the faces' rocking and twisting dashpots go unstable: 6 cm/s after 800 s)
     E_, dt = (2.6e6, 0.1) if shape == "sphere" else (2.6e7, 0.02)
     if shape == "box":
-        assert critical_timestep(35.4, RHO_I, E_, NU, "box", overlap=0.8)["stiffness_limit_s"] < 0.05
-    e = Engine(a, pos, shape=shape, buoyancy="surrogate", buoyancy_every=1, drag=0.5, dt=dt, walls=walls,
+        crit = critical_timestep(35.4, RHO_I, E_, NU, "box", 2, v_ref=1.0, overlap=0.8, beta=0.7)
+        assert crit["stiffness_limit_s"] < 0.05
+    e = engine(a, pos, shape=shape, buoyancy="surrogate", buoyancy_every=1, drag=0.5, dt=dt, walls=walls,
                E=E_)  # fmt: skip
     k = int(round(0.1 / dt))
     e.set_settling_damping(2.0)
@@ -403,8 +442,8 @@ def test_pair_forces_obey_newton_and_do_not_depend_on_the_chunks(shape):
     rng = np.random.default_rng(11)
     size = rng.choice([17.7, 35.4, 70.7], 400, p=[0.7, 0.25, 0.05])
     pos = rng.random((400, 3)) * [300, 200, 150]
-    e = Engine(size, pos, random_quaternions(400, rng), shape=shape, buoyancy="off", drag=0.0,
-               gravity=(0, 0, 0), walls=Walls(**FREE), threads=1)  # fmt: skip
+    e = engine(size, pos, random_quaternions(400, rng), shape=shape, buoyancy="off", drag=0.0,
+               gravity=(0, 0, 0), walls=FREE, threads=1)  # fmt: skip
     e.vel[:] = rng.normal(0, 0.5, e.vel.shape)
     e.omg[:] = rng.normal(0, 0.01, e.omg.shape)
     hist0 = rng.normal(0, 0.01, e.hist.shape)
@@ -413,12 +452,8 @@ def test_pair_forces_obey_newton_and_do_not_depend_on_the_chunks(shape):
         acc = np.zeros((chunks, e.srad.size, 6))
         stats = np.zeros((chunks, 3))
         hist = hist0.copy()
-        if shape == "box":
-            K.box_pair_forces(e.pi, e.pj, e.pos, e.rot, e.size, e.vel, e.omg, e.mass, hist, e.params,
-                              acc, stats)  # fmt: skip
-        else:
-            K.pair_forces(e.pi, e.pj, e.spos, e.srad, e.sbody, e.pos, e.vel, e.omg, e.mass, hist,
-                          e.params, acc, stats)  # fmt: skip
+        pair_forces = K.box_pair_forces if shape == "box" else K.pair_forces
+        pair_forces(*e.records()[:2], K.Pairs(e.pi, e.pj, hist, acc, stats), e.params, chunks)
         out[chunks] = acc.sum(0), hist, stats
     f, hist, stats = out[1]
     assert stats[0, 2] > (100 if shape == "box" else 200)  # many touching pairs
@@ -449,10 +484,10 @@ def test_one_thread_loops_match_the_parallel_ones(shape):
     pos = np.column_stack([rng.uniform(60, 560, n), rng.uniform(40, 260, n), rng.uniform(-40, 30, n)])
     quat = random_quaternions(n, np.random.default_rng(6))
     runs = {}
-    walls = Walls(terminus=True, x_t=0.0, v_t=0.5, side=True, width=300.0, floor=False, rugged=True,
-                  bulge_size=40.0, bulge_spacing=120.0, bulge_x0=60.0)  # fmt: skip
+    walls = replace(CONTAINER, terminus=True, x_t=0.0, v_t=0.5, side=True, width=300.0, floor=False,
+                    rugged=True, bulge_size=40.0, bulge_spacing=120.0, bulge_x0=60.0)  # fmt: skip
     for threads in (1, 2):
-        e = Engine(size, pos.copy(), quat.copy(), shape=shape, clump_per_edge=2, buoyancy="surrogate",
+        e = engine(size, pos.copy(), quat.copy(), shape=shape, clump_per_edge=2, buoyancy="surrogate",
                    buoyancy_every=5, drag=0.5, dt=0.05, walls=walls, threads=threads)  # fmt: skip
         e.step(400)
         runs[threads] = e
@@ -499,8 +534,8 @@ def _pair_law_float64(pi, pj, pos, rad, vel, omg, mass, hist, estar, ktc, cnc, c
 def _sphere_pile(n=500, seed=5):
     rng = np.random.default_rng(seed)
     size = rng.choice([35.4, 70.7], n, p=[0.8, 0.2])
-    e = Engine(size, rng.random((n, 3)) * [400, 300, 200], shape="sphere", buoyancy="off", drag=0.0,
-               gravity=(0, 0, 0), walls=Walls(**FREE), threads=1)  # fmt: skip
+    e = engine(size, rng.random((n, 3)) * [400, 300, 200], shape="sphere", buoyancy="off", drag=0.0,
+               gravity=(0, 0, 0), walls=FREE, threads=1)  # fmt: skip
     e.vel[:] = rng.normal(0, 0.5, e.vel.shape)
     e.omg[:] = rng.normal(0, 0.01, e.omg.shape)
     e.hist[:] = rng.normal(0, 0.05, e.hist.shape)
@@ -518,8 +553,7 @@ def test_sphere_pairs_in_float32_agree_with_the_float64_law():
     and springs agree with the float64 law to float32's precision (1e-5 of the largest)."""
     e = _sphere_pile()
     acc, stats, hist = np.zeros((1, e.srad.size, 6)), np.zeros((1, 3)), e.hist.copy()
-    K.pair_forces(e.pi, e.pj, e.spos, e.srad, e.sbody, e.pos, e.vel, e.omg, e.mass, hist, e.params,
-                  acc, stats)  # fmt: skip
+    K.pair_forces(*e.records()[:2], K.Pairs(e.pi, e.pj, hist, acc, stats), e.params, 1)
     ref = _pair_law_float64(e.pi, e.pj, e.pos, e.srad, e.vel, e.omg, e.mass, e.hist, *_law_constants(e))
     touching = ref[:, 12] > 0
     assert touching.sum() > 200 and stats[0, 2] == touching.sum()
@@ -540,15 +574,14 @@ def test_a_slow_shear_still_loads_the_spring_in_float32():
     1e-6 m over 1,000 steps."""
     pos = np.array([[0.0, 0.0, 0.0], [40.0, 0.0, 0.0]])
     pos = np.array([[0.0, 0.0, 0.0], [40.0, 0.0, 0.0]])
-    e = Engine(np.full(2, 35.4), pos, shape="sphere", buoyancy="off", drag=0.0, gravity=(0, 0, 0),
-               walls=Walls(**FREE), dt=0.1, threads=1)  # fmt: skip
+    e = engine(np.full(2, 35.4), pos, shape="sphere", buoyancy="off", drag=0.0, gravity=(0, 0, 0),
+               walls=FREE, dt=0.1, threads=1)  # fmt: skip
     e.vel[:] = [[0.0, 1e-8, 0.0], [0.0, 0.0, 0.0]]
     hist = np.zeros((e.pj.size, 3))
     hist[:, 1] = 0.1
     acc, stats = np.zeros((1, 2, 6)), np.zeros((1, 3))
     for _ in range(1000):
-        K.pair_forces(e.pi, e.pj, e.spos, e.srad, e.sbody, e.pos, e.vel, e.omg, e.mass, hist,
-                      e.params, acc, stats)  # fmt: skip
+        K.pair_forces(*e.records()[:2], K.Pairs(e.pi, e.pj, hist, acc, stats), e.params, 1)
     assert stats[0, 2] == 1  # one contact, sticking (mu Fn is far above the spring force)
     assert hist[0, 1] - 0.1 == pytest.approx(1e-6, rel=1e-3)
 
@@ -556,8 +589,8 @@ def test_a_slow_shear_still_loads_the_spring_in_float32():
 def test_contact_history_survives_rebuilds():
     def run(rebuild_every):
         a = 40.0
-        walls = Walls(terminus=False, side=False, end=False, floor=True, z_floor=0.0)
-        e = Engine(
+        walls = replace(CONTAINER, terminus=False, side=False, end=False, floor=True, z_floor=0.0)
+        e = engine(
             [a, a],
             [[0, 0, a / 2], [a + 0.5, 0, a / 2]],
             shape="cube",
@@ -589,7 +622,7 @@ def test_sample_and_hold_buoyancy_lag():
     the hold lag leaves a limit cycle, a 0.5 s update comes to rest."""
     amp = {}
     for h in (0.5, 5.0):
-        e = Engine(
+        e = engine(
             [17.7],
             [[0, 0, -3.3]],
             shape="sphere",
@@ -597,7 +630,7 @@ def test_sample_and_hold_buoyancy_lag():
             buoyancy_every=int(h / 0.05),
             drag=0.5,
             dt=0.05,
-            walls=Walls(**FREE),
+            walls=FREE,
         )
         e.step(10000)
         z = np.empty(2000)
@@ -615,8 +648,8 @@ def test_box_face_collision_matches_hertz_with_the_inscribed_radius():
     """Two aligned 35.4 m cubes meet face to face: four vertices in contact, each a Hertz contact
     of radius R/16, together one contact of R* = a/4 (inscribed spheres a/2): the closed form."""
     a, v = 35.4, 1.0
-    e = Engine([a, a], [[0, 0, 0], [a + 0.05, 0, 0]], shape="box", buoyancy="off", drag=0.0,
-               gravity=(0, 0, 0), beta=0.0, dt=0.005, walls=Walls(**FREE), E=E, nu=NU)  # fmt: skip
+    e = engine([a, a], [[0, 0, 0], [a + 0.05, 0, 0]], shape="box", buoyancy="off", drag=0.0,
+               gravity=(0, 0, 0), beta=0.0, dt=0.005, walls=FREE, E=E, nu=NU)  # fmt: skip
     e.vel[0, 0], e.vel[1, 0] = v / 2, -v / 2
     t_in = None
     while True:
@@ -633,7 +666,8 @@ def test_box_face_collision_matches_hertz_with_the_inscribed_radius():
     assert tc == pytest.approx(tc_exact, rel=2e-3)
     assert e.vel[1, 0] - e.vel[0, 0] == pytest.approx(v, abs=1e-4)
     assert np.abs(e.omg).max() < 1e-12  # a centred face contact exerts no torque
-    assert critical_timestep(a, RHO_I, E, NU, "box")["hertz_contact_s"] == pytest.approx(tc_exact, rel=1e-4)
+    crit = critical_timestep(a, RHO_I, E, NU, "box", 2, v_ref=v, overlap=0.8, beta=0.7)
+    assert crit["hertz_contact_s"] == pytest.approx(tc_exact, rel=1e-4)
 
 
 def _total_energy(e):
@@ -643,8 +677,8 @@ def _total_energy(e):
 @pytest.mark.slow
 def test_box_rests_flat_at_the_hertz_overlap_and_drops_without_losing_energy():
     a, Ew = 20.0, 1e8
-    floor = Walls(terminus=False, end=False, side=False, floor=True, z_floor=0.0)
-    e = Engine([a], [[0, 0, a / 2 - 0.01]], shape="box", buoyancy="off", drag=0.0, dt=0.005,
+    floor = replace(CONTAINER, terminus=False, end=False, side=False, floor=True, z_floor=0.0)
+    e = engine([a], [[0, 0, a / 2 - 0.01]], shape="box", buoyancy="off", drag=0.0, dt=0.005,
                walls=floor, E=Ew)  # fmt: skip
     e.set_settling_damping(1.0)
     e.step(4000)
@@ -656,7 +690,7 @@ def test_box_rests_flat_at_the_hertz_overlap_and_drops_without_losing_energy():
     # a tumbling drop onto the floor, no damping or friction: plane contacts conserve energy
     rng = np.random.default_rng(3)
     for q in random_quaternions(3, rng):
-        e = Engine([a], [[0, 0, 25.0]], q[None], shape="box", buoyancy="off", drag=0.0, beta=0.0,
+        e = engine([a], [[0, 0, 25.0]], q[None], shape="box", buoyancy="off", drag=0.0, beta=0.0,
                    mu_w=0.0, dt=0.002, walls=floor, E=2.6e8)  # fmt: skip
         e.omg[0] = rng.normal(0, 0.05, 3)
         e0, worst, hits = _total_energy(e), 0.0, 0
@@ -674,11 +708,11 @@ def test_box_cube_tips_over_at_45_degrees(deg, tips):
     """On a rough slope (mu = 2, no sliding) a true cube stands until its centre passes over the
     downhill edge, tan(theta) = 1; the 2x2x2 clump already tips at tan(theta) = 1/2 (26.6 deg)."""
     a, th = 20.0, math.radians(deg)
-    floor = Walls(terminus=False, end=False, side=False, floor=True, z_floor=0.0)
+    floor = replace(CONTAINER, terminus=False, end=False, side=False, floor=True, z_floor=0.0)
     gravity = (G * math.sin(th), 0.0, -G * math.cos(th))
     out = {}
     for shape in ("box", "cube"):
-        e = Engine([a], [[0, 0, a / 2 - 0.01]], shape=shape, buoyancy="off", drag=0.0, dt=0.002,
+        e = engine([a], [[0, 0, a / 2 - 0.01]], shape=shape, buoyancy="off", drag=0.0, dt=0.002,
                    walls=floor, E=1e9, mu_w=2.0, gravity=gravity)  # fmt: skip
         e.set_settling_damping(0.5)
         e.step(15000)

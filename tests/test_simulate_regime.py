@@ -13,9 +13,11 @@ from click.testing import CliRunner
 from melange_cli.cli.simulate import simulate
 from melange_cli.errors import MelangeError
 from melange_cli.simulate import kernels as K
+from melange_cli.simulate.build import make_engine
 from melange_cli.simulate.config import load
 from melange_cli.simulate.diagnostics import overlap_distribution
-from melange_cli.simulate.protocol import Run, make_engine, overlap_check, timestep_check
+from melange_cli.simulate.preflight import overlap_check, timestep_check
+from melange_cli.simulate.protocol import Run
 
 CONFIGS = Path(__file__).parents[1] / "config" / "simulate"
 
@@ -110,7 +112,7 @@ def test_a_frictionless_deposit_gets_table1s_friction_back_for_the_push(soft_pil
     run = Run(cfg)
     run.engine = make_engine(cfg, np.array([35.4]), np.array([[100.0, 100.0, -10.0]]))
     run._deposit_settings()
-    assert run.engine.params[K.P_MU_P] == 0.0 and run.engine.mu_p == 0.0
+    assert run.engine.params[K.P_MU_P] == 0.0
     run._push_settings()
     assert run.engine.params[K.P_MU_P] == cfg.contact.friction_particle == 1.0
     default = Run(load(soft_pile))

@@ -105,11 +105,7 @@ def _face_point(cr, Rr, er, k, sgn, ci, Ri, ei, delta):
     nz = sgn * Rr[2, k]
     m1 = (k + 1) % 3
     m2 = (k + 2) % 3
-    wsum = 0.0
-    e25 = 0.0
-    t1 = 0.0
-    t2 = 0.0
-    q2 = 0.0
+    wsum = e25 = t1 = t2 = q2 = 0.0
     for v in range(8):
         vx, vy, vz = _vertex(ci, Ri, ei, v)
         ux = vx - cr[0]  # relative to the reference centre
@@ -324,12 +320,7 @@ def box_plane(c, R, e, nx, ny, nz, offset):
     delta = c[0] * nx + c[1] * ny + c[2] * nz + ext - offset
     if delta <= 0.0:
         return delta, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    wsum = 0.0
-    e25 = 0.0
-    r2 = 0.0
-    ax = 0.0
-    ay = 0.0
-    az = 0.0
+    wsum = e25 = r2 = ax = ay = az = 0.0
     for v in range(8):
         vx, vy, vz = _vertex(c, R, e, v)
         d = vx * nx + vy * ny + vz * nz - offset

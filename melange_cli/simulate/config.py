@@ -32,7 +32,7 @@ from __future__ import annotations
 import copy
 import math
 import tomllib
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
@@ -364,123 +364,149 @@ def apply_overrides(data: dict, overrides: dict | None) -> dict:
 
 
 def validate(cfg: SimConfig, path=None) -> None:
-    """Physical and geometric sanity checks; raises MelangeError with the numbers."""
-    p, g, c, w, pr, nu, o = (
-        cfg.particles,
-        cfg.geometry,
-        cfg.contact,
-        cfg.water,
-        cfg.protocol,
-        cfg.numerics,
-        cfg.output,
-    )
+    """Physical and geometric sanity checks; raises MelangeError with the numbers of the first
+    problem found."""
+    for problems in (_particle_problems, _geometry_problems, _contact_problems, _protocol_problems,
+                     _numerics_problems, _fit_problems):  # fmt: skip
+        for problem in problems(cfg):
+            raise MelangeError(problem, path)
 
-    def bad(msg):
-        raise MelangeError(msg, path)
 
+def _particle_problems(cfg: SimConfig) -> Iterator[str]:
+    """[particles]: the size distribution, the contact shape, the count, the packing, the densities."""
+    p, w = cfg.particles, cfg.water
     if p.distribution not in ("paper", "half", "powerlaw", "custom"):
-        bad(f"particles.distribution must be paper, half, powerlaw or custom, got {p.distribution!r}")
+        yield f"particles.distribution must be paper, half, powerlaw or custom, got {p.distribution!r}"
     if p.shape not in ("sphere", "cube", "box"):
-        bad(f"particles.shape must be 'sphere', 'cube' or 'box', got {p.shape!r}")
+        yield f"particles.shape must be 'sphere', 'cube' or 'box', got {p.shape!r}"
     if p.clump_per_edge < 2 or p.clump_per_edge > 4:
-        bad(f"particles.clump_per_edge must be 2, 3 or 4, got {p.clump_per_edge}")
+        yield f"particles.clump_per_edge must be 2, 3 or 4, got {p.clump_per_edge}"
     if p.distribution == "custom":
         if len(p.sizes) == 0 or len(p.sizes) != len(p.ratios):
-            bad("particles.sizes and particles.ratios must be non-empty lists of equal length")
+            yield "particles.sizes and particles.ratios must be non-empty lists of equal length"
         if any(r < 0 for r in p.ratios) or sum(p.ratios) <= 0:
-            bad("particles.ratios must be non-negative with a positive sum")
+            yield "particles.ratios must be non-negative with a positive sum"
     if p.distribution == "powerlaw" and p.n_classes < 1:
-        bad("particles.n_classes must be >= 1")
+        yield "particles.n_classes must be >= 1"
     a, _ = cfg.size_classes()
     if np.any(a <= 0) or p.a_min <= 0:
-        bad(f"iceberg sizes must be positive, got {', '.join(f'{x:g}' for x in a)} m")
+        yield f"iceberg sizes must be positive, got {', '.join(f'{x:g}' for x in a)} m"
     if p.count < 0 or p.initial_thickness < 0:
-        bad("particles.count and particles.initial_thickness must be >= 0")
+        yield "particles.count and particles.initial_thickness must be >= 0"
     if p.count == 0 and p.initial_thickness == 0:
-        bad("set particles.count or particles.initial_thickness")
+        yield "set particles.count or particles.initial_thickness"
     if not 0 < p.initial_packing <= 1:
-        bad(f"particles.initial_packing must be in (0, 1], got {p.initial_packing}")
+        yield f"particles.initial_packing must be in (0, 1], got {p.initial_packing}"
     if p.density <= 0 or w.density <= 0:
-        bad("densities must be positive")
+        yield "densities must be positive"
     if p.density >= w.density:
-        bad(
+        yield (
             f"ice density {p.density:g} kg/m3 must be below sea-water density {w.density:g} kg/m3 "
             "(icebergs would sink)"
         )
+
+
+def _geometry_problems(cfg: SimConfig) -> Iterator[str]:
+    """[geometry]: positive extents, the walls, the bulges, room for the largest iceberg."""
+    g = cfg.geometry
+    a, _ = cfg.size_classes()
     for name in ("width", "length", "floor_depth", "bulge_size", "bulge_thickness", "bulge_spacing"):
         if getattr(g, name) <= 0:
-            bad(f"geometry.{name} must be positive, got {getattr(g, name)}")
+            yield f"geometry.{name} must be positive, got {getattr(g, name)}"
     if g.walls not in ("straight", "rugged"):
-        bad(f"geometry.walls must be 'straight' or 'rugged', got {g.walls!r}")
+        yield f"geometry.walls must be 'straight' or 'rugged', got {g.walls!r}"
     if g.bulge_clearance < 0:
-        bad(f"geometry.bulge_clearance must be >= 0, got {g.bulge_clearance:g}")
+        yield f"geometry.bulge_clearance must be >= 0, got {g.bulge_clearance:g}"
     if g.bulge_size >= g.bulge_spacing:
-        bad(f"geometry.bulge_size {g.bulge_size:g} m must be below bulge_spacing {g.bulge_spacing:g} m")
+        yield f"geometry.bulge_size {g.bulge_size:g} m must be below bulge_spacing {g.bulge_spacing:g} m"
     amax = float(a.max())
     clear = cfg.clear_width
     if clear <= amax * math.sqrt(3):
-        bad(
+        yield (
             f"fjord width {g.width:g} m (clear width {clear:g} m) is narrower than the largest iceberg "
             f"({amax:g} m, diagonal {amax * math.sqrt(3):.1f} m)"
         )
     if g.length <= 2 * amax:
-        bad(f"geometry.length {g.length:g} m is too short for icebergs of {amax:g} m")
+        yield f"geometry.length {g.length:g} m is too short for icebergs of {amax:g} m"
+
+
+def _contact_problems(cfg: SimConfig) -> Iterator[str]:
+    """[contact] and [water]: the contact law's and the water's values."""
+    c, w = cfg.contact, cfg.water
     if c.youngs_modulus <= 0:
-        bad("contact.youngs_modulus must be positive")
+        yield "contact.youngs_modulus must be positive"
     if not 0 <= c.poisson_ratio < 0.5:
-        bad(f"contact.poisson_ratio must be in [0, 0.5), got {c.poisson_ratio}")
+        yield f"contact.poisson_ratio must be in [0, 0.5), got {c.poisson_ratio}"
     if c.friction_particle < 0 or c.friction_wall < 0:
-        bad("friction coefficients must be >= 0")
+        yield "friction coefficients must be >= 0"
     if c.regime not in ("stiff", "soft"):
-        bad(f"contact.regime must be 'stiff' or 'soft', got {c.regime!r}")
+        yield f"contact.regime must be 'stiff' or 'soft', got {c.regime!r}"
     if not 0 <= c.damping_ratio < 1:
-        bad(f"contact.damping_ratio must be in [0, 1), got {c.damping_ratio}")
+        yield f"contact.damping_ratio must be in [0, 1), got {c.damping_ratio}"
     if w.gravity <= 0:
-        bad("water.gravity must be positive")
+        yield "water.gravity must be positive"
     if w.buoyancy not in ("surrogate", "exact"):
-        bad(f"water.buoyancy must be 'surrogate' or 'exact', got {w.buoyancy!r}")
+        yield f"water.buoyancy must be 'surrogate' or 'exact', got {w.buoyancy!r}"
     if w.buoyancy_interval <= 0:
-        bad("water.buoyancy_interval must be positive")
+        yield "water.buoyancy_interval must be positive"
     if w.drag_coefficient < 0:
-        bad("water.drag_coefficient must be >= 0")
+        yield "water.drag_coefficient must be >= 0"
+
+
+def _protocol_problems(cfg: SimConfig) -> Iterator[str]:
+    """[protocol]: batches, the deposit, the push, the settling."""
+    pr = cfg.protocol
     if pr.batches < 1:
-        bad("protocol.batches must be >= 1")
+        yield "protocol.batches must be >= 1"
     if pr.deposit not in ("rise", "drop"):
-        bad(f"protocol.deposit must be 'rise' or 'drop', got {pr.deposit!r}")
+        yield f"protocol.deposit must be 'rise' or 'drop', got {pr.deposit!r}"
     if pr.terminus_velocity < 0 or pr.duration_days < 0:
-        bad("protocol.terminus_velocity and duration_days must be >= 0")
+        yield "protocol.terminus_velocity and duration_days must be >= 0"
     if pr.speedup <= 0:
-        bad(f"protocol.speedup must be positive, got {pr.speedup}")
+        yield f"protocol.speedup must be positive, got {pr.speedup}"
     if pr.deposit_friction < 0 and pr.deposit_friction != -1.0:
-        bad(f"protocol.deposit_friction must be >= 0 (or -1: contact.friction_particle), got "
-            f"{pr.deposit_friction}")
+        yield (f"protocol.deposit_friction must be >= 0 (or -1: contact.friction_particle), got "
+               f"{pr.deposit_friction}")
     if pr.settle_speed <= 0 or pr.batch_time_max <= 0 or pr.settle_time_max < 0:
-        bad("protocol settle times and speed must be positive")
+        yield "protocol settle times and speed must be positive"
+
+
+def _numerics_problems(cfg: SimConfig) -> Iterator[str]:
+    """[numerics] and [output]: the time step, the neighbour list, the guards, the cadences."""
+    nu, o = cfg.numerics, cfg.output
     if nu.dt <= 0:
-        bad(f"numerics.dt must be positive, got {nu.dt}")
+        yield f"numerics.dt must be positive, got {nu.dt}"
     if not 0 < nu.dt_safe_fraction <= 1:
-        bad("numerics.dt_safe_fraction must be in (0, 1]")
+        yield "numerics.dt_safe_fraction must be in (0, 1]"
     if nu.skin < 0 or nu.check_every < 1 or nu.guard_every < 1:
-        bad("numerics.skin >= 0, check_every >= 1 and guard_every >= 1 are required")
+        yield "numerics.skin >= 0, check_every >= 1 and guard_every >= 1 are required"
     if not 0 <= cfg.contact.local_damping < 1:
-        bad("contact.local_damping must be in [0, 1)")
+        yield "contact.local_damping must be in [0, 1)"
     if not 0 < nu.max_overlap_fraction <= 2:
-        bad("numerics.max_overlap_fraction must be in (0, 2]")
+        yield "numerics.max_overlap_fraction must be in (0, 2]"
     if o.sample_days <= 0 or o.snapshot_days <= 0 or o.force_every < 1 or o.settle_sample_s <= 0:
-        bad("output cadences must be positive")
+        yield "output cadences must be positive"
     if len(o.steady_window) != 2 or o.steady_window[0] >= o.steady_window[1]:
-        bad("output.steady_window must be [start, end] in days with start < end")
-    # does it fit?  settled thickness at the initial packing vs the depth available above the floor
+        yield "output.steady_window must be [start, end] in days with start < end"
+
+
+def _fit_problems(cfg: SimConfig) -> Iterator[str]:
+    """Whether the icebergs fit: the settled thickness at the initial packing against the depth
+    available above the floor."""
+    p, g, w = cfg.particles, cfg.geometry, cfg.water
+    a, _ = cfg.size_classes()
+    clear = cfg.clear_width
     cnt = cfg.class_counts()
     n = int(cnt.sum())
     if n < 1:
-        bad("the configuration gives no icebergs")
+        yield "the configuration gives no icebergs"
     vol = float(np.sum(cnt * a**3))
     h = vol / (p.initial_packing * g.length * clear)
     draft = h * p.density / w.density
     if draft >= g.floor_depth:
-        bad(
+        yield (
             f"{n} icebergs do not fit: they need a melange {h:.0f} m thick (draft {draft:.0f} m) in "
             f"{g.length:g} m x {clear:g} m at packing {p.initial_packing:g}, but the floor is "
             f"{g.floor_depth:g} m deep"
         )
+

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -66,32 +66,6 @@ def random_quaternions(n: int, rng: np.random.Generator) -> np.ndarray:
 
 
 @dataclass
-class Walls:
-    """The container (m, m/s).  x_t terminus plane (fjord at x > x_t), x_e end wall, side walls at
-    y = 0 and y = width, floor at z = z_floor; optional cuboid bulges on the side walls."""
-
-    terminus: bool = True
-    x_t: float = 0.0
-    v_t: float = 0.0
-    end: bool = False
-    x_e: float = 3000.0
-    side: bool = True
-    width: float = 1000.0
-    floor: bool = True
-    z_floor: float = -800.0
-    rugged: bool = False
-    bulge_size: float = 60.0
-    bulge_thickness: float = 20.0
-    bulge_spacing: float = 150.0
-    bulge_x0: float = 75.0
-    bulge_z0: float = 0.0
-    bulge_xmax: float = 12000.0
-    bulge_zmin: float = -800.0
-    bulge_zmax: float = 150.0
-    bulge_clearance: float = 0.0  # m; at least the largest contact diameter (0 = that)
-
-
-@dataclass
 class Counters:
     """Neighbour-list and guard bookkeeping for the end-of-run log."""
 
@@ -118,7 +92,7 @@ RESTART_ARRAYS = ("size", "pos", "vel", "omg", "quat", "rowptr", "pj", "hist", "
 
 
 class Engine:
-    """Cubic icebergs as rigid bodies with sphere or multi-sphere (clump) contact geometry.
+    """Cubic icebergs as rigid bodies with sphere, multi-sphere (clump) or true-cube contacts.
 
     Parameters
     ----------
@@ -128,112 +102,48 @@ class Engine:
         Centre positions (m); z = 0 is sea level.
     quat : (N, 4) array, optional
         Orientations (w, x, y, z); identity if omitted.
-    shape : {"sphere", "cube", "box"}
-        "sphere": one volume-equivalent sphere, r = (3 a^3 / 4 pi)^(1/3); "cube": an n^3 clump of
-        spheres of radius a/(2n) inscribed in the cube (``clump_per_edge`` = n); "box": the true
-        cube, oriented-box contacts (:mod:`.boxgeom`) with the Hertz radius of its inscribed sphere.
-    density : float
-        Ice density (kg/m3); mass = rho a^3, inertia = rho a^5 / 6 (true cube values).
-    E, nu : float
-        Young's modulus (Pa) and Poisson ratio of ice.
-    mu_p, mu_w : float
-        Coulomb friction ice-ice and ice-wall.
-    beta : float
-        Critical damping ratio of the contact dashpots.
-    rho_w, g : float
-        Sea-water density (kg/m3) and gravity (m/s2).
-    gravity : 3-sequence, optional
-        Gravity vector (m/s2); default (0, 0, -g).
-    buoyancy : {"surrogate", "exact", "off"}
-        Surrogate sphere of equal volume (paper) or the exact immersed cube.
-    buoyancy_every : int
-        Recompute buoyancy every this many steps (paper: 5 s / 0.1 s = 50).
-    drag : float
-        Drag coefficient Cw (fraction of the critical heave damping; 0 = no drag).
-    dt : float
-        Time step (s).
-    skin : float
-        Neighbour-list skin (m); 0 = a quarter of the smallest contact radius.
-    walls : Walls
-        Container.
-    check_every : int
-        Steps between neighbour-list displacement checks.
-    local_damping : float
-        PFC-style local damping coefficient alpha in [0, 1): every force and torque component loses
-        ``alpha |F|`` against the motion.  Rate-independent, so the terminus speed-up leaves it
-        unchanged; 0 (default) = off.
+    params : kernels.EngineParams
+        The step's physics (contact law, water, container, damping: :class:`.kernels.StepParams`),
+        the iceberg model (:class:`.kernels.ModelParams`: ``sphere``, one volume-equivalent sphere;
+        ``cube``, a clump of spheres of radius a/(2n) inscribed in the cube; ``box``, the true cube,
+        oriented-box contacts of :mod:`.boxgeom`) and the loop's cadences
+        (:class:`.kernels.LoopParams`).  :func:`.build.engine_params` makes them from a run
+        configuration.
+    vel, omg : (N, 3) arrays, optional
+        Initial velocities (m/s) and angular velocities (1/s); zero if omitted.
+
+    The kernels' parameter vector ``params`` holds the settings from then on (the protocol's knobs
+    below write single slots); :attr:`walls` reads the container back from it.
     """
 
-    def __init__(
-        self,
-        size,
-        pos,
-        quat=None,
-        *,
-        shape="sphere",
-        clump_per_edge=2,
-        density=910.0,
-        E=2.6e6,
-        nu=0.3,
-        mu_p=1.0,
-        mu_w=0.3,
-        beta=0.7,
-        rho_w=1028.0,
-        g=9.81,
-        gravity=None,
-        buoyancy="surrogate",
-        buoyancy_every=1,
-        drag=0.5,
-        dt=0.1,
-        skin=0.0,
-        walls=None,
-        check_every=1,
-        vel=None,
-        omg=None,
-        threads=None,
-        local_damping=0.0,
-    ):
-        size = np.ascontiguousarray(size, float)
-        n = size.size
-        self.shape = shape
-        self._advance, self._body_forces = K.step_kernels(shape == "box")
-        self.clump_per_edge = int(clump_per_edge)
-        self.density = float(density)
-        self.rho_w = float(rho_w)
-        self.g = float(g)
-        self.buoyancy_mode = buoyancy
-        self.buoyancy_every = max(int(buoyancy_every), 1)
-        self.drag = float(drag)
-        self.local_damping = float(local_damping)
-        self.dt = float(dt)
-        self.check_every = max(int(check_every), 1)
-        self.walls = replace(walls) if walls is not None else Walls()  # moved as the terminus advances
+    def __init__(self, size, pos, quat=None, *, params: K.EngineParams, vel=None, omg=None):
+        if np.size(size) == 0:
+            raise ValueError("no bodies")
+        self.model = params.model
+        self.loop = params.loop
+        self.params = params.step.to_vector()
+        self.asked_clearance = params.step.walls.bulge_clearance  # raised to the contact diameter
+        self._advance, self._body_forces = K.step_kernels(self.shape == "box")
         self.counters = Counters()
-        self.E, self.nu, self.mu_p, self.mu_w, self.beta = (
-            float(E),
-            float(nu),
-            float(mu_p),
-            float(mu_w),
-            float(beta),
-        )
-        self.gravity = np.array(gravity if gravity is not None else (0.0, 0.0, -self.g), float)
-        self._skin_cfg = float(skin)
-        self.threads_cfg = threads
         self.time = 0.0
         self.size = np.empty(0)
-        self._alloc_bodies(0)
+        self.pos = np.zeros((0, 3))
+        self.vel = np.zeros((0, 3))
+        self.omg = np.zeros((0, 3))
+        self.quat = np.zeros((0, 4))
+        self.srad = np.empty(0)
+        self.whist = np.zeros((0, K.NWALL, 3))
+        self.bhist = np.zeros((0, K.NBSLOT, 3))
+        self.bid = np.zeros((0, K.NBSLOT), np.int64)
+        self.rowptr = np.zeros(1, np.int64)
+        self.pi = np.zeros(0, np.int32)
+        self.pj = np.zeros(0, np.int32)
+        self.hist = np.zeros((0, 3))
+        self.acc = np.zeros((0, 0, 6))
+        self.pstats = np.zeros((0, 3))
         self.add_bodies(size, pos, quat, vel=vel, omg=omg)
-        if n == 0:
-            raise ValueError("no bodies")
 
     # ------------------------------------------------------------------ set-up
-    def _alloc_bodies(self, n):
-        self.pos = np.zeros((n, 3))
-        self.vel = np.zeros((n, 3))
-        self.omg = np.zeros((n, 3))
-        self.quat = np.zeros((n, 4))
-        self.quat[:, 0] = 1.0
-
     def add_bodies(self, size, pos, quat=None, vel=None, omg=None) -> None:
         """Append bodies (their contact spheres go to the end, so existing pair indices survive)."""
         size = np.ascontiguousarray(size, float)
@@ -243,7 +153,7 @@ class Engine:
             quat = np.tile([1.0, 0.0, 0.0, 0.0], (nnew, 1))
         quat = np.asarray(quat, float).reshape(-1, 4)
         quat = quat / np.linalg.norm(quat, axis=1)[:, None]
-        old_m = getattr(self, "srad", np.empty(0)).size
+        old_m = self.srad.size
         self.size = np.concatenate([self.size, size])
         self.pos = np.ascontiguousarray(np.concatenate([self.pos, pos]))
         self.vel = np.ascontiguousarray(
@@ -253,27 +163,14 @@ class Engine:
             np.concatenate([self.omg, np.zeros((nnew, 3)) if omg is None else omg])
         )
         self.quat = np.ascontiguousarray(np.concatenate([self.quat, quat]))
+        self._place_spheres()
         n = self.size.size
-        a = self.size
-        self.mass = self.density * a**3
-        self.inert = self.mass * a**2 / 6.0
-        # drag: Cw x critical damping of free heave, 2 sqrt(m * rho_w g a^2)
-        self.cdrag = 2.0 * np.sqrt(self.mass * self.rho_w * self.g * a**2)
-        if self.shape in ("sphere", "box"):
-            # box: the lists hold each cube's bounding sphere; the contacts are oriented boxes
-            self.soff = np.zeros((n, 3))
-            self.srad = contact_radius(self.shape, a) if self.shape == "sphere" else 0.5 * math.sqrt(3.0) * a
-            self.sbody = np.arange(n, dtype=np.int64)
-            self.bstart = np.arange(n + 1, dtype=np.int64)
-        else:
-            off, rf = clump_offsets(self.clump_per_edge)
-            ns = off.shape[0]
-            self.soff = (off[None, :, :] * a[:, None, None]).reshape(-1, 3)
-            self.srad = np.repeat(a * rf, ns)
-            self.sbody = np.repeat(np.arange(n, dtype=np.int64), ns)
-            self.bstart = np.arange(n + 1, dtype=np.int64) * ns
         m = self.srad.size
-        self.spos = self.pos if self.shape != "cube" else np.zeros((m, 3))
+        a = self.size
+        self.mass = self.model.density * a**3
+        self.inert = self.mass * a**2 / 6.0
+        # drag: Cw (the parameter vector's) x the critical damping of free heave, 2 sqrt(m rho_w g a^2)
+        self.cdrag = 2.0 * np.sqrt(self.mass * self.params[K.P_RHOW] * self.params[K.P_G] * a**2)
         self.rot = np.zeros((n, 3, 3))
         self.force = np.zeros((n, 3))
         self.torque = np.zeros((n, 3))
@@ -285,53 +182,81 @@ class Engine:
         self.bov = np.zeros(n)
         self.ben = np.zeros(n)
         self.d2 = np.zeros(m)
-        self.acc = np.zeros((0, 0, 6))
+        self.spos0 = np.zeros((m, 3))
         grow = m - old_m
-        self.whist = np.concatenate(
-            [getattr(self, "whist", np.zeros((0, K.NWALL, 3))), np.zeros((grow, K.NWALL, 3))]
-        )
+        self.whist = np.concatenate([self.whist, np.zeros((grow, K.NWALL, 3))])
         self.wtouch = np.ones(m, np.uint8)  # 1: may hold wall springs (cleared by the next force call)
-        self.bhist = np.concatenate(
-            [getattr(self, "bhist", np.zeros((0, K.NBSLOT, 3))), np.zeros((grow, K.NBSLOT, 3))]
-        )
-        self.bid = np.concatenate(
-            [getattr(self, "bid", np.zeros((0, K.NBSLOT), np.int64)), np.full((grow, K.NBSLOT), -1, np.int64)]
-        )
-        self.skin = self._skin_cfg if self._skin_cfg > 0 else 0.25 * float(self.srad.min())
+        self.bhist = np.concatenate([self.bhist, np.zeros((grow, K.NBSLOT, 3))])
+        self.bid = np.concatenate([self.bid, np.full((grow, K.NBSLOT), -1, np.int64)])
+        skin = self.loop.skin
+        self.skin = skin if skin > 0 else 0.25 * float(self.srad.min())
         self.cell = 2.0 * float(self.srad.min()) + self.skin
-        if not hasattr(self, "rowptr"):
-            self.rowptr = np.zeros(m + 1, np.int64)
-            self.pj = np.zeros(0, np.int32)
-            self.hist = np.zeros((0, 3))
-        else:  # pad the old CSR with empty rows for the new spheres
-            self.rowptr = np.concatenate([self.rowptr, np.full(grow, self.rowptr[-1], np.int64)])
-        self.params = self._params()
+        # pad the CSR with empty rows for the new spheres
+        self.rowptr = np.concatenate([self.rowptr, np.full(grow, self.rowptr[-1], np.int64)])
+        # the terminus overrides the bulges it reaches: none closer than the largest contact diameter, so
+        # no iceberg is ever crushed between the terminus and a bulge face parallel to it
+        reach = float(self.srad.max() + np.abs(self.soff).max() * math.sqrt(3.0))
+        self.params[K.P_BCLEAR] = max(2.0 * reach, self.asked_clearance)
         self._update_spheres()
         self.rebuild()
         self._buoyancy()
         self._forces()
 
-    def _params(self) -> np.ndarray:
-        """The kernels' parameter vector (:class:`.kernels.StepParams`) of the current settings."""
-        w = self.walls
-        e_pp, g_pp, e_pw, g_pw = effective_moduli(self.E, self.nu)
-        # the terminus overrides the bulges it reaches: none closer than the largest contact diameter, so
-        # no iceberg is ever crushed between the terminus and a bulge face parallel to it
-        reach = float(self.srad.max() + np.abs(self.soff).max() * math.sqrt(3.0)) if self.srad.size else 0.0
-        return K.StepParams(
-            contact=K.ContactParams(
-                dt=self.dt, estar=e_pp, gstar=g_pp, estar_wall=e_pw, gstar_wall=g_pw, beta=self.beta,
-                mu_p=self.mu_p, mu_w=self.mu_w,
-            ),
-            fluid=K.FluidParams(
-                gravity=tuple(self.gravity), rho_w=self.rho_w, g=self.g, drag=self.drag > 0,
-                drag_h=getattr(self, "_dragh", 1.0),
-            ),
-            walls=K.WallParams(**asdict(w) | {"bulge_clearance": max(2.0 * reach, w.bulge_clearance)}),
-            damping=K.DampingParams(settle_rate=getattr(self, "_settle_inv", 0.0), local=self.local_damping),
-        ).to_vector()  # fmt: skip
+    def _place_spheres(self) -> None:
+        """The contact spheres of every body: offsets, radii, owners, and where they are kept."""
+        a = self.size
+        n = a.size
+        if self.shape in ("sphere", "box"):
+            # box: the lists hold each cube's bounding sphere; the contacts are oriented boxes
+            self.soff = np.zeros((n, 3))
+            self.srad = contact_radius(self.shape, a) if self.shape == "sphere" else 0.5 * math.sqrt(3.0) * a
+            self.sbody = np.arange(n, dtype=np.int64)
+            self.bstart = np.arange(n + 1, dtype=np.int64)
+            self.spos = self.pos
+        else:
+            off, rf = clump_offsets(self.model.clump_per_edge)
+            ns = off.shape[0]
+            self.soff = (off[None, :, :] * a[:, None, None]).reshape(-1, 3)
+            self.srad = np.repeat(a * rf, ns)
+            self.sbody = np.repeat(np.arange(n, dtype=np.int64), ns)
+            self.bstart = np.arange(n + 1, dtype=np.int64) * ns
+            self.spos = np.zeros((self.srad.size, 3))
 
-    # ------------------------------------------------------------------ knobs used by the protocol
+    # ------------------------------------------------------------------ the kernels' records
+    def records(self) -> tuple[K.Bodies, K.Spheres, K.Pairs, K.WallContacts, K.Water]:
+        """The state arrays as the kernels take them (:mod:`.kernels.state`): bodies, contact
+        spheres, pairs, wall contacts, water; made afresh at each call, since adding bodies and
+        rebuilding the list replace arrays."""
+        return (
+            K.Bodies(self.pos, self.vel, self.omg, self.quat, self.rot, self.mass, self.inert, self.size,
+                     self.force, self.torque),
+            K.Spheres(self.spos, self.srad, self.sbody, self.soff, self.bstart, self.spos0, self.d2),
+            K.Pairs(self.pi, self.pj, self.hist, self.acc, self.pstats),
+            K.WallContacts(self.whist, self.wtouch, self.bhist, self.bid, self.bwall, self.bov, self.ben),
+            K.Water(self.fb, self.tb, self.frac, self.cdrag, self.fdrag),
+        )  # fmt: skip
+
+    # ------------------------------------------------------------------ settings, and the protocol's knobs
+    @property
+    def shape(self) -> str:
+        """Contact geometry: "sphere", "cube" (clumps) or "box" (true cubes)."""
+        return self.model.shape
+
+    @property
+    def walls(self) -> K.WallParams:
+        """The container now (the terminus moves; the bulge clearance is the one in use)."""
+        return K.WallParams.from_vector(self.params)
+
+    @property
+    def dt(self) -> float:
+        """Time step (s)."""
+        return float(self.params[K.P_DT])
+
+    @property
+    def gravity(self) -> np.ndarray:
+        """Gravity vector (m/s2): a view of the parameter vector's slots."""
+        return self.params[K.P_GX : K.P_GZ + 1]
+
     @property
     def x_terminus(self) -> float:
         return float(self.params[K.P_XT])
@@ -339,37 +264,48 @@ class Engine:
     @x_terminus.setter
     def x_terminus(self, v: float) -> None:
         self.params[K.P_XT] = v
-        self.walls.x_t = v
 
     def set_terminus_velocity(self, v: float) -> None:
         """Terminus speed (m/s, +x)."""
-        self.walls.v_t = v
         self.params[K.P_VT] = v
 
     def set_end_wall(self, on: bool) -> None:
-        self.walls.end = bool(on)
         self.params[K.P_ENDON] = float(on)
 
     def set_settling_damping(self, tau: float) -> None:
         """Extra linear damping m v / tau used while depositing (0 = off)."""
-        self._settle_inv = 1.0 / tau if tau > 0 else 0.0
-        self.params[K.P_SETTLE] = self._settle_inv
+        self.params[K.P_SETTLE] = 1.0 / tau if tau > 0 else 0.0
 
     def set_particle_friction(self, mu: float) -> None:
         """Iceberg-iceberg Coulomb friction coefficient."""
-        self.mu_p = float(mu)
-        self.params[K.P_MU_P] = self.mu_p
+        self.params[K.P_MU_P] = mu
 
     def set_dt(self, dt: float) -> None:
-        self.dt = float(dt)
-        self.params[K.P_DT] = self.dt
+        self.params[K.P_DT] = dt
+
+    def set_horizontal_drag_factor(self, f: float) -> None:
+        """Scale the horizontal (x, y) drag by ``f`` (1 = the real drag, the default; 1/speedup while
+        pushing only where the run asks for it, ``protocol.speedup_scales_drag``); vertical (heave)
+        and rotational drag, which keep the sample-and-hold buoyancy stable, are unchanged."""
+        self.params[K.P_DRAGH] = f
+
+    def threads(self) -> int:
+        """Threads the kernels run on: ``loop.threads`` if set, else every core this process may use
+        (at most NUMBA_NUM_THREADS).  On an idle 2-core machine two threads are 1.5-1.8x faster than
+        one on piles of 3,700-15,000 contact spheres; simulations that share the cores should set
+        ``threads = 1`` each."""
+        import numba
+
+        cap = min(numba.config.NUMBA_NUM_THREADS, len(os.sched_getaffinity(0)))
+        return max(1, min(self.loop.threads, cap)) if self.loop.threads else cap
 
     # ------------------------------------------------------------------ the step
     def _update_spheres(self):
+        bodies, spheres = self.records()[:2]
         if self.shape == "cube":
-            K.update_subspheres(self.pos, self.quat, self.sbody, self.soff, self.spos, self.threads())
+            K.update_subspheres(bodies, spheres, self.threads())
         elif self.shape == "box":
-            K.box_frames(self.quat, self.rot, self.threads())
+            K.box_frames(bodies, self.threads())
 
     def rebuild(self) -> None:
         """Rebuild the neighbour list, carrying the tangential springs of surviving pairs."""
@@ -388,28 +324,14 @@ class Engine:
         c.pairs_max = max(c.pairs_max, k)
         c.cells = int(ncell)
 
-    @property
-    def _buoyancy_code(self) -> int:
-        """The buoyancy mode as the kernels take it: -1 off, 0 surrogate sphere, 1 exact cube."""
-        return {"off": -1, "surrogate": 0}.get(self.buoyancy_mode, 1)
-
     def _buoyancy(self):
-        if self._buoyancy_code < 0:
+        if self.params[K.P_BUOYANCY] < 0.5:
             self.fb[:] = 0.0
             self.tb[:] = 0.0
             self.frac[:] = 0.0
             return
-        K.buoyancy(
-            self.pos,
-            self.quat,
-            self.size,
-            self._buoyancy_code,
-            self.params,
-            self.fb,
-            self.tb,
-            self.frac,
-            self.threads(),
-        )
+        bodies, *_, water = self.records()
+        K.update_buoyancy(bodies, water, self.params, self.threads())
 
     def _chunk_buffers(self) -> int:
         """Size the per-thread pair-force buffers for the thread count; returns that count."""
@@ -423,81 +345,23 @@ class Engine:
         """Contact, wall, body forces (and, with ``half_dt`` > 0, the closing half kick)."""
         t = time.perf_counter
         tm = self.counters.timers
-        self._chunk_buffers()
+        threads = self._chunk_buffers()
         t0 = t()
-        if self.shape == "box":
-            K.box_pair_forces(
-                self.pi, self.pj, self.pos, self.rot, self.size, self.vel, self.omg, self.mass, self.hist,
-                self.params, self.acc, self.pstats,
-            )  # fmt: skip
-        else:
-            K.pair_forces(
-                self.pi, self.pj, self.spos, self.srad, self.sbody, self.pos, self.vel, self.omg,
-                self.mass, self.hist, self.params, self.acc, self.pstats,
-            )  # fmt: skip
+        bodies, spheres, pairs, walls, water = self.records()
+        pair_forces = K.box_pair_forces if self.shape == "box" else K.pair_forces
+        pair_forces(bodies, spheres, pairs, self.params, threads)
         t1 = t()
-        self._body_forces(
-            self.bstart,
-            self.acc,
-            self.spos,
-            self.srad,
-            self.rot,
-            self.pos,
-            self.vel,
-            self.omg,
-            self.mass,
-            self.inert,
-            self.size,
-            self.whist,
-            self.wtouch,
-            self.bhist,
-            self.bid,
-            self.fb,
-            self.tb,
-            self.frac,
-            self._cd(),
-            self.params,
-            self.force,
-            self.torque,
-            self.fdrag,
-            self.bwall,
-            self.bov,
-            self.ben,
-            half_dt,
-        )
+        self._body_forces(bodies, spheres, pairs, walls, water, self.params, half_dt, threads)
         t2 = t()
         tm["pair"] += t1 - t0
         tm["body"] += t2 - t1
-
-    def _cd(self):
-        if getattr(self, "_cd_cache", None) is None or self._cd_cache.size != self.cdrag.size:
-            self._cd_cache = self.cdrag * self.drag
-        return self._cd_cache
-
-    def threads(self) -> int:
-        """Threads the kernels run on: ``threads`` if given, else every core this process may use
-        (at most NUMBA_NUM_THREADS).  On an idle 2-core machine two threads are 1.5-1.8x faster than
-        one on piles of 3,700-15,000 contact spheres; simulations that share the cores should set
-        ``threads = 1`` each."""
-        import numba
-
-        cap = min(numba.config.NUMBA_NUM_THREADS, len(os.sched_getaffinity(0)))
-        return max(1, min(int(self.threads_cfg), cap)) if self.threads_cfg else cap
-
-    def set_horizontal_drag_factor(self, f: float) -> None:
-        """Scale the horizontal (x, y) drag by ``f`` (1 = the real drag, the default; 1/speedup while
-        pushing only where the run asks for it, ``protocol.speedup_scales_drag``); vertical (heave)
-        and rotational drag, which keep the sample-and-hold buoyancy stable, are unchanged."""
-        self._dragh = float(f)
-        self.params[K.P_DRAGH] = self._dragh
 
     def step(self, nsteps: int = 1) -> None:
         """Advance ``nsteps`` velocity-Verlet steps.
 
         The steps run inside one compiled loop (:func:`kernels.advance_spheres` or ``advance_boxes``),
-        which hands back to Python
-        only when the neighbour list must be rebuilt; the section timers split the loop's wall time
-        by its time-stamp-counter ticks."""
+        which hands back to Python only when the neighbour list must be rebuilt; the section timers
+        split the loop's wall time by its time-stamp-counter ticks."""
         import numba
 
         numba.set_num_threads(self._chunk_buffers())
@@ -505,19 +369,14 @@ class Engine:
         tm = self.counters.timers
         c = self.counters
         dt = self.dt
-        move = bool(self.walls.terminus and self.walls.v_t != 0.0)
         cycles = np.zeros(len(K.SECTIONS), np.int64)
         left = int(nsteps)
         while left > 0:
             cycles[:] = 0
             t0 = t()
             done, rebuild = self._advance(
-                left, c.steps, self.check_every, self.buoyancy_every, self._buoyancy_code, self.skin, move,
-                self.pos, self.vel, self.omg, self.quat, self.rot, self.force, self.torque, self.mass,
-                self.inert, self.size, self.sbody, self.soff, self.spos, self.spos0, self.d2,
-                self.pi, self.pj, self.srad, self.hist, self.acc, self.pstats, self.bstart,
-                self.whist, self.wtouch, self.bhist, self.bid, self.fb, self.tb, self.frac, self._cd(),
-                self.params, self.fdrag, self.bwall, self.bov, self.ben, cycles,
+                left, c.steps, self.loop.check_every, self.loop.buoyancy_every, self.skin, *self.records(),
+                self.params, cycles,
             )  # fmt: skip
             wall = t() - t0
             ticks = int(cycles.sum())
@@ -533,13 +392,12 @@ class Engine:
                 self.rebuild()
                 c.pairs_sum += c.pairs_last
                 t2 = t()
-                if c.steps % self.buoyancy_every == 0:
+                if c.steps % self.loop.buoyancy_every == 0:
                     self._buoyancy()
                 t3 = t()
                 self._forces(0.5 * dt)
                 tm["neighbour"] += t2 - t1
                 tm["buoyancy"] += t3 - t2
-        self.walls.x_t = float(self.params[K.P_XT])
 
     # ------------------------------------------------------------------ measurements
     def kinetic_energy(self) -> float:
@@ -561,21 +419,20 @@ class Engine:
         """Largest contact overlap as a fraction of the smaller contact radius (box: a/2)."""
         return max(float(self.pstats[:, 0].max()), float(self.bov.max()))
 
+    def _pair_overlaps(self) -> np.ndarray:
+        return K.pair_overlaps(*self.records()[:3], self.shape == "box")
+
     def contact_overlaps(self) -> np.ndarray:
         """Overlap of every touching contact as a fraction of the smaller contact radius (box: a/2):
         the icebergs' pairs, then each iceberg's deepest wall or bulge contact (as of the last force
         call)."""
-        ov = K.pair_overlaps(
-            self.pi, self.pj, self.spos, self.srad, self.pos, self.rot, self.size, self.shape == "box"
-        )
+        ov = self._pair_overlaps()
         return np.concatenate([ov[ov > 0], self.bov[self.bov > 0]])
 
     def worst_contact(self) -> tuple[float, str]:
         """The largest overlap (as :meth:`max_overlap`) and where it is, for guard messages: the two
         icebergs, or the iceberg and the walls or bulges it touches, with sizes and places (m)."""
-        ov = K.pair_overlaps(
-            self.pi, self.pj, self.spos, self.srad, self.pos, self.rot, self.size, self.shape == "box"
-        )
+        ov = self._pair_overlaps()
         k = int(np.argmax(ov)) if ov.size else -1
         b = int(np.argmax(self.bov))
 
@@ -628,7 +485,7 @@ class Engine:
 
     def health(self) -> tuple[float, float, bool]:
         """Kinetic energy (J), largest speed (m/s), all-finite flag."""
-        ke, vmax, ok = K.health(self.pos, self.vel, self.omg, self.mass, self.inert)
+        ke, vmax, ok = K.health(self.records()[0])
         return float(ke), float(vmax), bool(ok)
 
     def half_height(self) -> np.ndarray:
@@ -654,21 +511,9 @@ class Engine:
         The neighbour list is rebuilt (a superset of the touching pairs, whose springs are carried
         over), and the stored forces are used for the first half kick, so the continuation is exact.
         """
-        for k in (
-            "pos",
-            "vel",
-            "omg",
-            "quat",
-            "whist",
-            "bhist",
-            "bid",
-            "force",
-            "torque",
-            "fb",
-            "tb",
-            "frac",
-        ):
-            getattr(self, k)[:] = st[k]
+        for k in RESTART_ARRAYS:
+            if k not in ("size", "rowptr", "pj", "hist"):  # the pair list is rebuilt below
+                getattr(self, k)[:] = st[k]
         self.rowptr = np.ascontiguousarray(st["rowptr"], np.int64)
         self.pj = np.ascontiguousarray(st["pj"], np.int32)
         self.hist = np.ascontiguousarray(st["hist"], float)
@@ -684,11 +529,12 @@ def critical_timestep(
     density: float,
     E: float,
     nu: float,
-    shape: str = "sphere",
-    clump_per_edge: int = 2,
-    v_ref: float = 1.0,
-    overlap: float = 0.8,
-    beta: float = 0.7,
+    shape: str,
+    clump_per_edge: int,
+    *,
+    v_ref: float,
+    overlap: float,
+    beta: float,
     coordination: float = 6.0,
 ) -> dict:
     """Critical time steps (s) for the smallest iceberg.

@@ -125,7 +125,7 @@ def _refuse(cfg: SimConfig, phase: str) -> None:
 
 def _bulges(cfg: SimConfig, r_max: float) -> tuple[list[tuple[float, ...]], float]:
     """The bulge blocks (xlo, xhi, ylo, yhi, zlo, zhi) of the rugged walls (m), and the clearance
-    (m) within which the terminus removes them (:func:`.kernels.fix_wall.sphere_walls`)."""
+    (m) within which the terminus removes them (:func:`.kernels.fix_wall.apply`)."""
     g = cfg.geometry
     if g.walls != "rugged":
         return [], 0.0
@@ -145,6 +145,49 @@ def _bulges(cfg: SimConfig, r_max: float) -> tuple[list[tuple[float, ...]], floa
 
 def _num(v: float) -> str:
     return f"{v:.10g}"
+
+
+@dataclass(frozen=True)
+class _Push:
+    """What a deck pushes of a run: from its restart state to the end of its duration.
+
+    Attributes
+    ----------
+    t_now : float
+        Simulated time of the restart state (s).
+    x_t0 : float
+        Terminus position then (m).
+    steps_done : int
+        Steps the run has taken.
+    days_done, days : float
+        Terminus-equivalent days pushed already, and left to push (d).
+    steps : int
+        Time steps of the deck's push.
+    """
+
+    t_now: float
+    x_t0: float
+    steps_done: int
+    days_done: float
+    days: float
+    steps: int
+
+
+def _push_of(cfg: SimConfig, state: dict, run_state: dict) -> _Push:
+    """The push left to a run from its restart state; refused if none is left."""
+    pr = cfg.protocol
+    t_now = float(state["time"])
+    push_t0 = float(run_state.get("push_t0", float("nan")))
+    days_done = (t_now - push_t0) * pr.speedup / 86400.0 if math.isfinite(push_t0) else 0.0
+    days = pr.duration_days - days_done
+    steps = int(round(days * 86400.0 / pr.speedup / cfg.numerics.dt))
+    if steps < 1:
+        raise MelangeError(
+            f"the run has pushed {days_done:.4g} of its {pr.duration_days:g} days: nothing left to export "
+            "(raise protocol.duration_days with --set)"
+        )
+    steps_done = int(json.loads(state.get("counters", "{}")).get("steps", 0))
+    return _Push(t_now, float(state["x_t"]), steps_done, days_done, days, steps)
 
 
 def export_deck(cfg: SimConfig, state: dict, source: str = "") -> LammpsDeck:
@@ -167,62 +210,65 @@ def export_deck(cfg: SimConfig, state: dict, source: str = "") -> LammpsDeck:
     LammpsDeck
     """
     st = json.loads(state["run_state"])
-    phase = st.get("phase", "deposit")
-    _refuse(cfg, phase)
-    pr, w, c, nu = cfg.protocol, cfg.water, cfg.contact, cfg.numerics
+    _refuse(cfg, st.get("phase", "deposit"))
+    push = _push_of(cfg, state, st)
+    c = cfg.contact
     size = np.asarray(state["size"], float)
     pos = np.asarray(state["pos"], float).reshape(-1, 3)
     vel = np.asarray(state["vel"], float).reshape(-1, 3)
     omg = np.asarray(state["omg"], float).reshape(-1, 3)
-    n = size.size
-    t_now = float(state["time"])
-    x_t0 = float(state["x_t"])
-    steps_done = int(json.loads(state.get("counters", "{}")).get("steps", 0))
-    push_t0 = float(st.get("push_t0", float("nan")))
-    days_done = (t_now - push_t0) * pr.speedup / 86400.0 if math.isfinite(push_t0) else 0.0
-    days = pr.duration_days - days_done
-    dt = nu.dt
-    steps = int(round(days * 86400.0 / pr.speedup / dt))
-    if steps < 1:
-        raise MelangeError(
-            f"the run has pushed {days_done:.4g} of its {pr.duration_days:g} days: nothing left to export "
-            "(raise protocol.duration_days with --set)"
-        )
     e_rest = restitution_for(c.damping_ratio)
     radius = contact_radius("sphere", size)
     r_max = float(radius.max())
-    v_t = cfg.terminus_speed
-    rho_w, g = w.density, w.gravity
-    width = cfg.geometry.width
-    e_pp, g_pp = effective_moduli(c.youngs_modulus, c.poisson_ratio)[:2]
-    x_gammat = math.sqrt(4.0 * g_pp / e_pp)
-    every = max(int(round(w.buoyancy_interval / dt)), 1)
-    fe = cfg.output.force_every
-    nrep = max(int(round(cfg.output.sample_days * 86400.0 / pr.speedup / dt / fe)), 1)
-    skin = nu.skin if nu.skin > 0 else 0.25 * float(radius.min())
-    drag_h = 1.0 / pr.speedup if pr.speedup_scales_drag else 1.0
-    side_per_radius = (4.0 * math.pi / 3.0) ** (1.0 / 3.0)  # a = this x r (volume-equivalent sphere)
-
     sizes, types = np.unique(size, return_inverse=True)
     types = types + 1
-    data = _data_text(cfg, pos, vel, omg, radius, types, len(sizes), x_t0, r_max, source, t_now)
-
+    data = _data_text(cfg, pos, vel, omg, radius, types, len(sizes), push.x_t0, r_max, source, push.t_now)
+    e_pp, g_pp = effective_moduli(c.youngs_modulus, c.poisson_ratio)[:2]
     model = (
         f"hertz/material {{E}} {_num(e_rest)} {_num(c.poisson_ratio)} tangential mindlin NULL "
-        f"{_num(x_gammat)} {{mu}} damping coeff_restitution limit_damping"
-    )
+        f"{_num(math.sqrt(4.0 * g_pp / e_pp))} {{mu}} damping coeff_restitution limit_damping"
+    )  # x_gammat = sqrt(4 G*/E*): our tangential dashpot
     pair_model = model.format(E=_num(c.youngs_modulus), mu=_num(c.friction_particle))
     wall_model = model.format(E=_num(2.0 * c.youngs_modulus), mu=_num(c.friction_wall))
     blocks, clear = _bulges(cfg, r_max)
     # the times (steps from the start) at which the terminus removes each bulge column
     drops = sorted({b[0] for b in blocks})
-    kept0 = [b for b in blocks if b[0] >= x_t0 + clear]
+    kept0 = [b for b in blocks if b[0] >= push.x_t0 + clear]
+    skin = cfg.numerics.skin if cfg.numerics.skin > 0 else 0.25 * float(radius.min())
+    lines = _system_lines(cfg, push, source, e_rest, pair_model, wall_model, skin)
+    lines += _water_lines(cfg, size, pos, radius, types)
+    last = ""
+    if c.local_damping > 0:
+        last = f"fix local all damping/cundall {_num(c.local_damping)} {_num(c.local_damping)}"
+        lines.append(last)
+    lines += _output_lines(cfg, push)
+    v_t, dt = cfg.terminus_speed, cfg.numerics.dt
+    lines += _push_runs(blocks, kept0, drops, clear, push.x_t0, v_t, dt, push.steps, wall_model, last)
+    return LammpsDeck(
+        deck="\n".join(lines) + "\n",
+        data=data,
+        n_atoms=size.size,
+        n_types=len(sizes),
+        n_bulges=len(kept0),
+        steps=push.steps,
+        restitution=e_rest,
+    )
 
-    lines = [
+
+def _system_lines(
+    cfg: SimConfig, push: _Push, source: str, e_rest: float, pair_model: str, wall_model: str, skin: float
+) -> list[str]:
+    """The deck's header, the system, the contacts (``pair_model``) and the walls (``wall_model``),
+    with the neighbour skin ``skin`` (m)."""
+    pr, c, dt = cfg.protocol, cfg.contact, cfg.numerics.dt
+    fe = cfg.output.force_every
+    v_t = cfg.terminus_speed
+    x_t0, steps_done = push.x_t0, push.steps_done
+    return [
         f"# LAMMPS input written by melange simulate --export-lammps from {source or 'a run file'}",
-        f"# the push of the run from t = {t_now:.6g} s (x_terminus {x_t0:.6g} m, {days_done:.4g} of "
-        f"{pr.duration_days:g} days pushed) to its end: {steps} steps of {dt:g} s, {days:.4g} days at "
-        f"speed-up {pr.speedup:g}",
+        f"# the push of the run from t = {push.t_now:.6g} s (x_terminus {x_t0:.6g} m, "
+        f"{push.days_done:.4g} of {pr.duration_days:g} days pushed) to its end: {push.steps} steps of "
+        f"{dt:g} s, {push.days:.4g} days at speed-up {pr.speedup:g}",
         "# run it in this folder (the PyPI module: pip install 'lammps[mpi]'):",
         f"#   {RUN_COMMAND}",
         f"# output: thermo every sample (days, x_terminus m, F/W N/m), {FW_NAME} (F/W on the terminus,",
@@ -248,9 +294,21 @@ def export_deck(cfg: SimConfig, state: dict, source: str = "") -> LammpsDeck:
         f"variable dxt equal {_num(v_t)}*(step-{steps_done})*dt",
         f"region terminus plane {_num(x_t0)} 0 0 1 0 0 side in move v_dxt NULL NULL units box",
         f"fix terminus all wall/gran/region granular {wall_model} region terminus contacts",
-        f"fix sides all wall/gran granular {wall_model} yplane 0 {_num(width)}",
+        f"fix sides all wall/gran granular {wall_model} yplane 0 {_num(cfg.geometry.width)}",
         f"fix floor all wall/gran granular {wall_model} zplane {_num(-cfg.geometry.floor_depth)} NULL",
         "",
+    ]
+
+
+def _water_lines(cfg: SimConfig, size, pos, radius, types) -> list[str]:
+    """Gravity, the held surrogate-sphere buoyancy and the drag (its rotational part where there is
+    drag at all)."""
+    w, pr = cfg.water, cfg.protocol
+    rho_w, g = w.density, w.gravity
+    every = max(int(round(w.buoyancy_interval / cfg.numerics.dt)), 1)
+    drag_h = 1.0 / pr.speedup if pr.speedup_scales_drag else 1.0
+    side_per_radius = (4.0 * math.pi / 3.0) ** (1.0 / 3.0)  # a = this x r (volume-equivalent sphere)
+    lines = [
         f"# water: surrogate-sphere buoyancy of the height held every {every} steps, drag Cw = "
         f"{w.drag_coefficient:g}",
         f"fix gravity all gravity {_num(g)} vector 0 0 -1",
@@ -268,17 +326,22 @@ def export_deck(cfg: SimConfig, state: dict, source: str = "") -> LammpsDeck:
     if w.drag_coefficient > 0:
         turn = _rotational_drag(cfg, size, pos, radius, types)
         lines.append(f"fix water_turn all viscous/sphere 1.0 {turn}")
-    last = ""
-    if c.local_damping > 0:
-        last = f"fix local all damping/cundall {_num(c.local_damping)} {_num(c.local_damping)}"
-        lines.append(last)
-    lines += [
+    return lines
+
+
+def _output_lines(cfg: SimConfig, push: _Push) -> list[str]:
+    """The integrator, the time step, and the output: F/W on the terminus averaged over each sample
+    interval from its value every ``force_every`` steps, and thermo."""
+    pr, dt = cfg.protocol, cfg.numerics.dt
+    fe = cfg.output.force_every
+    nrep = max(int(round(cfg.output.sample_days * 86400.0 / pr.speedup / dt / fe)), 1)
+    return [
         "",
         "fix integrate all nve/sphere",
         f"timestep {_num(dt)}",
         "compute fterm all reduce sum f_terminus[2]",
-        f"variable fw equal c_fterm/{_num(width)}",
-        f"variable days equal (step-{steps_done})*dt*{_num(pr.speedup)}/86400+{_num(days_done)}",
+        f"variable fw equal c_fterm/{_num(cfg.geometry.width)}",
+        f"variable days equal (step-{push.steps_done})*dt*{_num(pr.speedup)}/86400+{_num(push.days_done)}",
         f'fix fw all ave/time {fe} {nrep} {fe * nrep} v_fw file {FW_NAME} title1 "# F/W on the terminus '
         f'(N/m), mean over {fe * nrep} steps" title2 "# TimeStep F_W"',
         "thermo_style custom step time v_days v_xt v_fw ke atoms",
@@ -286,16 +349,6 @@ def export_deck(cfg: SimConfig, state: dict, source: str = "") -> LammpsDeck:
         "thermo_modify flush yes",
         "",
     ]
-    lines += _push_runs(blocks, kept0, drops, clear, x_t0, v_t, dt, steps, wall_model, last)
-    return LammpsDeck(
-        deck="\n".join(lines) + "\n",
-        data=data,
-        n_atoms=n,
-        n_types=len(sizes),
-        n_bulges=len(kept0),
-        steps=steps,
-        restitution=e_rest,
-    )
 
 
 def _rotational_drag(cfg: SimConfig, size, pos, radius, types) -> str:

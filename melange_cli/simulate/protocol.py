@@ -2,9 +2,10 @@
 
 deposit (batches from one height, each settled with an extra settling damping) -> settle (no extra
 damping, to static equilibrium) -> remove the end wall -> push the terminus at V x speed-up for the
-configured number of (terminus-equivalent) days.  Samples, snapshots, guards, summary and the
-LAMMPS-style end-of-run log are produced here; writing files is left to a ``writer`` callback
-(:func:`melange_cli.io.simrun.write_run`).
+configured number of (terminus-equivalent) days.  Samples, snapshots, guards and restarts are
+produced here; the checks before the first step are :mod:`.preflight`'s, the pile and the engine
+:mod:`.build`'s, the summary and the LAMMPS-style end-of-run log :mod:`.record`'s; writing files is
+left to a ``writer`` callback (:func:`melange_cli.io.simrun.write_run`).
 """
 
 from __future__ import annotations
@@ -13,7 +14,6 @@ import json
 import logging
 import math
 import time
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -22,37 +22,13 @@ import numpy as np
 from ..errors import MelangeError
 from ..versions import library_versions, package_version
 from . import diagnostics as D
-from .boxgeom import VERTEX_SHARE
+from .build import contact_extent, draw_sizes, make_engine, place_batch
 from .config import SimConfig, apply_overrides, from_dict
-from .engine import Engine, Walls, contact_radius, critical_timestep, random_quaternions
+from .engine import Engine, random_quaternions
+from .preflight import deposit_check, overlap_check, run_warnings, timestep_check
+from .record import PHASES, SERIES, log_text, summary
 
 log = logging.getLogger("melange_cli.simulate")
-
-PHASES = ("deposit", "settle", "push", "done")
-SERIES = (
-    "time_s",
-    "days",
-    "phase",
-    "x_terminus",
-    "F_W",
-    "F_W_inst",
-    "F_W_side",
-    "F_W_drag",
-    "F_W_bulge",
-    "F_W_glacio",
-    "H0",
-    "H0_min",
-    "H0_max",
-    "phi0",
-    "length",
-    "ke",
-    "max_overlap",
-    "overlap_median",
-    "overlap_p95",
-    "inertial_number",
-    "n_contacts",
-    "max_speed",
-)
 
 
 class GuardTripped(MelangeError):
@@ -102,229 +78,6 @@ class Progress:
     left_s: float
 
 
-def timestep_check(cfg: SimConfig) -> dict:
-    """Critical time steps of the smallest iceberg; raises MelangeError if dt is not safe.
-
-    dt must be within ``dt_safe_fraction`` of min(Rayleigh, Hertz contact duration) and within the
-    Verlet stability limit of a contact at the overlap guard (see :func:`.engine.critical_timestep`).
-    """
-    amin = cfg.smallest_size
-    nu = cfg.numerics
-    crit = critical_timestep(
-        amin,
-        cfg.particles.density,
-        cfg.contact.youngs_modulus,
-        cfg.contact.poisson_ratio,
-        cfg.particles.shape,
-        cfg.particles.clump_per_edge,
-        nu.hertz_reference_speed,
-        nu.max_overlap_fraction,
-        cfg.contact.damping_ratio,
-    )
-    crit["dt_s"] = nu.dt
-    crit["dt_max_s"] = min(nu.dt_safe_fraction * crit["critical_s"], crit["stiffness_limit_s"])
-    crit["fraction_of_critical"] = nu.dt / crit["critical_s"]
-    if nu.dt > crit["dt_max_s"] * (1 + 1e-12):
-        raise MelangeError(
-            f"dt = {nu.dt:g} s is not safe: smallest iceberg {amin:g} m, contact radius "
-            f"{crit['contact_radius_m']:.2f} m, Rayleigh {crit['rayleigh_s']:.3f} s, Hertz contact duration "
-            f"at "
-            f"{crit['v_ref_m_s']:g} m/s {crit['hertz_contact_s']:.3f} s (dt beyond the safe "
-            f"{nu.dt_safe_fraction:g} x {crit['critical_s']:.3f} s), stiffness limit at overlap "
-            f"{nu.max_overlap_fraction:g} x radius {crit['stiffness_limit_s']:.3f} s -> dt must be <= "
-            f"{crit['dt_max_s']:.3f} s"
-        )
-    return crit
-
-
-RISING_PILE_PACKING = 0.4
-
-# Largest contact overlap in a settled pile over the mean static Hertz overlap of a smallest iceberg
-# under the pile's load (force chains carry several times the mean force).  Measured: half-size set,
-# 400 m x 800 m, E = 26 MPa, spheres: settled max overlap 0.347 r against a mean estimate of 0.087 r;
-# 2x2x2 clumps at E = 39 MPa reached 0.63 r while the third batch rose (estimate x 4: 0.91 r).
-FORCE_CHAIN_OVERLAP_FACTOR = 4.0
-
-
-def overlap_check(cfg: SimConfig) -> dict:
-    """Predicted contact overlap (fraction of the contact radius) of the settled pile.
-
-    The skeleton stress at sea level is ``P = rho_i (1 - rho_i/rho_w) g phi H`` (paper Eq. 2), and
-    ``phi H`` is the ice volume per fjord area, known before any step.  A smallest iceberg carries
-    ``P a^2`` through one face and one Hertz contact of two equal spheres of the contact radius
-    (clump spheres in cube mode; in box mode a corner against a face, one point of radius a/32).
-    That overlap, as a fraction of the contact radius (box: a/2), is the mean static overlap; times
-    :data:`FORCE_CHAIN_OVERLAP_FACTOR` it is the predicted largest overlap.
-
-    ``contact.regime = "stiff"``: a predicted largest overlap beyond ``max_overlap_fraction`` is
-    refused (the run would stop on the overlap guard), with the Young's modulus that would pass.
-    ``"soft"`` (Table 1's E = 2.6 MPa in a thick pile): deep overlaps are the regime asked for, and
-    the prediction is only reported (its factor was fitted to one stiff run; a settled soft pile
-    overlaps far less than it says); only a mean static overlap beyond ``max_overlap_fraction`` is
-    refused, since then the guard stops the run for certain.  ``numerics.overlap_check = false``
-    refuses nothing.
-    """
-    p, g, c, w, nu = cfg.particles, cfg.geometry, cfg.contact, cfg.water, cfg.numerics
-    a, _ = cfg.size_classes()
-    cnt = cfg.class_counts()
-    amin = cfg.smallest_size
-    ice_per_area = float(np.sum(cnt * a**3)) / (g.length * cfg.clear_width)
-    pressure = p.density * (1 - p.density / w.density) * w.gravity * ice_per_area
-    # randomly oriented clumps touch edge to edge: one clump-sphere pair carries the face load
-    r = float(contact_radius(p.shape, amin, p.clump_per_edge))
-    # a true cube's corner pressed into a face is one of a face's four points: radius R/16
-    r_hertz = r * VERTEX_SHARE**2 if p.shape == "box" else r
-    estar = c.youngs_modulus / (2 * (1 - c.poisson_ratio**2))
-    force = pressure * amin**2
-    delta = (3 * force / (4 * estar * math.sqrt(r_hertz / 2))) ** (2 / 3)
-    predicted = FORCE_CHAIN_OVERLAP_FACTOR * delta / r
-    # overlap ~ E^(-2/3): the modulus that brings the prediction to the guard
-    e_needed = c.youngs_modulus * (predicted / nu.max_overlap_fraction) ** 1.5
-    out = {
-        "regime": c.regime,
-        "ice_volume_per_area_m": ice_per_area,
-        "skeleton_pressure_pa": pressure,
-        "mean_static_overlap": delta / r,
-        "predicted_max_overlap": predicted,
-        "youngs_modulus_needed_pa": e_needed,
-    }
-    if nu.overlap_check and c.regime == "soft" and delta / r > nu.max_overlap_fraction:
-        raise MelangeError(
-            f"contacts too soft for this pile even in the soft regime: E = {c.youngs_modulus:.3g} Pa, "
-            f"{p.shape} contacts of the smallest iceberg ({amin:g} m) under the skeleton pressure "
-            f"{pressure / 1e3:.0f} kPa overlap by {delta / r:.2f} x radius on average, beyond "
-            f"max_overlap_fraction {nu.max_overlap_fraction:g}: raise contact.youngs_modulus to >= "
-            f"{c.youngs_modulus * (delta / r / nu.max_overlap_fraction) ** 1.5:.2g} Pa or "
-            "numerics.max_overlap_fraction (and lower dt)"
-        )
-    if nu.overlap_check and c.regime == "stiff" and predicted > nu.max_overlap_fraction:
-        raise MelangeError(
-            f"contacts too soft for this pile: E = {c.youngs_modulus:.3g} Pa, {p.shape} contacts of the "
-            f"smallest iceberg ({amin:g} m) under the skeleton pressure {pressure / 1e3:.0f} kPa "
-            f"(ice {ice_per_area:.0f} m per unit area) overlap by about {predicted:.2f} x radius in force "
-            f"chains, beyond max_overlap_fraction {nu.max_overlap_fraction:g}: raise "
-            f"contact.youngs_modulus to >= {e_needed:.2g} Pa (and lower dt), or accept deep overlaps "
-            "with contact.regime = \"soft\" (docs/simulate_validation.md)"
-        )
-    return out
-
-
-def draw_sizes(cfg: SimConfig) -> tuple[np.ndarray, np.ndarray]:
-    """All iceberg sizes (m) in deposition order and the batch boundaries (indices)."""
-    a, _ = cfg.size_classes()
-    cnt = cfg.class_counts()
-    sizes = np.repeat(a, cnt)
-    rng = np.random.default_rng(cfg.run.seed)
-    rng.shuffle(sizes)
-    nb = cfg.protocol.batches
-    bounds = np.linspace(0, sizes.size, nb + 1).round().astype(int)
-    return sizes, bounds
-
-
-def contact_extent(cfg: SimConfig, a: np.ndarray) -> np.ndarray:
-    """Diameter (m) of the sphere bounding an iceberg's contact geometry."""
-    if cfg.particles.shape == "sphere":
-        return 2.0 * contact_radius("sphere", a)
-    if cfg.particles.shape == "box":
-        return math.sqrt(3.0) * a
-    n = cfg.particles.clump_per_edge
-    return math.sqrt(3.0) * a * (1 - 1 / n) + a / n
-
-
-def place_batch(
-    cfg: SimConfig, sizes: np.ndarray, z_from: float, rng: np.random.Generator, downward: bool = False
-) -> np.ndarray:
-    """Loose lattice positions (m) for one batch: one layer band per size class, random class order.
-
-    The band starts at ``z_from`` and grows upward (``downward=False``, dropping from a height) or
-    downward (``downward=True``, rising under buoyancy from a depth).
-    """
-    g = cfg.geometry
-    ylo = g.bulge_thickness if g.walls == "rugged" else 0.0
-    yhi = g.width - ylo
-    pos = np.zeros((sizes.size, 3))
-    z = z_from
-    classes = np.unique(sizes)
-    rng.shuffle(classes)
-    sign = -1.0 if downward else 1.0
-    for a in classes:
-        idx = np.flatnonzero(sizes == a)
-        s = 1.05 * float(contact_extent(cfg, np.array([a]))[0])
-        nx = max(int((g.length - s) // s) + 1, 1)
-        ny = max(int((yhi - ylo - s) // s) + 1, 1)
-        per = nx * ny
-        nl = int(math.ceil(idx.size / per))
-        sites = rng.permutation(nl * per)[: idx.size]
-        ix, iy, il = sites % nx, (sites // nx) % ny, sites // per
-        jit = (rng.random((idx.size, 2)) - 0.5) * 0.02 * s
-        pos[idx, 0] = 0.5 * s + ix * (g.length - s) / max(nx - 1, 1) + jit[:, 0]
-        pos[idx, 1] = ylo + 0.5 * s + iy * (yhi - ylo - s) / max(ny - 1, 1) + jit[:, 1]
-        pos[idx, 2] = z + sign * (0.5 * s + il * s)
-        z += sign * nl * s
-    return pos
-
-
-def batch_height(cfg: SimConfig, sizes: np.ndarray) -> float:
-    """Height (m) of the loose lattice band :func:`place_batch` builds for these sizes."""
-    pos = place_batch(cfg, sizes, 0.0, np.random.default_rng(0))
-    return float(pos[:, 2].max() + 0.55 * contact_extent(cfg, sizes).max()) if sizes.size else 0.0
-
-
-def make_walls(cfg: SimConfig) -> Walls:
-    g = cfg.geometry
-    fl = g.fjord_length if g.fjord_length > 0 else 4.0 * g.length
-    return Walls(
-        terminus=True,
-        x_t=0.0,
-        v_t=0.0,
-        end=True,
-        x_e=g.length,
-        side=True,
-        width=g.width,
-        floor=True,
-        z_floor=-g.floor_depth,
-        rugged=g.walls == "rugged",
-        bulge_size=g.bulge_size,
-        bulge_thickness=g.bulge_thickness,
-        bulge_spacing=g.bulge_spacing,
-        bulge_x0=0.5 * g.bulge_spacing,
-        bulge_z0=0.0,
-        bulge_xmax=fl,
-        bulge_zmin=-g.floor_depth,
-        bulge_zmax=g.bulge_spacing,
-        bulge_clearance=g.bulge_clearance,
-    )
-
-
-def make_engine(cfg: SimConfig, sizes, pos, quat=None, walls: Walls | None = None) -> Engine:
-    """An :class:`Engine` with the run configuration's physics and numerics."""
-    p, c, w, n = cfg.particles, cfg.contact, cfg.water, cfg.numerics
-    every = max(int(round(w.buoyancy_interval / n.dt)), 1)
-    return Engine(
-        sizes,
-        pos,
-        quat,
-        shape=p.shape,
-        clump_per_edge=p.clump_per_edge,
-        density=p.density,
-        E=c.youngs_modulus,
-        nu=c.poisson_ratio,
-        mu_p=c.friction_particle,
-        mu_w=c.friction_wall,
-        beta=c.damping_ratio,
-        rho_w=w.density,
-        g=w.gravity,
-        buoyancy=w.buoyancy,
-        buoyancy_every=every,
-        drag=w.drag_coefficient,
-        dt=n.dt,
-        skin=n.skin,
-        walls=walls or make_walls(cfg),
-        check_every=n.check_every,
-        threads=n.threads or None,
-        local_damping=c.local_damping,
-    )
-
 
 class Run:
     """One simulation: protocol state, engine, records.
@@ -345,54 +98,13 @@ class Run:
         self.progress = progress
         self.crit = timestep_check(cfg)
         self.overlap = overlap_check(cfg)
-        self.warnings: list[str] = []
-        inom = cfg.nominal_inertial_number()
-        self.inertial_nominal = inom
-        if inom > 1e-3:
-            self.warnings.append(
-                f"nominal inertial number {inom:.2e} > 1e-3 (speedup {cfg.protocol.speedup:g}): "
-                "the flow may no longer be quasi-static"
-            )
+        self.inertial_nominal = cfg.nominal_inertial_number()
         self.sizes_all, self.bounds = draw_sizes(cfg)
-        # sample-and-hold buoyancy lags the heave by ~interval/2: a negative damping ~ w h / 4 that the
-        # heave drag (damping ratio Cw) must beat
-        amin = float(self.sizes_all.min())
-        w_heave = math.sqrt(cfg.water.density * cfg.water.gravity / (cfg.particles.density * amin))
-        lag = w_heave * max(cfg.water.buoyancy_interval, cfg.numerics.dt) / 4
-        if lag > 0.5 * cfg.water.drag_coefficient:
-            self.warnings.append(
-                f"buoyancy_interval {cfg.water.buoyancy_interval:g} s is long against the heave period "
-                f"{2 * math.pi / w_heave:.1f} s of the smallest iceberg ({amin:g} m): the hold lag "
-                f"(w h / 4 = {lag:.2f}) outweighs the heave drag (Cw / 2 = "
-                f"{0.5 * cfg.water.drag_coefficient:g}); transients are amplified (measured: a lone 17.7 m "
-                "iceberg displaced 2 m swings 13 m, keeps a 0.04-0.3 m limit cycle at 5 s; at 0.5 s it comes "
-                "to rest)"
-            )
-        if cfg.protocol.deposit == "rise":
-            # the pile after k batches drafts ~ k/nb of the total; the next batch hangs below it.  A
-            # pile still loose from the rise packs at ~0.4 (measured: 0.50 after 2 of 3 paper batches)
-            a = self.sizes_all
-            g = cfg.geometry
-            clear = cfg.clear_width
-            draft_tot = (
-                float(np.sum(a**3))
-                / (min(cfg.particles.initial_packing, RISING_PILE_PACKING) * g.length * clear)
-                * cfg.particles.density
-                / cfg.water.density
-            )
-            nb = cfg.protocol.batches
-            for k in range(nb):
-                hb = batch_height(cfg, a[self.bounds[k] : self.bounds[k + 1]])
-                need = draft_tot * k / nb + cfg.protocol.deposit_height + hb
-                if need > g.floor_depth:
-                    raise MelangeError(
-                        f"batch {k + 1} of {nb} needs {need:.0f} m below sea level to be deposited "
-                        f"(pile draft {draft_tot * k / nb:.0f} m + gap + loose batch {hb:.0f} m) but "
-                        f"the floor is {g.floor_depth:g} m deep: deepen geometry.floor_depth or use "
-                        "more batches"
-                    )
+        self.warnings: list[str] = run_warnings(cfg, self.sizes_all)
+        deposit_check(cfg, self.sizes_all, self.bounds)
         self.series = {k: [] for k in SERIES}
         self.profiles = {"phi_x": [], "H_x": [], "u_x": []}
+        self.x_edges: np.ndarray | None = None  # the profiles' bin edges (m), from the first sample
         self.snapshots: list[dict] = []
         self.engine: Engine | None = None
         self.st = {
@@ -748,158 +460,12 @@ class Run:
 
     # ------------------------------------------------------------------ summary and log
     def make_summary(self) -> dict:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            return self._make_summary()
-
-    def _make_summary(self) -> dict:
-        cfg = self.cfg
-        s = {k: np.asarray(v) for k, v in self.series.items()}
-        T = cfg.protocol.duration_days
-        w0, w1 = cfg.output.steady_window
-        if T < w1:  # short runs: the same fractions of the run (5/16 .. 15/16)
-            w0, w1 = T * 5 / 16, T * 15 / 16
-        sel = (
-            (s["phase"] == PHASES.index("push")) & (s["days"] >= w0) & (s["days"] <= w1)
-            if s["days"].size
-            else np.zeros(0, bool)
-        )
-        rho_i, rho_w, g = cfg.particles.density, cfg.water.density, cfg.water.gravity
-        e = self.engine
-        out = {
-            "name": cfg.run.name,
-            "version": package_version(),
-            "status": self.st["status"],
-            "n_icebergs": int(self.sizes_all.size),
-            "shape": cfg.particles.shape,
-            "walls": cfg.geometry.walls,
-            "buoyancy": cfg.water.buoyancy,
-            "dt_s": cfg.numerics.dt,
-            "speedup": cfg.protocol.speedup,
-            "terminus_velocity_m_day": cfg.protocol.terminus_velocity * cfg.protocol.speedup,
-            "duration_days": T,
-            "steady_window_days": [w0, w1],
-            "n_samples_steady": int(sel.sum()),
-            "inertial_number_nominal": self.inertial_nominal,
-            "timestep": self.crit,
-            "contact_regime": cfg.contact.regime,
-            "overlap_estimate": self.overlap,
-            # contact overlaps (fractions of the contact radius) at the end of the run
-            "overlap_end": D.overlap_distribution(e.contact_overlaps()) if e else D.overlap_distribution([]),
-            "drag_scaled_by_speedup": cfg.protocol.speedup_scales_drag,
-            "initial": self.initial,
-            "warnings": self.warnings,
-            "wall_time_s": self.wall_time,
-            "steps": e.counters.steps if e else 0,
-            "simulated_time_s": e.time if e else 0.0,
-        }
-        if sel.any():
-            fw, h0, phi0 = s["F_W"][sel], s["H0"][sel], s["phi0"][sel]
-            h0m, phim = float(np.nanmean(h0)), float(np.nanmean(phi0))
-            eq5 = D.eq5_force(phim, h0m, rho_i, rho_w, g)
-            out.update(
-                {
-                    "F_W_mean": float(np.mean(fw)),
-                    "F_W_min": float(np.min(fw)),
-                    "F_W_max": float(np.max(fw)),
-                    "F_W_std": float(np.std(fw)),
-                    "H0_mean": h0m,
-                    "H0_min": float(np.nanmin(h0)),
-                    "H0_max": float(np.nanmax(h0)),
-                    "H0_spatial_min": float(np.nanmean(s["H0_min"][sel])),
-                    "H0_spatial_max": float(np.nanmean(s["H0_max"][sel])),
-                    "phi0_mean": phim,
-                    "length_mean_m": float(np.nanmean(s["length"][sel])),
-                    "F_W_side_mean": float(np.mean(s["F_W_side"][sel])),
-                    "F_W_drag_mean": float(np.mean(s["F_W_drag"][sel])),
-                    "F_W_bulge_mean": float(np.mean(s["F_W_bulge"][sel])),
-                    "F_W_glacio_mean": float(np.nanmean(s["F_W_glacio"][sel])),
-                    "inertial_number_mean": float(np.nanmean(s["inertial_number"][sel])),
-                    "max_overlap": float(np.nanmax(s["max_overlap"][sel])),
-                    "overlap_median_mean": float(np.nanmean(s["overlap_median"][sel])),
-                    "overlap_p95_mean": float(np.nanmean(s["overlap_p95"][sel])),
-                    "eq5_F_W": eq5,
-                    "F_W_over_eq5": float(np.mean(fw)) / eq5 if eq5 > 0 else float("nan"),
-                    "eq5_F_W_phi0_0.5": D.eq5_force(0.5, h0m, rho_i, rho_w, g),
-                    "eq5_F_W_phi0_1.0": D.eq5_force(1.0, h0m, rho_i, rho_w, g),
-                }
-            )
-            # the terminus's lateral stress ratio, and how Eq. 5 at (phi0, H0) compares with the
-            # glaciostatic force of the particles themselves
-            out["terminus_stress_ratio"] = out["F_W_mean"] / out["F_W_glacio_mean"]
-            out["glacio_over_eq5"] = out["F_W_glacio_mean"] / eq5 if eq5 > 0 else float("nan")
-            out["within_eq5_bounds"] = bool(
-                out["eq5_F_W_phi0_0.5"] <= out["F_W_mean"] <= out["eq5_F_W_phi0_1.0"]
-            )
-        if hasattr(self, "x_edges") and self.profiles["H_x"]:
-            hx = np.array(self.profiles["H_x"])
-            if sel.any():
-                prof = np.nanmean(hx[sel], axis=0)  # make_summary silences empty-bin warnings
-                xc = 0.5 * (self.x_edges[:-1] + self.x_edges[1:])
-                # the seaward thickness gradient over the first 2 km of the melange (or its length)
-                reach = min(2000.0, out.get("length_mean_m", 2000.0))
-                good = np.isfinite(prof) & (xc <= reach)
-                if good.sum() > 3:
-                    slope = np.polyfit(xc[good], prof[good], 1)[0]
-                    out["thickness_slope_m_per_km"] = float(slope * 1000)
-                    out["thickness_fit_reach_m"] = reach
-                have = np.isfinite(prof)
-                out["thickness_profile_m"] = {
-                    f"{d:g}": float(np.interp(d, xc[have], prof[have]))
-                    for d in (100.0, 500.0, 1000.0, 2000.0, 4000.0)
-                    if have.any() and xc[have].min() <= d <= xc[have].max()
-                }
-        if e is not None:
-            c = e.counters
-            out["ms_per_step"] = 1000 * sum(c.timers.values()) / max(c.steps, 1)
-        return out
+        """The run's summary (:func:`.record.summary`)."""
+        return summary(self)
 
     def log_text(self) -> str:
-        """LAMMPS-style end-of-run log: input, neighbour settings and counts, timing, guards."""
-        e = self.engine
-        cfg = self.cfg
-        c = e.counters
-        tot = sum(c.timers.values())
-        lines = [
-            f"melange simulate {package_version()} -- end-of-run log",
-            "",
-            "# input (full configuration)",
-            cfg.to_toml(),
-            "# model",
-            f"icebergs {e.size.size} (sizes {', '.join(f'{a:g}' for a in np.unique(e.size))} m), shape "
-            f"{e.shape}{f' clump {cfg.particles.clump_per_edge}^3' if e.shape == 'cube' else ''}, "
-            f"contact spheres {e.srad.size}",
-            f"time step {e.dt:g} s = {self.crit['fraction_of_critical']:.3f} x critical "
-            f"(Rayleigh {self.crit['rayleigh_s']:.3f} s, Hertz {self.crit['hertz_contact_s']:.3f} s)",
-            f"buoyancy {e.buoyancy_mode} every {e.buoyancy_every} steps; drag Cw {e.drag:g}"
-            f"{', horizontal drag / speedup while pushing' if cfg.protocol.speedup_scales_drag else ''}",
-            f"contact regime {cfg.contact.regime}: E {cfg.contact.youngs_modulus:.3g} Pa, damping ratio "
-            f"{cfg.contact.damping_ratio:g}, local damping {cfg.contact.local_damping:g}",
-            "",
-            "# neighbour list",
-            f"skin {e.skin:.3f} m, cell {e.cell:.3f} m (per-sphere stencil), check every {e.check_every} "
-            f"steps, rebuild when the two largest displacements sum beyond the skin",
-            f"cells {c.cells}, pairs now {c.pairs_last}, max {c.pairs_max}, mean "
-            f"{c.pairs_sum / max(c.steps, 1):.0f}, neighbours/sphere {2 * c.pairs_last / e.srad.size:.2f}",
-            f"total # of neighbor list builds = {c.builds}",
-            f"dangerous builds = {c.dangerous}",
-            "",
-            f"# timing: {c.steps} steps, {e.time:.1f} s simulated, loop time {tot:.2f} s, "
-            f"{1000 * tot / max(c.steps, 1):.3f} ms/step, "
-            f"{e.size.size * c.steps / max(tot, 1e-12):.3g} particle-steps/s",
-            "section    |  time (s) |  %total",
-        ]
-        for k, v in c.timers.items():
-            lines.append(f"{k:<10} | {v:9.3f} | {100 * v / max(tot, 1e-12):6.2f}")
-        lines += [
-            "",
-            "# guards",
-            f"status: {self.st['status']}",
-            f"max overlap now {e.max_overlap():.3f} x radius (limit {cfg.numerics.max_overlap_fraction:g})",
-            f"warnings: {'; '.join(self.warnings) if self.warnings else 'none'}",
-            f"wall time {self.wall_time:.1f} s",
-        ]
-        return "\n".join(lines) + "\n"
+        """The LAMMPS-style end-of-run log (:func:`.record.log_text`)."""
+        return log_text(self)
 
     # ------------------------------------------------------------------ records (for io.simrun)
     def record(self, keep_restart: bool = False) -> dict:
@@ -912,7 +478,7 @@ class Run:
             "status": self.st["status"],
             "series": self.series,
             "profiles": self.profiles,
-            "x_edges": getattr(self, "x_edges", np.arange(151) * 67.0),
+            "x_edges": self.x_edges if self.x_edges is not None else np.arange(151) * 67.0,
             "snapshots": self.snapshots,
             "size": self.engine.size if self.engine is not None else np.zeros(0),
             "restart": self.restart,

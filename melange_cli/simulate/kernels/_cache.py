@@ -4,8 +4,9 @@ numba checks a cached kernel against its own file only, yet it compiles the numb
 kernel calls from other modules (inlined or linked) into that kernel.  Each kernel module therefore
 caches under ``<cache root>/kernels.<module>-<digest>`` (:mod:`melange_cli.jitcache`), the digest
 taken over its own file and every module it takes compiled code from, directly or through others
-(:data:`IMPORTS`): an edit of ``fix_wall.py`` recompiles the wall and step kernels, not the
-neighbour list or the pair kernels.
+(:data:`IMPORTS`), and over the state records' module, whose field order the compiled code bakes
+in: an edit of ``fix_wall.py`` recompiles the wall and step kernels, not the neighbour list or the
+pair kernels.
 """
 
 from __future__ import annotations
@@ -20,20 +21,25 @@ _HERE = Path(__file__).parent
 # against the modules' imports)
 IMPORTS: dict[str, tuple[str, ...]] = {
     "params": (),
+    "state": (),
     "specialise": (),
-    "threads": (),
+    "threads": ("specialise",),
     "boxgeom": (),  # melange_cli/simulate/boxgeom.py
     "contact": ("specialise",),
     "neighbor": ("contact", "threads"),
     "pair_sphere": ("contact", "params", "specialise", "threads"),
     "pair_box": ("boxgeom", "contact", "params", "threads"),
-    "fix_wall": ("boxgeom", "contact", "params"),
+    "fix_wall": ("boxgeom", "contact", "params", "specialise", "state"),
     "fix_buoyancy": ("contact", "params", "threads"),
+    "fix_viscous": ("params",),
     "integrate": (
-        "contact", "fix_buoyancy", "fix_wall", "neighbor", "pair_box", "pair_sphere", "params", "specialise",
-        "threads",
+        "contact", "fix_buoyancy", "fix_viscous", "fix_wall", "neighbor", "pair_box", "pair_sphere", "params",
+        "specialise", "threads",
     ),  # fmt: skip
 }
+
+# the state records every kernel takes (:mod:`.state`): in every module's key, imported or not
+RECORDS_MODULE = "state"
 
 
 def source_file(module: str) -> Path:
@@ -42,9 +48,10 @@ def source_file(module: str) -> Path:
 
 
 def sources(module: str) -> tuple[Path, ...]:
-    """The module's file, then those of every module it depends on, directly or not (sorted)."""
-    seen: set[str] = set()
-    todo = list(IMPORTS[module])
+    """The module's file, then those of every module it depends on, directly or not, and of the
+    state records (sorted)."""
+    seen: set[str] = {RECORDS_MODULE}
+    todo = [*IMPORTS[module], *IMPORTS[RECORDS_MODULE]]
     while todo:
         m = todo.pop()
         if m not in seen:

@@ -106,6 +106,17 @@ contact_force32 = njit(cache=True, inline="always")(specialise(_contact_law, "co
 
 
 @njit(cache=True, inline="always")
+def add_load(a, i, fx, fy, fz, tx, ty, tz):
+    """Add a force (N) and a torque (N m) to row ``i`` of a buffer ``a (M, 6)`` of them."""
+    a[i, 0] += fx
+    a[i, 1] += fy
+    a[i, 2] += fz
+    a[i, 3] += tx
+    a[i, 4] += ty
+    a[i, 5] += tz
+
+
+@njit(cache=True, inline="always")
 def contact_coefficients(estar, gstar, beta):
     """Per-call constants of :func:`contact_force`: ``8 G*``, ``2 beta sqrt(2 E*)``, ``2 beta sqrt(8 G*)``."""
     return 8.0 * gstar, 2.0 * beta * math.sqrt(2.0 * estar), 2.0 * beta * math.sqrt(8.0 * gstar)

@@ -1,5 +1,8 @@
 """Buoyancy: the paper's surrogate sphere of equal volume, or the exact immersed volume of the
 oriented cube at its centre of buoyancy.
+
+:func:`update` recomputes it every ``buoyancy_every`` steps (sample and hold); :func:`apply` adds
+the held force to a body's.
 """
 
 from __future__ import annotations
@@ -11,8 +14,8 @@ from numba import njit, prange
 
 from . import _cache
 from .contact import cross3, rotate_vector
-from .params import P_G, P_RHOW
-from .threads import serial
+from .params import P_EXACT, P_G, P_RHOW
+from .threads import threaded
 
 _CACHE = _cache.begin("fix_buoyancy")
 
@@ -98,32 +101,29 @@ def cube_immersed(cx, cy, cz, q, a, faces, normals):
     return vol, mx / vol, my / vol, mz / vol
 
 
-@njit(parallel=True, cache=True)
-def buoyancy(pos, quat, size, mode, params, fb, tb, frac, threads):
-    """Buoyant force (N) and torque (N m) on every body; ``frac`` = immersed volume fraction.
+def _update(bodies, water, params, threads):
+    """Buoyant force (N) and torque (N m) on every body, held in ``water.fb``, ``water.tb`` until
+    the next update; ``water.frac`` = immersed volume fraction.
 
-    mode 0: the paper's surrogate sphere of equal volume (force at the centre, no torque);
-    mode 1: the exact immersed volume of the oriented cube, applied at its centre of buoyancy.
-    ``threads``: see :func:`.threads.serial`.
+    ``params``' ``exact_buoyancy`` off: the paper's surrogate sphere of equal volume (force at the
+    centre, no torque); on: the exact immersed volume of the oriented cube, applied at its centre
+    of buoyancy.  ``threads``: see :func:`.threads.serial`.
     """
-    rhow_g = params[P_RHOW] * params[P_G]
-    faces = CUBE_FACES
-    normals = CUBE_NORMALS
-    n = pos.shape[0]
-    if serial(threads):
-        for b in range(n):
-            _buoyancy(b, pos, quat, size, mode, rhow_g, faces, normals, fb, tb, frac)
-    else:
-        for b in prange(n):
-            _buoyancy(b, pos, quat, size, mode, rhow_g, faces, normals, fb, tb, frac)
+    fb = water.fb  # written in the loop: handed to it on their own (see .state)
+    tb = water.tb
+    frac = water.frac
+    for b in prange(bodies.pos.shape[0]):
+        _immersed(b, bodies, params, fb, tb, frac)
 
 
 @njit(cache=True, inline="always")
-def _buoyancy(b, pos, quat, size, mode, rhow_g, faces, normals, fb, tb, frac):
-    """:func:`buoyancy` of body ``b``."""
-    a = size[b]
+def _immersed(b, bodies, params, fb, tb, frac):
+    """:func:`update` of body ``b``."""
+    rhow_g = params[P_RHOW] * params[P_G]
+    pos = bodies.pos
+    a = bodies.size[b]
     v = a * a * a
-    if mode == 0:
+    if params[P_EXACT] < 0.5:
         r = (3.0 * v / (4.0 * math.pi)) ** (1.0 / 3.0)
         d = min(max(r - pos[b, 2], 0.0), 2.0 * r)
         vim = math.pi * d * d * (3.0 * r - d) / 3.0
@@ -135,7 +135,7 @@ def _buoyancy(b, pos, quat, size, mode, rhow_g, faces, normals, fb, tb, frac):
         tb[b, 2] = 0.0
     else:
         x, y, z = pos[b, 0], pos[b, 1], pos[b, 2]
-        vim, bx, by, bz = cube_immersed(x, y, z, quat[b], a, faces, normals)
+        vim, bx, by, bz = cube_immersed(x, y, z, bodies.quat[b], a, CUBE_FACES, CUBE_NORMALS)
         f = rhow_g * vim
         fb[b, 0] = 0.0
         fb[b, 1] = 0.0
@@ -145,6 +145,20 @@ def _buoyancy(b, pos, quat, size, mode, rhow_g, faces, normals, fb, tb, frac):
         tb[b, 1] = ty
         tb[b, 2] = tz
     frac[b] = vim / v
+
+
+update = threaded(_update, "update")
+
+
+@njit(cache=True, inline="always")
+def apply(b, bodies, water, params, load):
+    """The force and torque ``load`` (N, N m: a 6-tuple) of body ``b`` with its buoyancy of the
+    last :func:`update` added."""
+    fb, tb = water.fb, water.tb
+    return (
+        load[0] + fb[b, 0], load[1] + fb[b, 1], load[2] + fb[b, 2],
+        load[3] + tb[b, 0], load[4] + tb[b, 1], load[5] + tb[b, 2],
+    )  # fmt: skip
 
 
 _cache.end(_CACHE)

@@ -1,6 +1,8 @@
 """The time step: velocity-Verlet kick and drift, the body forces (contact sums, walls, gravity,
 buoyancy, drag, damping) with the closing half kick, the compiled step loop with its section
 timers, the state check, and the loop's specialisations per contact mode.
+
+The kernels take the state records of :mod:`.state` and the parameter vector of :mod:`.params`.
 """
 
 from __future__ import annotations
@@ -14,54 +16,38 @@ from numba import njit, prange, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from . import _cache
-from .contact import FMA, contact_coefficients
-from .fix_buoyancy import buoyancy
-from .fix_wall import box_walls, needs_walls, sphere_walls
+from . import _cache, fix_buoyancy, fix_viscous, fix_wall
+from .contact import FMA
 from .neighbor import displacement_top2, update_subspheres
 from .pair_box import box_frames, box_pair_forces
 from .pair_sphere import pair_forces
-from .params import (
-    P_BETA,
-    P_DRAG,
-    P_DRAGH,
-    P_DT,
-    P_ESTAR_W,
-    P_GSTAR_W,
-    P_GX,
-    P_GY,
-    P_GZ,
-    P_LOCAL,
-    P_SETTLE,
-    P_VT,
-    P_XT,
-)
+from .params import P_BUOYANCY, P_DT, P_GX, P_GY, P_GZ, P_LOCAL, P_TERMON, P_VT, P_XT
 from .specialise import specialise
-from .threads import serial
+from .threads import threaded
 
 _CACHE = _cache.begin("integrate")
 
 BOX = False  # the templates' contact mode (true cubes); each specialisation binds its own
 
 
-@njit(parallel=True, cache=True, fastmath=FMA)
-def kick_drift(pos, vel, omg, quat, force, torque, mass, inert, dt, threads):
+def _kick_drift(bodies, dt, threads):
     """First half of velocity Verlet: half kick, full drift, orientation update (on ``threads``
     threads: see :func:`.threads.serial`)."""
-    n = pos.shape[0]
-    if serial(threads):
-        for b in range(n):
-            _kick_drift(b, pos, vel, omg, quat, force, torque, mass, inert, dt)
-    else:
-        for b in prange(n):
-            _kick_drift(b, pos, vel, omg, quat, force, torque, mass, inert, dt)
+    pos = bodies.pos  # written in the loop: handed to it on their own (see .state)
+    vel = bodies.vel
+    omg = bodies.omg
+    quat = bodies.quat
+    for b in prange(pos.shape[0]):
+        _kick_drift_body(b, bodies, dt, pos, vel, omg, quat)
 
 
 @njit(cache=True, inline="always", fastmath=FMA)
-def _kick_drift(b, pos, vel, omg, quat, force, torque, mass, inert, dt):
-    """:func:`kick_drift` of body ``b``."""
-    im = 0.5 * dt / mass[b]
-    ii = 0.5 * dt / inert[b]
+def _kick_drift_body(b, bodies, dt, pos, vel, omg, quat):
+    """:func:`kick_drift` of body ``b`` (writes the arrays given on their own, see :mod:`.state`)."""
+    im = 0.5 * dt / bodies.mass[b]
+    ii = 0.5 * dt / bodies.inert[b]
+    force = bodies.force
+    torque = bodies.torque
     for d in range(3):
         vel[b, d] += im * force[b, d]
         omg[b, d] += ii * torque[b, d]
@@ -95,26 +81,44 @@ def _kick_drift(b, pos, vel, omg, quat, force, torque, mass, inert, dt):
         quat[b, 3] = n3 * inn
 
 
+kick_drift = threaded(_kick_drift, "kick_drift", fastmath=FMA)
+
+
 @njit(cache=True, inline="always")
-def _finish_body(
-    b, fx, fy, fz, tx, ty, tz, pos, vel, omg, mass, inert, size, fb, tb, frac, cdrag, params, force, torque,
-    fdrag, hdt,
-):  # fmt: skip
-    """Add gravity, buoyancy, drag and settling damping to the contact force and torque of body
-    ``b``, apply local damping, store them, and kick over ``hdt`` (s; 0 = no kick)."""
-    m = mass[b]
-    c = params[P_DRAG] * cdrag[b] * frac[b]
-    ct = c * size[b] * size[b] / 6.0
-    cs = params[P_SETTLE] * m
-    cst = params[P_SETTLE] * inert[b]
-    ch = c * params[P_DRAGH]
-    fdrag[b] = -ch * vel[b, 0]
-    force[b, 0] = fx + m * params[P_GX] + fb[b, 0] - (ch + cs) * vel[b, 0]
-    force[b, 1] = fy + m * params[P_GY] + fb[b, 1] - (ch + cs) * vel[b, 1]
-    force[b, 2] = fz + m * params[P_GZ] + fb[b, 2] - (c + cs) * vel[b, 2]
-    torque[b, 0] = tx + tb[b, 0] - (ct + cst) * omg[b, 0]
-    torque[b, 1] = ty + tb[b, 1] - (ct + cst) * omg[b, 1]
-    torque[b, 2] = tz + tb[b, 2] - (ct + cst) * omg[b, 2]
+def _chunk_sums(b, bstart, acc):
+    """The pair forces and torques on body ``b``'s spheres, summed over the chunks (cleared for the
+    next step as they are read): a 6-tuple (N, N m)."""
+    load = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    for s in range(bstart[b], bstart[b + 1]):
+        for t in range(acc.shape[0]):
+            load = (load[0] + acc[t, s, 0], load[1] + acc[t, s, 1], load[2] + acc[t, s, 2],
+                    load[3] + acc[t, s, 3], load[4] + acc[t, s, 4], load[5] + acc[t, s, 5])  # fmt: skip
+            for c in range(6):
+                acc[t, s, c] = 0.0
+    return load
+
+
+@njit(cache=True, inline="always")
+def _store(b, load, force, torque):
+    """Write the 6-tuple ``load`` as the force and torque of body ``b``."""
+    for d in range(3):
+        force[b, d] = load[d]
+        torque[b, d] = load[3 + d]
+
+
+@njit(cache=True, inline="always")
+def _finish(b, load, bodies, water, params, hdt, force, torque, vel, omg, fdrag):
+    """Add gravity, buoyancy (:func:`.fix_buoyancy.apply`), drag and settling damping
+    (:func:`.fix_viscous.apply`) to the contact force and torque ``load`` of body ``b``, apply the
+    local damping, store them, and kick over ``hdt`` (s; 0 = no kick).  Writes the arrays given on
+    their own (:mod:`.state`)."""
+    m = bodies.mass[b]
+    load = (load[0] + m * params[P_GX], load[1] + m * params[P_GY], load[2] + m * params[P_GZ],
+            load[3], load[4], load[5])  # fmt: skip
+    load = fix_buoyancy.apply(b, bodies, water, params, load)
+    load = fix_viscous.apply(b, bodies, water, params, load)
+    fdrag[b] = fix_viscous.drag_x(b, bodies, water, params)
+    _store(b, load, force, torque)
     local = params[P_LOCAL]
     if local > 0.0:
         for d in range(3):
@@ -122,166 +126,68 @@ def _finish_body(
             torque[b, d] -= local * abs(torque[b, d]) * np.sign(omg[b, d])
     if hdt > 0.0:
         im = hdt / m
-        ii = hdt / inert[b]
+        ii = hdt / bodies.inert[b]
         for d in range(3):
             vel[b, d] += im * force[b, d]
             omg[b, d] += ii * torque[b, d]
 
 
-def _body_forces(
-    bstart, acc, spos, srad, rot, pos, vel, omg, mass, inert, size, whist, wtouch, bhist, bid, fb, tb, frac,
-    cdrag, params, force, torque, fdrag, bwall, bov, ben, hdt,
-):  # fmt: skip
+def _body_forces(bodies, spheres, pairs, walls, water, params, hdt, threads):
     """Total force and torque on each body, then the closing half kick of velocity Verlet.
 
     Sums what acts on the body's contact spheres (the pair-force chunks of
-    :func:`.pair_sphere.pair_forces`, and the walls and bulges of :func:`.fix_wall.sphere_walls`) and
-    adds gravity, buoyancy, drag and the settling damping; then kicks over ``hdt`` = dt/2 (s; 0 = no
-    kick).  Drag is linear in velocity, ``-Cw * 2 sqrt(m rho_w g a^2) * f_im * v`` (Cw = fraction of the
-    critical damping of free heave, f_im = immersed volume fraction); the same time constant damps
-    rotation.  ``fdrag`` receives the drag x-force (N); ``bwall`` the x-forces on the body (N) of the
-    terminus, the side walls and bulges, the end wall, and the bulges alone; ``bov`` the largest wall
-    overlap / radius and ``ben`` the wall elastic energy (J).  With a local damping coefficient alpha > 0
-    (PFC's non-viscous "local damping"), each component of the total force and torque loses ``alpha |F|``
-    against the body's velocity: ``F - alpha |F| sign(v)``.
+    :func:`.pair_sphere.pair_forces`, and the walls and bulges of :func:`.fix_wall.apply`) and adds
+    gravity, buoyancy, drag and the settling damping; then kicks over ``hdt`` = dt/2 (s; 0 = no
+    kick).  ``water.fdrag`` receives the drag x-force (N), ``walls.bwall`` the x-forces on the body
+    (N) of the terminus, the side walls and bulges, the end wall, and the bulges alone,
+    ``walls.bov`` the largest wall overlap / radius and ``walls.ben`` the wall elastic energy (J).
+    With a local damping coefficient alpha > 0 (PFC's non-viscous "local damping"), each component
+    of the total force and torque loses ``alpha |F|`` against the body's velocity:
+    ``F - alpha |F| sign(v)``.
 
     Two passes: the first sums the chunks and finishes every body none of whose spheres is near a
     wall (most of them); the second adds the wall contacts of the rest and finishes them.  Keeping
-    the wall code out of the first loop makes it 1.5-2x faster (measured on 15,360 spheres).  Both
-    loop on the calling thread where :func:`.threads.serial` says so.
+    the wall code out of the first loop makes it 1.5-2x faster (measured on 15,360 spheres).
+    ``threads``: see :func:`.threads.serial`.
     """
-    ew = params[P_ESTAR_W]
-    ktc, cnc, ctc = contact_coefficients(ew, params[P_GSTAR_W], params[P_BETA])
-    coef = (ew, ktc, cnc, ctc)
-    nb = mass.shape[0]
+    force = bodies.force  # written in the loops: handed to them on their own (see .state)
+    torque = bodies.torque
+    vel = bodies.vel
+    omg = bodies.omg
+    acc = pairs.acc
+    fdrag = water.fdrag
+    bwall = walls.bwall
+    bov = walls.bov
+    ben = walls.ben
+    nb = bodies.mass.shape[0]
     walled = np.zeros(nb, np.bool_)
-    if serial(acc.shape[0]):
-        for b in range(nb):
-            walled[b] = _contact_pass(
-                b, bstart, acc, spos, srad, pos, vel, omg, mass, inert, size, wtouch, bid, fb, tb, frac,
-                cdrag, params, force, torque, fdrag, bwall, bov, ben, hdt,
-            )  # fmt: skip
-        for b in range(nb):
-            if walled[b]:
-                _wall_pass(
-                    b, bstart, spos, srad, rot, pos, vel, omg, mass, inert, size, whist, wtouch, bhist, bid,
-                    fb, tb, frac, cdrag, params, force, torque, fdrag, bwall, bov, ben, hdt, coef,
-                )  # fmt: skip
-    else:
-        for b in prange(nb):
-            walled[b] = _contact_pass(
-                b, bstart, acc, spos, srad, pos, vel, omg, mass, inert, size, wtouch, bid, fb, tb, frac,
-                cdrag, params, force, torque, fdrag, bwall, bov, ben, hdt,
-            )  # fmt: skip
-        for b in prange(nb):
-            if walled[b]:
-                _wall_pass(
-                    b, bstart, spos, srad, rot, pos, vel, omg, mass, inert, size, whist, wtouch, bhist, bid,
-                    fb, tb, frac, cdrag, params, force, torque, fdrag, bwall, bov, ben, hdt, coef,
-                )  # fmt: skip
-
-
-@njit(cache=True, inline="always", fastmath=FMA)
-def _contact_pass(
-    b, bstart, acc, spos, srad, pos, vel, omg, mass, inert, size, wtouch, bid, fb, tb, frac, cdrag, params,
-    force, torque, fdrag, bwall, bov, ben, hdt,
-):  # fmt: skip
-    """First pass of :func:`_body_forces` on body ``b``: sum its chunks (clearing them) and finish it,
-    unless one of its spheres is near a wall: then store the sums and return True."""
-    fx = 0.0
-    fy = 0.0
-    fz = 0.0
-    tx = 0.0
-    ty = 0.0
-    tz = 0.0
-    near = False
-    for s in range(bstart[b], bstart[b + 1]):
-        for t in range(acc.shape[0]):  # the chunks, cleared for the next step as they are read
-            fx += acc[t, s, 0]
-            fy += acc[t, s, 1]
-            fz += acc[t, s, 2]
-            tx += acc[t, s, 3]
-            ty += acc[t, s, 4]
-            tz += acc[t, s, 5]
-            for c in range(6):
-                acc[t, s, c] = 0.0
-        near = near or needs_walls(s, spos, srad, wtouch, bid, params)
-    if near:  # the second pass finishes it
-        force[b, 0] = fx
-        force[b, 1] = fy
-        force[b, 2] = fz
-        torque[b, 0] = tx
-        torque[b, 1] = ty
-        torque[b, 2] = tz
-        return True
-    if bov[b] != 0.0:  # off the walls since the last step (no wall force without overlap)
-        bwall[b, 0] = 0.0
-        bwall[b, 1] = 0.0
-        bwall[b, 2] = 0.0
-        bwall[b, 3] = 0.0
-        bov[b] = 0.0
-        ben[b] = 0.0
-    _finish_body(
-        b, fx, fy, fz, tx, ty, tz, pos, vel, omg, mass, inert, size, fb, tb, frac, cdrag, params,
-        force, torque, fdrag, hdt,
-    )  # fmt: skip
-    return False
-
-
-def _wall_pass_template(
-    b, bstart, spos, srad, rot, pos, vel, omg, mass, inert, size, whist, wtouch, bhist, bid, fb, tb, frac,
-    cdrag, params, force, torque, fdrag, bwall, bov, ben, hdt, coef,
-):  # fmt: skip
-    """Second pass of :func:`_body_forces` on body ``b``: add its wall and bulge contacts to the
-    sums the first pass stored, and finish it."""
-    fx = force[b, 0]
-    fy = force[b, 1]
-    fz = force[b, 2]
-    tx = torque[b, 0]
-    ty = torque[b, 1]
-    tz = torque[b, 2]
-    ov = 0.0
-    en = 0.0
-    wt = 0.0
-    ws = 0.0
-    we = 0.0
-    wb = 0.0
-    for s in range(bstart[b], bstart[b + 1]):
-        if BOX:  # one bounding sphere per body: s == b
-            f0, f1, f2, t0, t1, t2, o, e, w0, w1, w2, w3 = box_walls(
-                b, pos, rot, size, vel, omg, mass, whist, wtouch, bhist, bid, params, coef
-            )
+    for b in prange(nb):
+        load = _chunk_sums(b, spheres.bstart, acc)
+        if fix_wall.near(b, spheres, walls, params):  # the second pass finishes it
+            walled[b] = True
+            _store(b, load, force, torque)
         else:
-            f0, f1, f2, t0, t1, t2, o, e, w0, w1, w2, w3 = sphere_walls(
-                s, b, spos, srad, pos, vel, omg, mass, whist, wtouch, bhist, bid, params, coef
-            )
-        fx += f0
-        fy += f1
-        fz += f2
-        tx += t0
-        ty += t1
-        tz += t2
-        ov = max(ov, o)
-        en += e
-        wt += w0
-        ws += w1
-        we += w2
-        wb += w3
-    bwall[b, 0] = wt
-    bwall[b, 1] = ws
-    bwall[b, 2] = we
-    bwall[b, 3] = wb
-    bov[b] = ov
-    ben[b] = en
-    _finish_body(
-        b, fx, fy, fz, tx, ty, tz, pos, vel, omg, mass, inert, size, fb, tb, frac, cdrag, params,
-        force, torque, fdrag, hdt,
-    )  # fmt: skip
+            if bov[b] != 0.0:  # off the walls since the last step (no wall force without overlap)
+                for k in range(4):
+                    bwall[b, k] = 0.0
+                bov[b] = 0.0
+                ben[b] = 0.0
+            _finish(b, load, bodies, water, params, hdt, force, torque, vel, omg, fdrag)
+    for b in prange(nb):
+        if walled[b]:
+            load = (force[b, 0], force[b, 1], force[b, 2], torque[b, 0], torque[b, 1], torque[b, 2])
+            load = WALLS(b, bodies, spheres, walls, params, load)  # noqa: F821 - bound per contact mode
+            _finish(b, load, bodies, water, params, hdt, force, torque, vel, omg, fdrag)
 
 
 @njit(parallel=True, cache=True)
-def health(pos, vel, omg, mass, inert):
+def health(bodies):
     """Kinetic energy (J), largest speed (m/s) and whether every state value is finite."""
+    pos = bodies.pos
+    vel = bodies.vel
+    omg = bodies.omg
+    mass = bodies.mass
+    inert = bodies.inert
     n = pos.shape[0]
     ke = np.zeros(n)
     sp = np.zeros(n)
@@ -314,85 +220,67 @@ SECTIONS = ("integrate", "neighbour", "buoyancy", "pair", "body")  # the slots o
 
 
 def _advance(
-    nsteps, steps0, check_every, buoyancy_every, buoyancy_mode, skin, move_terminus,
-    pos, vel, omg, quat, rot, force, torque, mass, inert, size, sbody, soff, spos, spos0, d2,
-    pi, pj, srad, hist, acc, pstats, bstart, whist, wtouch, bhist, bid, fb, tb, frac, cdrag, params,
-    fdrag, bwall, bov, ben, cycles,
-):  # fmt: skip
+    nsteps, steps0, check_every, buoyancy_every, skin, bodies, spheres, pairs, walls, water, params, cycles
+):
     """Up to ``nsteps`` velocity-Verlet steps in one call, so that Python dispatches no kernel per step.
 
-    Each step is :func:`kick_drift` (and :func:`.neighbor.update_subspheres` for clumps), the terminus
-    move, the displacement check every ``check_every`` steps (counted from ``steps0``),
-    :func:`.fix_buoyancy.buoyancy` every ``buoyancy_every`` steps (``buoyancy_mode`` -1 = off),
-    :func:`.pair_sphere.pair_forces` and :func:`body_forces_spheres` with the closing half kick.  Returns
-    the steps done and whether the last of them stopped after its drift because the neighbour list must be
-    rebuilt (the caller rebuilds and finishes that step).  ``cycles[k]`` accumulates the
-    time-stamp-counter ticks of section :data:`SECTIONS` [k].
+    Each step is :func:`kick_drift` (and the clump spheres or the box frames), the terminus move, the
+    displacement check every ``check_every`` steps (counted from ``steps0``; a rebuild is due once
+    the two largest displacements sum beyond ``skin``, m), :func:`.fix_buoyancy.update` every
+    ``buoyancy_every`` steps, the pair forces and the body forces with the closing half kick.
+    Returns the steps done and whether the last of them stopped after its drift because the
+    neighbour list must be rebuilt (the caller rebuilds and finishes that step).  ``cycles[k]``
+    accumulates the time-stamp-counter ticks of section :data:`SECTIONS` [k].
     """
     dt = params[P_DT]
-    single = spos.shape[0] == pos.shape[0]
-    threads = acc.shape[0]  # one pair-force chunk per thread
+    single = spheres.spos.shape[0] == bodies.pos.shape[0]  # one sphere per body, at its centre
+    threads = pairs.acc.shape[0]  # one pair-force chunk per thread
+    move_terminus = params[P_TERMON] > 0.5 and params[P_VT] != 0.0
+    buoyant = params[P_BUOYANCY] > 0.5
     for k in range(nsteps):
         c0 = _cycles()
-        kick_drift(pos, vel, omg, quat, force, torque, mass, inert, dt, threads)
+        kick_drift(bodies, dt, threads)
         if BOX:
-            box_frames(quat, rot, threads)
+            box_frames(bodies, threads)
         elif not single:
-            update_subspheres(pos, quat, sbody, soff, spos, threads)
+            update_subspheres(bodies, spheres, threads)
         if move_terminus:
             params[P_XT] = params[P_XT] + params[P_VT] * dt
         c1 = _cycles()
         cycles[0] += c1 - c0
         step = steps0 + k + 1
         if step % check_every == 0:
-            a, b = displacement_top2(spos, spos0, d2, threads)
+            a, b = displacement_top2(spheres, threads)
             c0 = _cycles()
             cycles[1] += c0 - c1
             c1 = c0
             if a + b > skin:
                 return k + 1, True
-        if buoyancy_mode >= 0 and step % buoyancy_every == 0:
-            buoyancy(pos, quat, size, buoyancy_mode, params, fb, tb, frac, threads)
+        if buoyant and step % buoyancy_every == 0:
+            fix_buoyancy.update(bodies, water, params, threads)
             c0 = _cycles()
             cycles[2] += c0 - c1
             c1 = c0
-        if BOX:
-            box_pair_forces(pi, pj, pos, rot, size, vel, omg, mass, hist, params, acc, pstats)
-        else:
-            pair_forces(pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, acc, pstats)
+        PAIR_FORCES(bodies, spheres, pairs, params, threads)  # noqa: F821 - bound per contact mode
         c0 = _cycles()
         cycles[3] += c0 - c1
-        if BOX:
-            body_forces_boxes(
-                bstart, acc, spos, srad, rot, pos, vel, omg, mass, inert, size, whist, wtouch, bhist, bid,
-                fb, tb, frac, cdrag, params, force, torque, fdrag, bwall, bov, ben, 0.5 * dt,
-            )  # fmt: skip
-        else:
-            body_forces_spheres(
-                bstart, acc, spos, srad, rot, pos, vel, omg, mass, inert, size, whist, wtouch, bhist, bid,
-                fb, tb, frac, cdrag, params, force, torque, fdrag, bwall, bov, ben, 0.5 * dt,
-            )  # fmt: skip
+        BODY_FORCES(bodies, spheres, pairs, walls, water, params, 0.5 * dt, threads)  # noqa: F821
         cycles[4] += _cycles() - c0
     return nsteps, False
 
 
 # BOX: oriented-box (true cube) contacts; otherwise spheres or clumps of spheres.  A run calls only
 # the pair of its mode, so a sphere run never compiles the box code (and the reverse).
-_wall_pass_spheres = njit(cache=True, inline="always", fastmath=FMA)(
-    specialise(_wall_pass_template, "_wall_pass_spheres", BOX=False)
-)
-_wall_pass_boxes = njit(cache=True, inline="always", fastmath=FMA)(
-    specialise(_wall_pass_template, "_wall_pass_boxes", BOX=True)
-)
-_wall_pass = _wall_pass_spheres  # the template's; each body-forces specialisation binds its mode's
-body_forces_spheres = njit(parallel=True, cache=True, fastmath=FMA)(
-    specialise(_body_forces, "body_forces_spheres", BOX=False, _wall_pass=_wall_pass_spheres)
-)
-body_forces_boxes = njit(parallel=True, cache=True, fastmath=FMA)(
-    specialise(_body_forces, "body_forces_boxes", BOX=True, _wall_pass=_wall_pass_boxes)
-)
-advance_spheres = njit(cache=True)(specialise(_advance, "advance_spheres", BOX=False))
-advance_boxes = njit(cache=True)(specialise(_advance, "advance_boxes", BOX=True))
+_walls_spheres = njit(cache=True, fastmath=FMA)(specialise(fix_wall.apply, "walls_spheres", BOX=False))
+_walls_boxes = njit(cache=True, fastmath=FMA)(specialise(fix_wall.apply, "walls_boxes", BOX=True))
+body_forces_spheres = threaded(_body_forces, "body_forces_spheres", {"WALLS": _walls_spheres}, fastmath=FMA)
+body_forces_boxes = threaded(_body_forces, "body_forces_boxes", {"WALLS": _walls_boxes}, fastmath=FMA)
+advance_spheres = njit(cache=True)(specialise(
+    _advance, "advance_spheres", BOX=False, PAIR_FORCES=pair_forces, BODY_FORCES=body_forces_spheres
+))  # fmt: skip
+advance_boxes = njit(cache=True)(specialise(
+    _advance, "advance_boxes", BOX=True, PAIR_FORCES=box_pair_forces, BODY_FORCES=body_forces_boxes
+))  # fmt: skip
 
 
 def step_kernels(box: bool):

@@ -16,31 +16,31 @@ from numba import njit, prange
 
 from . import _cache
 from .contact import rotate_vector
-from .threads import serial
+from .threads import threaded
 
 _CACHE = _cache.begin("neighbor")
 
 
 @njit(cache=True, inline="always")
-def _place_subsphere(s, pos, quat, sbody, soff, spos):
-    b = sbody[s]
-    rx, ry, rz = rotate_vector(quat[b], soff[s, 0], soff[s, 1], soff[s, 2])
+def _place_subsphere(s, bodies, spheres, spos):
+    b = spheres.sbody[s]
+    soff = spheres.soff
+    rx, ry, rz = rotate_vector(bodies.quat[b], soff[s, 0], soff[s, 1], soff[s, 2])
+    pos = bodies.pos
     spos[s, 0] = pos[b, 0] + rx
     spos[s, 1] = pos[b, 1] + ry
     spos[s, 2] = pos[b, 2] + rz
 
 
-@njit(parallel=True, cache=True)
-def update_subspheres(pos, quat, sbody, soff, spos, threads):
+def _update_subspheres(bodies, spheres, threads):
     """World positions of the clump spheres from the body pose (on ``threads`` threads: see
     :func:`.threads.serial`)."""
-    m = sbody.shape[0]
-    if serial(threads):
-        for s in range(m):
-            _place_subsphere(s, pos, quat, sbody, soff, spos)
-    else:
-        for s in prange(m):
-            _place_subsphere(s, pos, quat, sbody, soff, spos)
+    spos = spheres.spos  # written in the loop: handed to it on its own (see .state)
+    for s in prange(spos.shape[0]):
+        _place_subsphere(s, bodies, spheres, spos)
+
+
+update_subspheres = threaded(_update_subspheres, "update_subspheres")
 
 
 @njit(cache=True, inline="always")
@@ -51,17 +51,13 @@ def _displacement2(s, spos, spos0, d2):
     d2[s] = dx * dx + dy * dy + dz * dz
 
 
-@njit(parallel=True, cache=True)
-def displacement_top2(spos, spos0, d2, threads):
+def _displacement_top2(spheres, threads):
     """The two largest displacements (m) of contact spheres since the last neighbour build (on
     ``threads`` threads: see :func:`.threads.serial`)."""
-    m = spos.shape[0]
-    if serial(threads):
-        for s in range(m):
-            _displacement2(s, spos, spos0, d2)
-    else:
-        for s in prange(m):
-            _displacement2(s, spos, spos0, d2)
+    d2 = spheres.d2  # written in the loop: handed to it on its own (see .state)
+    m = d2.shape[0]
+    for s in prange(m):
+        _displacement2(s, spheres.spos, spheres.spos0, d2)
     a = 0.0
     b = 0.0
     for s in range(m):
@@ -72,6 +68,9 @@ def displacement_top2(spos, spos0, d2, threads):
         elif v > b:
             b = v
     return math.sqrt(a), math.sqrt(b)
+
+
+displacement_top2 = threaded(_displacement_top2, "displacement_top2")
 
 
 # ---------------------------------------------------------------- neighbour list

@@ -12,48 +12,48 @@ from numba import njit, prange
 
 from ..boxgeom import box_box, box_box_inline, hertz_overlap, patch_damping, quat_matrix
 from . import _cache
-from .contact import FMA, contact_coefficients, contact_force, cross3
+from .contact import FMA, add_load, contact_coefficients, contact_force, cross3
 from .params import P_BETA, P_DT, P_ESTAR, P_GSTAR, P_MU_P
-from .threads import serial
+from .threads import threaded
 
 _CACHE = _cache.begin("pair_box")
 
 
-@njit(parallel=True, cache=True)
-def box_frames(quat, rot, threads):
+def _box_frames(bodies, threads):
     """Rotation matrices (columns = body axes, world frame) of every body, for box contacts (on
     ``threads`` threads: see :func:`.threads.serial`)."""
-    n = quat.shape[0]
-    if serial(threads):
-        for b in range(n):
-            quat_matrix(quat[b], rot[b])
-    else:
-        for b in prange(n):
-            quat_matrix(quat[b], rot[b])
+    rot = bodies.rot  # written in the loop: handed to it on its own (see .state)
+    for b in prange(rot.shape[0]):
+        quat_matrix(bodies.quat[b], rot[b])
 
 
-@njit(parallel=True, cache=True, error_model="numpy", fastmath=FMA)
-def box_pair_forces(pi, pj, pos, rot, size, vel, omg, mass, hist, params, acc, stats):
+box_frames = threaded(_box_frames, "box_frames")
+
+
+def _box_pair_forces(bodies, spheres, pairs, params, threads):
     """Contact forces of every pair of oriented boxes (true cubes, ``shape = "box"``).
 
     The lists hold bodies (their bounding spheres); a pair whose bounding spheres overlap is tested
     with :func:`.boxgeom.box_box`.  The contact law is :func:`.contact.contact_force` at the
     contact point, with the Hertz radius ``R* = r_i r_j / (r_i + r_j)`` of the cubes' inscribed
-    spheres (r = a/2).
-    Forces and torques go to ``acc`` per chunk as in :func:`.pair_sphere.pair_forces`; ``stats`` receives the
-    largest overlap / smaller inscribed radius, the elastic energy (J) and the touching pairs.
+    spheres (r = a/2).  Forces and torques go to ``pairs.acc`` per chunk as in
+    :func:`.pair_sphere.pair_forces`; ``pairs.stats`` receives the largest overlap / smaller
+    inscribed radius, the elastic energy (J) and the touching pairs.  ``threads``: see
+    :func:`.threads.serial`.
     """
-    n = acc.shape[0]
-    if serial(n):
-        _box_pair_chunk(0, 1, pi, pj, pos, rot, size, vel, omg, mass, hist, params, acc[0], stats)
-    else:
-        for t in prange(n):
-            _box_pair_chunk(t, n, pi, pj, pos, rot, size, vel, omg, mass, hist, params, acc[t], stats)
+    for t in prange(pairs.acc.shape[0]):
+        _box_pair_chunk(t, bodies, pairs, params)
 
 
 @njit(cache=True, error_model="numpy", fastmath=FMA)
-def _box_pair_chunk(t, nchunk, pi, pj, pos, rot, size, vel, omg, mass, hist, params, a, stats):
-    """The pairs of chunk ``t`` of :func:`box_pair_forces` (serial, so the box test is inlined)."""
+def _box_pair_chunk(t, bodies, pairs, params):
+    """The pairs of chunk ``t`` of :func:`box_pair_forces` (a call, so the box test is inlined in
+    serial code and the chunk may write through the records, see :mod:`.state`)."""
+    pos, rot, size = bodies.pos, bodies.rot, bodies.size
+    vel, omg, mass = bodies.vel, bodies.omg, bodies.mass
+    pi, pj, hist, stats = pairs.pi, pairs.pj, pairs.hist, pairs.stats
+    a = pairs.acc[t]
+    nchunk = pairs.acc.shape[0]
     dt = params[P_DT]
     estar = params[P_ESTAR]
     ktc, cnc, ctc = contact_coefficients(estar, params[P_GSTAR], params[P_BETA])
@@ -116,18 +116,10 @@ def _box_pair_chunk(t, nchunk, pi, pj, pos, rot, size, vel, omg, mass, hist, par
             tjx += px_
             tjy += py_
             tjz += pz_
-        a[i, 0] += fx
-        a[i, 1] += fy
-        a[i, 2] += fz
-        a[i, 3] += tix
-        a[i, 4] += tiy
-        a[i, 5] += tiz
-        a[j, 0] -= fx
-        a[j, 1] -= fy
-        a[j, 2] -= fz
-        a[j, 3] -= tjx
-        a[j, 4] -= tjy
-        a[j, 5] -= tjz
+        add_load(a, i, fx, fy, fz, tix, tiy, tiz)
+        reaction = (fx, fy, fz, tjx, tjy, tjz)  # on j: subtracted, as the sphere pairs' scatter does
+        for c in range(6):
+            a[j, c] -= reaction[c]
         omax = max(omax, delta / min(hi, hj))
         energy += 8.0 / 15.0 * estar * math.sqrt(rstar) * e_fac
         touching += 1.0
@@ -136,11 +128,17 @@ def _box_pair_chunk(t, nchunk, pi, pj, pos, rot, size, vel, omg, mass, hist, par
     stats[t, 2] = touching
 
 
+box_pair_forces = threaded(_box_pair_forces, "box_pair_forces", error_model="numpy", fastmath=FMA)
+
+
 @njit(cache=True)
-def pair_overlaps(pi, pj, spos, srad, pos, rot, size, box):
+def pair_overlaps(bodies, spheres, pairs, box):
     """Overlap / smaller radius of every listed pair (0 apart), as the pair kernels measure it: the
     contact spheres' (``box`` False) or the oriented cubes' (inscribed radius a/2).  Serial; for
     guard messages, not for the time step."""
+    pos, rot, size = bodies.pos, bodies.rot, bodies.size
+    spos, srad = spheres.spos, spheres.srad
+    pi, pj = pairs.pi, pairs.pj
     out = np.zeros(pi.shape[0])
     for k in range(pi.shape[0]):
         i = pi[k]

@@ -12,10 +12,10 @@ import numpy as np
 from numba import njit, prange
 
 from . import _cache
-from .contact import FMA, contact_coefficients, contact_force32, cross3
+from .contact import FMA, add_load, contact_coefficients, contact_force32, cross3
 from .params import P_BETA, P_DT, P_ESTAR, P_GSTAR, P_MU_P
 from .specialise import specialise
-from .threads import serial
+from .threads import threaded
 
 _CACHE = _cache.begin("pair_sphere")
 
@@ -94,31 +94,32 @@ _block_spheres = njit(cache=True, inline="always", fastmath=FMA)(
 )
 
 
-@njit(parallel=True, cache=True, error_model="numpy", fastmath=FMA)
-def pair_forces(pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, acc, stats):
+def _pair_forces(bodies, spheres, pairs, params, threads):
     """Contact forces of every pair, summed onto both contact spheres (Newton's third law).
 
-    The pairs are split into ``acc.shape[0]`` contiguous chunks, one per thread; chunk ``t`` adds force
-    (N) and torque about the body centre (N m) into its own ``acc[t, sphere, 0:6]``, so there are no write
-    races; :func:`.integrate.body_forces_spheres` adds the chunks up and clears them.  Within a chunk, the
-    touching pairs are gathered in blocks of :data:`PAIR_BLOCK` into contiguous float32 rows (offsets
-    taken in float64), the contact law runs on the block (vectorized, eight pairs per AVX2 instruction),
-    and the forces are scattered back and summed in float64; each spring adds its float32 change to
-    its float64 value.  ``stats[t]`` receives the chunk's
-    largest overlap / smaller radius, elastic energy (J) and number of touching pairs.  The result is
-    reproducible for a given thread count.
+    The pairs are split into ``pairs.acc.shape[0]`` contiguous chunks, one per thread; chunk ``t``
+    adds force (N) and torque about the body centre (N m) into its own ``acc[t, sphere, 0:6]``, so
+    there are no write races; :func:`.integrate.body_forces_spheres` adds the chunks up and clears
+    them.  Within a chunk, the touching pairs are gathered in blocks of :data:`PAIR_BLOCK` into
+    contiguous float32 rows (offsets taken in float64), the contact law runs on the block
+    (vectorized, eight pairs per AVX2 instruction), and the forces are scattered back and summed in
+    float64; each spring adds its float32 change to its float64 value.  ``pairs.stats[t]`` receives
+    the chunk's largest overlap / smaller radius, elastic energy (J) and number of touching pairs.
+    The result is reproducible for a given chunk count; ``threads``: see :func:`.threads.serial`.
     """
-    n = acc.shape[0]
-    if serial(n):
-        _pair_chunk(0, 1, pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, acc[0], stats)
-    else:
-        for t in prange(n):
-            _pair_chunk(t, n, pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, acc[t], stats)
+    for t in prange(pairs.acc.shape[0]):
+        _pair_chunk(t, bodies, spheres, pairs, params)
 
 
 @njit(cache=True, error_model="numpy", fastmath=FMA)
-def _pair_chunk(t, nchunk, pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist, params, a, stats):
-    """The pairs of chunk ``t`` of :func:`pair_forces`, summed into ``a`` (its ``acc[t]``)."""
+def _pair_chunk(t, bodies, spheres, pairs, params):
+    """The pairs of chunk ``t`` of :func:`pair_forces`, summed into ``pairs.acc[t]`` (a call, not
+    inlined: it writes through the records, see :mod:`.state`)."""
+    pos, vel, omg, mass = bodies.pos, bodies.vel, bodies.omg, bodies.mass
+    spos, srad, sbody = spheres.spos, spheres.srad, spheres.sbody
+    pi, pj, hist, stats = pairs.pi, pairs.pj, pairs.hist, pairs.stats
+    a = pairs.acc[t]
+    nchunk = pairs.acc.shape[0]
     dt = F32(params[P_DT])
     estar = F32(params[P_ESTAR])
     k8, c2, c8 = contact_coefficients(params[P_ESTAR], params[P_GSTAR], params[P_BETA])
@@ -196,12 +197,7 @@ def _pair_chunk(t, nchunk, pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist,
         for q in range(n):
             kq = KK[q]
             if pi[kq] != i:
-                a[i, 0] += f0
-                a[i, 1] += f1
-                a[i, 2] += f2
-                a[i, 3] += t0
-                a[i, 4] += t1
-                a[i, 5] += t2
+                add_load(a, i, f0, f1, f2, t0, t1, t2)
                 f0 = f1 = f2 = t0 = t1 = t2 = 0.0
                 i = pi[kq]
             j = pj[kq]
@@ -218,15 +214,13 @@ def _pair_chunk(t, nchunk, pi, pj, spos, srad, sbody, pos, vel, omg, mass, hist,
             omax = max(omax, OUT[9, q])
             energy += OUT[10, q]
         touching += n
-        a[i, 0] += f0
-        a[i, 1] += f1
-        a[i, 2] += f2
-        a[i, 3] += t0
-        a[i, 4] += t1
-        a[i, 5] += t2
+        add_load(a, i, f0, f1, f2, t0, t1, t2)
     stats[t, 0] = omax
     stats[t, 1] = energy
     stats[t, 2] = touching
+
+
+pair_forces = threaded(_pair_forces, "pair_forces", error_model="numpy", fastmath=FMA)
 
 
 _cache.end(_CACHE)

@@ -2,7 +2,9 @@
 
 The kernels take every scalar setting as one float64 vector (one argument that numba types once,
 whatever the values; the driver updates single slots between calls).  The records below are the
-way to build it: ``StepParams(contact, fluid, walls, damping).to_vector()``.  The slots follow the
+way to build it: ``StepParams(contact, fluid, walls, damping).to_vector()``.  ``ModelParams`` and
+``LoopParams`` hold the rest of what an engine is built from (``EngineParams``).  The records have
+no defaults: the run configuration (:mod:`..config`) declares them, once.  The slots follow the
 records' fields in declaration order (:data:`RECORDS`), numbered once in :func:`_layout`; the
 ``P_*`` indices the kernels read are derived from that numbering, so a field added to a record
 gets a slot and no index can drift from its field.
@@ -84,8 +86,14 @@ class FluidParams(_Record):
         Sea-water density (kg/m3).
     g : float
         |g| of the buoyant force (m/s2).
-    drag : bool
-        Water drag on (its coefficients per body are an array, not a parameter).
+    buoyancy : bool
+        Buoyancy on (updated every ``LoopParams.buoyancy_every`` steps and held in between).
+    exact_buoyancy : bool
+        The exact immersed volume of the oriented cube at its centre of buoyancy; otherwise the
+        paper's surrogate sphere of equal volume.
+    drag : float
+        Drag coefficient Cw: the fraction of the critical damping of free heave that damps an
+        immersed body (1; 0 = no drag).
     drag_h : float
         Factor on the horizontal drag (1 = plain; 1/speedup while pushing); heave and rotational
         drag are unchanged (1).
@@ -94,14 +102,15 @@ class FluidParams(_Record):
     gravity: tuple[float, float, float] = field(metadata={"width": 3})
     rho_w: float
     g: float
-    drag: bool
-    drag_h: float = 1.0
+    buoyancy: bool
+    exact_buoyancy: bool
+    drag: float
+    drag_h: float
 
 
 @dataclass(frozen=True)
 class WallParams(_Record):
-    """The container (the fields of :class:`.engine.Walls`), as the wall kernels (:mod:`.fix_wall`)
-    read it.
+    """The container, as the wall kernels (:mod:`.fix_wall`) read it.
 
     Attributes
     ----------
@@ -132,7 +141,8 @@ class WallParams(_Record):
     bulge_xmax, bulge_zmin, bulge_zmax : float
         Bulges exist for centre x <= bulge_xmax and z in [bulge_zmin, bulge_zmax] (m).
     bulge_clearance : float
-        A bulge is dropped once its upstream face is closer than this to the terminus (m).
+        A bulge is dropped once its upstream face is closer than this to the terminus (m); the
+        engine raises it to the largest contact diameter.
     """
 
     terminus: bool
@@ -169,8 +179,8 @@ class DampingParams(_Record):
         component loses ``alpha |F|`` against the motion (1); 0 = off.
     """
 
-    settle_rate: float = 0.0
-    local: float = 0.0
+    settle_rate: float
+    local: float
 
 
 @dataclass(frozen=True)
@@ -180,7 +190,7 @@ class StepParams:
     contact: ContactParams
     fluid: FluidParams
     walls: WallParams
-    damping: DampingParams = DampingParams()
+    damping: DampingParams
 
     def to_vector(self) -> np.ndarray:
         """The parameter vector (:data:`NPARAM` float64 slots) the kernels take."""
@@ -193,6 +203,57 @@ class StepParams:
     def from_vector(cls, vector: np.ndarray) -> StepParams:
         """The records read back from a parameter vector (e.g. after a run moved the terminus)."""
         return cls(*(rec.from_vector(vector) for rec in RECORDS))
+
+
+@dataclass(frozen=True)
+class ModelParams:
+    """How an iceberg is modelled: what fixes the arrays and which kernels run (not in the vector).
+
+    Attributes
+    ----------
+    shape : {"sphere", "cube", "box"}
+        Contact geometry: one volume-equivalent sphere, a clump of ``clump_per_edge``^3 spheres
+        inscribed in the cube, or the true cube (oriented-box contacts).
+    clump_per_edge : int
+        Spheres along a clump's edge (``cube``).
+    density : float
+        Ice density (kg/m3); mass rho a^3, inertia rho a^5 / 6.
+    """
+
+    shape: str
+    clump_per_edge: int
+    density: float
+
+
+@dataclass(frozen=True)
+class LoopParams:
+    """The cadences of the compiled step loop and its neighbour list (not in the vector).
+
+    Attributes
+    ----------
+    buoyancy_every : int
+        Steps between buoyancy updates.
+    check_every : int
+        Steps between neighbour-list displacement checks.
+    skin : float
+        Neighbour-list skin (m); 0 = a quarter of the smallest contact radius.
+    threads : int
+        Threads the kernels run on; 0 = every core the process may use.
+    """
+
+    buoyancy_every: int
+    check_every: int
+    skin: float
+    threads: int
+
+
+@dataclass(frozen=True)
+class EngineParams:
+    """Everything an :class:`..engine.Engine` is built from besides its bodies."""
+
+    step: StepParams
+    model: ModelParams
+    loop: LoopParams
 
 
 RECORDS = (ContactParams, FluidParams, WallParams, DampingParams)  # in slot order
@@ -232,6 +293,8 @@ P_GY = P_GX + 1
 P_GZ = P_GX + 2
 P_RHOW = slot(FluidParams, "rho_w")
 P_G = slot(FluidParams, "g")
+P_BUOYANCY = slot(FluidParams, "buoyancy")
+P_EXACT = slot(FluidParams, "exact_buoyancy")
 P_DRAG = slot(FluidParams, "drag")
 P_DRAGH = slot(FluidParams, "drag_h")
 P_TERMON = slot(WallParams, "terminus")
@@ -257,6 +320,7 @@ P_SETTLE = slot(DampingParams, "settle_rate")
 P_LOCAL = slot(DampingParams, "local")
 
 __all__ = [
-    "RECORDS", "NPARAM", "ContactParams", "DampingParams", "FluidParams", "StepParams", "WallParams", "slot",
+    "RECORDS", "NPARAM", "ContactParams", "DampingParams", "EngineParams", "FluidParams", "LoopParams",
+    "ModelParams", "StepParams", "WallParams", "slot",
     *sorted(name for name in dir() if name.startswith("P_")),
 ]  # fmt: skip
