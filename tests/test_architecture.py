@@ -130,3 +130,16 @@ def test_no_source_kind_switch_outside_sources():
                         for c in node.comparators):
                 hits.append(f"{mod}:{node.lineno}")
     assert hits == []
+
+
+def test_no_module_over_800_lines_and_no_function_over_120():
+    long_modules, long_functions = [], []
+    for mod, path in modules().items():
+        text = path.read_text()
+        if text.count("\n") > 800:
+            long_modules.append(mod)
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef) \
+                    and node.end_lineno - node.lineno + 1 > 120:
+                long_functions.append(f"{mod}.{node.name}")
+    assert long_modules == [] and long_functions == []
