@@ -163,7 +163,7 @@ def point_from_trace(trace_path: str, glacier_id: str, opts: InitOptions) -> tup
                       crs, "EPSG:4326")
     heights = _heights_at(np.asarray(lon), np.asarray(lat), opts)
     for k, h in enumerate(heights):
-        if np.isfinite(h) and default("profile.iceberg_max") >= h >= -10.0:
+        if np.isfinite(h) and opts.iceberg_max >= h >= -10.0:
             return float(lon[k]), float(lat[k])
     raise MelangeError(f"no water or mélange within {SEAWARD_STEP_M[-1]:g} m either side of "
                        f"glacier {glacier_id}'s trace in the mosaic", trace_path)
