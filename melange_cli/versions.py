@@ -39,16 +39,77 @@ def package_version() -> str:
 @cache
 def _package_version() -> str:
     if (SOURCE_TREE / ".git").exists() and (SOURCE_TREE / "pyproject.toml").is_file():
+        key = _checkout_state()
+        known = _read_cache()
+        if key is not None and key in known:
+            return known[key]
         try:
             from setuptools_scm import get_version
 
-            return get_version(root=str(SOURCE_TREE))
+            found = get_version(root=str(SOURCE_TREE))
         except (ImportError, LookupError, OSError):
-            pass  # no setuptools-scm or no git: the installed version
+            found = None  # no setuptools-scm or no git: the installed version
+        if found is not None:
+            if key is not None:
+                _write_cache({key: found})
+            return found
     try:
         return _installed("melange_cli")
     except PackageNotFoundError:
         return "0.0.0+unknown"
+
+
+def _checkout_state() -> str | None:
+    """All that setuptools-scm's version of this checkout depends on, from one ``git describe``
+    (a few ms, where setuptools-scm's import and its git calls take 0.2 s): the nearest tag, the
+    distance from it, the commit, whether tracked files differ from it and then today's date,
+    and when pyproject.toml (its settings) last changed. None without git."""
+    import subprocess
+    from datetime import date
+
+    try:
+        described = subprocess.run(
+            ["git", "-C", str(SOURCE_TREE), "describe", "--dirty", "--tags", "--long", "--always"],
+            capture_output=True, text=True, timeout=10, check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    dated = date.today().isoformat() if described.endswith("-dirty") else ""
+    settings = (SOURCE_TREE / "pyproject.toml").stat().st_mtime_ns
+    return f"{SOURCE_TREE}|{described}|{dated}|{settings}"
+
+
+def _cache_file() -> Path:
+    from .jitcache import cache_root
+
+    return cache_root() / "package_versions.json"
+
+
+def _read_cache() -> dict[str, str]:
+    import json
+
+    try:
+        known = json.loads(_cache_file().read_text())
+    except (OSError, ValueError):
+        return {}
+    return known if isinstance(known, dict) else {}
+
+
+def _write_cache(entry: dict[str, str]) -> None:
+    """Keep the newest versions found (an atomic replace: catalog workers may race)."""
+    import json
+    import os
+    import tempfile
+
+    path = _cache_file()
+    known = {**dict(list(_read_cache().items())[-31:]), **entry}
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".versions-")
+        with os.fdopen(fd, "w") as f:
+            json.dump(known, f)
+        os.replace(tmp, path)
+    except OSError:
+        pass  # a read-only cache: ask setuptools-scm every time
 
 
 def library_versions() -> dict[str, str | None]:

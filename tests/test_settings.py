@@ -44,7 +44,7 @@ def test_physics_defaults_are_the_schema():
 
 
 def _params(command: str) -> dict:
-    cmd = cli.commands[command]
+    cmd = cli.get_command(None, command)
     return {p.opts[0]: p for p in cmd.params if getattr(p, "opts", None)}
 
 

@@ -31,9 +31,36 @@ def _count_after_subcommand(ctx, param, value: int) -> None:
         _set_log_level(obj)
 
 
+# command name -> the module of this package that defines it (in its COMMANDS); a command's
+# module is imported when the command runs or help lists it, so a start pays for its own only
+COMMAND_MODULES = {
+    **dict.fromkeys(("register", "profile", "thickness", "force", "run"), "steps"),
+    **dict.fromkeys(("check-config", "catalog", "summarize", "report", "templates"), "batch"),
+    **dict.fromkeys(("termini-from-positions", "termini"), "termini"),
+    "timeseries": "timeseries", "simulate": "simulate", "synth": "synth", "strips": "strips",
+}
+
+
 class MelangeGroup(click.Group):
     """Turns MelangeError (and unexpected errors) into one-line messages with exit code 1, and
-    gives every command the group's -v/-q, so they work after the subcommand too."""
+    gives every command the group's -v/-q, so they work after the subcommand too. Commands
+    named in ``modules`` (name -> module of this package) are loaded when first asked for."""
+
+    def __init__(self, *args, modules: dict[str, str] | None = None, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.modules = dict(modules or {})
+
+    def list_commands(self, ctx) -> list[str]:
+        return sorted({*self.commands, *self.modules})
+
+    def get_command(self, ctx, name: str) -> click.Command | None:
+        if name not in self.commands and name in self.modules:
+            import importlib
+
+            for cmd in importlib.import_module(f"{__name__}.{self.modules[name]}").COMMANDS:
+                if cmd.name not in self.commands:
+                    self.add_command(cmd)
+        return self.commands.get(name)
 
     def add_command(self, cmd: click.Command, name: str | None = None) -> None:
         if not any(p.name in ("verbose", "quiet") for p in cmd.params):
@@ -72,7 +99,8 @@ def _print_version(ctx, param, value) -> None:
     ctx.exit()
 
 
-@click.group(cls=MelangeGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.group(cls=MelangeGroup, modules=COMMAND_MODULES,
+             context_settings={"help_option_names": ["-h", "--help"]})
 @click.option("--version", is_flag=True, expose_value=False, is_eager=True, callback=_print_version,
               help="Show the version of melange and of the libraries it runs on, and exit.")
 @click.option("-v", "--verbose", count=True, help=VERBOSE_HELP)
@@ -107,17 +135,6 @@ def cli(ctx, verbose, quiet):
     ctx.obj["verbose"], ctx.obj["quiet"] = verbose, quiet
     logging.basicConfig(format="%(levelname)s %(message)s")
     _set_log_level(ctx.obj)
-
-
-from . import batch, steps, termini  # noqa: E402  (the commands need the group's helpers above)
-from .simulate import simulate  # noqa: E402
-from .strips import strips  # noqa: E402
-from .synth import synth  # noqa: E402
-from .timeseries import timeseries  # noqa: E402
-
-for _command in (*steps.COMMANDS, *batch.COMMANDS, *termini.COMMANDS, timeseries, simulate, synth,
-                 strips):
-    cli.add_command(_command)
 
 
 def main() -> None:

@@ -247,3 +247,6 @@ class _ProgressLines:
             f"{p.max_overlap:.2f} r (wall {p.wall_s:.0f} s{left})",
             err=True,
         )
+
+
+COMMANDS = (simulate,)

@@ -97,3 +97,6 @@ def search(index_path, fjord, start, end, months, min_overlap, max_rmse, max_clo
     if as_json:
         click.echo(records.dumps({"output": str(output), "counts": found.counts,
                                   "columns": found.columns, "strips": found.rows}))
+
+
+COMMANDS = (strips,)

@@ -172,3 +172,6 @@ def tls(out_dir, seed, n_points, z0, time_, offset, formats, grid_dem, atl06, se
     spec = TLSSpec(seed=seed, n_points=n_points, z0_m=z0, time=time_, offset_m=offset)
     truth = write_tls_scene(out_dir, spec, formats, grid_dem, overwrite, atl06=atl06)
     click.echo(f"scene written to {out_dir} (Z0 truth {truth['z0_m']:.3f} m)")
+
+
+COMMANDS = (synth,)

@@ -178,3 +178,6 @@ def timeseries(scans_dir, terminus, terminus_where, detect_terminus, terminus_to
     for r in rows:
         if r["status"] == "failed":
             click.echo(f"  failed: {r['file']}: {r['reason']}", err=True)
+
+
+COMMANDS = (timeseries,)

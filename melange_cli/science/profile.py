@@ -157,40 +157,85 @@ def segments_of(line) -> np.ndarray:
 def _min_dist_kernel():
     """Compiled kernel: distance from each point to the nearest segment.
 
-    Segments whose bounding box is already farther than the best distance found are skipped
-    (a 2-comparison lower bound), so long terminus lines cost little more than short ones.
-    Serial and without the GIL: :func:`distance_to_polyline` runs it on slices of the points in
-    threads (a ``parallel=True`` kernel takes 0.4 s to load from the cache, longer than most
-    strips take to use it).
+    The points go in chunks of ``_CHUNK``; a segment is kept for a chunk only if its bounding
+    box comes nearer the chunk's than the smallest distance from the chunk's farthest corner
+    to any segment (the distance to a segment is convex, so it peaks at a corner), which no
+    point of the chunk can beat. The kept segments then loop over the chunk's points without
+    branches, which the compiler vectorises. Serial and without the GIL:
+    :func:`distance_to_polyline` runs it on slices of the points in threads (a
+    ``parallel=True`` kernel takes 0.4 s to load from the cache, longer than most strips take
+    to use it).
     """
     import numba
 
     from ..jitcache import kernel_cache
 
+    chunk = _CHUNK
+
+    def seg_d2(x, y, ax, ay, vx, vy, vv):  # pragma: no cover - compiled
+        wx, wy = x - ax, y - ay
+        t = (wx * vx + wy * vy) / vv if vv > 0 else 0.0
+        t = min(max(t, 0.0), 1.0)
+        dx, dy = wx - t * vx, wy - t * vy
+        return dx * dx + dy * dy
+
+    seg_d2 = numba.njit(inline="always", error_model="numpy")(seg_d2)
+
     def kernel(px, py, segs, out):  # pragma: no cover - compiled
         k = segs.shape[0]
-        for i in range(px.size):
-            x, y = px[i], py[i]
-            best = np.inf
+        best = np.empty(chunk)
+        keep = np.empty(k, np.int64)
+        corners = np.empty((4, 2))
+        for s in range(0, px.size, chunk):
+            m = min(chunk, px.size - s)
+            x0 = x1 = px[s]
+            y0 = y1 = py[s]
+            for i in range(s + 1, s + m):
+                x0, x1 = min(x0, px[i]), max(x1, px[i])
+                y0, y1 = min(y0, py[i]), max(y1, py[i])
+            corners[0, 0], corners[0, 1] = x0, y0
+            corners[1, 0], corners[1, 1] = x0, y1
+            corners[2, 0], corners[2, 1] = x1, y0
+            corners[3, 0], corners[3, 1] = x1, y1
+            bound = np.inf
             for j in range(k):
                 ax, ay, bx, by = segs[j, 0], segs[j, 1], segs[j, 2], segs[j, 3]
-                gx = max(min(ax, bx) - x, x - max(ax, bx), 0.0)
-                gy = max(min(ay, by) - y, y - max(ay, by), 0.0)
-                if gx * gx + gy * gy >= best:
-                    continue
                 vx, vy = bx - ax, by - ay
-                wx, wy = x - ax, y - ay
                 vv = vx * vx + vy * vy
-                t = (wx * vx + wy * vy) / vv if vv > 0 else 0.0
-                t = min(max(t, 0.0), 1.0)
-                dx, dy = wx - t * vx, wy - t * vy
-                d2 = dx * dx + dy * dy
-                if d2 < best:
-                    best = d2
-            out[i] = np.sqrt(best)
+                far = 0.0
+                for c in range(4):
+                    far = max(far, seg_d2(corners[c, 0], corners[c, 1], ax, ay, vx, vy, vv))
+                bound = min(bound, far)
+            n_keep = 0
+            for j in range(k):
+                ax, ay, bx, by = segs[j, 0], segs[j, 1], segs[j, 2], segs[j, 3]
+                gx = max(min(ax, bx) - x1, x0 - max(ax, bx), 0.0)
+                gy = max(min(ay, by) - y1, y0 - max(ay, by), 0.0)
+                if gx * gx + gy * gy <= bound * (1 + 1e-9):
+                    keep[n_keep] = j
+                    n_keep += 1
+            for i in range(m):
+                best[i] = np.inf
+            for q in range(n_keep):
+                j = keep[q]
+                ax, ay = segs[j, 0], segs[j, 1]
+                vx, vy = segs[j, 2] - ax, segs[j, 3] - ay
+                vv = vx * vx + vy * vy
+                if vv > 0:
+                    for i in range(m):
+                        wx, wy = px[s + i] - ax, py[s + i] - ay
+                        t = min(max((wx * vx + wy * vy) / vv, 0.0), 1.0)
+                        dx, dy = wx - t * vx, wy - t * vy
+                        best[i] = min(best[i], dx * dx + dy * dy)
+                else:
+                    for i in range(m):
+                        wx, wy = px[s + i] - ax, py[s + i] - ay
+                        best[i] = min(best[i], wx * wx + wy * wy)
+            for i in range(m):
+                out[s + i] = np.sqrt(best[i])
 
     with kernel_cache("profile", Path(__file__)):
-        return numba.njit(cache=True, nogil=True)(kernel)
+        return numba.njit(cache=True, nogil=True, error_model="numpy")(kernel)
 
 
 def _bin_kernel():
@@ -224,6 +269,7 @@ def _bin_kernel():
         return numba.njit(cache=True, nogil=True)(kernel)
 
 
+_CHUNK = 512  # points per chunk of the distance kernel: its pruning and its vector loops
 _KERNEL = None
 _BIN = None
 _WARMING = None
@@ -270,10 +316,6 @@ def distance_to_polyline(x: np.ndarray, y: np.ndarray, segs: np.ndarray) -> np.n
     segs = np.ascontiguousarray(segs, dtype=float).reshape(-1, 4)
     out = np.empty(x.size)
     if x.size:
-        # nearest segments first: the bounding-box test then prunes most of the others
-        mid = 0.5 * (segs[:, :2] + segs[:, 2:])
-        c = np.array([x.mean(), y.mean()])
-        segs = np.ascontiguousarray(segs[np.argsort(((mid - c) ** 2).sum(axis=1))])
         parts = np.array_split(np.arange(x.size), min(kernel_threads(), max(x.size // 65536, 1)))
         bounds = [(int(p[0]), int(p[-1]) + 1) for p in parts if p.size]
         if len(bounds) == 1:

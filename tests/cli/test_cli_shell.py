@@ -72,3 +72,17 @@ def test_dash_output_prints_a_text_record_and_refuses_a_binary_one(tmp_path):
     res = runner.invoke(cli, ["profile", "x.tif", "-o", "-", "--terminus", "a", "--fjord", "b",
                               "--seaward", "312165,-2577327"])  # fmt: skip
     assert res.exit_code == 2 and "cannot go to stdout" in res.output
+
+
+def test_a_command_loads_only_its_own_module():
+    """``melange thickness`` imports the step commands' module, not the batch or simulator ones;
+    the group still lists and finds every command."""
+    code = ("import sys; from melange_cli.cli import cli, COMMAND_MODULES; "
+            "cli.get_command(None, 'thickness'); "
+            "print(sorted(m for m in sys.modules if m.startswith('melange_cli.cli.'))); "
+            "print(all(cli.get_command(None, n).name == n for n in COMMAND_MODULES))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
+    loaded, found = out.stdout.splitlines()
+    assert "melange_cli.cli.steps" in loaded
+    assert "melange_cli.cli.batch" not in loaded and "melange_cli.cli.simulate" not in loaded
+    assert found == "True"

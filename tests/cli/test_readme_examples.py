@@ -162,8 +162,8 @@ def _command(words: list[str]) -> tuple[click.Command, list[str]]:
     """The (sub)command ``words`` name, and the words after it."""
     cmd: click.Command = cli
     rest = list(words)
-    while isinstance(cmd, click.Group) and rest and rest[0] in cmd.commands:
-        cmd = cmd.commands[rest.pop(0)]
+    while isinstance(cmd, click.Group) and rest and rest[0] in cmd.list_commands(None):
+        cmd = cmd.get_command(None, rest.pop(0))
     return cmd, rest
 
 

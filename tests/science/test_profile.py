@@ -40,6 +40,21 @@ def test_distance_multilinestring():
     np.testing.assert_allclose(d, [5.0, 3.0])
 
 
+
+def test_distance_pruned_by_chunks_matches_shapely_on_tiles_of_a_long_line():
+    """Pixels in tile order (as the strip path passes them) near a 400-segment line with a
+    zero-length segment: the chunks' pruning keeps every segment that can be nearest."""
+    xy = np.column_stack([np.linspace(0, 20000, 401), 500 * np.sin(np.linspace(0, 20, 401))])
+    xy = np.insert(xy, 200, xy[200], axis=0)
+    line = LineString(xy)
+    tiles = [np.meshgrid(tx + 4.0 * np.arange(256), ty + 4.0 * np.arange(64))
+             for tx in (-3000.0, 9000.0, 19500.0) for ty in (-2500.0, -100.0, 3000.0)]
+    x = np.concatenate([gx.ravel() for gx, _ in tiles])
+    y = np.concatenate([gy.ravel() for _, gy in tiles])
+    d = distance_to_polyline(x, y, segments_of(line))
+    ref = shapely.distance(shapely.points(x, y), line)
+    np.testing.assert_allclose(d, ref, rtol=0, atol=1e-6)
+
 def _wedge(n=400_000, z0=18.3, lam=4000.0, seed=1):
     rng = np.random.default_rng(seed)
     d = rng.uniform(0, 5000, n)
