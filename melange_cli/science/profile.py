@@ -172,15 +172,6 @@ def _min_dist_kernel():
 
     chunk = _CHUNK
 
-    def seg_d2(x, y, ax, ay, vx, vy, vv):  # pragma: no cover - compiled
-        wx, wy = x - ax, y - ay
-        t = (wx * vx + wy * vy) / vv if vv > 0 else 0.0
-        t = min(max(t, 0.0), 1.0)
-        dx, dy = wx - t * vx, wy - t * vy
-        return dx * dx + dy * dy
-
-    seg_d2 = numba.njit(inline="always", error_model="numpy")(seg_d2)
-
     def kernel(px, py, segs, out):  # pragma: no cover - compiled
         k = segs.shape[0]
         best = np.empty(chunk)
@@ -204,7 +195,10 @@ def _min_dist_kernel():
                 vv = vx * vx + vy * vy
                 far = 0.0
                 for c in range(4):
-                    far = max(far, seg_d2(corners[c, 0], corners[c, 1], ax, ay, vx, vy, vv))
+                    wx, wy = corners[c, 0] - ax, corners[c, 1] - ay
+                    t = min(max((wx * vx + wy * vy) / vv, 0.0), 1.0) if vv > 0 else 0.0
+                    dx, dy = wx - t * vx, wy - t * vy
+                    far = max(far, dx * dx + dy * dy)
                 bound = min(bound, far)
             n_keep = 0
             for j in range(k):
