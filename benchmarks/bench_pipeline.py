@@ -552,7 +552,7 @@ def _rng(rows: list[dict], key: str) -> str:
     vals = [float(r[key]) for r in rows if r[key] != ""]
     if len(vals) < 2:
         return ""
-    return f" ({min(vals):.1f}–{max(vals):.1f})"
+    return f" ({min(vals):.2f}–{max(vals):.2f})"
 
 
 def report(info, command, total, scene, s, quick, reps, thread_list) -> str:
@@ -715,8 +715,14 @@ def fused_report(s: dict, thread_list) -> list[str]:
                 L.append(f"| {th} | {step} | {_med(v, 'wall_s'):.2f}{_rng(v, 'wall_s')} | "
                          f"{_med(v, 'cpu_s'):.2f} | {max(float(r['peak_rss_mb']) for r in v):.0f} |")
     L.append("")
+    # decode.py is one single-threaded command whatever the thread setting, and its time is
+    # bimodal (page faults of its 200 MB array): every setting's runs together give the floor
+    dec = [r for th in thread_list for r in fr.get((th, "decode"), []) if r["wall_s"] != ""]
+    if dec:
+        L.append(f"- decode floor: median of all {len(dec)} decode runs {_med(dec, 'wall_s'):.2f} s"
+                 f"{_rng(dec, 'wall_s')} (the same command at every thread setting)")
     for th in thread_list:
-        run, dec = fr.get((th, "run"), []), fr.get((th, "decode"), [])
+        run = fr.get((th, "run"), [])
         reg, prof = s["main"].get((th, "register"), []), s["main"].get((th, "profile"), [])
         two = [float(a["wall_s"]) + float(b["wall_s"]) for a, b in zip(reg, prof, strict=True)]
         if run and dec and two:
