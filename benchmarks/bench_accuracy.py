@@ -4,6 +4,7 @@
 .venv/bin/python benchmarks/bench_accuracy.py            # 13 scenes (one large), ~2.5 min on 2 cores
 .venv/bin/python benchmarks/bench_accuracy.py --quick    # 4 small scenes, dx = 50 m only
 .venv/bin/python benchmarks/bench_accuracy.py --report-only   # the tables of the last run again
+.venv/bin/python benchmarks/bench_accuracy.py --random 40      # and 40 geometries drawn at random
 ```
 
 Appends one row per profile to ``results/accuracy.csv`` (date, commit, machine, ``variant`` =
@@ -63,6 +64,23 @@ GEOMETRIES: dict[str, tuple[dict, str]] = {
     "large": (dict(seed=1, size="large"), "held-out"),  # the pipeline benchmark's strip
 }
 QUICK = ("default", "rough", "res8m", "thin")
+RANDOM_SEED0 = 1000  # --random N: N more geometries, each drawn from its own seed from here
+
+
+def random_geometries(n: int) -> dict[str, tuple[dict, str]]:
+    """``n`` held-out geometries with every knob of the named ones drawn at random (set "random"):
+    fjord angle, terminus obliquity and curvature, roughness, noise, bergs, Z0, 2/4/8 m pixels."""
+    out = {}
+    for k in range(n):
+        rng = np.random.default_rng(RANDOM_SEED0 + k)
+        out[f"random{k:02d}"] = (dict(
+            seed=RANDOM_SEED0 + k, fjord_angle_deg=float(rng.uniform(0, 360)),
+            terminus_obliquity_deg=float(rng.uniform(-35, 35)),
+            curvature_per_km=float(rng.uniform(-0.08, 0.08)), roughness_m=float(rng.uniform(0.1, 0.6)),
+            noise_m=float(rng.uniform(0.2, 1.0)), berg_fraction=float(rng.uniform(0.0, 0.3)),
+            z0_m=float(rng.uniform(4.0, 28.0)), strip_resolution_m=float(rng.choice([2.0, 4.0, 8.0]))),
+            "random")
+    return out
 COLUMNS = ("set", "scene", "seed", "strip_res_m", "dx", "dz", "mode", "z0_m", "truth_z0_m",
            "z0_error_m", "z0_spread_m", "n_points", "wall_s", "finish_s", "peak_rss_mb", "rss_base_mb",
            "hist_mb")
@@ -113,7 +131,7 @@ def _reset_peak() -> None:
         pass
 
 
-def measure(names, dxs, log) -> list[dict]:
+def measure(names, dxs, log, geometries=GEOMETRIES, dzs=DZS) -> list[dict]:
     from melange_cli.science.profile import Bins, ProfileAccumulator, compute_profile
 
     SceneSpec, _ = _generator()
@@ -121,13 +139,13 @@ def measure(names, dxs, log) -> list[dict]:
         compute_profile(np.linspace(0, 300, 1000), np.ones(1000), Bins(50, 0.5), mode=mode)
     rows = []
     for name in names:
-        kw, which = GEOMETRIES[name]
+        kw, which = geometries[name]
         spec = SceneSpec(**kw)
         t0 = time.perf_counter()
         d, z, truth_z0, dmax = scene_points(spec)
         log(f"{name}: {d.size} points in {time.perf_counter() - t0:.1f} s, truth Z0 {truth_z0:.3f} m")
         for dx in dxs:
-            for dz in DZS:
+            for dz in dzs:
                 for mode in MODES:
                     base = _rss_mb("VmRSS")
                     _reset_peak()
@@ -155,16 +173,17 @@ def report(rows: list[dict]) -> str:
     scenes = list(dict.fromkeys(r["scene"] for r in rows))
     sets = {r["scene"]: r["set"] for r in rows}
     dxs = sorted({float(r["dx"]) for r in rows})
+    dzs = sorted({float(r["dz"]) for r in rows}, reverse=True)
     dx0 = PAPER_DX if PAPER_DX in dxs else dxs[0]
     L = [f"## Z0 error (m) at dx = {dx0:g} m: binned / parabola / kde\n",
-         "| scene | set | " + " | ".join(f"dz {dz:g}" for dz in DZS) + " | worst |e| |",
-         "|---|---|" + "---|" * (len(DZS) + 1)]
+         "| scene | set | " + " | ".join(f"dz {dz:g}" for dz in dzs) + " | worst |e| |",
+         "|---|---|" + "---|" * (len(dzs) + 1)]
     worst = {}
     for s in scenes:
         cells = []
-        for dz in DZS:
+        for dz in dzs:
             cells.append(" / ".join(f"{err[s, dx0, dz, m]:+.3f}" for m in MODES))
-        worst[s] = {m: max(abs(err[s, dx0, dz, m]) for dz in DZS) for m in MODES}
+        worst[s] = {m: max(abs(err[s, dx0, dz, m]) for dz in dzs) for m in MODES}
         L.append(f"| {s} | {sets[s]} | " + " | ".join(cells) + " | "
                  + " / ".join(f"{worst[s][m]:.3f}" for m in MODES) + " |")
     L += ["", "## Over all scenes and dx ∈ {" + ", ".join(f"{x:g}" for x in dxs) + "} m\n",
@@ -181,15 +200,23 @@ def report(rows: list[dict]) -> str:
     wall = {(r["scene"], float(r["dx"]), float(r["dz"]), r["mode"]): float(r["wall_s"]) for r in rows}
     for s in [s for s in ("large",) if s in scenes]:
         L += ["", f"## Run time against error on `{s}` (Z0 error m, wall s): binned / parabola / kde\n",
-              "| dx \\ dz | " + " | ".join(f"{dz:g} m" for dz in DZS) + " |", "|---|" + "---|" * len(DZS)]
+              "| dx \\ dz | " + " | ".join(f"{dz:g} m" for dz in dzs) + " |", "|---|" + "---|" * len(dzs)]
         for dx in dxs:
             L.append(f"| {dx:g} m | " + " | ".join(
                 " / ".join(f"{err[s, dx, dz, m]:+.3f}" for m in MODES) + " (" +
-                " / ".join(f"{wall[s, dx, dz, m]:.2f}" for m in MODES) + " s)" for dz in DZS) + " |")
+                " / ".join(f"{wall[s, dx, dz, m]:.2f}" for m in MODES) + " s)" for dz in dzs) + " |")
+    L += ["", f"## The kde rule's dz at dx = {dx0:g} m, over all {len(scenes)} geometries\n",
+          "| dz m | worst abs(e) m | median abs(e) m | RMS e m | geometries where it is the best dz |",
+          "|---|---|---|---|---|"]
+    best = {s: min(dzs, key=lambda dz: abs(err[s, dx0, dz, "kde"])) for s in scenes}
+    for dz in dzs:
+        e = np.array([err[s, dx0, dz, "kde"] for s in scenes])
+        L.append(f"| {dz:g} | {np.abs(e).max():.4f} | {np.median(np.abs(e)):.4f} | "
+                 f"{np.sqrt((e ** 2).mean()):.4f} | {sum(b == dz for b in best.values())} |")
     L += ["", "## Decision (a rule wins a geometry when its worst |e| over dz is smaller than binned's)\n"]
     for dx in dxs:
         for m in MODES[1:]:
-            worst_dx = {s: {mm: max(abs(err[s, dx, dz, mm]) for dz in DZS) for mm in ("binned", m)}
+            worst_dx = {s: {mm: max(abs(err[s, dx, dz, mm]) for dz in dzs) for mm in ("binned", m)}
                         for s in scenes}
             lost = [s for s in scenes if not worst_dx[s][m] < worst_dx[s]["binned"]]
             L.append(f"- dx {dx:g} m, {m}: better than binned on {len(scenes) - len(lost)}/{len(scenes)} "
@@ -201,6 +228,10 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help=f"scenes {', '.join(QUICK)} at dx = 50 m only")
     ap.add_argument("--report-only", action="store_true", help="the last run's tables from accuracy.csv")
+    ap.add_argument("--random", type=int, default=0, metavar="N",
+                    help="N more geometries with every knob drawn at random (held out)")
+    ap.add_argument("--only-random", action="store_true", help="the random geometries alone")
+    ap.add_argument("--dz", help=f"comma-separated bin heights (m), default {','.join(map(str, DZS))}")
     args = ap.parse_args()
     csv_path = RESULTS / "accuracy.csv"
     if args.report_only:
@@ -209,10 +240,14 @@ def main() -> int:
         last = rows[-1]["date"]
         print(report([r for r in rows if r["date"] == last]))
         return 0
-    names = QUICK if args.quick else tuple(GEOMETRIES)
+    extra = random_geometries(args.random)
+    names = () if args.only_random else QUICK if args.quick else tuple(GEOMETRIES)
+    names = (*names, *extra)
     dxs = (PAPER_DX,) if args.quick else DXS
     t0 = time.perf_counter()
-    rows = measure(names, dxs, lambda msg: print(msg, file=sys.stderr, flush=True))
+    dzs = tuple(float(v) for v in args.dz.split(",")) if args.dz else DZS
+    rows = measure(names, dxs, lambda msg: print(msg, file=sys.stderr, flush=True),
+                   {**GEOMETRIES, **extra}, dzs)
     print(f"{len(rows)} profiles in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     append_rows(csv_path, [{"variant": "quick" if args.quick else "full", **{c: r[c] for c in COLUMNS}}
                            for r in rows])

@@ -312,7 +312,7 @@ _ALL: list[Setting] = [
     # ------------------------------------------------------------------ profile
     Setting("dx", "profile", "float", 50.0, "Distance bin width (m).", "m",
             Bound("distance bin width", 1.0, 1000.0, "m")),
-    Setting("dz", "profile", "float", 0.5, "Elevation bin width (m).", "m",
+    Setting("dz", "profile", "float", 1.0, "Elevation bin width (m).", "m",
             Bound("elevation bin width", 0.01, 5.0, "m")),
     Setting("iceberg_max", "profile", "float", _ICEBERG,
             "Elevations above this (m) are icebergs and dropped.", "m",

@@ -77,7 +77,7 @@ def test_run_in_memory_is_melange_run(cli_run, tmp_path, monkeypatch):
     assert res.summary == {"z0_m": res.force["z0_m"], "h0_m": res.force["h0_m"],
                            "fw_n_per_m": res.force["fw_n_per_m"],
                            "offset_m": res.registration["offset_m"], "status": "ok"}
-    assert repr(res).startswith("RunResult(Z0 16.45 m")
+    assert repr(res).startswith("RunResult(Z0 16.44 m")
     with pytest.raises(AttributeError):
         res.force = {}  # frozen
 

@@ -91,7 +91,7 @@ def test_profile_recovers_z0(run, truth):
     d, prof = run
     assert set(prof) == {"z0_m", "z0_spread_m", "n_points", "n_window", "terminus"}
     assert prof["terminus"] == "nearest date" and 0 < prof["n_window"] < prof["n_points"]
-    assert abs(prof["z0_m"] - truth["z0_m"]) <= 0.5  # one elevation bin (dz = 0.5 m)
+    assert abs(prof["z0_m"] - truth["z0_m"]) <= 0.5  # half an elevation bin (dz = 1 m)
     assert 0 <= prof["z0_spread_m"] < 0.5
     import xarray as xr
 
