@@ -199,13 +199,18 @@ def summarize(rows: list[dict], clock: str) -> tuple[list[dict], str]:
                 med[key, sc, st] = statistics.median(v) if v else float("nan")
     out = []
     for st in settings:
-        rel = {k: math.exp(statistics.fmean(math.log(med[k, sc, st] / med[k, sc, "default"])
-                                            for sc in scenes)) for k in ("wall_s", "cpu_s")}
+        logs = {k: [math.log(med[k, sc, st] / med[k, sc, "default"]) for sc in scenes]
+                for k in ("wall_s", "cpu_s")}
+        rel = {k: math.exp(statistics.fmean(v)) for k, v in logs.items()}
+        v = logs[f"{clock}_s"]
+        se = statistics.stdev(v) / math.sqrt(len(v)) if len(v) > 1 else 0.0
+        log_t = {sc: math.log(med[f"{clock}_s", sc, st]) for sc in scenes}
         errs = {sc: med["z0_error_m", sc, st] for sc in scenes}
         ok = all(r["status"] == "ok" for r in rows if r["setting"] == st)
         absd = [abs(e) for e in errs.values()]
         out.append({"setting": st, "rel_wall": rel["wall_s"], "rel_cpu": rel["cpu_s"],
-                    "x": rel[f"{clock}_s"], "worst": max(absd) if ok else float("inf"),
+                    "x": rel[f"{clock}_s"], "log_se": se, "log_t": log_t,
+                    "worst": max(absd) if ok else float("inf"),
                     "median": statistics.median(absd), "errors": errs, "ok": ok,
                     "spread": spread(rows, st, f"{clock}_s")})
     front = pareto(out)
@@ -224,20 +229,31 @@ def spread(rows: list[dict], setting: str, key: str) -> float:
     return statistics.median(s) if s else float("nan")
 
 
+ERROR_TIE_M = 1e-4  # worst errors equal at the CSV's precision are a tie
+
+
+def faster(p: dict, q: dict) -> bool:
+    """Whether ``p`` is faster than ``q`` beyond the noise: the mean over the geometries of the
+    difference of their log times is below minus twice its standard error (a paired test)."""
+    d = [p["log_t"][sc] - q["log_t"][sc] for sc in p["log_t"]]
+    se = statistics.stdev(d) / math.sqrt(len(d)) if len(d) > 1 else 0.0
+    return statistics.fmean(d) < -2.0 * se
+
+
+def dominates(p: dict, q: dict) -> bool:
+    """``p`` is no slower than ``q`` (beyond the noise) and no less accurate, and better in one."""
+    return (not faster(q, p) and p["worst"] <= q["worst"] + ERROR_TIE_M
+            and (faster(p, q) or p["worst"] < q["worst"] - ERROR_TIE_M))
+
+
 def pareto(points: list[dict]) -> list[str]:
-    """Settings no other setting beats in both time and worst error (smaller is better)."""
-    front, best = [], float("inf")
-    for p in sorted(points, key=lambda p: (p["x"], p["worst"])):
-        if p["worst"] < best:
-            front.append(p["setting"])
-            best = p["worst"]
-    return front
+    """Settings that no other setting dominates (:func:`dominates`)."""
+    return [p["setting"] for p in points if not any(dominates(q, p) for q in points if q is not p)]
 
 
 def dominators(points: list[dict]) -> list[dict]:
     d = next(p for p in points if p["setting"] == "default")
-    return [p for p in points if p is not d and p["x"] <= d["x"] and p["worst"] <= d["worst"]
-            and (p["x"] < d["x"] or p["worst"] < d["worst"])]
+    return [p for p in points if p is not d and dominates(p, d)]
 
 
 def report(points: list[dict], clock: str, rows: list[dict]) -> str:
@@ -265,8 +281,8 @@ def report(points: list[dict], clock: str, rows: list[dict]) -> str:
     else:
         L.append("The default is NOT on the Pareto front; dominated by:")
         for p in sorted(dom, key=lambda p: p["x"]):
-            L.append(f"- {p['setting']}: time {p['x']:.3f}x the default's ({100 * (p['x'] - 1):+.1f} %; "
-                     f"repetitions spread ~{100 * d['spread']:.0f} %), worst |Z0 error| "
+            L.append(f"- {p['setting']}: time {p['x']:.3f}x the default's ({100 * (p['x'] - 1):+.1f} %, "
+                     f"standard error {100 * p['log_se']:.1f} %), worst |Z0 error| "
                      f"{p['worst']:.4f} m against {d['worst']:.4f} m ({p['worst'] - d['worst']:+.4f} m)")
     return "\n".join(L)
 
@@ -283,12 +299,15 @@ def figure(points: list[dict], clock: str, path: Path, title: str) -> None:
         ax.plot([p["x"]] * 2, [p["median"], p["worst"]], color="0.8", lw=0.8, zorder=1)
     ax.scatter([p["x"] for p in pts], [p["median"] for p in pts], marker="_", color="0.5", s=60,
                zorder=2, label="median over geometries")
+    for p in pts:  # the time's 95 % interval (2 standard errors of the log ratio)
+        lo, hi = p["x"] * math.exp(-2 * p["log_se"]), p["x"] * math.exp(2 * p["log_se"])
+        ax.plot([lo, hi], [p["worst"]] * 2, color="tab:blue", lw=0.8, alpha=0.5, zorder=1)
     on = [p for p in pts if p["front"]]
     off = [p for p in pts if not p["front"]]
     ax.scatter([p["x"] for p in off], [p["worst"] for p in off], color="tab:blue", s=30, zorder=3,
                label="worst over geometries")
     ax.scatter([p["x"] for p in on], [p["worst"] for p in on], color="tab:red", s=45, zorder=4,
-               label="on the Pareto front")
+               label="on the Pareto front (no setting faster beyond 2 s.e. and as accurate)")
     on.sort(key=lambda p: p["x"])
     xmax = max(p["x"] for p in pts) * 1.05
     ax.step([p["x"] for p in on] + [xmax], [p["worst"] for p in on] + [on[-1]["worst"]], where="post",
