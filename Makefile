@@ -9,7 +9,7 @@ LATEST := .venv-latest
 SCENE  := sample_data/scene_small
 DEMO   := demo_output
 
-.PHONY: venv demo test test-slow test-fast test-latest lock bench-compile bench bench-campaign bench-speed-accuracy bench-soak bench-simulate bench-simulate-piles simulate-validation simulate-studies campaign catalogs campaign-catalogs lint clean
+.PHONY: venv demo test test-slow test-fast test-latest lock bench-compile bench bench-campaign bench-speed-accuracy bench-soak bench-simulate bench-simulate-piles bench-simulate-lammps-piles simulate-validation simulate-studies campaign catalogs campaign-catalogs lint clean
 
 # Batch catalogs: one per terminus config, in parallel with `make -j`, then the summary.
 TERMINI  ?= config/termini
@@ -124,6 +124,12 @@ bench-simulate: $(STAMP)
 # ms/step on the validation runs' own piles (needs their run files; TREE=<checkout> to compare)
 bench-simulate-piles: $(STAMP)
 	$(BIN)/python benchmarks/bench_simulate_piles.py $(if $(TREE),--tree $(TREE))
+
+# ms/step on the Fig. 5 piles mid-push, ours against LAMMPS running the exported, tuned deck of the
+# same state (1 and 2 threads/ranks; run files from `fig5.py run`, copied mid-run; PILES=a.nc,b.nc)
+PILES ?= benchmarks/data/simulate_fig5/t1_straight_H84_S40.nc,benchmarks/data/simulate_bench/t1_straight_H178_S40_day0.5.nc,benchmarks/data/simulate_bench/t1_rugged_H281_S40.nc,benchmarks/data/simulate_bench/t1_straight_H378_S40_day6.nc
+bench-simulate-lammps-piles: $(STAMP)
+	$(BIN)/python benchmarks/bench_simulate_lammps_piles.py --piles $(PILES)
 
 # Fig. 5 in Table 1's regime: the four piles x two wall types, F/W against S, one-factor runs
 # (about 5 h on one core; run files in benchmarks/data/simulate_fig5, or WORK=<folder>)
