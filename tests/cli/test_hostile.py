@@ -804,8 +804,8 @@ def test_simulate_resume_of_noise_refused(tmp_path, out):
 def test_ctrl_c_while_the_corrected_dem_is_written_leaves_nothing(monkeypatch, out):
     """SIGINT as GDAL's COG copy of --write-dem ends (its overview temporary still there):
     exit 1, no record, no DEM, no temporary."""
-    import os
     import signal
+    import threading
 
     import rasterio.shutil
 
@@ -814,7 +814,9 @@ def test_ctrl_c_while_the_corrected_dem_is_written_leaves_nothing(monkeypatch, o
     def copy_then_interrupt(src, dst, **kw):
         copy(src, dst, **kw)
         Path(f"{dst}.ovr.tmp").touch()  # what a COG copy leaves when it stops half-way
-        os.kill(os.getpid(), signal.SIGINT)
+        # to the main thread: a signal to the process may land on an idle worker thread, and
+        # the main thread then sees it microseconds later, when the renames may have begun
+        signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
 
     monkeypatch.setattr(rasterio.shutil, "copy", copy_then_interrupt)
     r = invoke(*register_args(out / "registration.json"), "--write-dem", out / "corrected.tif")
