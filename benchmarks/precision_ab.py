@@ -9,7 +9,7 @@ stopped run goes on with ``--resume``.
 Usage::
 
     .venv/bin/python benchmarks/precision_ab.py commands [--work DIR]   # print them and the time
-    .venv/bin/python benchmarks/precision_ab.py compare A.nc B.nc [C.nc ...]
+    .venv/bin/python benchmarks/precision_ab.py compare A.nc B.nc [C.nc ...] [--csv]
 
 ``compare`` reports, over days 5-15, the mean of F/W, H0 and phi0 (as simulated and by the
 paper's definitions for cubes, from the snapshots) of each run with its standard error (the
@@ -39,6 +39,7 @@ from melange_cli.simulate.diagnostics import trend_test  # noqa: E402
 
 ARMS = {"mixed": "9729b68", "float64": "fc4f782"}  # the commit that made the kernel mixed, its parent
 RUN = "t1_straight_H84_S2"
+CSV = ROOT / "benchmarks" / "results" / "precision_ab.csv"  # compare --csv appends here
 # float64 over mixed ms/step near 2,400 spheres (simulate.csv: 1.11x at 1,008, 1.21x at 15,360)
 FLOAT64_COST = 1.15
 
@@ -126,22 +127,35 @@ def measures(nc: Path) -> dict[str, dict]:
     return out
 
 
-def compare(paths: list[Path]) -> str:
+def comparison_rows(paths: list[Path]) -> list[dict]:
+    """One row per run and quantity: window mean, its standard error, drift, and the difference
+    against the first run (relative, and z = difference / sqrt(se_a^2 + se_b^2))."""
     runs = {p.stem: measures(p) for p in paths}
     names = list(runs)
     ref = names[0]
     keys = [k for k in ("F_W", "H0", "phi0", "H0_cube", "phi0_cube") if all(k in runs[n] for n in names)]
-    lines = [f"over the steady window; differences against {ref}, z = difference / sqrt(se_a^2 + se_b^2)",
-             "", "| run | status | quantity | mean ± se | drift (% of mean) | difference | z |",
-             "|---|---|---|---|---|---|---|"]  # fmt: skip
+    rows = []
     for n in names:
         for k in keys:
             a, b = runs[n][k], runs[ref][k]
             diff = a["mean"] - b["mean"]
-            rel = "" if n == ref else f"{100 * diff / b['mean']:+.2f} %"
-            z = "" if n == ref else f"{diff / math.hypot(a['se'], b['se']):+.2f}"
-            lines.append(f"| {n} | {runs[n]['_status']} | {k} | {a['mean']:.4g} ± {a['se']:.2g} | "
-                         f"{100 * a['drift_rel']:+.1f} | {rel} | {z} |")  # fmt: skip
+            rows.append({"run": n, "reference": ref, "status": runs[n]["_status"], "quantity": k,
+                         "mean": a["mean"], "se": a["se"], "drift_rel": a["drift_rel"],
+                         "diff_rel": "" if n == ref else diff / b["mean"],
+                         "z": "" if n == ref else diff / math.hypot(a["se"], b["se"])})
+    return rows
+
+
+def compare(rows: list[dict]) -> str:
+    lines = [f"over the steady window; differences against {rows[0]['reference']}, "
+             "z = difference / sqrt(se_a^2 + se_b^2)", "",
+             "| run | status | quantity | mean ± se | drift (% of mean) | difference | z |",
+             "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in rows:
+        rel = "" if r["diff_rel"] == "" else f"{100 * r['diff_rel']:+.2f} %"
+        z = "" if r["z"] == "" else f"{r['z']:+.2f}"
+        lines.append(f"| {r['run']} | {r['status']} | {r['quantity']} | {r['mean']:.4g} ± {r['se']:.2g} | "
+                     f"{100 * r['drift_rel']:+.1f} | {rel} | {z} |")  # fmt: skip
     return "\n".join(lines)
 
 
@@ -153,12 +167,20 @@ def main() -> None:
     c.add_argument("--trees", default=str(ROOT.parent / "ab_trees"))
     p = sub.add_parser("compare")
     p.add_argument("runs", nargs="+", type=Path)
+    p.add_argument("--csv", action="store_true", help=f"append the rows to {CSV.relative_to(ROOT)}")
     args = ap.parse_args()
     if args.cmd == "commands":
         print("\n".join(commands(Path(args.work), Path(args.trees))))
         print(f"# {estimate()}")
     else:
-        print(compare(args.runs))
+        rows = comparison_rows(args.runs)
+        print(compare(rows))
+        if args.csv:
+            sys.path.insert(0, str(ROOT / "benchmarks"))
+            from _results import append_rows
+
+            append_rows(CSV, rows)
+            print(f"appended {len(rows)} rows to {CSV}")
 
 
 if __name__ == "__main__":
