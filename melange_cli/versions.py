@@ -41,15 +41,15 @@ def _package_version() -> str:
     if (SOURCE_TREE / ".git").exists() and (SOURCE_TREE / "pyproject.toml").is_file():
         key = _checkout_state()
         known = _read_cache()
-        if key is not None and key in known:
+        if key in known:
             return known[key]
         try:
             from setuptools_scm import get_version
 
             found = get_version(root=str(SOURCE_TREE))
         except (ImportError, LookupError, OSError):
-            found = None  # no setuptools-scm or no git: the installed version
-        if found is not None:
+            pass  # no setuptools-scm or no git: the installed version
+        else:
             if key is not None:
                 _write_cache({key: found})
             return found
@@ -105,11 +105,14 @@ def _write_cache(entry: dict[str, str]) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".versions-")
+    except OSError:
+        return  # a read-only cache: ask setuptools-scm every time
+    try:
         with os.fdopen(fd, "w") as f:
             json.dump(known, f)
         os.replace(tmp, path)
     except OSError:
-        pass  # a read-only cache: ask setuptools-scm every time
+        os.remove(tmp)
 
 
 def library_versions() -> dict[str, str | None]:

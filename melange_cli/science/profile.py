@@ -176,7 +176,6 @@ def _min_dist_kernel():
         k = segs.shape[0]
         best = np.empty(chunk)
         keep = np.empty(k, np.int64)
-        corners = np.empty((4, 2))
         for s in range(0, px.size, chunk):
             m = min(chunk, px.size - s)
             x0 = x1 = px[s]
@@ -184,21 +183,18 @@ def _min_dist_kernel():
             for i in range(s + 1, s + m):
                 x0, x1 = min(x0, px[i]), max(x1, px[i])
                 y0, y1 = min(y0, py[i]), max(y1, py[i])
-            corners[0, 0], corners[0, 1] = x0, y0
-            corners[1, 0], corners[1, 1] = x0, y1
-            corners[2, 0], corners[2, 1] = x1, y0
-            corners[3, 0], corners[3, 1] = x1, y1
             bound = np.inf
             for j in range(k):
                 ax, ay, bx, by = segs[j, 0], segs[j, 1], segs[j, 2], segs[j, 3]
                 vx, vy = bx - ax, by - ay
                 vv = vx * vx + vy * vy
                 far = 0.0
-                for c in range(4):
-                    wx, wy = corners[c, 0] - ax, corners[c, 1] - ay
-                    t = min(max((wx * vx + wy * vy) / vv, 0.0), 1.0) if vv > 0 else 0.0
-                    dx, dy = wx - t * vx, wy - t * vy
-                    far = max(far, dx * dx + dy * dy)
+                for cx in (x0, x1):
+                    for cy in (y0, y1):
+                        wx, wy = cx - ax, cy - ay
+                        t = min(max((wx * vx + wy * vy) / vv, 0.0), 1.0) if vv > 0 else 0.0
+                        dx, dy = wx - t * vx, wy - t * vy
+                        far = max(far, dx * dx + dy * dy)
                 bound = min(bound, far)
             n_keep = 0
             for j in range(k):
