@@ -142,9 +142,8 @@ def run_one(name: str, work: Path) -> str:
         sets = [a for k, v in over.items() for a in ("--set", f"{k}={v}")]
         cmd = [melange, "simulate", str(CFG / base), "-o", str(nc), "--overwrite", *sets]
     t0 = time.perf_counter()
-    res = subprocess.run(cmd, capture_output=True, text=True)
-    with open(work / f"{name}.log", "a") as log:
-        log.write(res.stdout + res.stderr)
+    with open(work / f"{name}.log", "a") as log:  # progress lines land as they come
+        res = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT)
     return f"{name}: exit {res.returncode} after {time.perf_counter() - t0:.0f} s"
 
 
