@@ -29,7 +29,8 @@ per run file to ``benchmarks/results/simulate_fig5.csv`` (date, commit, machine)
 Markdown with H0 and phi0 in both conventions (as simulated, and the paper's for cubes), the F/W trend
 test and the velocity test, and draws ``docs/figures/fig5_paper_regime.png`` (5a: F/W(t); 5b and 5c:
 steady F/W against H0 in each convention with Eq. 5 at phi0 = 0.5 and 1.0, markers coloured by
-phi0, a collapsed pile's peak and minimum joined) and ``docs/figures/fig5_speedup.png``.
+phi0, a collapsed pile's peak and minimum joined), ``docs/figures/fig5_speedup.png`` and, once a
+velocity run is complete, ``docs/figures/fig5_velocity.png`` (the 281 m pile's F/W(t) at each S).
 """
 
 from __future__ import annotations
@@ -513,6 +514,37 @@ def figures(runs: dict, rows: list[dict]) -> None:
         fig.tight_layout()
         fig.savefig(FIGURES / "fig5_speedup.png", dpi=120)
         plt.close(fig)
+    velocity_figure(runs, rows, plt)
+
+
+def velocity_figure(runs: dict, rows: list[dict], plt) -> None:
+    """The velocity test as the paper's SI shows it: the 281 m pile's F/W(t) at each terminus speed,
+    one panel per wall type, the steady means over days 5-15 as lines, their spread in the title."""
+    sel = [r for r in rows if r["H_ini_target_m"] == 281.0 and r["group"] in ("fig5", "velocity")]
+    if not any(r["group"] == "velocity" for r in sel):
+        return
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5), sharey=True)
+    for ax, walls in zip(axes, ("straight", "rugged"), strict=True):
+        mine = sorted((r for r in sel if r["walls"] == walls), key=lambda r: -r["speedup"])
+        for r, colour in zip(mine, ("tab:red", "tab:blue", "k"), strict=False):
+            ser = runs[r["run"]]["series"]
+            push = np.asarray(ser["phase"]) >= 2
+            label = f"S = {r['speedup']:g} ({43.2 * r['speedup']:g} m/day)"
+            ax.plot(np.asarray(ser["days"])[push], np.asarray(ser["F_W"])[push] / 1e6, "-", lw=0.8,
+                    color=colour, label=label)
+            ax.plot([5, 15], [r["F_W_n_per_m"] / 1e6] * 2, "--", color=colour, lw=1.5)
+        fw = [r["F_W_n_per_m"] for r in mine if r["speedup"] <= 2.0]
+        spread = f"{100 * (max(fw) / min(fw) - 1):.0f} %" if len(fw) > 1 else "n/a"
+        ax.axvspan(5, 15, color="0.92", zorder=0)
+        ax.set(xlabel="terminus-equivalent time (days)",
+               title=f"{walls} walls: F/W spread over S = 1-2 {spread} "
+                     f"(paper, 21.6-86.4 m/day: {100 * PAPER_VELOCITY_SPREAD[walls]:.0f} %)")
+        ax.title.set_fontsize(9)
+        ax.legend(fontsize=7)
+    axes[0].set_ylabel("F/W (10$^6$ N/m); dashed: steady mean, days 5-15")
+    fig.tight_layout()
+    fig.savefig(FIGURES / "fig5_velocity.png", dpi=120)
+    plt.close(fig)
 
 
 def cmd_report(args) -> None:
