@@ -5,7 +5,10 @@ Heavy imports (numba kernels, xarray, matplotlib) happen inside the command body
 
 from __future__ import annotations
 
+import contextlib
 import math
+import signal
+import threading
 import time
 from pathlib import Path
 
@@ -82,6 +85,8 @@ def simulate(ctx, run_toml, output, plot_dir, resume, speedup, settings, lammps_
     the time left), and per batch and phase (at least once a minute) before it.  The summary
     gives the contact overlaps (median, 95th percentile, max, fractions of the radius) of the
     settled pile and at the end; [contact] regime = "soft" accepts Table 1's deep overlaps.
+    SIGTERM (a batch system's time limit) or Ctrl-C stops the run at its next force sample with its
+    state written (exit 128 + the signal); --resume continues from that step exactly.
 
     \b
     Example:
@@ -137,7 +142,16 @@ def simulate(ctx, run_toml, output, plot_dir, resume, speedup, settings, lammps_
             run = Run(cfg, writer=writer, progress=_ProgressLines(quiet).update)
         for w in run.warnings:
             click.echo(f"warning: {w}", err=True)
-        summary = run.run()
+        with _stop_on_signals(run) as caught:
+            summary = run.run()
+        if run.stopped:
+            where = f"day {run.days:.2f} of the push" if math.isfinite(run.days) else run.st["phase"]
+            click.echo(
+                f"{out}: stopped by {signal.Signals(caught[0]).name} at {where}, its state kept; "
+                f"continue with: melange simulate --resume {out}",
+                err=True,
+            )
+            ctx.exit(128 + caught[0])
         if not quiet:
             click.echo(run.log_text(), err=True)
         if plot_dir:
@@ -163,6 +177,28 @@ def simulate(ctx, run_toml, output, plot_dir, resume, speedup, settings, lammps_
             )
     except MelangeError as exc:
         raise click.ClickException(str(exc)) from None
+
+
+@contextlib.contextmanager
+def _stop_on_signals(run):
+    """While the run steps, SIGTERM (a batch system's time limit) and SIGINT (Ctrl-C) ask it to stop
+    at its next force sample with its restart state written; yields the list the signal lands in."""
+    caught: list[int] = []
+
+    def ask(signum, frame):
+        caught.append(signum)
+        run.request_stop()
+
+    wanted = (signal.SIGTERM, signal.SIGINT)
+    if threading.current_thread() is not threading.main_thread():
+        yield caught
+        return
+    before = {s: signal.signal(s, ask) for s in wanted}
+    try:
+        yield caught
+    finally:
+        for s, handler in before.items():
+            signal.signal(s, handler)
 
 
 def _export_lammps(resume, folder, settings, output, plot_dir, speedup, overwrite, quiet) -> None:

@@ -126,6 +126,8 @@ class Run:
         self._nacc = 0
         self.summary: dict = {}
         self.initial: dict = {}
+        self.stop_requested = False  # set by request_stop(), e.g. from a signal handler
+        self.stopped = False  # run() returned early on request; the run file can be resumed
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -298,19 +300,27 @@ class Run:
             left_s=left,
         )
 
-    def _snapshot(self, write=True):
+    def request_stop(self) -> None:
+        """Stop at the next force sample: the restart state is written and ``run()`` returns with
+        ``stopped`` set and the status still ``running``, so ``--resume`` continues exactly."""
+        self.stop_requested = True
+
+    def _snapshot(self, write=True, particles=True):
+        """Keep the restart state and write the run file; ``particles``: also a particle snapshot
+        (one per ``output.snapshot_days``; a stop on request keeps only the restart state)."""
         e = self.engine
-        self.snapshots.append(
-            {
-                "time_s": e.time,
-                "days": self.days,
-                "phase": PHASES.index(self.st["phase"]),
-                "n": e.size.size,
-                "pos": e.pos.astype(np.float32),
-                "vel": e.vel.astype(np.float32),
-                "quat": e.quat.astype(np.float32),
-            }
-        )
+        if particles:
+            self.snapshots.append(
+                {
+                    "time_s": e.time,
+                    "days": self.days,
+                    "phase": PHASES.index(self.st["phase"]),
+                    "n": e.size.size,
+                    "pos": e.pos.astype(np.float32),
+                    "vel": e.vel.astype(np.float32),
+                    "quat": e.quat.astype(np.float32),
+                }
+            )
         self.st["facc"] = self._facc.tolist()
         self.st["nacc"] = self._nacc
         self.restart = {
@@ -325,7 +335,7 @@ class Run:
 
     # ------------------------------------------------------------------ the loop
     def run(self) -> dict:
-        """Run (or continue) the protocol to the end; returns the summary."""
+        """Run (or continue) the protocol to the end, or to a requested stop; returns the summary."""
         t_wall0 = time.perf_counter()
         self._t_wall0 = t_wall0
         self._rate_from = None
@@ -391,6 +401,13 @@ class Run:
                         self.wall_time = self.wall_time_prev + time.perf_counter() - t_wall0
                         self.st["since_guard"] = steps_since_guard
                         self._snapshot()
+                if self.stop_requested:
+                    self.wall_time = self.wall_time_prev + time.perf_counter() - t_wall0
+                    self.st["since_guard"] = steps_since_guard
+                    self.summary = self.make_summary()
+                    self._snapshot(particles=False)
+                    self.stopped = True
+                    return self.summary
             self.st["status"] = "complete"
         except GuardTripped as exc:
             self.st["status"] = f"failed: {exc.message}"

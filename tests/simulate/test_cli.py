@@ -195,6 +195,48 @@ def test_resume_continues_exactly(tiny, tmp_path, shape):
     assert summary["F_W_mean"] > 0 and np.isfinite(summary["F_W_bulge_mean"])
 
 
+def test_a_signal_stops_with_the_state_kept_and_resume_continues_exactly(tiny, tmp_path, monkeypatch):
+    """SIGTERM mid-push, between two snapshots (a batch system's time limit), stops ``melange
+    simulate`` with exit 143 and a line that says how to go on; the run file is resumable from that
+    very step, and ``--resume`` gives the uninterrupted run's series and snapshots."""
+    import os
+    import signal
+
+    from melange_cli.cli import simulate as cli_simulate
+
+    full = Run(load(tiny))
+    full.run()
+    sent = []
+    update = cli_simulate._ProgressLines.update
+
+    def update_and_signal(self, p):
+        if not sent and p.phase == "push" and p.days >= 0.6:  # snapshots at 0.5 and 0.75
+            sent.append(p.days)
+            os.kill(os.getpid(), signal.SIGTERM)
+        update(self, p)
+
+    monkeypatch.setattr(cli_simulate._ProgressLines, "update", update_and_signal)
+    out = tmp_path / "run.nc"
+    res = CliRunner().invoke(simulate, [str(tiny), "-o", str(out)])
+    assert res.exit_code == 143, res.output
+    assert "stopped by SIGTERM at day 0.6" in res.output and f"--resume {out}" in res.output
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handler is the command's only
+    rec = read_run(out)
+    assert rec["status"] == "running"
+    push_t0 = json.loads(rec["restart"]["run_state"])["push_t0"]
+    stopped_at = (rec["restart"]["time"] - push_t0) * load(tiny).protocol.speedup / 86400.0
+    assert 0.6 <= stopped_at < 0.62  # the next force sample, not the last snapshot (0.5)
+    assert np.nanmax([s["days"] for s in rec["snapshots"]]) == pytest.approx(0.5)
+
+    monkeypatch.undo()
+    res = CliRunner().invoke(simulate, ["--resume", str(out)])
+    assert res.exit_code == 0, res.output
+    rec = read_run(out)
+    assert rec["status"] == "complete"
+    np.testing.assert_allclose(rec["series"]["F_W"], full.series["F_W"], rtol=1e-9, atol=1e-6)
+    assert [s["time_s"] for s in rec["snapshots"]] == pytest.approx([s["time_s"] for s in full.snapshots])
+
+
 def test_bulge_clearance_is_at_least_the_largest_contact_diameter(tiny):
     cfg = load(tiny)
     sizes = np.array([20.0, 40.0])
