@@ -15,13 +15,14 @@ with overrides (one thread each, so that ``--jobs`` runs share the cores):
 * ``half``: the paper's smaller icebergs (half size) in the thin straight pile, in a fjord of half
   the width and length;
 * ``velocity``: the paper's velocity test (§3.4), the 281 m pile on both wall types at S = 2 and 1
-  (86.4 and 43.2 m/day; S = 40 is in ``fig5``), 7-23 h a run on one core: ``--set all`` leaves it
-  out, ``--set velocity`` runs it.
+  (86.4 and 43.2 m/day; S = 40 is in ``fig5``), 4-5 h (S = 2) and 9-10 h (S = 1) a run on one
+  core: ``--set all`` leaves it out, ``--set velocity`` runs it.
 
 Usage::
 
     .venv/bin/python benchmarks/fig5.py run [--set GROUP|all] [--names A,B] [--jobs 2] [--work DIR]
     .venv/bin/python benchmarks/fig5.py report [--work DIR]
+    .venv/bin/python benchmarks/fig5.py status [--work DIR]   # a line per run file: status, days, hours
 
 ``run`` skips runs whose run file is complete and continues (``--resume``) one that was stopped from
 outside while running, so a run of several hours can span sessions.  ``report`` appends one row
@@ -60,7 +61,7 @@ S_STUDY = 40.0  # the speed-up of the Fig. 5 series (the `speedup` group shows w
 PAPER_COUNT, PAPER_H_INI = 10_900, 378.0  # the paper's thick pile (§3.4)
 THICKNESSES = (378.0, 281.0, 178.0, 84.0)  # H_ini of Fig. 5a's piles (m)
 VELOCITY_S = (2.0, 1.0)  # the velocity test's speed-ups on the 281 m pile (86.4 and 43.2 m/day)
-LONG = ("velocity",)  # groups that `--set all` leaves out: 40-70 core-hours, started by name
+LONG = ("velocity",)  # groups that `--set all` leaves out: about 28 core-hours, started by name
 PAPER_VELOCITY_SPREAD = {"straight": 0.04, "rugged": 0.08}  # §3.4: largest F/W difference over V
 
 
@@ -577,6 +578,19 @@ def cmd_report(args) -> None:
     figures(runs, rows)
 
 
+def cmd_status(args) -> None:
+    """A line per run file: its status, the push days it reached and its wall time so far."""
+    from melange_cli.io.simrun import read_run
+
+    work = Path(args.work)
+    for name, (group, *_) in RUNS.items():
+        nc = work / f"{name}.nc"
+        if nc.exists():
+            rec = read_run(nc)
+            print(f"{name:40s} {group:9s} {rec['status'].split(':')[0]:9s} day {_push_days(rec):5.2f} "
+                  f"of {rec['config']['protocol']['duration_days']:g}, {rec['wall_time_s'] / 3600:.1f} h")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -585,10 +599,10 @@ def main() -> None:
     r.add_argument("--names", help="comma-separated run names")
     r.add_argument("--jobs", type=int, default=1)
     r.add_argument("--work", default=str(WORK))
-    p = sub.add_parser("report")
-    p.add_argument("--work", default=str(WORK))
+    for name in ("report", "status"):
+        sub.add_parser(name).add_argument("--work", default=str(WORK))
     args = ap.parse_args()
-    (cmd_run if args.cmd == "run" else cmd_report)(args)
+    {"run": cmd_run, "report": cmd_report, "status": cmd_status}[args.cmd](args)
 
 
 if __name__ == "__main__":
