@@ -61,10 +61,30 @@ from ..errors import MelangeError
     "deck, DIR/in.melange and DIR/data.melange, and run nothing; sphere contacts only.  Run it in DIR "
     "with `mpirun -np 4 lmp -in in.melange` (pip install 'lammps[mpi]').",
 )
+@click.option(
+    "--checkpoint-minutes",
+    type=click.FloatRange(min=0.0),
+    default=15.0,
+    show_default=True,
+    help="Also write the restart state to the run file after this much wall time without a write "
+    "(0: only at the snapshots), so a run killed outright (SIGKILL, a node lost) loses at most this.",
+)
 @click.option("--overwrite", is_flag=True, help="Replace an existing output file (refused otherwise).")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
 @click.pass_context
-def simulate(ctx, run_toml, output, plot_dir, resume, speedup, settings, lammps_dir, overwrite, as_json):
+def simulate(
+    ctx,
+    run_toml,
+    output,
+    plot_dir,
+    resume,
+    speedup,
+    settings,
+    lammps_dir,
+    checkpoint_minutes,
+    overwrite,
+    as_json,
+):
     """3-D DEM of cubic icebergs pushed by an advancing terminus (paper §1.4, §3.4-3.5).
 
     \b
@@ -86,7 +106,9 @@ def simulate(ctx, run_toml, output, plot_dir, resume, speedup, settings, lammps_
     gives the contact overlaps (median, 95th percentile, max, fractions of the radius) of the
     settled pile and at the end; [contact] regime = "soft" accepts Table 1's deep overlaps.
     SIGTERM (a batch system's time limit) or Ctrl-C stops the run at its next force sample with its
-    state written (exit 128 + the signal); --resume continues from that step exactly.
+    state written (exit 128 + the signal); --resume continues from that step exactly.  A run killed
+    outright resumes from its last write: a snapshot, or the restart state written every
+    --checkpoint-minutes of wall time.
 
     \b
     Example:
@@ -140,6 +162,7 @@ def simulate(ctx, run_toml, output, plot_dir, resume, speedup, settings, lammps_
                 first[0] = False
 
             run = Run(cfg, writer=writer, progress=_ProgressLines(quiet).update)
+        run.checkpoint_s = 60.0 * checkpoint_minutes if checkpoint_minutes > 0 else None
         for w in run.warnings:
             click.echo(f"warning: {w}", err=True)
         with _stop_on_signals(run) as caught:
@@ -211,8 +234,10 @@ def _export_lammps(resume, folder, settings, output, plot_dir, speedup, overwrit
     if not resume:
         raise MelangeError("--export-lammps exports a run file's state: give it with --resume RUN.nc")
     if output or plot_dir or speedup is not None:
-        raise MelangeError("--export-lammps writes a deck and runs nothing: drop -o, --plot and --speedup "
-                           "(--set protocol.speedup=S changes the speed-up)")
+        raise MelangeError(
+            "--export-lammps writes a deck and runs nothing: drop -o, --plot and --speedup "
+            "(--set protocol.speedup=S changes the speed-up)"
+        )
     check_deck_dir(folder, overwrite)
     over = parse_settings(settings, resuming=True)
     rec = read_run(resume)

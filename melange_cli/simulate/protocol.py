@@ -78,7 +78,6 @@ class Progress:
     left_s: float
 
 
-
 class Run:
     """One simulation: protocol state, engine, records.
 
@@ -127,6 +126,8 @@ class Run:
         self.summary: dict = {}
         self.initial: dict = {}
         self.stop_requested = False  # set by request_stop(), e.g. from a signal handler
+        self.checkpoint_s: float | None = None  # write the restart state this often (wall s); None: never
+        self._last_write = time.perf_counter()
         self.stopped = False  # run() returned early on request; the run file can be resumed
 
     # ------------------------------------------------------------------ helpers
@@ -332,6 +333,10 @@ class Run:
         }
         if write and self.writer:
             self.writer(self.record())
+            self._last_write = time.perf_counter()
+
+    def _checkpoint_due(self) -> bool:
+        return self.checkpoint_s is not None and time.perf_counter() - self._last_write >= self.checkpoint_s
 
     # ------------------------------------------------------------------ the loop
     def run(self) -> dict:
@@ -339,6 +344,7 @@ class Run:
         t_wall0 = time.perf_counter()
         self._t_wall0 = t_wall0
         self._rate_from = None
+        self._last_write = t_wall0
         cfg = self.cfg
         pr, out, nu = cfg.protocol, cfg.output, cfg.numerics
         try:
@@ -401,13 +407,15 @@ class Run:
                         self.wall_time = self.wall_time_prev + time.perf_counter() - t_wall0
                         self.st["since_guard"] = steps_since_guard
                         self._snapshot()
-                if self.stop_requested:
+                if self.stop_requested or self._checkpoint_due():
                     self.wall_time = self.wall_time_prev + time.perf_counter() - t_wall0
                     self.st["since_guard"] = steps_since_guard
-                    self.summary = self.make_summary()
+                    if self.stop_requested:
+                        self.summary = self.make_summary()
                     self._snapshot(particles=False)
-                    self.stopped = True
-                    return self.summary
+                    if self.stop_requested:
+                        self.stopped = True
+                        return self.summary
             self.st["status"] = "complete"
         except GuardTripped as exc:
             self.st["status"] = f"failed: {exc.message}"
@@ -435,8 +443,10 @@ class Run:
             "settle_max_speed_m_s": vmax,
             "H_ini_mean_m": float(thick.mean()),
             # the paper's phi_ini: the ice volume over H_ini x L x W (10,900 icebergs, 378 m: 0.89)
-            "phi_ini": float(np.sum(self.sizes_all**3)
-                             / (thick.mean() * self.cfg.geometry.length * self.cfg.geometry.width)),
+            "phi_ini": float(
+                np.sum(self.sizes_all**3)
+                / (thick.mean() * self.cfg.geometry.length * self.cfg.geometry.width)
+            ),
             "H0_settled_m": dg.H0,
             "phi0_settled": dg.phi0,
             "max_overlap_settled": e.max_overlap(),

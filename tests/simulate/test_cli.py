@@ -237,6 +237,62 @@ def test_a_signal_stops_with_the_state_kept_and_resume_continues_exactly(tiny, t
     assert [s["time_s"] for s in rec["snapshots"]] == pytest.approx([s["time_s"] for s in full.snapshots])
 
 
+def test_a_run_killed_outright_resumes_exactly_from_its_last_checkpoint(tiny, tmp_path):
+    """Between two snapshots the restart state is written on a wall-clock interval
+    (``Run.checkpoint_s``, ``--checkpoint-minutes``); a run that dies without a word (SIGKILL)
+    resumes from the last such write to the uninterrupted run's series and snapshots."""
+
+    class Killed(Exception):
+        pass
+
+    full = Run(load(tiny))
+    full.run()
+    out = tmp_path / "run.nc"
+
+    def progress(p):
+        if p.phase == "push" and p.days >= 0.55:
+            run.checkpoint_s = 0.0  # from here on, a write at every force sample
+        if p.phase == "push" and p.days >= 0.6:
+            raise Killed
+
+    run = Run(load(tiny), writer=lambda r: write_run(out, r, overwrite=True), progress=progress)
+    run.checkpoint_s = 3600.0
+    with pytest.raises(Killed):
+        run.run()
+    rec = read_run(out)
+    push_t0 = json.loads(rec["restart"]["run_state"])["push_t0"]
+    kept_at = (rec["restart"]["time"] - push_t0) * load(tiny).protocol.speedup / 86400.0
+    assert 0.55 <= kept_at < 0.6
+    assert np.nanmax([s["days"] for s in rec["snapshots"]]) == pytest.approx(0.5)
+
+    res = CliRunner().invoke(simulate, ["--resume", str(out), "--checkpoint-minutes", "0"])
+    assert res.exit_code == 0, res.output
+    rec = read_run(out)
+    assert rec["status"] == "complete"
+    np.testing.assert_allclose(rec["series"]["F_W"], full.series["F_W"], rtol=1e-9, atol=1e-6)
+    assert [s["time_s"] for s in rec["snapshots"]] == pytest.approx([s["time_s"] for s in full.snapshots])
+
+
+def test_checkpoint_minutes_reach_the_run_and_a_negative_one_is_refused(tiny, tmp_path, monkeypatch):
+    seen = []
+
+    def record_and_fail(self):
+        seen.append(self.checkpoint_s)
+        raise MelangeError("stopped by the test")
+
+    monkeypatch.setattr(Run, "run", record_and_fail)
+    for minutes, expected in (("2.5", 150.0), ("0", None)):
+        res = CliRunner().invoke(
+            simulate, [str(tiny), "-o", str(tmp_path / f"{minutes}.nc"), "--checkpoint-minutes", minutes]
+        )
+        assert res.exit_code == 1 and "stopped by the test" in res.output
+        assert seen[-1] == expected
+    res = CliRunner().invoke(
+        simulate, [str(tiny), "-o", str(tmp_path / "n.nc"), "--checkpoint-minutes", "-1"]
+    )
+    assert res.exit_code == 2 and "--checkpoint-minutes" in res.output
+
+
 def test_bulge_clearance_is_at_least_the_largest_contact_diameter(tiny):
     cfg = load(tiny)
     sizes = np.array([20.0, 40.0])
