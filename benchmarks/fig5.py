@@ -341,9 +341,11 @@ def trend_table(rows: list[dict]) -> str:
 
 def velocity_table(rows: list[dict]) -> str:
     """The paper's velocity test: the 281 m pile's F/W at each terminus speed against the paper's
-    statement (over 21.6-86.4 m/day, F/W within 4 % on straight walls and 8 % on rugged ones)."""
-    out = ["| walls | S | V (m/day) | F/W ± std (10^6 N/m) | F/W / Eq. 5 old / new | against S = 1 "
-           "| the paper's largest difference |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+    statement (over 21.6-86.4 m/day, F/W within 4 % on straight walls and 8 % on rugged ones), with
+    the difference's standard error and the share of F/W the water drag carries."""
+    out = ["| walls | S | V (m/day) | F/W ± std (10^6 N/m) | F/W / Eq. 5 old / new | against S = 1 ± s.e. "
+           "| drag's share of F/W | the paper's largest difference |",
+           "|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for walls in ("straight", "rugged"):
         sel = sorted((r for r in rows if r["H_ini_target_m"] == 281.0 and r["walls"] == walls
                       and r["group"] in ("fig5", "velocity") and r["F_W_n_per_m"]),
@@ -351,10 +353,17 @@ def velocity_table(rows: list[dict]) -> str:
         ref = next((r for r in sel if r["speedup"] == 1.0), None)
         for r in sel:
             rel = 100 * (r["F_W_n_per_m"] / ref["F_W_n_per_m"] - 1) if ref else None
+            # the ratio's standard error from each mean's (autocorrelation allowed for): + 0 for S = 1
+            rel_se = ""
+            if ref and r is not ref and r["fw_mean_se"] and ref["fw_mean_se"]:
+                ratio = r["F_W_n_per_m"] / ref["F_W_n_per_m"]
+                cv = np.hypot(r["fw_mean_se"] / r["F_W_n_per_m"], ref["fw_mean_se"] / ref["F_W_n_per_m"])
+                rel_se = f" ± {100 * ratio * cv:.1f}"
             out.append(
                 f"| {walls} | {r['speedup']:g} | {43.2 * r['speedup']:g} | {_mega(r['F_W_n_per_m'])} ± "
                 f"{_mega(r['F_W_std'])} | {_fmt(r['F_W_over_eq5_phi0'], '.2f')} / "
-                f"{_fmt(r['fw_over_eq5_cube'], '.2f')} | {_fmt(rel, '+.0f')} % | "
+                f"{_fmt(r['fw_over_eq5_cube'], '.2f')} | {_fmt(rel, '+.1f')}{rel_se} % | "
+                f"{_fmt(-r['F_W_drag'] / r['F_W_n_per_m'], '.3f')} | "
                 f"{100 * PAPER_VELOCITY_SPREAD[walls]:.0f} % (S = 0.5-2) |")
     return "\n".join(out)
 
