@@ -118,10 +118,8 @@ def simulate(
       melange simulate --resume demo.nc
       melange simulate --resume demo.nc --export-lammps demo_lammps/ --set protocol.duration_days=1
     """
-    from ..io.records import check_output, dumps, write_json
-    from ..io.simrun import plot_force, plot_views, read_run, write_run
-    from ..simulate.config import load, parse_settings
-    from ..simulate.protocol import Run
+    from ..io.records import dumps, write_json
+    from ..io.simrun import plot_force, plot_views
 
     quiet = bool(ctx.obj and ctx.obj.get("quiet", 0) > 0) if isinstance(ctx.obj, dict) else False
     try:
@@ -132,36 +130,9 @@ def simulate(
         if lammps_dir:
             _export_lammps(resume, lammps_dir, settings, output, plot_dir, speedup, overwrite, quiet)
             return
-        if resume:
-            if speedup is not None:
-                raise MelangeError("--speedup cannot change a run being resumed", resume)
-            out = Path(output or resume)
-            if output:
-                check_output(out, overwrite)
-            over = parse_settings(settings, resuming=True)
-            rec = read_run(resume)
-            _say_if_compiling(rec["config"]["particles"]["shape"], quiet)
-            run = Run.from_record(rec, writer=lambda r: write_run(out, r), overrides=over)
-            run.progress = _ProgressLines(quiet).update
-        else:
-            if not output:
-                raise MelangeError("give the run file to write with -o/--output")
-            out = Path(output)
-            check_output(out, overwrite)
-            if plot_dir and Path(plot_dir).exists() and not Path(plot_dir).is_dir():
-                raise MelangeError("--plot must be a directory", plot_dir)
-            over = parse_settings(settings)
-            if speedup is not None:
-                over["protocol.speedup"] = speedup
-            cfg = load(run_toml, over)
-            _say_if_compiling(cfg.particles.shape, quiet)
-            first = [True]
-
-            def writer(r):
-                write_run(out, r, overwrite=overwrite or not first[0])
-                first[0] = False
-
-            run = Run(cfg, writer=writer, progress=_ProgressLines(quiet).update)
+        run, out = _new_or_resumed_run(
+            run_toml, resume, output, plot_dir, speedup, settings, overwrite, quiet
+        )
         run.checkpoint_s = 60.0 * checkpoint_minutes if checkpoint_minutes > 0 else None
         for w in run.warnings:
             click.echo(f"warning: {w}", err=True)
@@ -200,6 +171,46 @@ def simulate(
             )
     except MelangeError as exc:
         raise click.ClickException(str(exc)) from None
+
+
+def _new_or_resumed_run(run_toml, resume, output, plot_dir, speedup, settings, overwrite, quiet):
+    """The run to step, from RUN.toml or from --resume RUN.nc, and the run file it writes."""
+    from ..io.records import check_output
+    from ..io.simrun import read_run, write_run
+    from ..simulate.config import load, parse_settings
+    from ..simulate.protocol import Run
+
+    if resume:
+        if speedup is not None:
+            raise MelangeError("--speedup cannot change a run being resumed", resume)
+        out = Path(output or resume)
+        if output:
+            check_output(out, overwrite)
+        over = parse_settings(settings, resuming=True)
+        rec = read_run(resume)
+        _say_if_compiling(rec["config"]["particles"]["shape"], quiet)
+        run = Run.from_record(rec, writer=lambda r: write_run(out, r), overrides=over)
+        run.progress = _ProgressLines(quiet).update
+    else:
+        if not output:
+            raise MelangeError("give the run file to write with -o/--output")
+        out = Path(output)
+        check_output(out, overwrite)
+        if plot_dir and Path(plot_dir).exists() and not Path(plot_dir).is_dir():
+            raise MelangeError("--plot must be a directory", plot_dir)
+        over = parse_settings(settings)
+        if speedup is not None:
+            over["protocol.speedup"] = speedup
+        cfg = load(run_toml, over)
+        _say_if_compiling(cfg.particles.shape, quiet)
+        first = [True]
+
+        def writer(r):
+            write_run(out, r, overwrite=overwrite or not first[0])
+            first[0] = False
+
+        run = Run(cfg, writer=writer, progress=_ProgressLines(quiet).update)
+    return run, out
 
 
 @contextlib.contextmanager
