@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import os
 import stat
-import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -18,6 +17,7 @@ import numpy as np
 
 from ..errors import MelangeError, first_line
 from ..urls import is_url
+from ..warn import ignoring
 from .records import NETCDF_LOCK, atomic_path
 from .remote import (
     failure,
@@ -215,8 +215,7 @@ def open_raster(path: str | Path, what: str = "raster") -> Iterator:
     if not remote:
         check_input_file(path, what)
     try:
-        with warnings.catch_warnings(), url_env(path):
-            warnings.simplefilter("ignore", NotGeoreferencedWarning)
+        with ignoring(NotGeoreferencedWarning), url_env(path):
             src = open_dataset(path) if remote else rasterio.open(path)
             if src.subdatasets:
                 names = {s.rsplit(":", 1)[-1]: s for s in src.subdatasets}

@@ -10,6 +10,7 @@ from ..errors import MelangeError
 from ..geo import pipeline_crs
 from ..geoids import GEOID_GRIDS, resolve_geoid
 from ..io.rasters import Grid
+from ..warn import ignoring
 
 GEOID_STEP_M = 250.0  # the geoid is smooth: evaluate it on a coarse grid, interpolate to pixels
 
@@ -118,7 +119,6 @@ def model_tide(directory: str, model: str, lon: float, lat: float, when: float) 
     extrapolated from ocean cells within TIDE_MODEL_CUTOFF_KM. Raises MelangeError naming what
     is missing: pyTMD, the directory, the model's files, or a value at the point.
     """
-    import warnings
     from pathlib import Path
 
     from ..extras import require
@@ -133,10 +133,8 @@ def model_tide(directory: str, model: str, lon: float, lat: float, when: float) 
     if by_file and not definition.is_file():
         raise MelangeError("tide model definition file not found", definition)
     try:
-        with warnings.catch_warnings():
-            # pyTMD keeps the model CRS as a PROJ dict; pyproj warns about that, not about us
-            warnings.filterwarnings("ignore", "You will likely lose important projection",
-                                    UserWarning)
+        # pyTMD keeps the model CRS as a PROJ dict; pyproj warns about that, not about us
+        with ignoring(UserWarning, "You will likely lose important projection"):
             tide = pyTMD.compute.tide_elevations(
                 np.array([lon]), np.array([lat]), np.array([float(when)]), directory=folder,
                 model=None if by_file else model, definition_file=definition if by_file else None,

@@ -4,11 +4,10 @@ LAMMPS-style end-of-run log (:class:`.protocol.Run` calls these on itself).
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 
 from ..versions import package_version
+from ..warn import ignoring
 from . import diagnostics as D
 
 PHASES = ("deposit", "settle", "push", "done")
@@ -42,8 +41,7 @@ SERIES = (
 def summary(run) -> dict:
     """The summary of a run (a :class:`.protocol.Run`): settings, the steady window's means, the
     thickness profile, overlaps, timing (empty-bin warnings silenced)."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
+    with ignoring(RuntimeWarning):
         return _summary(run)
 
 
@@ -188,8 +186,7 @@ def remeasure(rec: dict, window=None) -> dict:
     ``H0``/``phi0`` series, for a check against them), the :data:`.diagnostics.CUBE_SERIES` means,
     ``n_snapshots``, ``layers0_end`` (the last push snapshot's), ``F_W_trend`` and ``F_W_collapse``.
     """
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
+    with ignoring(RuntimeWarning):
         return _remeasure(rec, window)
 
 
