@@ -8,8 +8,10 @@ import os
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from functools import partial
 
 from ..errors import MelangeError
+from ..warn import ignoring
 
 
 def die_with_parent(parent_pid: int) -> None:
@@ -124,8 +126,23 @@ def rows(worker: Callable[..., dict], todo: list, args_for: Callable[[object], d
          client=None) -> Iterator[dict]:
     """The rows of ``worker`` over ``todo``: on ``client`` (Dask) if given, else in ``jobs``
     processes (1: in this one)."""
+    worker = partial(_quiet_item, worker)
     if client is not None:
         return dask_rows(client, worker, todo, args_for)
     if jobs > 1 and len(todo) > 1:
         return process_rows(worker, todo, jobs, args_for)
     return (worker(s, **args_for(s)) for s in todo)
+
+
+def _quiet_item(worker: Callable[..., dict], item, **args) -> dict:
+    """``worker(item, **args)`` with rasterio's NotGeoreferencedWarning ignored throughout.
+
+    rasterio silences it inside rasterize and reproject with ``warnings.catch_warnings``, which is
+    not thread-safe: items in a Dask worker's threads drop each other's filter, and the warning
+    escapes (a failed row under ``-W error``). Held for the whole item, the filter is in every list
+    those blocks save and restore. Sources are checked for a georeference when opened.
+    """
+    from rasterio.errors import NotGeoreferencedWarning
+
+    with ignoring(NotGeoreferencedWarning):
+        return worker(item, **args)
