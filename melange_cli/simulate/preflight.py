@@ -144,9 +144,8 @@ def run_warnings(cfg: SimConfig, sizes: np.ndarray) -> list[str]:
             f"buoyancy_interval {cfg.water.buoyancy_interval:g} s is long against the heave period "
             f"{2 * math.pi / w_heave:.1f} s of the smallest iceberg ({amin:g} m): the hold lag "
             f"(w h / 4 = {lag:.2f}) outweighs the heave drag (Cw / 2 = "
-            f"{0.5 * cfg.water.drag_coefficient:g}); transients are amplified (measured: a lone 17.7 m "
-            "iceberg displaced 2 m swings 13 m, keeps a 0.04-0.3 m limit cycle at 5 s; at 0.5 s it comes "
-            "to rest)"
+            f"{0.5 * cfg.water.drag_coefficient:g}), so heave transients grow into a limit cycle: "
+            "lower water.buoyancy_interval (docs/simulate_validation.md, section 5)"
         )
     return out
 

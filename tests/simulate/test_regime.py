@@ -16,7 +16,7 @@ from melange_cli.simulate import kernels as K
 from melange_cli.simulate.build import make_engine
 from melange_cli.simulate.config import load
 from melange_cli.simulate.diagnostics import overlap_distribution
-from melange_cli.simulate.preflight import overlap_check, timestep_check
+from melange_cli.simulate.preflight import overlap_check, run_warnings, timestep_check
 from melange_cli.simulate.protocol import Run
 
 CONFIGS = Path(__file__).resolve().parents[2] / "config" / "simulate"
@@ -61,6 +61,17 @@ def soft_pile(tmp_path):
     p = tmp_path / "soft_pile.toml"
     p.write_text(SOFT_PILE)
     return p
+
+
+def test_table1s_buoyancy_interval_warns_of_the_smallest_icebergs_heave_and_names_the_fix():
+    """Table 1's 5 s update is long against a 35.4 m iceberg's 11.2 s heave; 0.5 s is not."""
+    cfg = load(CONFIGS / "paper_table1_straight.toml")
+    sizes = np.array([35.4, 100.0])
+    (msg,) = [w for w in run_warnings(cfg, sizes) if "buoyancy_interval" in w]
+    assert "heave period 11.2 s" in msg and "(35.4 m)" in msg
+    assert "lower water.buoyancy_interval" in msg and "measured" not in msg
+    cfg.water.buoyancy_interval = 0.5
+    assert not [w for w in run_warnings(cfg, sizes) if "buoyancy_interval" in w]
 
 
 @pytest.mark.parametrize("walls", ["straight", "rugged"])
