@@ -15,7 +15,7 @@ with overrides (one thread each, so that ``--jobs`` runs share the cores):
 * ``half``: the paper's smaller icebergs (half size) in the thin straight pile, in a fjord of half
   the width and length;
 * ``velocity``: the paper's velocity test (§3.4), the 281 m pile on both wall types at S = 2 and 1
-  (86.4 and 43.2 m/day; S = 40 is in ``fig5``), 4-5 h (S = 2) and 9-10 h (S = 1) a run on one
+  (86.4 and 43.2 m/day; S = 40 is in ``fig5``), 5-6 h (S = 2) and 10-12 h (S = 1) a run on one
   core: ``--set all`` leaves it out, ``--set velocity`` runs it.
 
 Usage::
@@ -61,7 +61,7 @@ S_STUDY = 40.0  # the speed-up of the Fig. 5 series (the `speedup` group shows w
 PAPER_COUNT, PAPER_H_INI = 10_900, 378.0  # the paper's thick pile (§3.4)
 THICKNESSES = (378.0, 281.0, 178.0, 84.0)  # H_ini of Fig. 5a's piles (m)
 VELOCITY_S = (2.0, 1.0)  # the velocity test's speed-ups on the 281 m pile (86.4 and 43.2 m/day)
-LONG = ("velocity",)  # groups that `--set all` leaves out: about 28 core-hours, started by name
+LONG = ("velocity",)  # groups that `--set all` leaves out: about 32 core-hours, started by name
 PAPER_VELOCITY_SPREAD = {"straight": 0.04, "rugged": 0.08}  # §3.4: largest F/W difference over V
 
 
